@@ -1,0 +1,168 @@
+"""The ``torquemin`` command line: a thin layer over the library.
+
+Errors a user can fix print one line and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+
+from torquemin.errors import NumericalBreakdown, UserInputError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
+                  help="Torque-optimal redundancy resolution for robot manipulators.")
+
+
+def parse_params(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings to a dict; values read as TOML scalars (numbers, true/false,
+    or bare strings)."""
+    import tomllib
+
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise UserInputError(f"expected KEY=VALUE, got {item!r}", field="--param")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        params[key.strip()] = value
+    return params
+
+
+def _check_out(out: Path) -> Path:
+    """Create ``out`` (if needed) and check it is writable, before any work is done."""
+    import os
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}",
+                             field="--out") from None
+    return Path(os.fspath(out))
+
+
+@app.command()
+def run(
+    scenario: str = typer.Option(..., "--scenario", "-s",
+                                 help="Shipped scenario name (see `scenarios`) or a TOML path."),
+    method: str = typer.Option(..., "--method", "-m", help="Method name (see `methods`)."),
+    param: List[str] = typer.Option([], "--param", "-p",
+                                    help="Method parameter KEY=VALUE; repeatable."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Save result.npz and a torque figure here."),
+) -> None:
+    """Run one simulation and print its metrics."""
+    from torquemin.methods import make_method
+    from torquemin.metrics import metrics
+    from torquemin.runner import run_scenario
+    from torquemin.scenarios import load_scenario
+    from torquemin.table import metrics_table
+
+    params = parse_params(param)
+    loaded = load_scenario(scenario)
+    make_method(method, **params)  # refuse a bad method or parameter before any output
+    if out is not None:
+        out = _check_out(out)
+    result = run_scenario(loaded, method, params)
+    values = metrics(result)
+    if out is not None:
+        from torquemin.plotting import save_torque_profile
+
+        stem = f"{values['scenario']}_{result.method}"
+        result.save(out / f"{stem}.npz")
+        save_torque_profile(result, out / f"{stem}_torque.png")
+    if as_json:
+        typer.echo(json.dumps(values))
+    else:
+        typer.echo(f"{values['scenario']} / {result.method} {result.meta['params'] or ''}")
+        typer.echo(metrics_table({k: v for k, v in values.items()
+                                  if k not in ("scenario", "method")}))
+        if out is not None:
+            typer.echo(f"saved {out / (stem + '.npz')} and {out / (stem + '_torque.png')}")
+    if result.error:
+        raise NumericalBreakdown(result.error)
+
+
+@app.command()
+def compare(
+    scenario: str = typer.Option(..., "--scenario", "-s",
+                                 help="Shipped scenario name or a TOML path."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON list of metrics."),
+) -> None:
+    """Run every method on one scenario and print one table."""
+    from tqdm import tqdm
+
+    from torquemin.methods import METHODS
+    from torquemin.metrics import metrics
+    from torquemin.scenarios import load_scenario
+    from torquemin.runner import run_scenario
+    from torquemin.table import compare_table
+
+    loaded = load_scenario(scenario)
+    rows = []
+    for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
+                     disable=as_json or not sys.stderr.isatty(), leave=False):
+        rows.append(metrics(run_scenario(loaded, name)))
+    if as_json:
+        typer.echo(json.dumps(rows))
+        return
+    typer.echo(f"scenario {loaded.name}: {loaded.description}")
+    typer.echo(compare_table(rows))
+    for row in rows:
+        if row["error"]:
+            typer.echo(f"{row['method']}: {row['error']}", err=True)
+
+
+@app.command()
+def methods() -> None:
+    """List the methods, with their parameters and report defaults."""
+    import dataclasses
+
+    from torquemin.methods import METHODS
+
+    for name, cls in METHODS.items():
+        params = ", ".join(f"{f.name}={f.default}" for f in dataclasses.fields(cls.Params))
+        typer.echo(f"{name:6s} {cls.description}" + (f"  [{params}]" if params else ""))
+
+
+@app.command()
+def scenarios() -> None:
+    """List the shipped scenarios."""
+    from torquemin.scenarios import list_scenarios
+
+    for name, description in list_scenarios().items():
+        typer.echo(f"{name:12s} {description}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app, turning user errors into one line and exit status 2
+    (usage errors are typer's own, also status 2)."""
+    try:
+        app(args=argv, prog_name="torquemin")
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    except UserInputError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 2
+    except NumericalBreakdown as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 1
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""PTR, peak torque reduction (Li, Goldenberg and Zu, 1997), local form of the spec.
+
+The unknown is the current torque ``tau_k``. With ``q_+ = q_k + qd_k dt`` and
+``qd_+(tau_k) = qd_k + M_k^-1 (tau_k - n_k) dt``::
+
+    min over tau_k   0.5 (tau_+ - mid)^T W (tau_+ - mid)
+    s.t.  J(q_+) qd_+ = xd_target,      tau- <= tau_k <= tau+,
+
+where ``tau_+`` is the MTNB torque at ``(q_+, qd_+)`` for the feed-forward acceleration
+``xdd_d(t_+)``. The task equality is an affine set ``tau_k = tau_p + N z`` of dimension
+``n - m``; this module minimises over ``z`` in the box with a generic solver: a grid
+and bounded Brent search on the segment when ``n - m = 1`` and scaled SLSQP otherwise.
+When the box misses the affine set, the least-violating torque that keeps the task
+(the smallest uniform scaling of the limits, a linear program) is used and the status
+says ``INFEASIBLE_RELAXED``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.optimize as so
+
+from torquemin.methods.base import Method, Status, Step
+from torquemin.methods.linalg import min_torque_deviation
+from torquemin.methods.mtnb import limit_weighting
+from torquemin.problem import Problem
+from torquemin.robots.base import Snapshot
+
+#: Relative tolerance on the torque box when deciding whether a bound is active.
+ACTIVE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class PTRProblem:
+    """The PTR problem at one state: the objective as a function of ``z`` on the
+    feasible affine set ``tau = tau_p + N z``."""
+
+    problem: Problem
+    snap: Snapshot
+    t_next: float
+    tau_p: np.ndarray  # (n,) a torque on the affine set [N m]
+    N: np.ndarray  # (n, n - m) orthonormal basis of its directions
+
+    def next_state(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s, dt = self.snap, self.problem.dt
+        qdd = sla.solve(s.M, tau - s.n, assume_a="pos")
+        return s.q + s.qd * dt, s.qd + qdd * dt
+
+    def future_torque(self, tau: np.ndarray) -> np.ndarray:
+        """``tau_+``: the MTNB torque at the next state reached with ``tau`` [N m]."""
+        q1, qd1 = self.next_state(tau)
+        nxt = self.problem.robot.snapshot(q1, qd1)
+        mid, weight_sqrt = limit_weighting(self.problem.robot)
+        _, _, xdd_next = self.problem.reference(self.t_next)
+        _, tau1, _ = min_torque_deviation(nxt.M, nxt.n, nxt.J, xdd_next - nxt.h,
+                                          tau_ref=mid, weight_sqrt=weight_sqrt)
+        return tau1
+
+    def objective(self, tau: np.ndarray) -> float:
+        mid, weight_sqrt = limit_weighting(self.problem.robot)
+        r = weight_sqrt * (self.future_torque(tau) - mid)
+        return 0.5 * float(r @ r)
+
+    def torque(self, z: np.ndarray) -> np.ndarray:
+        return self.tau_p + self.N @ z
+
+
+def ptr_problem(problem: Problem, snap: Snapshot, t: float,
+                velocity_feedback: bool) -> PTRProblem:
+    """Set up the affine parametrisation of the task-velocity equality at ``snap``."""
+    dt = problem.dt
+    q1 = snap.q + snap.qd * dt
+    t1 = t + dt
+    at_next = problem.robot.snapshot(q1, snap.qd)  # J(q_+) does not depend on velocity
+    J1 = at_next.J
+    x_d, xd_d, _ = problem.reference(t1)
+    xd_target = xd_d
+    if velocity_feedback:
+        xd_target = xd_d + problem.kp @ problem.robot.task_error(x_d, at_next.x)
+    # J1 (qd + dt M^-1 (tau - n)) = xd_target  <=>  E tau = r
+    Minv_T = sla.solve(snap.M, J1.T, assume_a="pos")  # M^-1 J1^T
+    E = dt * Minv_T.T
+    r = xd_target - J1 @ snap.qd + E @ snap.n
+    tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
+    N = sla.null_space(E)
+    return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N)
+
+
+def least_violation(ptr: PTRProblem, lower: np.ndarray,
+                    upper: np.ndarray) -> tuple[np.ndarray, float]:
+    """The point of the affine set that needs the smallest uniform scaling ``s`` of the
+    box about its centre: ``|tau - mid| <= s (upper - lower) / 2``. Returns ``(z, s)``;
+    ``s <= 1`` means the box meets the affine set."""
+    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+    k = ptr.N.shape[1]
+    # variables (z, s): +-(tau_p + N z - mid) - s half <= 0
+    A = np.vstack([np.hstack([ptr.N, -half[:, None]]), np.hstack([-ptr.N, -half[:, None]])])
+    b = np.concatenate([mid - ptr.tau_p, ptr.tau_p - mid])
+    c = np.zeros(k + 1)
+    c[-1] = 1.0
+    res = so.linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * (k + 1), method="highs")
+    if not res.success:  # pragma: no cover - the LP is always feasible and bounded
+        raise np.linalg.LinAlgError(f"PTR feasibility LP failed: {res.message}")
+    return res.x[:k], float(res.x[-1])
+
+
+def segment(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray) -> tuple[float, float]:
+    """For ``n - m = 1``: the interval of ``z`` whose torque is inside the box."""
+    d = ptr.N[:, 0]
+    lo, hi = -np.inf, np.inf
+    for i in range(d.size):
+        if abs(d[i]) < 1e-14:
+            continue
+        a, b = (lower[i] - ptr.tau_p[i]) / d[i], (upper[i] - ptr.tau_p[i]) / d[i]
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    return lo, hi
+
+
+def solve_generic(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
+                  z_start: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Minimise the PTR objective over the feasible set with scipy. Returns
+    ``(z, converged)``. The objective's curvature in ``tau`` is of order ``dt^2``, so
+    the variable is scaled to the feasible set's extent and the objective to its
+    spread over it (spec, "Solver note")."""
+    f = lambda z: ptr.objective(ptr.torque(np.atleast_1d(z)))  # noqa: E731
+    if ptr.N.shape[1] == 1:
+        lo, hi = segment(ptr, lower, upper)
+        if hi - lo <= 1e-12 * max(1.0, abs(lo)):
+            return np.array([0.5 * (lo + hi)]), True
+        grid = np.linspace(lo, hi, 41)
+        values = np.array([f(z) for z in grid])
+        i = int(np.argmin(values))
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        res = so.minimize_scalar(f, bounds=(a, b), method="bounded",
+                                 options={"xatol": 1e-12 * (hi - lo), "maxiter": 200})
+        z = res.x if res.fun <= values[i] else grid[i]
+        return np.array([z]), bool(res.success)
+    scale = 0.5 * float(np.max(upper - lower))
+    f0 = f(z_start)
+    probe = [abs(f(z_start + scale * 1e-2 * e) - f0) for e in np.eye(ptr.N.shape[1])]
+    fscale = max(max(probe), 1e-300)
+    A = np.vstack([ptr.N, -ptr.N]) * scale
+    b = np.concatenate([upper - ptr.tau_p, ptr.tau_p - lower])
+    cons = {"type": "ineq", "fun": lambda y: b - A @ (y + z_start / scale),
+            "jac": lambda y: -A}
+    res = so.minimize(lambda y: (f(z_start + scale * y) - f0) / fscale,
+                      np.zeros(ptr.N.shape[1]), method="SLSQP", constraints=[cons],
+                      options={"ftol": 1e-14, "maxiter": 500})
+    return z_start + scale * res.x, bool(res.success)
+
+
+class PTR(Method):
+    """Peak torque reduction: the current torque, inside its box, drives the velocity
+    to the value that minimises the limit-weighted torque at the next step."""
+
+    name = "ptr"
+    description = "Peak Torque Reduction (Li et al.): bounded tau_k minimising tau_k+1"
+    has_future_torque = True
+
+    @dataclass(frozen=True)
+    class Params:
+        velocity_feedback: bool = True  # K_P feedback in the velocity target (spec)
+
+    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        robot = problem.robot
+        lower, upper = robot.torque_lower, robot.torque_upper
+        ptr = ptr_problem(problem, snap, t, self.params.velocity_feedback)
+        z_start, scaling = least_violation(ptr, lower, upper)
+        if scaling > 1.0:
+            tau = ptr.torque(z_start)
+            status = Status.INFEASIBLE_RELAXED
+        else:
+            z, converged = solve_generic(ptr, lower, upper, z_start)
+            tau = np.clip(ptr.torque(z), lower, upper)
+            tol = ACTIVE_TOL * (upper - lower)
+            active = np.any((tau <= lower + tol) | (tau >= upper - tol))
+            status = (Status.SOLVER_INEXACT if not converged
+                      else Status.BOUND_ACTIVE if active else Status.OK)
+        qdd = sla.solve(snap.M, tau - snap.n, assume_a="pos")
+        return Step(qdd=qdd, tau=tau, status=status, tau_future=ptr.future_torque(tau))

@@ -1,0 +1,27 @@
+"""The methods by name."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torquemin.errors import MethodError
+from torquemin.methods.base import Method
+from torquemin.methods.mbp import MBP, MBPD
+from torquemin.methods.mtn import MTN, MTND
+from torquemin.methods.mtnb import MTNB
+from torquemin.methods.ptr import PTR
+
+#: The registered methods, in the report's order.
+METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (MTN, MTNB, PTR, MBP, MTND, MBPD)}
+#: The report's four main methods (figures 1, 2, 4-5).
+REPORT_METHODS = ("mtn", "mtnb", "ptr", "mbp")
+
+
+def make_method(name: str, **params: Any) -> Method:
+    """The method registered as ``name``, with ``params`` over its report defaults."""
+    try:
+        cls = METHODS[name.lower()]
+    except KeyError:
+        raise MethodError(f"unknown method {name!r}; allowed: {', '.join(METHODS)}",
+                          field="method") from None
+    return cls(**params)

@@ -1,0 +1,75 @@
+"""Numbers about a :class:`~torquemin.result.Result`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from torquemin.methods.base import Status
+from torquemin.result import Result
+
+#: Torque above a limit by more than this counts as over the limit [N m].
+LIMIT_TOL = 1e-6
+
+#: The metric keys, in table order, with units.
+UNITS = {
+    "peak_abs_torque": "N m",
+    "over_limit_fraction": "",
+    "max_torque_norm": "N m",
+    "torque_norm_sq_integral": "N^2 m^2 s",
+    "max_joint_speed_norm": "rad/s",
+    "final_joint_speed_norm": "rad/s",
+    "max_tracking_error": "m",
+    "step_time_us_median": "us",
+}
+
+
+def over_limit(result: Result) -> np.ndarray:
+    """(N, n) mask of torques outside their limits by more than ``LIMIT_TOL``."""
+    return ((result.tau > result.torque_upper + LIMIT_TOL)
+            | (result.tau < result.torque_lower - LIMIT_TOL))
+
+
+def normalised_torque(result: Result) -> np.ndarray:
+    """(N, n) torque over its limit on the same side, so 1 is at the limit."""
+    tau = result.tau
+    return np.where(tau >= 0, tau / result.torque_upper, tau / -result.torque_lower)
+
+
+def metrics(result: Result) -> dict[str, Any]:
+    """The metrics of a run, JSON-ready (lists for per-joint values, SI units).
+
+    peak_abs_torque : per joint, max |tau| [N m].
+    over_limit_fraction : per joint, share of steps over the limit.
+    max_torque_norm : max ||tau|| [N m].
+    torque_norm_sq_integral : sum of ||tau||^2 dt [N^2 m^2 s].
+    max_joint_speed_norm, final_joint_speed_norm : max and last ||qd|| [rad/s].
+    max_tracking_error : max task-error norm [m].
+    step_time_us_median : median wall time of a method step [us].
+    status_counts : steps per status label.
+    """
+    if result.steps == 0:
+        raise ValueError("the result has no steps")
+    tau = result.tau
+    speed = np.linalg.norm(result.qd, axis=1)
+    torque_norm = np.linalg.norm(tau, axis=1)
+    counts = np.bincount(result.status.astype(int), minlength=len(Status))
+    return {
+        "scenario": result.meta.get("scenario", "?"),
+        "method": result.method,
+        "steps": result.steps,
+        "dt": result.dt,
+        "peak_abs_torque": np.abs(tau).max(axis=0).tolist(),
+        "torque_limits": result.torque_upper.tolist(),
+        "over_limit_fraction": over_limit(result).mean(axis=0).tolist(),
+        "peak_normalised_torque": float(np.abs(normalised_torque(result)).max()),
+        "max_torque_norm": float(torque_norm.max()),
+        "torque_norm_sq_integral": float(np.sum(torque_norm**2) * result.dt),
+        "max_joint_speed_norm": float(speed.max()),
+        "final_joint_speed_norm": float(speed[-1]),
+        "max_tracking_error": float(result.tracking_error.max()),
+        "step_time_us_median": float(np.median(result.step_time_ns) / 1e3),
+        "status_counts": {s.label: int(counts[s]) for s in Status if counts[s]},
+        "error": result.error,
+    }

@@ -1,0 +1,114 @@
+"""The outcome of one simulation: time series and what produced them.
+
+A :class:`Result` saves to and loads from one compressed ``.npz`` file (numpy's own
+format, readable without torquemin): one array per series, and the metadata as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from torquemin.errors import ResultFormatError
+
+#: Bumped whenever the saved layout changes; :meth:`Result.load` refuses others.
+FORMAT_VERSION = 1
+
+SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
+          "status", "step_time_ns")
+
+
+@dataclass
+class Result:
+    """Time series of one run, time-major, SI units.
+
+    Attributes
+    ----------
+    t : (N,) sample times [s]; step ``k`` runs from ``t[k]`` to ``t[k] + dt``.
+    q, qd, qdd : (N, n) joint positions [rad], velocities [rad/s], accelerations [rad/s^2].
+    tau : (N, n) applied torques [N m].
+    tau_future : (N, n) the method's estimated future torque [N m], or ``None``.
+    x, x_desired : (N, m) task value and its reference [m for positions].
+    tracking_error : (N,) norm of the task error [m for positions].
+    status : (N,) :class:`torquemin.methods.Status` codes.
+    step_time_ns : (N,) wall time of each method step [ns].
+    torque_lower, torque_upper : (n,) torque limits [N m].
+    meta : scenario, method, parameters, dt, robot, plant, version, and ``error`` (the
+        message of a numerical breakdown that ended the run early, else ``None``).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    x: np.ndarray
+    x_desired: np.ndarray
+    tracking_error: np.ndarray
+    status: np.ndarray
+    step_time_ns: np.ndarray
+    torque_lower: np.ndarray
+    torque_upper: np.ndarray
+    tau_future: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def dt(self) -> float:
+        return float(self.meta["dt"])
+
+    @property
+    def error(self) -> str | None:
+        return self.meta.get("error")
+
+    @property
+    def method(self) -> str:
+        return str(self.meta.get("method", "?"))
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
+        path = Path(path)
+        arrays = {name: getattr(self, name) for name in SERIES if getattr(self, name) is not None}
+        arrays["torque_lower"] = self.torque_lower
+        arrays["torque_upper"] = self.torque_upper
+        meta = dict(self.meta, format_version=FORMAT_VERSION)
+        arrays["meta"] = np.array(json.dumps(meta))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Result":
+        """Read a result written by :meth:`save`; refuse other files and versions."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                version = meta.get("format_version")
+                if version != FORMAT_VERSION:
+                    raise ResultFormatError(
+                        f"{path} has result format {version}, this torquemin reads "
+                        f"{FORMAT_VERSION}; re-run the simulation", field="result")
+                arrays = {name: data[name] for name in data.files if name != "meta"}
+        except ResultFormatError:
+            raise
+        except (OSError, ValueError, KeyError) as exc:
+            raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
+                                    field="result") from None
+        return cls(meta=meta, tau_future=arrays.pop("tau_future", None), **arrays)

@@ -1,0 +1,98 @@
+"""The control loop: one method step per sample, then the plant advances the state."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from torquemin import __version__
+from torquemin.errors import NumericalBreakdown
+from torquemin.methods.base import Method, Status
+from torquemin.plants.base import EulerPlant, Plant
+from torquemin.problem import Problem
+from torquemin.result import Result
+
+
+def sample_count(duration: float, dt: float) -> int:
+    """Samples ``t_k = k dt`` from 0 up to the first at or after ``duration`` [s]."""
+    return int(math.ceil(duration / dt - 1e-9)) + 1
+
+
+def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
+             plant: Plant | None = None, q0: np.ndarray | None = None,
+             meta: dict | None = None) -> Result:
+    """Run ``method`` on ``problem`` from rest at ``q0`` (default the robot's) over the
+    trajectory's duration plus ``hold`` seconds at the final point.
+
+    The loop (spec): at ``t_k`` take the model at ``(q_k, qd_k)``, let the method choose
+    ``qdd_k, tau_k``, then let the plant (default: Euler, report eq. 9) produce the next
+    state. A numerical breakdown (a singular system or a non-finite value) ends the run
+    early; the steps so far are kept and ``result.error`` says where it happened.
+    """
+    robot = problem.robot
+    plant = plant or EulerPlant()
+    dt = problem.dt
+    N = sample_count(problem.trajectory.duration + hold, dt)
+    n, m = robot.n_joints, robot.task_dim
+    q = np.array(robot.q0 if q0 is None else q0, dtype=float)
+    qd = np.zeros(n)
+    plant.reset(q, qd)
+    rec = {name: np.zeros((N, n)) for name in ("q", "qd", "qdd", "tau")}
+    tau_future = np.zeros((N, n)) if method.has_future_torque else None
+    x_series, xd_series = np.zeros((N, m)), np.zeros((N, m))
+    first_x = robot.task_value(q)
+    if first_x.size != m:  # pose tasks store their own representation
+        x_series, xd_series = np.zeros((N, first_x.size)), np.zeros((N, first_x.size))
+    tracking = np.zeros(N)
+    status = np.zeros(N, dtype=np.int8)
+    step_ns = np.zeros(N, dtype=np.int64)
+    error = None
+    done = 0
+    clock = time.perf_counter_ns
+    for k in range(N):
+        t = k * dt
+        try:
+            snap = robot.snapshot(q, qd)
+            start = clock()
+            step = method.step(problem, snap, t)
+            step_ns[k] = clock() - start
+            if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
+                raise NumericalBreakdown("non-finite joint acceleration or torque")
+        except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError) as exc:
+            error = f"numerical breakdown at t = {t:.4f} s (step {k} of {N}): {exc}"
+            break
+        x_d = problem.reference(t)[0]
+        rec["q"][k], rec["qd"][k], rec["qdd"][k], rec["tau"][k] = q, qd, step.qdd, step.tau
+        if tau_future is not None:
+            tau_future[k] = step.tau_future
+        x_series[k], xd_series[k] = snap.x, x_d
+        tracking[k] = np.linalg.norm(robot.task_error(x_d, snap.x))
+        status[k] = int(step.status)
+        done = k + 1
+        q, qd = plant.advance(q, qd, step, dt)
+    info = {
+        "method": method.name,
+        "params": method.describe_params(),
+        "dt": dt,
+        "robot": getattr(robot, "name", type(robot).__name__),
+        "plant": plant.name,
+        "hold": hold,
+        "duration": problem.trajectory.duration,
+        "version": __version__,
+        "error": error,
+        "status_labels": {int(s): s.label for s in Status},
+    }
+    info.update(meta or {})
+    cut = slice(0, done)
+    return Result(
+        t=np.arange(done) * dt,
+        q=rec["q"][cut], qd=rec["qd"][cut], qdd=rec["qdd"][cut], tau=rec["tau"][cut],
+        tau_future=None if tau_future is None else tau_future[cut],
+        x=x_series[cut], x_desired=xd_series[cut], tracking_error=tracking[cut],
+        status=status[cut], step_time_ns=step_ns[cut],
+        torque_lower=np.asarray(robot.torque_lower, float),
+        torque_upper=np.asarray(robot.torque_upper, float),
+        meta=info,
+    )

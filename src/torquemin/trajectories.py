@@ -1,0 +1,115 @@
+"""Desired task motions ``x_d(t), xd_d(t), xdd_d(t)``.
+
+Every trajectory is a rest-to-rest straight line ``x_d(t) = x_start + d s(t)`` with a
+scalar timing law ``s`` going from 0 to 1 over ``[0, duration]``; before 0 it is at the
+start, after ``duration`` at the end, both at rest (the preview of MBP looks past the
+end of the motion).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from torquemin.errors import UserInputError
+
+
+@dataclass(frozen=True)
+class Line:
+    """A rest-to-rest straight line from ``start`` by ``displacement`` [m].
+
+    Subclasses define the timing law ``s(tau), s'(tau), s''(tau)`` on the normalised
+    time ``tau = t / duration`` in ``[0, 1]``.
+    """
+
+    start: np.ndarray
+    displacement: np.ndarray
+    duration: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", np.asarray(self.start, float))
+        object.__setattr__(self, "displacement", np.asarray(self.displacement, float))
+        if self.start.shape != self.displacement.shape:
+            raise UserInputError(
+                f"has {self.displacement.size} components, the task has {self.start.size}",
+                field="trajectory.displacement",
+            )
+        if not (self.duration > 0 and math.isfinite(self.duration)):
+            raise UserInputError("the motion's duration must be > 0 [s]", field="trajectory")
+
+    def timing(self, tau: float) -> tuple[float, float, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.start + self.displacement
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_d, xd_d, xdd_d)`` at time ``t`` [s]: position [m], velocity [m/s],
+        acceleration [m/s^2]. At rest before 0 and after the duration."""
+        T = self.duration
+        if t <= 0.0:
+            return self.start.copy(), np.zeros_like(self.start), np.zeros_like(self.start)
+        if t >= T:
+            return self.end.copy(), np.zeros_like(self.start), np.zeros_like(self.start)
+        s, ds, dds = self.timing(t / T)
+        d = self.displacement
+        return self.start + d * s, d * (ds / T), d * (dds / T**2)
+
+    def path_points(self, count: int = 201) -> np.ndarray:
+        """(count, m) points along the line (for workspace checks and plots) [m]."""
+        s = np.linspace(0.0, 1.0, count)[:, None]
+        return self.start + s * self.displacement
+
+
+@dataclass(frozen=True)
+class BangBangLine(Line):
+    """Bang-bang acceleration (the report's profile): ``+a`` for the first half of the
+    motion, ``-a`` for the second; ``duration = 2 sqrt(L / a)`` for a displacement
+    ``L`` and an acceleration ``a`` along each axis.
+
+    Build it with :meth:`from_acceleration`.
+    """
+
+    def timing(self, tau: float) -> tuple[float, float, float]:
+        if tau <= 0.5:
+            return 2 * tau**2, 4 * tau, 4.0
+        r = 1.0 - tau
+        return 1 - 2 * r**2, 4 * r, -4.0
+
+    @classmethod
+    def from_acceleration(cls, start, displacement, acceleration) -> "BangBangLine":
+        """Line by ``displacement`` [m per axis] with ``acceleration`` [m/s^2 per axis,
+        or one number for every moving axis]. A straight line needs the accelerations
+        proportional to the displacements, so every moving axis gives the same
+        ``2 sqrt(L_i / a_i)``."""
+        d = np.asarray(displacement, float)
+        a = np.broadcast_to(np.asarray(acceleration, float), d.shape)
+        if not np.all(np.isfinite(a)) or np.any(a <= 0):
+            raise UserInputError("accelerations must be > 0 [m/s^2]", field="trajectory.acceleration")
+        moving = np.abs(d) > 0
+        if not moving.any():
+            raise UserInputError("the displacement is zero; nothing to move",
+                                 field="trajectory.displacement")
+        durations = 2 * np.sqrt(np.abs(d[moving]) / a[moving])
+        if np.ptp(durations) > 1e-9 * durations.max():
+            raise UserInputError(
+                "per-axis durations 2 sqrt(L/a) differ "
+                f"({', '.join(f'{x:.4f}' for x in durations)} s); a straight line needs the "
+                "accelerations proportional to the displacements",
+                field="trajectory.acceleration",
+            )
+        return cls(start=start, displacement=d, duration=float(durations[0]))
+
+
+@dataclass(frozen=True)
+class QuinticLine(Line):
+    """Minimum-jerk timing ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` over ``duration`` [s]."""
+
+    def timing(self, tau: float) -> tuple[float, float, float]:
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        ds = 30 * tau**2 * (1 - tau) ** 2
+        dds = 60 * tau * (1 - tau) * (1 - 2 * tau)
+        return s, ds, dds

@@ -1,0 +1,39 @@
+import numpy as np
+import pytest
+
+from torquemin.errors import UserInputError
+from torquemin.trajectories import BangBangLine, QuinticLine
+
+
+@pytest.mark.parametrize("make", [
+    lambda: BangBangLine.from_acceleration([1.0, -0.5], [0.2, 0.2], [2.0, 2.0]),
+    lambda: QuinticLine(start=[1.0, -0.5], displacement=[0.3, -0.1], duration=0.8),
+])
+def test_derivatives_and_rest_outside(make):
+    traj = make()
+    T, eps = traj.duration, 1e-6
+    for t in np.linspace(0.01, T - 0.01, 17):
+        x, xd, xdd = traj.sample(t)
+        xp, xm = traj.sample(t + eps), traj.sample(t - eps)
+        assert np.allclose(xd, (xp[0] - xm[0]) / (2 * eps), atol=1e-6)
+        if abs(t - T / 2) > 2 * eps:
+            assert np.allclose(xdd, (xp[1] - xm[1]) / (2 * eps), atol=1e-5)
+    for t in (-1.0, 0.0):
+        x, xd, xdd = traj.sample(t)
+        assert np.allclose(x, traj.start) and not xd.any() and not xdd.any()
+    x, xd, xdd = traj.sample(T + 0.5)
+    assert np.allclose(x, traj.end) and not xd.any() and not xdd.any()
+
+
+def test_report_durations():
+    short = BangBangLine.from_acceleration([0, 0], [0.2, 0.2], 2.0)
+    long = BangBangLine.from_acceleration([0, 0], [0.83, 0.83], 1.0)
+    assert short.duration == pytest.approx(0.6325, abs=1e-4)
+    assert long.duration == pytest.approx(1.8221, abs=1e-4)
+    assert np.allclose(short.sample(0.1)[2], [2.0, 2.0])
+    assert np.allclose(short.sample(0.5)[2], [-2.0, -2.0])
+
+
+def test_non_straight_accelerations_are_refused():
+    with pytest.raises(UserInputError, match="proportional"):
+        BangBangLine.from_acceleration([0, 0], [0.2, 0.1], [2.0, 2.0])
