@@ -8,11 +8,19 @@ The unknown is the current torque ``tau_k``. With ``q_+ = q_k + qd_k dt`` and
 
 where ``tau_+`` is the MTNB torque at ``(q_+, qd_+)`` for the feed-forward acceleration
 ``xdd_d(t_+)``. The task equality is an affine set ``tau_k = tau_p + N z`` of dimension
-``n - m``; this module minimises over ``z`` in the box with a generic solver: a grid
-and bounded Brent search on the segment when ``n - m = 1`` and scaled SLSQP otherwise.
+``n - m``. Two solvers minimise over ``z`` in the box (parameter ``solver``):
+
+- ``"exact"`` (default): the objective is an exact quartic polynomial in ``z``
+  (:mod:`torquemin.methods.ptr_exact`); for ``n - m = 1`` its global minimum on the
+  feasible segment is a root of the cubic derivative or an end, for ``n - m > 1`` an
+  active-set Newton method warm-started from the previous step's torque finds it.
+- ``"generic"``: the reference, with scipy on the direct objective (a grid and bounded
+  Brent search on the segment when ``n - m = 1``, scaled SLSQP otherwise).
+
 When the box misses the affine set, the least-violating torque that keeps the task
-(the smallest uniform scaling of the limits, a linear program) is used and the status
-says ``INFEASIBLE_RELAXED``.
+(the smallest uniform scaling of the limits about their centre; a linear program in
+general, an enumeration of breakpoints on a line for the exact solver when
+``n - m = 1``) is used and the status says ``INFEASIBLE_RELAXED``.
 """
 
 from __future__ import annotations
@@ -23,12 +31,16 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
 
-from torquemin.methods.base import Method, Status, Step
+from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
+from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
+                                         minimise_on_polytope, ptr_quartic)
 from torquemin.problem import Problem
 from torquemin.robots.base import Snapshot
 
+#: The PTR solvers: the exact polynomial one and the generic scipy reference.
+SOLVERS = ("exact", "generic")
 #: Relative tolerance on the torque box when deciding whether a bound is active.
 ACTIVE_TOL = 1e-9
 
@@ -154,7 +166,12 @@ def solve_generic(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
 
 class PTR(Method):
     """Peak torque reduction: the current torque, inside its box, drives the velocity
-    to the value that minimises the limit-weighted torque at the next step."""
+    to the value that minimises the limit-weighted torque at the next step.
+
+    ``solver = "exact"`` (default) minimises the exact quartic on the feasible set
+    (:mod:`torquemin.methods.ptr_exact`); ``"generic"`` is the scipy reference
+    (:func:`solve_generic` and the feasibility LP), kept to test the exact one against.
+    """
 
     name = "ptr"
     description = "Peak Torque Reduction (Li et al.): bounded tau_k minimising tau_k+1"
@@ -163,21 +180,83 @@ class PTR(Method):
     @dataclass(frozen=True)
     class Params:
         velocity_feedback: bool = True  # K_P feedback in the velocity target (spec)
+        solver: str = "exact"  # "exact" (polynomial) or "generic" (scipy reference)
+
+    def validate(self) -> None:
+        require(self.params.solver in SOLVERS, self.name,
+                f"solver must be one of {', '.join(SOLVERS)}, got {self.params.solver!r}")
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        self._warm: tuple[float, np.ndarray] | None = None  # (t, tau) of the last step
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         robot = problem.robot
         lower, upper = robot.torque_lower, robot.torque_upper
         ptr = ptr_problem(problem, snap, t, self.params.velocity_feedback)
+        if self.params.solver == "generic":
+            tau, status = self._solve_generic(ptr, lower, upper)
+            tau_future = ptr.future_torque(tau)
+        else:
+            tau, status, tau_future = self._solve_exact(ptr, lower, upper, t)
+        self._warm = (t, tau)
+        qdd = sla.solve(snap.M, tau - snap.n, assume_a="pos")
+        return Step(qdd=qdd, tau=tau, status=status, tau_future=tau_future)
+
+    @staticmethod
+    def _solve_generic(ptr: PTRProblem, lower, upper) -> tuple[np.ndarray, Status]:
         z_start, scaling = least_violation(ptr, lower, upper)
         if scaling > 1.0:
-            tau = ptr.torque(z_start)
-            status = Status.INFEASIBLE_RELAXED
+            return ptr.torque(z_start), Status.INFEASIBLE_RELAXED
+        z, converged = solve_generic(ptr, lower, upper, z_start)
+        tau = np.clip(ptr.torque(z), lower, upper)
+        status = Status.SOLVER_INEXACT if not converged else bound_status(tau, lower, upper)
+        return tau, status
+
+    def _solve_exact(self, ptr: PTRProblem, lower, upper,
+                     t: float) -> tuple[np.ndarray, Status, np.ndarray]:
+        k = ptr.N.shape[1]
+        converged = True
+        if k == 1:
+            lo, hi = segment(ptr, lower, upper)
+            size = 1e-12 * max(1.0, abs(lo), abs(hi))
+            if not hi >= lo - size:
+                z, _ = least_violation_on_line(ptr.tau_p, ptr.N[:, 0], lower, upper)
+                tau = ptr.torque(np.array([z]))
+                return tau, Status.INFEASIBLE_RELAXED, ptr.future_torque(tau)
+            if hi - lo <= size:
+                quartic = ptr_quartic(ptr, np.array([0.5 * (lo + hi)]), 1.0)
+                u = np.zeros(1)
+            else:
+                quartic = ptr_quartic(ptr, np.array([0.5 * (lo + hi)]), 0.5 * (hi - lo))
+                u = np.array([minimise_on_interval(quartic.interval_coefficients())])
         else:
-            z, converged = solve_generic(ptr, lower, upper, z_start)
-            tau = np.clip(ptr.torque(z), lower, upper)
-            tol = ACTIVE_TOL * (upper - lower)
-            active = np.any((tau <= lower + tol) | (tau >= upper - tol))
-            status = (Status.SOLVER_INEXACT if not converged
-                      else Status.BOUND_ACTIVE if active else Status.OK)
-        qdd = sla.solve(snap.M, tau - snap.n, assume_a="pos")
-        return Step(qdd=qdd, tau=tau, status=status, tau_future=ptr.future_torque(tau))
+            z_start = None
+            if self._warm is not None and self._warm[0] < t:
+                z_warm = ptr.N.T @ (self._warm[1] - ptr.tau_p)
+                tau_warm = ptr.torque(z_warm)
+                if np.all(tau_warm >= lower) and np.all(tau_warm <= upper):
+                    z_start = z_warm
+            if z_start is None:
+                z_start, scaling = least_violation(ptr, lower, upper)
+                if scaling > 1.0:
+                    tau = ptr.torque(z_start)
+                    return tau, Status.INFEASIBLE_RELAXED, ptr.future_torque(tau)
+            scale = 0.5 * float(np.max(upper - lower))
+            quartic = ptr_quartic(ptr, z_start, scale)
+            tau0 = ptr.torque(z_start)
+            C = np.vstack([ptr.N, -ptr.N]) * scale
+            d = np.concatenate([upper - tau0, tau0 - lower])
+            u, converged = minimise_on_polytope(quartic, C, d, np.zeros(k))
+        tau = np.clip(ptr.torque(quartic.z0 + quartic.scale * u), lower, upper)
+        mid, weight_sqrt = limit_weighting(ptr.problem.robot)
+        tau_future = mid + quartic.residual(u) / weight_sqrt
+        status = Status.SOLVER_INEXACT if not converged else bound_status(tau, lower, upper)
+        return tau, status, tau_future
+
+
+def bound_status(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Status:
+    """``BOUND_ACTIVE`` when a torque is at its limit (to ``ACTIVE_TOL`` of the range)."""
+    tol = ACTIVE_TOL * (upper - lower)
+    active = np.any((tau <= lower + tol) | (tau >= upper - tol))
+    return Status.BOUND_ACTIVE if active else Status.OK
