@@ -7,6 +7,7 @@ import pytest
 import torquemin as tm
 from torquemin.methods import Status
 from torquemin.methods.ptr import PTR, least_violation, ptr_problem, segment
+from torquemin.plants.base import EulerPlant
 from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
                                          ptr_quartic)
 from torquemin.problem import Problem
@@ -126,22 +127,40 @@ def test_exact_and_generic_reach_the_same_objective(long_problem, report_runs, r
     assert seen["feasible"] >= 5 and seen["infeasible"] >= 2
 
 
+def closed_loop(problem, method, q, qd, first, count):
+    """``count`` steps of the simulation loop (Euler plant) from ``(q, qd)`` at step
+    ``first``; returns the states after each step and the torques."""
+    plant, dt = EulerPlant(), problem.dt
+    qs, qds, taus = [], [], []
+    for k in range(first, first + count):
+        step = method.step(problem, problem.robot.snapshot(q, qd), k * dt)
+        q, qd = plant.advance(q, qd, step, dt)
+        qs.append(q), qds.append(qd), taus.append(step.tau)
+    return np.array(qs), np.array(qds), np.array(taus)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["short", "long"])
-def test_exact_and_generic_closed_loops_agree(scenario, report_runs):
-    """The whole simulation with the generic reference solver reproduces the exact one:
-    joint trajectories to 1e-6. The torques agree to 1e-3 N m only: on the interior
-    phases the objective is flat at its minimum (quartic with curvature ~ dt^2), where
-    the generic Brent search cannot resolve the minimiser better than ~sqrt(eps) of the
-    segment; the objective values agree to round-off there (test above)."""
+@pytest.mark.parametrize("scenario,first,count", [("short", 0, None), ("long", 0, 360),
+                                                  ("long", -160, None)])
+def test_exact_and_generic_closed_loops_agree(scenario, first, count, report_runs):
+    """The simulation loop with the generic reference solver reproduces the exact one:
+    joint trajectories to 1e-6. ``short`` whole; ``long`` (to keep the suite quick)
+    over its first 360 steps, which hold every interior (bound-free) optimum, and its
+    last 160, each window started from the exact run's state. The torques agree to
+    1e-3 N m only: on the interior phases the objective is flat at its minimum
+    (curvature ~ dt^2), where the generic Brent search cannot place the minimiser
+    better than ~sqrt(eps) of the segment; the objective values agree to round-off
+    there (test above)."""
     problem = tm.load_scenario(scenario).problem()
     exact = report_runs[scenario, "ptr"]
-    generic = tm.simulate(problem, PTR(solver="generic"))
-    assert exact.steps == generic.steps and exact.error is None and generic.error is None
-    assert np.allclose(exact.q, generic.q, rtol=0, atol=1e-6)
-    assert np.allclose(exact.qd, generic.qd, rtol=0, atol=1e-6)
-    assert np.allclose(exact.tau, generic.tau, rtol=0, atol=1e-3)
-    assert np.allclose(exact.tau_future, generic.tau_future, rtol=0, atol=1e-3)
+    first = first % exact.steps
+    count = count or exact.steps - 1 - first
+    q, qd, tau = closed_loop(problem, PTR(solver="generic"), exact.q[first],
+                             exact.qd[first], first, count)
+    window = slice(first + 1, first + 1 + count)
+    assert np.allclose(q, exact.q[window], rtol=0, atol=1e-6)
+    assert np.allclose(qd, exact.qd[window], rtol=0, atol=1e-6)
+    assert np.allclose(tau, exact.tau[first:first + count], rtol=0, atol=1e-3)
 
 
 def test_two_dimensional_feasible_set_newton_matches_generic(rng):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from torquemin import kernels
 from torquemin.methods.base import Status
 
 #: Below this reciprocal condition number of ``G G^T`` the task is treated as singular.
@@ -58,7 +59,19 @@ def min_torque_deviation(M: np.ndarray, n: np.ndarray, J: np.ndarray, b: np.ndar
                          ) -> tuple[np.ndarray, np.ndarray, Status]:
     """One-sample torque optimum: ``min 0.5 (tau - tau_ref)^T W (tau - tau_ref)`` with
     ``tau = M qdd + n`` and ``J qdd = b``; ``W = diag(weight_sqrt)^2`` (identity when
-    ``None``), ``tau_ref`` zero when ``None``. Returns ``(qdd, tau, status)``."""
+    ``None``), ``tau_ref`` zero when ``None``. Returns ``(qdd, tau, status)``.
+
+    Runs a compiled kernel (Cholesky of ``M``) when :mod:`torquemin.kernels` is
+    enabled (this code, its reference, when ``M`` is not positive definite)."""
+    if kernels.enabled():
+        size = M.shape[0]
+        qdd, tau, status = kernels.compiled().torque_deviation(
+            np.asarray(M, float), np.asarray(n, float), np.asarray(J, float),
+            np.asarray(b, float), np.zeros(size) if tau_ref is None else
+            np.asarray(tau_ref, float), np.ones(size) if weight_sqrt is None else
+            np.asarray(weight_sqrt, float))
+        if status >= 0:
+            return qdd, tau, Status(status)
     e = n if tau_ref is None else n - tau_ref
     F = M
     if weight_sqrt is not None:

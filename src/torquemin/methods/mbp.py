@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torquemin.methods import fast
 from torquemin.methods.base import Method, Step, require
 from torquemin.methods.linalg import min_norm_residual
 from torquemin.problem import Problem
@@ -95,6 +96,10 @@ class MBP(Method):
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         p = self.params
+        ctx = fast.context(self, problem)
+        if ctx is not None:
+            return fast.preview_step(ctx, snap, t, p.preview_steps, p.weight_current,
+                                     p.weight_future, self._damping)
         qp = preview_qp(problem, snap, t, p.preview_steps, p.weight_current,
                         p.weight_future, self._damping)
         z, _, status = min_norm_residual(qp.F, qp.e, qp.A, qp.b)

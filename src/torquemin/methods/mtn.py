@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torquemin.methods import fast
 from torquemin.methods.base import Method, Step, require
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.problem import Problem
@@ -18,6 +19,9 @@ class MTN(Method):
     description = "Minimum Torque Norm (Hollerbach & Suh): instantaneous min ||tau||"
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        ctx = fast.context(self, problem)
+        if ctx is not None:
+            return fast.one_sample_step(ctx, snap, t, bounded=False, damping=0.0)
         b = problem.task_acceleration(snap, t) - snap.h
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b)
         return Step(qdd=qdd, tau=tau, status=status)
@@ -38,6 +42,10 @@ class MTND(Method):
         require(self.params.damping >= 0, self.name, "damping must be >= 0 [1/s]")
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        ctx = fast.context(self, problem)
+        if ctx is not None:
+            return fast.one_sample_step(ctx, snap, t, bounded=False,
+                                        damping=self.params.damping)
         b = problem.task_acceleration(snap, t) - snap.h
         tau_damp = -self.params.damping * (snap.M @ snap.qd)
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b, tau_ref=tau_damp)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from torquemin.methods import fast
 from torquemin.methods.base import Method, Step
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.problem import Problem
@@ -26,6 +27,9 @@ class MTNB(Method):
     description = "Minimum Torque Norm with Bounds: torque weighted by the limits, centred"
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        ctx = fast.context(self, problem)
+        if ctx is not None:
+            return fast.one_sample_step(ctx, snap, t, bounded=True, damping=0.0)
         mid, weight_sqrt = limit_weighting(problem.robot)
         b = problem.task_acceleration(snap, t) - snap.h
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b,

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
 
+from torquemin.methods import fast
 from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
@@ -55,10 +56,14 @@ class PTRProblem:
     t_next: float
     tau_p: np.ndarray  # (n,) a torque on the affine set [N m]
     N: np.ndarray  # (n, n - m) orthonormal basis of its directions
+    M_factor: tuple | None = None  # Cholesky factor of M_k (scipy.linalg.cho_factor)
 
     def next_state(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, dt = self.snap, self.problem.dt
-        qdd = sla.solve(s.M, tau - s.n, assume_a="pos")
+        if self.M_factor is None:
+            qdd = sla.solve(s.M, tau - s.n, assume_a="pos")
+        else:
+            qdd = sla.cho_solve(self.M_factor, tau - s.n, check_finite=False)
         return s.q + s.qd * dt, s.qd + qdd * dt
 
     def future_torque(self, tau: np.ndarray) -> np.ndarray:
@@ -93,12 +98,14 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     if velocity_feedback:
         xd_target = xd_d + problem.kp @ problem.robot.task_error(x_d, at_next.x)
     # J1 (qd + dt M^-1 (tau - n)) = xd_target  <=>  E tau = r
-    Minv_T = sla.solve(snap.M, J1.T, assume_a="pos")  # M^-1 J1^T
+    M_factor = sla.cho_factor(snap.M, check_finite=False)
+    Minv_T = sla.cho_solve(M_factor, J1.T, check_finite=False)  # M^-1 J1^T
     E = dt * Minv_T.T
     r = xd_target - J1 @ snap.qd + E @ snap.n
     tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
     N = sla.null_space(E)
-    return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N)
+    return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N,
+                      M_factor=M_factor)
 
 
 def least_violation(ptr: PTRProblem, lower: np.ndarray,
@@ -193,6 +200,10 @@ class PTR(Method):
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         robot = problem.robot
         lower, upper = robot.torque_lower, robot.torque_upper
+        if self.params.solver == "exact" and robot.n_joints - robot.task_dim == 1:
+            ctx = fast.context(self, problem)
+            if ctx is not None and ctx.n_joints == 3:
+                return fast.ptr_step(ctx, snap, t, self.params.velocity_feedback)
         ptr = ptr_problem(problem, snap, t, self.params.velocity_feedback)
         if self.params.solver == "generic":
             tau, status = self._solve_generic(ptr, lower, upper)
@@ -205,7 +216,13 @@ class PTR(Method):
 
     @staticmethod
     def _solve_generic(ptr: PTRProblem, lower, upper) -> tuple[np.ndarray, Status]:
-        z_start, scaling = least_violation(ptr, lower, upper)
+        if ptr.N.shape[1] == 1:  # a segment: the LP only for the relaxed torque
+            lo, hi = segment(ptr, lower, upper)
+            feasible = hi >= lo - 1e-12 * max(1.0, abs(lo), abs(hi))
+            z_start, scaling = (np.zeros(1), 0.0) if feasible else least_violation(
+                ptr, lower, upper)
+        else:
+            z_start, scaling = least_violation(ptr, lower, upper)
         if scaling > 1.0:
             return ptr.torque(z_start), Status.INFEASIBLE_RELAXED
         z, converged = solve_generic(ptr, lower, upper, z_start)

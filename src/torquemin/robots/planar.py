@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin.errors import UserInputError
 from torquemin.robots.base import Snapshot, check_redundant
 
@@ -145,7 +146,20 @@ class PlanarArm:
         return -self.torque_limits
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
-        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians]."""
+        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians]. Runs the compiled
+        kernel when :mod:`torquemin.kernels` is enabled, else :meth:`snapshot_reference`."""
+        if kernels.enabled():
+            coef = self._c.get("kernel")
+            if coef is None:
+                coef = self._c["kernel"] = kernels.planar_coefficients(self)
+            q = np.array(q, dtype=float)  # own, writable copies: one kernel signature
+            qd = np.array(qd, dtype=float)
+            M, S, g, J, h, x = kernels.compiled().planar_model(q, qd, *coef)
+            return Snapshot(q=q, qd=qd, M=M, S=S, g=g, J=J, h=h, x=x)
+        return self.snapshot_reference(q, qd)
+
+    def snapshot_reference(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """The numpy reference of :meth:`snapshot`."""
         K, T, mu = self._c["K"], self._c["T"], self._c["mu"]
         theta = np.cumsum(q)
         thetad = np.cumsum(qd)

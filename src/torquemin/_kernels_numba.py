@@ -1,0 +1,579 @@
+"""Compiled (numba) kernels of the per-step work. Imported through
+:func:`torquemin.kernels.compiled` only; every kernel computes the same quantities as
+the numpy reference code named in its docstring (the tests compare them).
+
+Small dense linear algebra is written out as loops (the matrices are at most a few
+rows): Cholesky factorisations and triangular solves, no inverses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: Same thresholds as :mod:`torquemin.methods.linalg`.
+SINGULAR_RCOND = 1e-12
+SINGULAR_DAMPING = 1e-8
+#: Same as :data:`torquemin.methods.ptr.ACTIVE_TOL`.
+ACTIVE_TOL = 1e-9
+EPS = np.finfo(np.float64).eps
+
+STATUS_OK = 0
+STATUS_BOUND_ACTIVE = 1
+STATUS_INFEASIBLE_RELAXED = 2
+STATUS_SINGULAR_DAMPED = 3
+
+
+# ------------------------------------------------------------------ linear algebra
+@njit(cache=True)
+def cholesky(A):
+    """Lower Cholesky factor of the SPD ``A``; ``ok`` False when not positive."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return L, False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    return L, True
+
+
+@njit(cache=True)
+def chol_solve_vec(L, b):
+    n = L.shape[0]
+    y = np.empty(n)
+    for i in range(n):
+        v = b[i]
+        for k in range(i):
+            v -= L[i, k] * y[k]
+        y[i] = v / L[i, i]
+    for i in range(n - 1, -1, -1):
+        v = y[i]
+        for k in range(i + 1, n):
+            v -= L[k, i] * y[k]
+        y[i] = v / L[i, i]
+    return y
+
+
+@njit(cache=True)
+def chol_solve_mat(L, B):
+    out = np.empty(B.shape)
+    for j in range(B.shape[1]):
+        out[:, j] = chol_solve_vec(L, B[:, j].copy())
+    return out
+
+
+@njit(cache=True)
+def matvec(A, x):
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        v = 0.0
+        for j in range(A.shape[1]):
+            v += A[i, j] * x[j]
+        out[i] = v
+    return out
+
+
+@njit(cache=True)
+def tmatvec(A, x):
+    """``A^T x``."""
+    out = np.zeros(A.shape[1])
+    for j in range(A.shape[1]):
+        v = 0.0
+        for i in range(A.shape[0]):
+            v += A[i, j] * x[i]
+        out[j] = v
+    return out
+
+
+@njit(cache=True)
+def mm(A, B):
+    """``A B`` for small matrices (any memory layout)."""
+    out = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            aik = A[i, k]
+            for j in range(B.shape[1]):
+                out[i, j] += aik * B[k, j]
+    return out
+
+
+@njit(cache=True)
+def dot(a, b):
+    acc = 0.0
+    for i in range(a.size):
+        acc += a[i] * b[i]
+    return acc
+
+
+@njit(cache=True)
+def spd_solve_checked(GG, rhs):
+    """``GG^-1 rhs`` as :func:`torquemin.methods.linalg.min_norm_residual` solves it:
+    Cholesky, or, when ``GG`` is not positive definite or its Cholesky diagonal is below
+    ``SINGULAR_RCOND`` of its largest, the damped system. Returns ``(x, status)``."""
+    m = GG.shape[0]
+    L, ok = cholesky(GG)
+    if ok:
+        dmin, dmax = np.inf, 0.0
+        for i in range(m):
+            d = L[i, i] * L[i, i]
+            dmin, dmax = min(dmin, d), max(dmax, d)
+        if dmin > SINGULAR_RCOND * dmax:
+            return chol_solve_vec(L, rhs), STATUS_OK
+    trace = 0.0
+    for i in range(m):
+        trace += GG[i, i]
+    scale = max(trace, 1e-300)
+    D = GG.copy()
+    for i in range(m):
+        D[i, i] += SINGULAR_DAMPING * scale
+    L, ok = cholesky(D)
+    return chol_solve_vec(L, rhs), STATUS_SINGULAR_DAMPED
+
+
+@njit(cache=True)
+def spd_inverse_checked(GG):
+    """``GG^-1`` (damped as :func:`spd_solve_checked`), column by column."""
+    m = GG.shape[0]
+    out = np.empty((m, m))
+    status = STATUS_OK
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = 1.0
+        col, status = spd_solve_checked(GG, e)
+        out[:, j] = col
+    return out, status
+
+
+# ------------------------------------------------------------------ planar arm
+@njit(cache=True)
+def _suffix2(A):
+    """``T^T A T`` for ``T`` the lower-triangular matrix of ones (suffix sums)."""
+    n = A.shape[0]
+    B = A.copy()
+    for i in range(n - 2, -1, -1):
+        for j in range(n):
+            B[i, j] += B[i + 1, j]
+    for j in range(n - 2, -1, -1):
+        for i in range(n):
+            B[i, j] += B[i, j + 1]
+    return B
+
+
+@njit(cache=True)
+def _suffix1(v):
+    out = v.copy()
+    for i in range(v.size - 2, -1, -1):
+        out[i] += out[i + 1]
+    return out
+
+
+@njit(cache=True)
+def _cumsum(v):
+    out = np.empty(v.size)
+    acc = 0.0
+    for i in range(v.size):
+        acc += v[i]
+        out[i] = acc
+    return out
+
+
+@njit(cache=True)
+def planar_configuration(q, K, inertia, lengths, mu, gx, gy):
+    """Velocity-free part of the planar arm at ``q``: ``M, g, J, x`` and, for the
+    velocity quadratic forms, ``K_sin[j, k] = K[j, k] sin(theta_j - theta_k)`` and
+    ``l cos(theta)``, ``l sin(theta)``."""
+    n = q.size
+    theta = _cumsum(q)
+    c, s = np.cos(theta), np.sin(theta)
+    Mabs = np.empty((n, n))
+    Ksin = np.empty((n, n))
+    for j in range(n):
+        for k in range(n):
+            Mabs[j, k] = K[j, k] * (c[j] * c[k] + s[j] * s[k])
+            Ksin[j, k] = K[j, k] * (s[j] * c[k] - c[j] * s[k])
+        Mabs[j, j] += inertia[j]
+    M = _suffix2(Mabs)
+    g = _suffix1(mu * (gx * s - gy * c))
+    lc, ls = lengths * c, lengths * s
+    x = np.array([lc.sum(), ls.sum()])
+    J = np.empty((2, n))
+    J[0] = _suffix1(-ls)
+    J[1] = _suffix1(lc)
+    return M, g, J, x, Ksin, lc, ls
+
+
+@njit(cache=True)
+def planar_model(q, qd, K, inertia, lengths, mu, gx, gy):
+    """:meth:`PlanarArm.snapshot`: ``M, S, g, J, h, x`` at ``(q, qd)``."""
+    n = q.size
+    M, g, J, x, Ksin, lc, ls = planar_configuration(q, K, inertia, lengths, mu, gx, gy)
+    thetad = _cumsum(qd)
+    Sabs = np.empty((n, n))
+    for j in range(n):
+        for k in range(n):
+            Sabs[j, k] = Ksin[j, k] * thetad[k]
+    S = _suffix2(Sabs)
+    h = np.zeros(2)
+    for i in range(n):
+        w = thetad[i] * thetad[i]
+        h[0] -= lc[i] * w
+        h[1] -= ls[i] * w
+    return M, S, g, J, h, x
+
+
+# ------------------------------------------------------------------ closed forms
+@njit(cache=True)
+def _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
+    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference."""
+    m = J.shape[0]
+    vel = matvec(J, qd)
+    ev = np.empty(m)
+    ep = np.empty(m)
+    for i in range(m):
+        ev[i] = disp[i] * v - vel[i]
+        ep[i] = (start[i] + disp[i] * s) - x[i]
+    b = matvec(kd, ev) + matvec(kp, ep)
+    for i in range(m):
+        b[i] = disp[i] * a + b[i] - h[i]
+    return b
+
+
+@njit(cache=True)
+def torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt):
+    """:func:`torquemin.methods.linalg.min_torque_deviation`: ``min 0.5 (tau -
+    tau_ref)^T W (tau - tau_ref)``, ``tau = M qdd + n``, ``J qdd = b``, through a
+    Cholesky factor of ``M``. Returns ``(qdd, tau, status)``; status ``-1`` when ``M``
+    is not positive definite."""
+    n = M.shape[0]
+    m = J.shape[0]
+    e = nvec - tau_ref
+    L, ok = cholesky(M)
+    if not ok:
+        return np.full(n, np.nan), np.full(n, np.nan), -1
+    Y = chol_solve_mat(L, J.T.copy())  # M^-1 J^T
+    GG = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += Y[k, i] * Y[k, j] / (weight_sqrt[k] * weight_sqrt[k])
+            GG[i, j] = acc
+    rhs = b + tmatvec(Y, e)
+    lam, status = spd_solve_checked(GG, rhs)
+    u = matvec(Y, lam)
+    for k in range(n):
+        u[k] = u[k] / (weight_sqrt[k] * weight_sqrt[k]) - e[k]
+    qdd = chol_solve_vec(L, u)
+    tau = matvec(M, qdd) + nvec
+    return qdd, tau, status
+
+
+@njit(cache=True)
+def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_sqrt,
+               damping):
+    """MTN, MTND and MTNB: :func:`torque_deviation` for the task acceleration with
+    feedback and ``tau_ref = mid - damping M qd``. Returns ``(qdd, tau, status)``."""
+    b = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    tau_ref = mid - damping * matvec(M, qd)
+    return torque_deviation(M, matvec(S, qd) + g, J, b, tau_ref, weight_sqrt)
+
+
+@njit(cache=True)
+def preview(M, S, g, J, h, x, qd, Mp, Sp, gp, Jp, start, disp, s, v, a, a_preview,
+            kp, kd, horizon, wk, wp, damping):
+    """MBP and MBPD (:func:`torquemin.methods.mbp.preview_qp` solved by
+    :func:`torquemin.methods.linalg.min_norm_residual`) with ``wk, wp`` the square roots
+    of the weights: returns ``(qdd, tau, tau_future, status)``. The block lower-
+    triangular ``F`` is solved block by block with Cholesky factors of ``M`` and
+    ``M_+``."""
+    n = M.shape[0]
+    m = J.shape[0]
+    T = horizon
+    b = np.empty(2 * m)
+    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    dJqd = matvec(Jp - J, qd)
+    for i in range(m):
+        b[m + i] = disp[i] * a_preview - dJqd[i] / T
+    Sd = Sp + damping * Mp
+    nvec = matvec(S, qd) + g
+    nk = nvec + damping * matvec(M, qd)
+    e = np.empty(2 * n)
+    e[:n] = wk * nk
+    e[n:] = wp * (matvec(Sd, qd) + gp)
+    L, ok = cholesky(M)
+    Lp, okp = cholesky(Mp)
+    if not (ok and okp):
+        return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan), -1
+    # X = G^T = F^-T A^T, column r of A^T is row r of A
+    X = np.empty((2 * n, 2 * m))
+    a1 = np.empty(n)
+    a2 = np.empty(n)
+    for r in range(2 * m):
+        if r < m:
+            a1[:] = J[r]
+            a2[:] = 0.0
+        else:
+            a1[:] = Jp[r - m] - J[r - m]
+            a2[:] = Jp[r - m]
+        x2 = chol_solve_vec(Lp, a2) / wp
+        x1 = chol_solve_vec(L, a1 - (wp * T) * tmatvec(Sd, x2)) / wk
+        X[:n, r] = x1
+        X[n:, r] = x2
+    GG = mm(X.T, X)
+    rhs = b + tmatvec(X, e)
+    lam, status = spd_solve_checked(GG, rhs)
+    u = matvec(X, lam) - e
+    z1 = chol_solve_vec(L, u[:n]) / wk
+    z2 = chol_solve_vec(Lp, u[n:] - (wp * T) * matvec(Sd, z1)) / wp
+    tau = matvec(M, z1) + nvec
+    tau_future = matvec(Mp, z2) + matvec(Sp, qd + T * z1) + gp
+    return z1, tau, tau_future, status
+
+
+@njit(cache=True)
+def planar_preview(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp,
+                   s, v, a, a_preview, kp, kd, horizon, wk, wp, damping):
+    """:func:`preview` with the previewed planar model at ``(q + qd T, qd)`` computed
+    here (:func:`planar_model`)."""
+    Mp, Sp, gp, Jp, hp, xp = planar_model(q + qd * horizon, qd, K, inertia, lengths, mu,
+                                          gx, gy)
+    return preview(M, S, g, J, h, x, qd, Mp, Sp, gp, Jp, start, disp, s, v, a, a_preview,
+                   kp, kd, horizon, wk, wp, damping)
+
+
+# ------------------------------------------------------------------ exact PTR
+@njit(cache=True)
+def _poly(c, u):
+    acc = 0.0
+    for i in range(c.size - 1, -1, -1):
+        acc = acc * u + c[i]
+    return acc
+
+
+@njit(cache=True)
+def _increasing_root(c, a, b):
+    """:func:`torquemin.methods.ptr_exact._increasing_root`."""
+    dc = np.array([c[1], 2 * c[2], 3 * c[3]])
+    u = 0.5 * (a + b)
+    for _ in range(100):
+        fu = _poly(c, u)
+        if fu == 0.0:
+            return u
+        if fu < 0:
+            a = u
+        else:
+            b = u
+        d = _poly(dc, u)
+        step = u - fu / d if d > 0 else 0.5 * (a + b)
+        if not (a < step < b):
+            step = 0.5 * (a + b)
+        tol = 4 * EPS * max(1.0, abs(u))
+        if abs(step - u) <= tol or b - a <= tol:
+            return step
+        u = step
+    return u
+
+
+@njit(cache=True)
+def minimise_on_interval(c):
+    """:func:`torquemin.methods.ptr_exact.minimise_on_interval`."""
+    deriv = np.array([c[1], 2 * c[2], 3 * c[3], 4 * c[4]])
+    # roots of the second derivative 12 c4 u^2 + 6 c3 u + 2 c2 (stable formula)
+    qa, qb, qc = 12 * c[4], 6 * c[3], 2 * c[2]
+    roots = np.empty(2)
+    nroots = 0
+    big = max(abs(qa), abs(qb), abs(qc))
+    if big > 0.0:
+        if abs(qa) <= 1e-14 * big:
+            if qb != 0.0:
+                roots[0] = -qc / qb
+                nroots = 1
+        else:
+            disc = qb * qb - 4.0 * qa * qc
+            if disc >= 0.0:
+                sq = np.sqrt(disc)
+                t = -0.5 * (qb + (sq if qb >= 0 else -sq))
+                roots[0] = t / qa
+                nroots = 1
+                if t != 0.0:
+                    roots[1] = qc / t
+                    nroots = 2
+                    if roots[1] < roots[0]:
+                        roots[0], roots[1] = roots[1], roots[0]
+    breaks = np.empty(4)
+    breaks[0] = -1.0
+    nb = 1
+    for i in range(nroots):
+        if -1.0 < roots[i] < 1.0:
+            breaks[nb] = roots[i]
+            nb += 1
+    breaks[nb] = 1.0
+    nb += 1
+    best_u, best_f = -1.0, _poly(c, -1.0)
+    f1 = _poly(c, 1.0)
+    if f1 < best_f:
+        best_u, best_f = 1.0, f1
+    for i in range(nb - 1):
+        a, b = breaks[i], breaks[i + 1]
+        da, db = _poly(deriv, a), _poly(deriv, b)
+        cand = np.nan
+        if da < 0.0 < db:
+            cand = _increasing_root(deriv, a, b)
+        elif da == 0.0 and db > 0.0:
+            cand = a
+        if not np.isnan(cand):
+            fc = _poly(c, cand)
+            if fc < best_f:
+                best_u, best_f = cand, fc
+    return best_u
+
+
+@njit(cache=True)
+def least_violation_on_line(tau_p, direction, lower, upper):
+    """:func:`torquemin.methods.ptr_exact.least_violation_on_line`."""
+    n = tau_p.size
+    a = np.empty(n)
+    b = np.empty(n)
+    bmax = 0.0
+    for i in range(n):
+        mid, half = 0.5 * (upper[i] + lower[i]), 0.5 * (upper[i] - lower[i])
+        a[i] = (tau_p[i] - mid) / half
+        b[i] = direction[i] / half
+        bmax = max(bmax, abs(b[i]))
+    moving = np.abs(b) > 1e-14 * max(bmax, 1e-300)
+    if not moving.any():
+        return 0.0, np.abs(a).max()
+    best_z, best_v = 0.0, np.inf
+    for i in range(n):
+        if not moving[i]:
+            continue
+        for j in range(-1, n):
+            for sign in (1.0, -1.0):
+                if j == -1:
+                    if sign < 0:
+                        continue
+                    z = -a[i] / b[i]
+                else:
+                    if not moving[j]:
+                        continue
+                    den = b[i] - sign * b[j]
+                    if den == 0.0:
+                        continue
+                    z = (sign * a[j] - a[i]) / den
+                if not np.isfinite(z):
+                    continue
+                viol = 0.0
+                for k in range(n):
+                    viol = max(viol, abs(a[k] + b[k] * z))
+                if viol < best_v:
+                    best_z, best_v = z, viol
+    return best_z, best_v
+
+
+@njit(cache=True)
+def planar_ptr(q, qd, M, S, g, K, inertia, lengths, mu, gx, gy, dt, start, disp, s1, v1,
+               a1, kp, velocity_feedback, lower, upper):
+    """Exact PTR for a planar arm with ``n - m = 1`` (3 joints, position task): the
+    same polynomial as :func:`torquemin.methods.ptr_exact.ptr_quartic`, here from the
+    arm's closed form (``S(q, v) v`` and ``h(q, v)`` are linear in ``(T v)^2``
+    elementwise), minimised by :func:`minimise_on_interval`. Returns
+    ``(qdd, tau, tau_future, status)``."""
+    n = q.size
+    nvec = matvec(S, qd) + g
+    q1 = q + qd * dt
+    M1, g1, J1, x1, Ksin, lc, ls = planar_configuration(q1, K, inertia, lengths, mu, gx, gy)
+    target = disp * v1
+    if velocity_feedback:
+        target = target + matvec(kp, (start + disp * s1) - x1)
+    L, ok = cholesky(M)
+    if not ok:
+        return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan), -1
+    Y = chol_solve_mat(L, J1.T.copy())  # M^-1 J1^T
+    E = dt * Y.T  # (2, n)
+    r = target - matvec(J1, qd) + matvec(E, nvec)
+    # tau_p = E^T (E E^T)^-1 r (minimum norm), N = unit normal of E's rows
+    EE = mm(E, E.T)
+    det = EE[0, 0] * EE[1, 1] - EE[0, 1] * EE[1, 0]
+    y0 = (EE[1, 1] * r[0] - EE[0, 1] * r[1]) / det
+    y1 = (EE[0, 0] * r[1] - EE[1, 0] * r[0]) / det
+    tau_p = E[0] * y0 + E[1] * y1
+    N = np.array([E[0, 1] * E[1, 2] - E[0, 2] * E[1, 1],
+                  E[0, 2] * E[1, 0] - E[0, 0] * E[1, 2],
+                  E[0, 0] * E[1, 1] - E[0, 1] * E[1, 0]])
+    N = N / np.sqrt(dot(N, N))
+    # the feasible segment of z
+    lo, hi = -np.inf, np.inf
+    for i in range(n):
+        if abs(N[i]) < 1e-14:
+            continue
+        za, zb = (lower[i] - tau_p[i]) / N[i], (upper[i] - tau_p[i]) / N[i]
+        lo, hi = max(lo, min(za, zb)), min(hi, max(za, zb))
+    size = 1e-12 * max(1.0, abs(lo), abs(hi))
+    status = STATUS_OK
+    minimise = False
+    if not hi >= lo - size:
+        z0, _ = least_violation_on_line(tau_p, N, lower, upper)
+        scale = 1.0
+        status = STATUS_INFEASIBLE_RELAXED
+    elif hi - lo <= size:
+        z0, scale = 0.5 * (lo + hi), 1.0
+    else:
+        z0, scale = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        minimise = True
+    # the polynomial e(u) = e0 + e1 u + e2 u^2 of the weighted future-torque residual
+    w0 = qd + dt * chol_solve_vec(L, tau_p + N * z0 - nvec)
+    dvec = (dt * scale) * chol_solve_vec(L, N)
+    L1, ok1 = cholesky(M1)
+    if not ok1:
+        return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan), -1
+    JMinv = chol_solve_mat(L1, J1.T.copy()).T  # J1 M1^-1, (2, n)
+    span = upper - lower
+    mid = 0.5 * (upper + lower)
+    G = JMinv * span  # J1 M1^-1 sqrt(W)^-1
+    Ginv, _ = spd_inverse_checked(mm(G, G.T))
+    Kres = mm(G.T, Ginv)  # (n, 2)
+    # Q(v) = Lq (T v)^2 with Lq = J1 M1^-1 T^T K_sin + [l cos; l sin]
+    TK = _suffix1_rows(Ksin)
+    Lq = mm(JMinv, TK)
+    Lq[0] += lc
+    Lq[1] += ls
+    tw, td = _cumsum(w0), _cumsum(dvec)
+    rho0 = disp * a1 + matvec(JMinv, g1 - mid) + matvec(Lq, tw * tw)
+    rho1 = 2.0 * matvec(Lq, tw * td)
+    rho2 = matvec(Lq, td * td)
+    e0, e1, e2 = matvec(Kres, rho0), matvec(Kres, rho1), matvec(Kres, rho2)
+    u = 0.0
+    if minimise:
+        coef = np.array([0.5 * dot(e0, e0), dot(e0, e1), 0.5 * dot(e1, e1) + dot(e0, e2),
+                         dot(e1, e2), 0.5 * dot(e2, e2)])
+        u = minimise_on_interval(coef)
+    tau = tau_p + N * (z0 + scale * u)
+    if status != STATUS_INFEASIBLE_RELAXED:
+        active = False
+        for i in range(n):
+            tau[i] = min(max(tau[i], lower[i]), upper[i])
+            tol = ACTIVE_TOL * span[i]
+            if tau[i] <= lower[i] + tol or tau[i] >= upper[i] - tol:
+                active = True
+        if active:
+            status = STATUS_BOUND_ACTIVE
+    tau_future = mid + (e0 + e1 * u + e2 * (u * u)) * span
+    qdd = chol_solve_vec(L, tau - nvec)
+    return qdd, tau, tau_future, status
+
+
+@njit(cache=True)
+def _suffix1_rows(A):
+    """``T^T A`` (suffix sums down the rows)."""
+    B = A.copy()
+    for i in range(A.shape[0] - 2, -1, -1):
+        B[i] += B[i + 1]
+    return B

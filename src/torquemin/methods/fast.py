@@ -1,0 +1,69 @@
+"""The methods' fast paths: one compiled kernel call per step (see
+:mod:`torquemin.kernels` for when they apply). Each function returns the same
+:class:`Step` as the method's numpy reference code, which the tests compare it with."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from torquemin import kernels
+from torquemin.kernels import FastContext, line_scalars
+from torquemin.methods.base import Method, Status, Step
+from torquemin.robots.base import Snapshot
+
+_STATUS = tuple(Status)
+
+
+def _status(code: int) -> Status:
+    if code < 0:
+        raise np.linalg.LinAlgError("inertia matrix not positive definite")
+    return _STATUS[code]
+
+
+def context(method: Method, problem) -> FastContext | None:
+    """The fast-path context of ``method`` on ``problem``, or ``None`` (reference)."""
+    cache = method.__dict__.get("_kernel_cache")
+    if cache is None:
+        cache = method.__dict__["_kernel_cache"] = {}
+    return kernels.fast_context(cache, problem)
+
+
+def one_sample_step(ctx: FastContext, snap: Snapshot, t: float, bounded: bool,
+                    damping: float) -> Step:
+    """MTN (``bounded=False, damping=0``), MTND (``damping > 0`` [1/s]) and MTNB
+    (``bounded=True``)."""
+    s, v, a = line_scalars(ctx.problem.trajectory, t)
+    mid, weight_sqrt = (ctx.mid, ctx.weight_sqrt) if bounded else (ctx.zeros, ctx.ones)
+    qdd, tau, status = kernels.compiled().one_sample(
+        snap.M, snap.S, snap.g, snap.qd, snap.J, snap.h, snap.x, ctx.start,
+        ctx.displacement, s, v, a, ctx.kp, ctx.kd, mid, weight_sqrt, damping)
+    return Step(qdd=qdd, tau=tau, status=_status(status))
+
+
+def preview_step(ctx: FastContext, snap: Snapshot, t: float, preview_steps: int,
+                 weight_current: float, weight_future: float, damping: float) -> Step:
+    """MBP and MBPD, the previewed model computed inside the kernel."""
+    trajectory = ctx.problem.trajectory
+    horizon = preview_steps * ctx.problem.dt
+    s, v, a = line_scalars(trajectory, t)
+    a_preview = line_scalars(trajectory, t + horizon)[2]
+    K, inertia, lengths, mu, gx, gy = ctx.arm
+    qdd, tau, tau_future, status = kernels.compiled().planar_preview(
+        snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
+        lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
+        ctx.kd, horizon, math.sqrt(weight_current), math.sqrt(weight_future), damping)
+    return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+
+
+def ptr_step(ctx: FastContext, snap: Snapshot, t: float, velocity_feedback: bool) -> Step:
+    """Exact PTR on a 3-joint planar arm (``n - m = 1``)."""
+    dt = ctx.problem.dt
+    s, v, a = line_scalars(ctx.problem.trajectory, t + dt)
+    K, inertia, lengths, mu, gx, gy = ctx.arm
+    qdd, tau, tau_future, status = kernels.compiled().planar_ptr(
+        snap.q, snap.qd, snap.M, snap.S, snap.g, K, inertia, lengths, mu, gx, gy, dt,
+        ctx.start, ctx.displacement, s, v, a, ctx.kp, velocity_feedback, ctx.lower,
+        ctx.upper)
+    return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)

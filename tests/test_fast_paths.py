@@ -1,0 +1,117 @@
+"""Every compiled fast path against the numpy reference: the planar snapshot, each
+method's step at random states, and whole closed loops on both report scenarios."""
+
+import numpy as np
+import pytest
+
+import torquemin as tm
+from torquemin import kernels
+from torquemin.methods import Status
+from torquemin.methods import ptr_exact
+from torquemin.methods.fast import context
+from torquemin.robots.planar import PlanarArm
+
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
+
+
+def arms():
+    yield tm.robots.report_arm()
+    yield PlanarArm(link_lengths=[0.6, 0.5, 0.4, 0.3], link_masses=[4.0, 3.0, 2.0, 1.0],
+                    link_com=[0.2, 0.3, 0.1, 0.15], link_inertia=[0.1, 0.05, 0.02, 0.01],
+                    gravity=[0.5, -9.81], torque_limits=[80.0, 40.0, 20.0, 10.0],
+                    q0=[0.1, 0.4, -0.3, 0.2])
+
+
+def test_snapshot_kernel_matches_numpy(rng):
+    for arm in arms():
+        for _ in range(5):
+            q = rng.normal(size=arm.n_joints)
+            qd = rng.normal(scale=2.0, size=arm.n_joints)
+            fast, ref = arm.snapshot(q, qd), arm.snapshot_reference(q, qd)
+            for name in ("M", "S", "g", "J", "h", "x"):
+                assert np.allclose(getattr(fast, name), getattr(ref, name), rtol=1e-12,
+                                   atol=1e-12), name
+
+
+@pytest.mark.parametrize("name", list(tm.METHODS))
+def test_fast_step_matches_reference_at_random_states(name, rng):
+    """Random states include infeasible PTR steps (large speeds) and, near the
+    stretched arm, singular ones."""
+    problem = tm.load_scenario("long").problem()
+    robot = problem.robot
+    method = tm.make_method(name)
+    assert context(method, problem) is not None
+    statuses = set()
+    states = [(robot.q0 + rng.normal(scale=0.4, size=3), rng.normal(scale=s, size=3),
+               rng.uniform(0, 2.0)) for s in (0.05, 0.5, 3.0) for _ in range(3)]
+    if name != "ptr":  # PTR has no singularity handling: ~1e13 N m there on both paths
+        states.append((np.array([0.0, 1e-9, 0.0]), np.zeros(3), 0.1))  # singular
+    for q, qd, t in states:
+        fast = method.step(problem, robot.snapshot(q, qd), t)
+        with kernels.reference_path():
+            ref = method.step(problem, robot.snapshot(q, qd), t)
+        statuses.add(ref.status)
+        assert fast.status == ref.status
+        assert np.allclose(fast.qdd, ref.qdd, rtol=1e-9, atol=1e-9)
+        assert np.allclose(fast.tau, ref.tau, rtol=1e-9, atol=1e-9)
+        if method.has_future_torque:
+            assert np.allclose(fast.tau_future, ref.tau_future, rtol=1e-9, atol=1e-9)
+    assert Status.SINGULAR_DAMPED in statuses or name == "ptr"
+    if name == "ptr":
+        assert Status.INFEASIBLE_RELAXED in statuses
+
+
+@pytest.mark.parametrize("scenario", ["short", "long"])
+def test_fast_and_reference_closed_loops_agree(scenario, report_runs):
+    """Whole simulations: the reference path reproduces the fast one to 1e-9 (joint
+    states) and 1e-9 of the torque limits (torques)."""
+    problem = tm.load_scenario(scenario).problem()
+    limit = float(np.max(problem.robot.torque_upper))
+    for name in tm.METHODS:
+        fast = report_runs[scenario, name]
+        with kernels.reference_path():
+            ref = tm.simulate(problem, tm.make_method(name))
+        assert fast.steps == ref.steps
+        assert np.array_equal(fast.status, ref.status), name
+        assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9), name
+        assert np.allclose(fast.qd, ref.qd, rtol=0, atol=1e-9), name
+        assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-9 * limit), name
+        if fast.tau_future is not None:
+            assert np.allclose(fast.tau_future, ref.tau_future, rtol=0, atol=1e-9 * limit)
+
+
+def test_compiled_scalar_solvers_match_reference(rng):
+    nb = kernels.compiled()
+    for i in range(200):
+        c = rng.normal(size=5) * 10.0 ** rng.uniform(-6, 2, size=5)
+        c[4] = abs(c[4]) * (i % 4 != 0)
+        assert nb.minimise_on_interval(c) == pytest.approx(
+            ptr_exact.minimise_on_interval(c), abs=1e-12)
+    limits = np.array([54.0, 24.0, 6.0])
+    for _ in range(50):
+        tau_p, d = rng.normal(scale=60, size=3), rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        z, s = nb.least_violation_on_line(tau_p, d, -limits, limits)
+        z_ref, s_ref = ptr_exact.least_violation_on_line(tau_p, d, -limits, limits)
+        assert s == pytest.approx(s_ref, rel=1e-12)
+
+
+def test_reference_path_applies_outside_planar_lines():
+    """The switch, and a trajectory that overrides ``sample``: no fast path."""
+    from torquemin.trajectories import BangBangLine
+
+    class Shifted(BangBangLine):
+        def sample(self, t):
+            return super().sample(t + 0.01)
+
+    problem = tm.load_scenario("short").problem()
+    method = tm.make_method("mtn")
+    with kernels.reference_path():
+        assert not kernels.enabled() and context(method, problem) is None
+    assert kernels.enabled() and context(method, problem) is not None
+    traj = problem.trajectory
+    other = tm.Problem(robot=problem.robot, dt=problem.dt, kp=problem.kp, kd=problem.kd,
+                       trajectory=Shifted(traj.start, traj.displacement, traj.duration))
+    assert context(method, other) is None
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
+    assert np.all(np.isfinite(method.step(other, snap, 0.1).qdd))
