@@ -1,0 +1,201 @@
+"""Per-step time of every method on every benchmark robot: the fast path (compiled
+kernels, the default), the plain numpy reference path and, for PTR, the generic NLP
+solve, measured in one run on the same states, alternating step by step, after a
+warm-up. Only ``method.step`` is timed (the model at the current state is evaluated
+before, as in :func:`torquemin.simulate`).
+
+    python benchmarks/step_time.py                 # table
+    python benchmarks/step_time.py --json out.json # the same as JSON
+    python benchmarks/step_time.py --steps 20      # quick smoke run
+
+Robots are found through :data:`BENCH_SCENARIOS` (a label and a scenario each) plus
+one shipped scenario per further robot model (for instance a Pinocchio Panda once a
+scenario for it ships); add a line to the list to benchmark another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+import torquemin as tm  # noqa: E402
+from torquemin import kernels  # noqa: E402
+from torquemin.methods.fast import context  # noqa: E402
+
+#: (label, scenario) pairs always benchmarked; the states are the scenario's closed loop.
+BENCH_SCENARIOS: list[tuple[str, str]] = [("report 3R arm", "long")]
+#: How many states the generic PTR solve is timed on (it takes milliseconds per step).
+GENERIC_STATES = 150
+#: Steps run untimed first on every path.
+WARMUP_STEPS = 50
+#: The paths alternate in blocks of this many consecutive states.
+BLOCK = 25
+
+
+def robot_key(robot) -> str:
+    return f"{type(robot).__name__}/{robot.n_joints}"
+
+
+def discover_scenarios() -> list[tuple[str, str]]:
+    """:data:`BENCH_SCENARIOS`, then the first shipped scenario of every other robot
+    model (by class and joint count) that loads with the installed extras."""
+    chosen = list(BENCH_SCENARIOS)
+    seen = set()
+    for _, name in chosen:
+        seen.add(robot_key(tm.load_scenario(name).problem().robot))
+    for name in tm.scenarios.list_scenarios():
+        try:
+            robot = tm.load_scenario(name).problem().robot
+        except Exception as exc:  # a missing optional extra: say so, go on
+            print(f"# skipping scenario {name!r}: {exc}", file=sys.stderr)
+            continue
+        if robot_key(robot) not in seen:
+            seen.add(robot_key(robot))
+            chosen.append((getattr(robot, "name", robot_key(robot)), name))
+    return chosen
+
+
+def states_of(problem, name: str, steps: int | None):
+    """The states of the method's own closed loop on the scenario as ``(t, q, qd)``;
+    ``steps`` of them, spread over the motion, when given."""
+    run = tm.simulate(problem, tm.make_method(name))
+    idx = np.arange(run.steps)
+    if steps is not None and steps < run.steps:
+        idx = np.linspace(0, run.steps - 1, steps).round().astype(int)
+    return [(float(run.t[k]), run.q[k], run.qd[k]) for k in idx]
+
+
+def time_step(method, problem, snap, t) -> float:
+    start = time.perf_counter_ns()
+    method.step(problem, snap, t)
+    return (time.perf_counter_ns() - start) / 1e3
+
+
+def summary(samples: list[float]) -> dict:
+    a = np.asarray(samples)
+    median = float(np.median(a))
+    return {"median_us": median, "p5_us": float(np.percentile(a, 5)),
+            "p95_us": float(np.percentile(a, 95)), "steps_per_s": 1e6 / median,
+            "samples": int(a.size)}
+
+
+def bench_method(name: str, problem, steps: int | None, generic_states: int) -> dict:
+    robot = problem.robot
+    states = states_of(problem, name, steps)
+    paths = {"fast": tm.make_method(name), "reference": tm.make_method(name)}
+    if name == "ptr":
+        paths["generic"] = tm.make_method(name, solver="generic")
+    has_fast = kernels.enabled() and context(paths["fast"], problem) is not None
+    samples = {key: [] for key in paths}
+    every = max(1, len(states) // max(generic_states, 1))
+    warm = states[:min(WARMUP_STEPS, len(states))]
+    for phase, todo in (("warmup", warm), ("timed", states)):
+        # alternate between the paths block by block (steady caches within a block,
+        # the same machine load for every path)
+        for first in range(0, len(todo), BLOCK):
+            block = todo[first:first + BLOCK]
+            for key, method in paths.items():
+                for i, (t, q, qd) in enumerate(block, start=first):
+                    if key == "generic" and phase == "timed" and i % every:
+                        continue
+                    if key == "reference":
+                        with kernels.reference_path():
+                            dt = time_step(method, problem, robot.snapshot(q, qd), t)
+                    else:  # the fast path, and the generic solve as configured by default
+                        dt = time_step(method, problem, robot.snapshot(q, qd), t)
+                    if phase == "timed":
+                        samples[key].append(dt)
+    out = {key: summary(v) for key, v in samples.items()}
+    out["fast_path"] = has_fast
+    out["speedup_vs_reference"] = out["reference"]["median_us"] / out["fast"]["median_us"]
+    if "generic" in out:
+        out["speedup_vs_generic"] = out["generic"]["median_us"] / out["fast"]["median_us"]
+    return out
+
+
+def machine() -> dict:
+    info = {"platform": platform.platform(), "python": platform.python_version(),
+            "processor": platform.processor(), "numpy": np.__version__,
+            "numba": None, "cpus": os.cpu_count(), "torquemin": tm.__version__,
+            "kernels_enabled": kernels.enabled()}
+    try:
+        import numba
+
+        info["numba"] = numba.__version__
+    except ImportError:
+        pass
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5).stdout
+        for line in lscpu.splitlines():
+            if line.startswith("Model name:"):
+                info["cpu"] = line.split(":", 1)[1].strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        info["load_average"] = os.getloadavg()
+    except OSError:
+        pass
+    return info
+
+
+def table(results: dict) -> str:
+    head = ("| robot | method | path | median [us] | p5 [us] | p95 [us] | steps/s | "
+            "x reference | x generic |")
+    lines = [head, "|" + " --- |" * 9]
+    for robot, methods in results["robots"].items():
+        for name, res in methods.items():
+            for key in ("fast", "reference", "generic"):
+                if key not in res:
+                    continue
+                r = res[key]
+                label = key if key != "fast" or res["fast_path"] else "fast (n/a: reference)"
+                ratio_ref = f"{res['speedup_vs_reference']:.1f}" if key == "fast" else ""
+                ratio_gen = (f"{res['speedup_vs_generic']:.0f}"
+                             if key == "fast" and "speedup_vs_generic" in res else "")
+                lines.append(f"| {robot} | {name} | {label} | {r['median_us']:.1f} | "
+                             f"{r['p5_us']:.1f} | {r['p95_us']:.1f} | "
+                             f"{r['steps_per_s']:.0f} | {ratio_ref} | {ratio_gen} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=None,
+                        help="states per robot (default: every step of the scenario)")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    parser.add_argument("--methods", nargs="*", default=None,
+                        help="method names (default: every registered method)")
+    args = parser.parse_args(argv)
+    names = args.methods or list(tm.METHODS)
+    generic_states = GENERIC_STATES if args.steps is None else min(GENERIC_STATES, args.steps)
+    results = {"machine": machine(), "robots": {}, "units": "microseconds per step"}
+    for label, scenario in discover_scenarios():
+        problem = tm.load_scenario(scenario).problem()
+        results["robots"][label] = {
+            name: bench_method(name, problem, args.steps, generic_states) for name in names}
+        results["robots"][label]["_scenario"] = scenario
+    scen = {r: m.pop("_scenario") for r, m in results["robots"].items()}
+    results["scenarios"] = scen
+    print(table(results))
+    m = results["machine"]
+    print(f"\nmachine: {m.get('cpu', m['processor'])}, {m['cpus']} CPUs, {m['platform']}, "
+          f"Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, "
+          f"load average {m.get('load_average')}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
