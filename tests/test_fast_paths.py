@@ -85,8 +85,9 @@ def test_compiled_scalar_solvers_match_reference(rng):
     for i in range(200):
         c = rng.normal(size=5) * 10.0 ** rng.uniform(-6, 2, size=5)
         c[4] = abs(c[4]) * (i % 4 != 0)
-        assert nb.minimise_on_interval(c) == pytest.approx(
-            ptr_exact.minimise_on_interval(c), abs=1e-12)
+        with kernels.reference_path():
+            reference = ptr_exact.minimise_on_interval(c)
+        assert nb.minimise_on_interval(c) == pytest.approx(reference, abs=1e-12)
     limits = np.array([54.0, 24.0, 6.0])
     for _ in range(50):
         tau_p, d = rng.normal(scale=60, size=3), rng.normal(size=3)
@@ -115,3 +116,38 @@ def test_reference_path_applies_outside_planar_lines():
     assert context(method, other) is None
     snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
     assert np.all(np.isfinite(method.step(other, snap, 0.1).qdd))
+
+
+class NotPlanar:
+    """The report's arm behind the bare robot protocol: the robot-agnostic paths."""
+
+    def __init__(self, arm):
+        self.arm = arm
+        for name in ("name", "n_joints", "task_dim", "torque_lower", "torque_upper", "q0"):
+            setattr(self, name, getattr(arm, name))
+
+    def snapshot(self, q, qd):
+        return self.arm.snapshot(q, qd)
+
+    def task_value(self, q):
+        return self.arm.task_value(q)
+
+    def task_error(self, x_desired, x):
+        return self.arm.task_error(x_desired, x)
+
+
+def test_robot_agnostic_paths_match_reference():
+    """On a robot that is not a PlanarArm the compiled linear algebra (MTN family, MBP,
+    the interval minimiser of PTR) still reproduces the numpy reference closed loop."""
+    base = tm.load_scenario("short").problem()
+    problem = tm.Problem(robot=NotPlanar(base.robot), trajectory=base.trajectory,
+                         dt=base.dt, kp=base.kp, kd=base.kd)
+    for name in tm.METHODS:
+        method = tm.make_method(name)
+        assert context(method, problem) is None
+        fast = tm.simulate(problem, method)
+        with kernels.reference_path():
+            ref = tm.simulate(problem, tm.make_method(name))
+        assert np.array_equal(fast.status, ref.status), name
+        assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9), name
+        assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-7), name

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import torquemin as tm
+from torquemin import kernels
 from torquemin.methods import Status
 from torquemin.methods.ptr import PTR, least_violation, ptr_problem, segment
 from torquemin.plants.base import EulerPlant
@@ -76,10 +77,12 @@ def test_interval_minimiser_is_global(rng):
     for i in range(300):
         c = rng.normal(size=5) * 10.0 ** rng.uniform(-6, 2, size=5)
         c[4] = abs(c[4]) * (i % 4 != 0)  # some cubics (zero leading coefficient)
-        u = minimise_on_interval(c)
-        assert -1.0 <= u <= 1.0
         values = np.polyval(c[::-1], grid)
-        assert np.polyval(c[::-1], u) <= values.min() + 1e-12 * np.abs(values).max()
+        with kernels.reference_path():
+            u_reference = minimise_on_interval(c)
+        for u in (u_reference, minimise_on_interval(c)):  # numpy, and compiled if numba
+            assert -1.0 <= u <= 1.0
+            assert np.polyval(c[::-1], u) <= values.min() + 1e-12 * np.abs(values).max()
 
 
 def test_least_violation_on_a_line_matches_the_lp(long_problem, rng):

@@ -287,21 +287,15 @@ def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_s
 
 
 @njit(cache=True)
-def preview(M, S, g, J, h, x, qd, Mp, Sp, gp, Jp, start, disp, s, v, a, a_preview,
-            kp, kd, horizon, wk, wp, damping):
+def preview_solve(M, S, g, J, qd, Mp, Sp, gp, Jp, b, horizon, wk, wp, damping):
     """MBP and MBPD (:func:`torquemin.methods.mbp.preview_qp` solved by
-    :func:`torquemin.methods.linalg.min_norm_residual`) with ``wk, wp`` the square roots
-    of the weights: returns ``(qdd, tau, tau_future, status)``. The block lower-
-    triangular ``F`` is solved block by block with Cholesky factors of ``M`` and
-    ``M_+``."""
+    :func:`torquemin.methods.linalg.min_norm_residual`) for the task rows ``b`` (2m),
+    with ``wk, wp`` the square roots of the weights: returns ``(qdd, tau, tau_future,
+    status)``. The block lower-triangular ``F`` is solved block by block with Cholesky
+    factors of ``M`` and ``M_+``; status ``-1`` when one is not positive definite."""
     n = M.shape[0]
     m = J.shape[0]
     T = horizon
-    b = np.empty(2 * m)
-    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    dJqd = matvec(Jp - J, qd)
-    for i in range(m):
-        b[m + i] = disp[i] * a_preview - dJqd[i] / T
     Sd = Sp + damping * Mp
     nvec = matvec(S, qd) + g
     nk = nvec + damping * matvec(M, qd)
@@ -341,12 +335,17 @@ def preview(M, S, g, J, h, x, qd, Mp, Sp, gp, Jp, start, disp, s, v, a, a_previe
 @njit(cache=True)
 def planar_preview(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp,
                    s, v, a, a_preview, kp, kd, horizon, wk, wp, damping):
-    """:func:`preview` with the previewed planar model at ``(q + qd T, qd)`` computed
-    here (:func:`planar_model`)."""
+    """:func:`preview_solve` with the previewed planar model at ``(q + qd T, qd)``
+    (:func:`planar_model`) and the task rows for the line reference computed here."""
     Mp, Sp, gp, Jp, hp, xp = planar_model(q + qd * horizon, qd, K, inertia, lengths, mu,
                                           gx, gy)
-    return preview(M, S, g, J, h, x, qd, Mp, Sp, gp, Jp, start, disp, s, v, a, a_preview,
-                   kp, kd, horizon, wk, wp, damping)
+    m = J.shape[0]
+    b = np.empty(2 * m)
+    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    dJqd = matvec(Jp - J, qd)
+    for i in range(m):
+        b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
+    return preview_solve(M, S, g, J, qd, Mp, Sp, gp, Jp, b, horizon, wk, wp, damping)
 
 
 # ------------------------------------------------------------------ exact PTR

@@ -57,6 +57,24 @@ def preview_step(ctx: FastContext, snap: Snapshot, t: float, preview_steps: int,
     return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
 
 
+def preview_step_any_robot(problem, snap: Snapshot, t: float, preview_steps: int,
+                           weight_current: float, weight_future: float,
+                           damping: float) -> Step:
+    """MBP and MBPD on any robot: the previewed model from ``robot.snapshot`` and the
+    task rows in Python, the solve in one kernel."""
+    horizon = preview_steps * problem.dt
+    plus = problem.robot.snapshot(snap.q + snap.qd * horizon, snap.qd)
+    b = np.concatenate([problem.task_acceleration(snap, t) - snap.h,
+                        problem.reference(t + horizon)[2]
+                        - (plus.J - snap.J) @ snap.qd / horizon])
+    f = lambda a: np.asarray(a, dtype=np.float64)  # noqa: E731
+    qdd, tau, tau_future, status = kernels.compiled().preview_solve(
+        f(snap.M), f(snap.S), f(snap.g), f(snap.J), f(snap.qd), f(plus.M), f(plus.S),
+        f(plus.g), f(plus.J), b, horizon, math.sqrt(weight_current),
+        math.sqrt(weight_future), damping)
+    return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+
+
 def ptr_step(ctx: FastContext, snap: Snapshot, t: float, velocity_feedback: bool) -> Step:
     """Exact PTR on a 3-joint planar arm (``n - m = 1``)."""
     dt = ctx.problem.dt

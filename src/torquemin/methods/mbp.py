@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin.methods import fast
 from torquemin.methods.base import Method, Step, require
 from torquemin.methods.linalg import min_norm_residual
@@ -100,6 +101,10 @@ class MBP(Method):
         if ctx is not None:
             return fast.preview_step(ctx, snap, t, p.preview_steps, p.weight_current,
                                      p.weight_future, self._damping)
+        if kernels.enabled():
+            return fast.preview_step_any_robot(problem, snap, t, p.preview_steps,
+                                               p.weight_current, p.weight_future,
+                                               self._damping)
         qp = preview_qp(problem, snap, t, p.preview_steps, p.weight_current,
                         p.weight_future, self._damping)
         z, _, status = min_norm_residual(qp.F, qp.e, qp.A, qp.b)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from torquemin import kernels
 from torquemin.methods.linalg import SINGULAR_DAMPING, SINGULAR_RCOND
 from torquemin.methods.mtnb import limit_weighting
 
@@ -188,8 +189,11 @@ def _increasing_root(c: np.ndarray, a: float, b: float) -> float:
 
 
 def minimise_on_interval(coefficients: np.ndarray) -> float:
-    """The global minimiser on ``[-1, 1]`` of the quartic ``sum c_i u^i``."""
+    """The global minimiser on ``[-1, 1]`` of the quartic ``sum c_i u^i`` (this code, or
+    its compiled copy when :mod:`torquemin.kernels` is enabled)."""
     c = np.asarray(coefficients, float)
+    if kernels.enabled():
+        return float(kernels.compiled().minimise_on_interval(c))
     deriv = np.array([c[1], 2 * c[2], 3 * c[3], 4 * c[4]])
     breaks = [-1.0] + [r for r in _quadratic_roots(12 * c[4], 6 * c[3], 2 * c[2])
                        if -1.0 < r < 1.0] + [1.0]
