@@ -48,6 +48,8 @@ def metrics(result: Result) -> dict[str, Any]:
     max_tracking_error : max task-error norm [m].
     step_time_us_median : median wall time of a method step [us].
     status_counts : steps per status label.
+    max_task_slack : largest norm of a relaxed task row [m/s^2], or ``None`` for
+        methods that never relax the task.
     """
     if result.steps == 0:
         raise ValueError("the result has no steps")
@@ -71,5 +73,7 @@ def metrics(result: Result) -> dict[str, Any]:
         "max_tracking_error": float(result.tracking_error.max()),
         "step_time_us_median": float(np.median(result.step_time_ns) / 1e3),
         "status_counts": {s.label: int(counts[s]) for s in Status if counts[s]},
+        "max_task_slack": (None if result.task_slack is None else
+                           float(np.linalg.norm(result.task_slack, axis=1).max())),
         "error": result.error,
     }

@@ -21,7 +21,7 @@ from torquemin.errors import ResultFormatError
 FORMAT_VERSION = 1
 
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
-          "status", "step_time_ns")
+          "status", "step_time_ns", "task_slack")
 
 
 @dataclass
@@ -39,6 +39,9 @@ class Result:
     status : (N,) :class:`torquemin.methods.Status` codes.
     step_time_ns : (N,) wall time of each method step [ns].
     torque_lower, torque_upper : (n,) torque limits [N m].
+    task_slack : (N, m) the slack of the task row where a bounded method relaxed the
+        task [m/s^2 for positions] (zero where the task held), or ``None`` for methods
+        that never relax (optional: results saved without it load with ``None``).
     meta : scenario, method, parameters, dt, robot, plant, version, and ``error`` (the
         message of a numerical breakdown that ended the run early, else ``None``).
     """
@@ -57,6 +60,7 @@ class Result:
     torque_upper: np.ndarray
     tau_future: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    task_slack: np.ndarray | None = None
 
     @property
     def steps(self) -> int:

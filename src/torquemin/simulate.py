@@ -41,6 +41,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     plant.reset(q, qd)
     rec = {name: np.zeros((N, n)) for name in ("q", "qd", "qdd", "tau")}
     tau_future = np.zeros((N, n)) if method.has_future_torque else None
+    task_slack = np.zeros((N, m)) if getattr(method, "has_task_slack", False) else None
     x_series, xd_series = np.zeros((N, m)), np.zeros((N, m))
     first_x = robot.task_value(q)
     if first_x.size != m:  # pose tasks store their own representation
@@ -67,6 +68,8 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         rec["q"][k], rec["qd"][k], rec["qdd"][k], rec["tau"][k] = q, qd, step.qdd, step.tau
         if tau_future is not None:
             tau_future[k] = step.tau_future
+        if task_slack is not None and step.task_slack is not None:
+            task_slack[k] = step.task_slack
         x_series[k], xd_series[k] = snap.x, x_d
         tracking[k] = np.linalg.norm(robot.task_error(x_d, snap.x))
         status[k] = int(step.status)
@@ -95,4 +98,5 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         torque_lower=np.asarray(robot.torque_lower, float),
         torque_upper=np.asarray(robot.torque_upper, float),
         meta=info,
+        task_slack=None if task_slack is None else task_slack[cut],
     )

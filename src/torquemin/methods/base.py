@@ -38,12 +38,17 @@ class Step:
     tau_future : (n,) the method's estimate of the torque at its preview instant
         [N m], or ``None`` for methods that have none (``Method.has_future_torque``).
     status : the outcome.
+    task_slack : (m,) for methods that relax the task when it cannot hold within the
+        torque box (``Method.has_task_slack``): the slack ``b - J qdd - h`` of the
+        task acceleration row [m/s^2 for a position task], zero when the task held;
+        ``None`` for the others.
     """
 
     qdd: np.ndarray
     tau: np.ndarray
     status: Status = Status.OK
     tau_future: np.ndarray | None = None
+    task_slack: np.ndarray | None = None
 
 
 class Method(ABC):
@@ -53,6 +58,8 @@ class Method(ABC):
     name: ClassVar[str]
     description: ClassVar[str]
     has_future_torque: ClassVar[bool] = False
+    #: True for methods whose steps report ``Step.task_slack``.
+    has_task_slack: ClassVar[bool] = False
 
     @dataclass(frozen=True)
     class Params:

@@ -1,0 +1,280 @@
+"""MBPB and MBPBD: the MBP problem with the torque box as hard constraints, solved as a
+small dense QP every step (the report's "future work": MTNB's bounds with MBP's preview).
+
+The variables are the joint accelerations at the current sample and at
+``preview_samples`` previewed ones, ``z = (qdd_0, qdd_1, ..., qdd_N)`` [rad/s^2], with the
+LQ approximations of MBP (spec, "MBP"): sample ``j`` is at ``t_k + j T``,
+``T = preview_steps * dt``, its model at ``q_j = q_k + qd_k j T`` with the current
+velocity, its velocity ``v_j = qd_k + T (qdd_0 + ... + qdd_{j-1})`` and
+
+    tau_j = M_j qdd_j + S_j v_j + g_j,
+    task row j:  J_j qdd_j + (J_j - J_{j-1}) / T * v_j = xdd_d(t_k + j T)   (j >= 1),
+    task row 0:  J_k qdd_0 = xdd_k - h_k                                      (feedback).
+
+With one preview sample this is exactly MBP (the problem is built by
+:func:`torquemin.methods.mbp.preview_qp` and extended sample by sample). The objective is
+``0.5 (w_k ||tau_0 - tau_D,0||^2 + sum_j (w_+ / N) ||tau_j - tau_D,j||^2)`` with the
+momentum-damping target ``tau_D,j = -d M_j v_j`` (``d = 0`` for ``mbpb``; MBPD's
+substitution ``S -> S + d M``, report eq. 28).
+
+Constraints:
+
+* the current torque box, always hard: ``tau- - n_k <= M_k qdd_0 <= tau+ - n_k``;
+* the box on every previewed torque ``tau_j`` (``bound_preview``): ``"hard"`` (default),
+  ``"soft"`` (a slack ``u_j`` [N m] on the box, costing ``0.5 preview_bound_weight
+  ||u_j||^2`` beside the torque cost: the previewed torque may leave the box where it
+  must, at a price), or
+  ``"off"``;
+* the task rows as equalities.
+
+When that QP has no solution (the box and the task cannot both hold), a second QP puts a
+slack ``s`` [m/s^2 for a position task] on every task row, ``A z + s = b``, penalised far
+above the torque cost (the current row's slack 1000 times more than the previewed ones),
+keeps every box hard (so the applied torque stays inside the box), reports
+``INFEASIBLE_RELAXED`` and records the current row's slack in ``Step.task_slack``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from torquemin.errors import NumericalBreakdown
+from torquemin.methods.base import Method, Status, Step, require
+from torquemin.methods.mbp import preview_qp
+from torquemin.methods.qp_solver import EQUALITY, QPSolution, solve_qp
+from torquemin.problem import Problem
+from torquemin.robots.base import Snapshot
+
+#: Penalty on the current task row's slack, relative to the mean diagonal of the torque
+#: Hessian (units: see the module docstring); the previewed rows' slack costs
+#: ``PREVIEW_SLACK_WEIGHT`` times that.
+TASK_SLACK_WEIGHT = 1e6
+PREVIEW_SLACK_WEIGHT = 1e-3
+#: A multiplier above this (relative to the largest) marks a box row as active.
+ACTIVE_MULTIPLIER = 1e-9
+BOUND_PREVIEW_MODES = ("hard", "soft", "off")
+
+
+@dataclass(frozen=True)
+class BoundedPreviewQP:
+    """The bounded preview problem at one state (see the module docstring).
+
+    ``F, e``: the objective ``0.5 ||F z + e||^2``; ``A z = b``: the task rows;
+    ``C z`` in ``[lower, upper]``: the torque rows, ``C[:n]`` the current torque's;
+    ``previews``: the model at each previewed sample; ``horizon``: ``T`` [s].
+    """
+
+    F: np.ndarray
+    e: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    previews: tuple[Snapshot, ...]
+    horizon: float
+
+    def torques(self, z: np.ndarray, snap: Snapshot) -> np.ndarray:
+        """``(N + 1, n)`` torques ``tau_j = M_j qdd_j + S_j v_j + g_j`` [N m] of the
+        accelerations ``z`` (``tau_0`` the applied one)."""
+        n = snap.q.size
+        qdd = z.reshape(-1, n)
+        out = [snap.M @ qdd[0] + snap.n]
+        velocity = snap.qd.copy()
+        for j, p in enumerate(self.previews, start=1):
+            velocity = velocity + self.horizon * qdd[j - 1]
+            out.append(p.M @ qdd[j] + p.S @ velocity + p.g)
+        return np.vstack(out)
+
+
+def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
+                       preview_samples: int, weight_current: float, weight_future: float,
+                       damping: float, bound_preview: bool) -> BoundedPreviewQP:
+    """Build the problem of the module docstring at ``snap``, time ``t`` [s]."""
+    n, m = snap.q.size, snap.J.shape[0]
+    N = preview_samples
+    wf = weight_future / N
+    base = preview_qp(problem, snap, t, preview_steps, weight_current, wf, damping)
+    T = base.horizon
+    previews = [base.preview]
+    size = n * (N + 1)
+    if N == 1:
+        F, e, A, b = base.F, base.e, base.A, base.b
+    else:
+        F = np.zeros((size, size))
+        F[:2 * n, :2 * n] = base.F
+        e = np.zeros(size)
+        e[:2 * n] = base.e
+        A = np.zeros((m * (N + 1), size))
+        A[:2 * m, :2 * n] = base.A
+        b = np.zeros(m * (N + 1))
+        b[:2 * m] = base.b
+        sw = np.sqrt(wf)
+        robot = problem.robot
+        for j in range(2, N + 1):
+            p = robot.snapshot(snap.q + snap.qd * (j * T), snap.qd)
+            Sd = p.S + damping * p.M
+            rows = slice(j * n, (j + 1) * n)
+            for i in range(j):
+                F[rows, i * n:(i + 1) * n] = (sw * T) * Sd
+            F[rows, rows] = sw * p.M
+            e[rows] = sw * (Sd @ snap.qd + p.g)
+            dJ = p.J - previews[-1].J
+            trow = slice(j * m, (j + 1) * m)
+            for i in range(j):
+                A[trow, i * n:(i + 1) * n] = dJ
+            A[trow, rows] = p.J
+            _, _, xdd_j = problem.reference(t + j * T)
+            b[trow] = xdd_j - dJ @ snap.qd / T
+            previews.append(p)
+    robot = problem.robot
+    lo, hi = np.asarray(robot.torque_lower, float), np.asarray(robot.torque_upper, float)
+    count = N + 1 if bound_preview else 1
+    C = np.zeros((n * count, size))
+    lower = np.empty(n * count)
+    upper = np.empty(n * count)
+    C[:n, :n] = snap.M
+    lower[:n], upper[:n] = lo - snap.n, hi - snap.n
+    for j in range(1, count):
+        p = previews[j - 1]
+        rows = slice(j * n, (j + 1) * n)
+        for i in range(j):
+            C[rows, i * n:(i + 1) * n] = T * p.S
+        C[rows, rows] = p.M
+        offset = p.S @ snap.qd + p.g
+        lower[rows], upper[rows] = lo - offset, hi - offset
+    return BoundedPreviewQP(F=F, e=e, A=A, b=b, C=C, lower=lower, upper=upper,
+                            previews=tuple(previews), horizon=T)
+
+
+@dataclass(frozen=True)
+class BoundedSolution:
+    """What :func:`solve_bounded_preview` found: ``z`` the accelerations, ``task_slack``
+    the slack of every task row (zero unless relaxed), the QP's solution and status."""
+
+    z: np.ndarray
+    task_slack: np.ndarray
+    status: Status
+    qp: QPSolution
+    relaxed: bool
+
+
+def solve_bounded_preview(bqp: BoundedPreviewQP, n: int, bound_preview_mode: str,
+                          preview_bound_weight: float) -> BoundedSolution:
+    """Solve the bounded preview QP; relax the task rows when the box and the task
+    cannot both hold. ``n`` is the number of joints."""
+    F, e, A, b, C = bqp.F, bqp.e, bqp.A, bqp.b, bqp.C
+    size, tasks, rows = F.shape[1], A.shape[0], C.shape[0]
+    H = F.T @ F
+    f = F.T @ e
+    soft = bound_preview_mode == "soft" and rows > n
+    soft_count = rows - n if soft else 0
+    # stage 1: the task exactly
+    extra = soft_count
+    Hs = np.zeros((size + extra, size + extra))
+    Hs[:size, :size] = H
+    fs = np.zeros(size + extra)
+    fs[:size] = f
+    Cs = np.zeros((tasks + rows, size + extra))
+    Cs[:tasks, :size] = A
+    Cs[tasks:, :size] = C
+    if soft:
+        Hs[size:, size:] = preview_bound_weight * np.eye(soft_count)
+        Cs[tasks + n:, size:] = -np.eye(soft_count)
+    lower = np.concatenate([b, bqp.lower])
+    upper = np.concatenate([b, bqp.upper])
+    sense = np.zeros(tasks + rows, dtype=np.intc)
+    sense[:tasks] = EQUALITY
+    sol = solve_qp(Hs, fs, Cs, lower, upper, sense)
+    if sol.optimal:
+        box = sol.multipliers[tasks:]
+        scale = max(float(np.abs(sol.multipliers).max()), 1.0)
+        active = bool(np.any(np.abs(box) > ACTIVE_MULTIPLIER * scale))
+        return BoundedSolution(z=sol.z[:size], task_slack=np.zeros(tasks),
+                               status=Status.BOUND_ACTIVE if active else Status.OK,
+                               qp=sol, relaxed=False)
+    # stage 2: a heavily penalised slack on every task row keeps the boxes hard
+    m = tasks // (size // n)
+    weight = TASK_SLACK_WEIGHT * float(np.trace(H)) / size
+    slack_weights = np.full(tasks, weight * PREVIEW_SLACK_WEIGHT)
+    slack_weights[:m] = weight
+    total = size + extra + tasks
+    H2 = np.zeros((total, total))
+    H2[:size + extra, :size + extra] = Hs
+    H2[size + extra:, size + extra:] = np.diag(slack_weights)
+    f2 = np.concatenate([fs, np.zeros(tasks)])
+    C2 = np.zeros((tasks + rows, total))
+    C2[:, :size + extra] = Cs
+    C2[:tasks, size + extra:] = np.eye(tasks)
+    sol2 = solve_qp(H2, f2, C2, lower, upper, sense)
+    if not sol2.optimal:
+        raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
+                                 f"{sol.exitflag}, relaxed {sol2.exitflag})")
+    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size + extra:],
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
+
+
+class MBPB(Method):
+    """Bounded model-based preview: MBP's torque-norm preview with the torque box as
+    hard constraints on the current (and the previewed) torques, one QP per step."""
+
+    name = "mbpb"
+    description = ("Bounded MBP: MBP's preview with the torque box as hard constraints, "
+                   "a QP (DAQP) per step")
+    has_future_torque = True
+    has_task_slack = True
+
+    @dataclass(frozen=True)
+    class Params:
+        preview_steps: int = 100  # p: spacing of the preview samples, T = p dt
+        preview_samples: int = 1  # N: previewed samples at t + T, ..., t + N T
+        weight_current: float = 1.0  # w_k
+        weight_future: float = 1.0  # w_+, shared by the N previewed samples
+        bound_preview: str = "hard"  # the box on the previewed torques: hard, soft, off
+        preview_bound_weight: float = 100.0  # price of a soft preview bound's slack
+        damping: float = 0.0  # d [1/s]: momentum damping target -d M v (MBPD's)
+
+    def validate(self) -> None:
+        p = self.params
+        require(p.preview_steps >= 1, self.name, "preview_steps must be >= 1")
+        require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
+        require(p.weight_current > 0 and p.weight_future > 0, self.name,
+                "weights must be > 0")
+        require(p.bound_preview in BOUND_PREVIEW_MODES, self.name,
+                f"bound_preview must be one of {', '.join(BOUND_PREVIEW_MODES)}, "
+                f"got {p.bound_preview!r}")
+        require(p.preview_bound_weight > 0, self.name, "preview_bound_weight must be > 0")
+        require(p.damping >= 0, self.name, "damping must be >= 0 [1/s]")
+
+    def build(self, problem: Problem, snap: Snapshot, t: float) -> BoundedPreviewQP:
+        """The QP of this step (for tests and inspection)."""
+        p = self.params
+        return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
+                                  p.weight_current, p.weight_future, p.damping,
+                                  p.bound_preview != "off")
+
+    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        bqp = self.build(problem, snap, t)
+        n = snap.q.size
+        sol = solve_bounded_preview(bqp, n, self.params.bound_preview,
+                                    self.params.preview_bound_weight)
+        z = sol.z
+        qdd = z[:n]
+        plus = bqp.previews[0]
+        tau_future = plus.M @ z[n:2 * n] + plus.S @ (snap.qd + bqp.horizon * qdd) + plus.g
+        m = snap.J.shape[0]
+        return Step(qdd=qdd, tau=snap.M @ qdd + snap.n, status=sol.status,
+                    tau_future=tau_future, task_slack=sol.task_slack[:m])
+
+
+class MBPBD(MBPB):
+    """MBPB with MBP's momentum damping (report eq. 28) at every sample."""
+
+    name = "mbpbd"
+    description = "Bounded MBP with momentum damping at every sample"
+
+    @dataclass(frozen=True)
+    class Params(MBPB.Params):
+        damping: float = 10.0  # d [1/s] in D = d I (the report's MBPD value)

@@ -1,0 +1,64 @@
+"""A small dense QP solver behind a shim: DAQP (Arnstrom, Bemporad and Axehill), a dual
+active-set method made for exactly these problems (a dozen variables, a few dozen
+constraints, solved thousands of times).
+
+The problem is ``min 0.5 z^T H z + f^T z`` s.t. ``lower <= C z <= upper``, rows flagged
+as equalities hold with ``lower == upper``. DAQP's multipliers ``lam`` satisfy the
+stationarity condition ``H z + f + C^T lam = 0``, with ``lam_i > 0`` only where the upper
+bound of row ``i`` is active and ``lam_i < 0`` only where the lower one is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from torquemin.errors import UserInputError
+
+#: DAQP's ``sense`` code of an equality row.
+EQUALITY = 5
+#: DAQP's exit flags that mean "optimal" (plain, with a soft slack, inexact).
+OPTIMAL_FLAGS = (1, 2, 4)
+#: DAQP's exit flag of an empty feasible set.
+INFEASIBLE_FLAG = -1
+
+
+def _daqp():
+    try:
+        import daqp
+    except ImportError:
+        raise UserInputError("the bounded preview methods (mbpb, mbpbd) need the QP "
+                             "solver DAQP; install it with: pip install torquemin[qp]",
+                             field="method") from None
+    return daqp
+
+
+@dataclass(frozen=True, slots=True)
+class QPSolution:
+    """``z`` the minimiser, ``multipliers`` one per row of ``C`` (sign convention above),
+    ``exitflag`` DAQP's, ``iterations`` its active-set iterations."""
+
+    z: np.ndarray
+    multipliers: np.ndarray
+    exitflag: int
+    iterations: int
+
+    @property
+    def optimal(self) -> bool:
+        return self.exitflag in OPTIMAL_FLAGS
+
+    @property
+    def infeasible(self) -> bool:
+        return self.exitflag == INFEASIBLE_FLAG
+
+
+def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+             upper: np.ndarray, sense: np.ndarray) -> QPSolution:
+    """Solve the dense QP above with DAQP. ``sense`` is an int array, ``EQUALITY`` for
+    equality rows and 0 for two-sided inequalities. ``H`` must be positive definite."""
+    daqp = _daqp()
+    z, _, exitflag, info = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(C),
+                                      upper, lower, sense)
+    return QPSolution(z=np.asarray(z), multipliers=np.asarray(info["lam"]),
+                      exitflag=int(exitflag), iterations=int(info["iterations"]))
