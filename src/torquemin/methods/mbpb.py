@@ -36,6 +36,7 @@ keeps every box hard (so the applied torque stays inside the box), reports
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,7 +92,8 @@ class BoundedPreviewQP:
 
 def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
                        preview_samples: int, weight_current: float, weight_future: float,
-                       damping: float, bound_preview: bool) -> BoundedPreviewQP:
+                       damping: float, bound_preview: bool,
+                       null_space_damping: float = 0.0) -> BoundedPreviewQP:
     """Build the problem of the module docstring at ``snap``, time ``t`` [s]."""
     n, m = snap.q.size, snap.J.shape[0]
     N = preview_samples
@@ -100,6 +102,8 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
     T = base.horizon
     previews = [base.preview]
     size = n * (N + 1)
+    if null_space_damping:
+        base = _add_null_space_damping(base, snap, null_space_damping, weight_current, wf)
     if N == 1:
         F, e, A, b = base.F, base.e, base.A, base.b
     else:
@@ -116,6 +120,8 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
         for j in range(2, N + 1):
             p = robot.snapshot(snap.q + snap.qd * (j * T), snap.qd)
             Sd = p.S + damping * p.M
+            if null_space_damping:
+                Sd = Sd + null_space_damping * null_space_inertia(p)
             rows = slice(j * n, (j + 1) * n)
             for i in range(j):
                 F[rows, i * n:(i + 1) * n] = (sw * T) * Sd
@@ -147,6 +153,26 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
         lower[rows], upper[rows] = lo - offset, hi - offset
     return BoundedPreviewQP(F=F, e=e, A=A, b=b, C=C, lower=lower, upper=upper,
                             previews=tuple(previews), horizon=T)
+
+
+def null_space_inertia(snap: Snapshot) -> np.ndarray:
+    """``M P`` with ``P = I - J#_M J`` the inertia-weighted null-space projector,
+    ``J#_M = M^-1 J^T (J M^-1 J^T)^-1``: ``M P = M - J^T (J M^-1 J^T)^-1 J``
+    [kg m^2]. ``-d M P qd`` damps only the self-motion, not the task's momentum."""
+    MinvJt = np.linalg.solve(snap.M, snap.J.T)
+    return snap.M - snap.J.T @ np.linalg.solve(snap.J @ MinvJt, snap.J)
+
+
+def _add_null_space_damping(base, snap: Snapshot, d: float, wk: float, wf: float):
+    """The null-space damping target ``-d M P v`` at the current and the first
+    previewed sample, added to MBP's ``(F, e)``."""
+    n = snap.q.size
+    F, e = base.F.copy(), base.e.copy()
+    MP_k, MP_p = null_space_inertia(snap), null_space_inertia(base.preview)
+    e[:n] += np.sqrt(wk) * d * (MP_k @ snap.qd)
+    F[n:, :n] += (np.sqrt(wf) * base.horizon * d) * MP_p
+    e[n:] += np.sqrt(wf) * d * (MP_p @ snap.qd)
+    return dataclasses.replace(base, F=F, e=e)
 
 
 @dataclass(frozen=True)
@@ -235,6 +261,7 @@ class MBPB(Method):
         bound_preview: str = "hard"  # the box on the previewed torques: hard, soft, off
         preview_bound_weight: float = 100.0  # price of a soft preview bound's slack
         damping: float = 0.0  # d [1/s]: momentum damping target -d M v (MBPD's)
+        null_space_damping: float = 0.0  # [1/s]: self-motion damping target -d M P v
 
     def validate(self) -> None:
         p = self.params
@@ -246,14 +273,15 @@ class MBPB(Method):
                 f"bound_preview must be one of {', '.join(BOUND_PREVIEW_MODES)}, "
                 f"got {p.bound_preview!r}")
         require(p.preview_bound_weight > 0, self.name, "preview_bound_weight must be > 0")
-        require(p.damping >= 0, self.name, "damping must be >= 0 [1/s]")
+        require(p.damping >= 0 and p.null_space_damping >= 0, self.name,
+                "damping and null_space_damping must be >= 0 [1/s]")
 
     def build(self, problem: Problem, snap: Snapshot, t: float) -> BoundedPreviewQP:
         """The QP of this step (for tests and inspection)."""
         p = self.params
         return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
                                   p.weight_current, p.weight_future, p.damping,
-                                  p.bound_preview != "off")
+                                  p.bound_preview != "off", p.null_space_damping)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         bqp = self.build(problem, snap, t)

@@ -1,0 +1,196 @@
+"""The bounded preview methods (issue 5, section 1): the QP against MBP's closed form
+where no bound is active, the KKT conditions where bounds are active, the slack where
+the box and the task cannot both hold, and the goal (bounded and stable) on the report's
+scenarios."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import torquemin as tm
+from torquemin.methods import Status
+from torquemin.methods.mbp import preview_qp
+from torquemin.methods.mbpb import bounded_preview_qp
+from torquemin.result import Result
+from torquemin.stability import CHATTER_STEP, FINAL_SPEED, TRACKING, goal
+
+pytest.importorskip("daqp")
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return tm.load_scenario("long").problem()
+
+
+def states(rng, count, speed):
+    for _ in range(count):
+        q = np.deg2rad([-45.0, 135.0, -135.0]) + rng.normal(scale=0.3, size=3)
+        yield q, rng.normal(scale=speed, size=3), rng.uniform(0, 1.8)
+
+
+def inside(tau, robot, tol=1e-8):
+    return bool(np.all(tau <= robot.torque_upper + tol) and
+                np.all(tau >= robot.torque_lower - tol))
+
+
+@pytest.mark.parametrize("name,damping", [("mbp", 0.0), ("mbpd", 10.0)])
+def test_equals_mbp_where_no_bound_is_active(name, damping, problem, rng):
+    """With limits 100 times the report's no bound is active on random states, and
+    mbpb (mbpbd) is mbp (mbpd) to 1e-8."""
+    wide = dataclasses.replace(problem.robot, torque_limits=100 * problem.robot.torque_upper)
+    problem = dataclasses.replace(problem, robot=wide)
+    bounded = tm.make_method("mbpbd" if damping else "mbpb")
+    plain = tm.make_method(name)
+    checked = 0
+    for q, qd, t in states(rng, 8, 1.0):
+        snap = problem.robot.snapshot(q, qd)
+        step = bounded.step(problem, snap, t)
+        if step.status != Status.OK:
+            continue
+        ref = plain.step(problem, snap, t)
+        assert np.allclose(step.qdd, ref.qdd, rtol=0, atol=1e-8)
+        assert np.allclose(step.tau, ref.tau, rtol=0, atol=1e-8)
+        assert np.allclose(step.tau_future, ref.tau_future, rtol=0, atol=1e-8)
+        assert np.all(step.task_slack == 0)
+        checked += 1
+    assert checked == 8
+
+
+def test_one_preview_sample_is_mbps_problem(problem, rng):
+    """The N-sample builder at N = 1 is MBP's problem; at N = 2 its first two samples
+    are too, and its torques match tau_j = M_j qdd_j + S_j v_j + g_j."""
+    for q, qd, t in states(rng, 3, 0.8):
+        snap = problem.robot.snapshot(q, qd)
+        base = preview_qp(problem, snap, t, 100, 1.0, 1.0, 10.0)
+        one = bounded_preview_qp(problem, snap, t, 100, 1, 1.0, 1.0, 10.0, True)
+        assert np.array_equal(one.F, base.F) and np.array_equal(one.A, base.A)
+        two = bounded_preview_qp(problem, snap, t, 100, 2, 1.0, 2.0, 10.0, True)
+        assert np.allclose(two.F[:6, :6], base.F) and np.allclose(two.b[:4], base.b)
+        z = rng.normal(size=9)
+        T = two.horizon
+        p1, p2 = two.previews
+        v1, v2 = qd + T * z[:3], qd + T * (z[:3] + z[3:6])
+        expected = [snap.M @ z[:3] + snap.n, p1.M @ z[3:6] + p1.S @ v1 + p1.g,
+                    p2.M @ z[6:] + p2.S @ v2 + p2.g]
+        assert np.allclose(two.torques(z, snap), expected, atol=1e-10)
+        rows = two.C @ z
+        assert np.allclose(rows[3:6] + p1.S @ qd + p1.g, expected[1], atol=1e-10)
+        assert np.allclose(rows[6:] + p2.S @ qd + p2.g, expected[2], atol=1e-10)
+
+
+@pytest.mark.parametrize("params", [{}, {"preview_samples": 2}, {"damping": 10.0},
+                                    {"null_space_damping": 20.0}])
+def test_kkt_conditions_where_bounds_are_active(params, problem, rng):
+    """Limits halved, no task feedback (so random states are not far off the reference):
+    many random states make a bound active. At the QP's solution, stationarity
+    H z + f + C^T lam = 0, the task rows, the box, the multipliers' signs and
+    complementarity hold (for a convex QP they certify the optimum); the method's step
+    is that solution."""
+    from torquemin.methods.qp_solver import EQUALITY, solve_qp
+
+    tight = dataclasses.replace(problem.robot, torque_limits=0.5 * problem.robot.torque_upper)
+    problem = dataclasses.replace(problem, robot=tight, kp=0 * problem.kp, kd=0 * problem.kd)
+    method = tm.make_method("mbpb", **params)
+    active = 0
+    for q, qd, t in states(rng, 15, 0.5):
+        snap = problem.robot.snapshot(q, qd)
+        step = method.step(problem, snap, t)
+        if step.status != Status.BOUND_ACTIVE:
+            continue
+        active += 1
+        bqp = method.build(problem, snap, t)
+        H, f = bqp.F.T @ bqp.F, bqp.F.T @ bqp.e
+        tasks = bqp.A.shape[0]
+        C = np.vstack([bqp.A, bqp.C])
+        lower, upper = np.concatenate([bqp.b, bqp.lower]), np.concatenate([bqp.b, bqp.upper])
+        sense = np.zeros(C.shape[0], dtype=np.intc)
+        sense[:tasks] = EQUALITY
+        sol = solve_qp(H, f, C, lower, upper, sense)
+        z, lam = sol.z, sol.multipliers
+        assert np.allclose(z[:3], step.qdd, atol=1e-9)
+        scale = np.abs(H @ z).max() + np.abs(f).max()
+        assert np.abs(H @ z + f + C.T @ lam).max() < 1e-7 * scale  # stationarity
+        assert np.abs(bqp.A @ z - bqp.b).max() < 1e-9  # task
+        rows = bqp.C @ z
+        assert np.all(rows <= bqp.upper + 1e-8) and np.all(rows >= bqp.lower - 1e-8)
+        box = lam[tasks:]
+        lam_scale = np.abs(box).max()
+        assert lam_scale > 0
+        slack_up, slack_lo = bqp.upper - rows, rows - bqp.lower
+        # sign and complementarity: lam > 0 only at the upper bound, < 0 only at the lower
+        assert np.all(np.abs(box * np.minimum(slack_up, slack_lo)) < 1e-6 * lam_scale)
+        assert np.all(slack_up[box > 1e-9 * lam_scale] < 1e-7)
+        assert np.all(slack_lo[box < -1e-9 * lam_scale] < 1e-7)
+        assert inside(step.tau, problem.robot)
+    assert active >= 3
+
+
+def test_infeasible_state_relaxes_the_task_inside_the_box(problem):
+    """At a high joint speed the Coriolis torques alone exceed joint 3's limit by far:
+    no torque in the box gives the task's acceleration. The step says so, its torques
+    stay in the box, and the recorded slack is the task row's residual."""
+    robot = problem.robot
+    q = np.deg2rad([-45.0, 135.0, -135.0])
+    qd = np.array([8.0, -8.0, 8.0])
+    snap = robot.snapshot(q, qd)
+    for name in ("mbpb", "mbpbd"):
+        step = tm.make_method(name).step(problem, snap, 0.2)
+        assert step.status == Status.INFEASIBLE_RELAXED
+        assert inside(step.tau, robot)
+        residual = problem.task_acceleration(snap, 0.2) - snap.h - snap.J @ step.qdd
+        assert np.linalg.norm(step.task_slack) > 1e-3
+        assert np.allclose(step.task_slack, residual, atol=1e-8)
+
+
+def test_slack_is_recorded_and_saved(tmp_path):
+    scenario = tm.load_scenario("short")
+    method = tm.make_method("mbpb", preview_steps=400)  # a long preview that relaxes
+    result = tm.simulate(scenario.problem(), method, meta={"scenario": "short"})
+    relaxed = result.status == Status.INFEASIBLE_RELAXED
+    assert relaxed.any()
+    assert np.all(np.linalg.norm(result.task_slack[relaxed], axis=1) > 0)
+    assert np.all(result.task_slack[~relaxed] == 0)
+    assert tm.metrics(result)["max_task_slack"] > 0
+    loaded = Result.load(result.save(tmp_path / "run.npz"))
+    assert np.array_equal(loaded.task_slack, result.task_slack)
+    old = tm.simulate(scenario.problem(), tm.make_method("mtn"))
+    assert old.task_slack is None and Result.load(old.save(tmp_path / "o.npz")).task_slack is None
+
+
+@pytest.fixture(scope="module")
+def best_runs():
+    """The best variant (mbpbd, defaults) on both report scenarios, with and without
+    a 0.5 s hold at the end."""
+    out = {}
+    for name in ("short", "long"):
+        scenario = tm.load_scenario(name)
+        for hold in (0.0, 0.5):
+            problem = scenario.problem()
+            result = tm.simulate(problem, tm.make_method("mbpbd"), hold=hold)
+            out[name, hold] = result, goal(result, problem)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["short", "long"])
+@pytest.mark.parametrize("hold", [0.0, 0.5])
+def test_best_variant_is_bounded_and_stable(best_runs, scenario, hold):
+    result, g = best_runs[scenario, hold]
+    assert result.error is None
+    assert g["steps_over_limit"] == 0  # tolerance 1e-6 N m (metrics.LIMIT_TOL)
+    assert g["final_joint_speed_norm"] < FINAL_SPEED
+    assert g["max_tracking_error"] < TRACKING
+    assert g["max_torque_step"] <= CHATTER_STEP
+    assert not np.any(result.status == Status.INFEASIBLE_RELAXED)
+
+
+@pytest.mark.slow
+def test_the_report_conclusion_no_longer_holds(best_runs):
+    """The report: "no method is stable and within bounds at the same time" -- for its
+    six methods; mbpbd is both on long, where its torque integral is within a factor
+    two of unbounded, whipping MBP's."""
+    _, g = best_runs["long", 0.0]
+    mbp = tm.simulate(tm.load_scenario("long").problem(), tm.make_method("mbp"))
+    mbp_integral = float(np.sum(mbp.tau**2) * mbp.dt)
+    assert g["ok"] and g["torque_norm_sq_integral"] < 2 * mbp_integral
