@@ -18,7 +18,7 @@ def test_derivatives_and_rest_outside(make):
         assert np.allclose(xd, (xp[0] - xm[0]) / (2 * eps), atol=1e-6)
         if abs(t - T / 2) > 2 * eps:
             assert np.allclose(xdd, (xp[1] - xm[1]) / (2 * eps), atol=1e-5)
-    for t in (-1.0, 0.0):
+    for t in (-1.0, -1e-9):
         x, xd, xdd = traj.sample(t)
         assert np.allclose(x, traj.start) and not xd.any() and not xdd.any()
     x, xd, xdd = traj.sample(T + 0.5)
@@ -30,6 +30,7 @@ def test_report_durations():
     long = BangBangLine.from_acceleration([0, 0], [0.83, 0.83], 1.0)
     assert short.duration == pytest.approx(0.6325, abs=1e-4)
     assert long.duration == pytest.approx(1.8221, abs=1e-4)
+    assert np.allclose(short.sample(0.0)[2], [2.0, 2.0])  # t = 0 already accelerates
     assert np.allclose(short.sample(0.1)[2], [2.0, 2.0])
     assert np.allclose(short.sample(0.5)[2], [-2.0, -2.0])
 

@@ -48,9 +48,10 @@ class Line:
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x_d, xd_d, xdd_d)`` at time ``t`` [s]: position [m], velocity [m/s],
-        acceleration [m/s^2]. At rest before 0 and after the duration."""
+        acceleration [m/s^2]. At rest before 0 and after the duration; ``t = 0``
+        already accelerates (spec, "The report's experiment")."""
         T = self.duration
-        if t <= 0.0:
+        if t < 0.0:
             return self.start.copy(), np.zeros_like(self.start), np.zeros_like(self.start)
         if t >= T:
             return self.end.copy(), np.zeros_like(self.start), np.zeros_like(self.start)
