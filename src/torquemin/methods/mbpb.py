@@ -15,16 +15,17 @@ With one preview sample this is exactly MBP (the problem is built by
 :func:`torquemin.methods.mbp.preview_qp` and extended sample by sample). The objective is
 ``0.5 (w_k ||tau_0 - tau_D,0||^2 + sum_j (w_+ / N) ||tau_j - tau_D,j||^2)`` with the
 momentum-damping target ``tau_D,j = -d M_j v_j`` (``d = 0`` for ``mbpb``; MBPD's
-substitution ``S -> S + d M``, report eq. 28).
+substitution ``S -> S + d M``, report eq. 28). ``null_space_damping`` ``d_N`` [1/s]
+adds the target ``-d_N M_j P_j v_j`` at the current and first previewed sample, with
+``P = I - M^-1 J^T (J M^-1 J^T)^-1 J`` the inertia-weighted null-space projector: it
+damps only the self-motion, not the momentum the task itself needs.
 
 Constraints:
 
 * the current torque box, always hard: ``tau- - n_k <= M_k qdd_0 <= tau+ - n_k``;
-* the box on every previewed torque ``tau_j`` (``bound_preview``): ``"hard"`` (default),
-  ``"soft"`` (a slack ``u_j`` [N m] on the box, costing ``0.5 preview_bound_weight
-  ||u_j||^2`` beside the torque cost: the previewed torque may leave the box where it
-  must, at a price), or
-  ``"off"``;
+* the box on every previewed torque ``tau_j`` (with its true ``S_j``), hard, when
+  ``bound_preview`` (default; a softened preview box -- a penalised slack -- was tried,
+  behaved as the hard one on ``long`` and worse on ``short``, and was dropped: README);
 * the task rows as equalities.
 
 When that QP has no solution (the box and the task cannot both hold), a second QP puts a
@@ -55,7 +56,6 @@ TASK_SLACK_WEIGHT = 1e6
 PREVIEW_SLACK_WEIGHT = 1e-3
 #: A multiplier above this (relative to the largest) marks a box row as active.
 ACTIVE_MULTIPLIER = 1e-9
-BOUND_PREVIEW_MODES = ("hard", "soft", "off")
 
 
 @dataclass(frozen=True)
@@ -187,58 +187,45 @@ class BoundedSolution:
     relaxed: bool
 
 
-def solve_bounded_preview(bqp: BoundedPreviewQP, n: int, bound_preview_mode: str,
-                          preview_bound_weight: float) -> BoundedSolution:
+def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     """Solve the bounded preview QP; relax the task rows when the box and the task
     cannot both hold. ``n`` is the number of joints."""
     F, e, A, b, C = bqp.F, bqp.e, bqp.A, bqp.b, bqp.C
     size, tasks, rows = F.shape[1], A.shape[0], C.shape[0]
     H = F.T @ F
     f = F.T @ e
-    soft = bound_preview_mode == "soft" and rows > n
-    soft_count = rows - n if soft else 0
-    # stage 1: the task exactly
-    extra = soft_count
-    Hs = np.zeros((size + extra, size + extra))
-    Hs[:size, :size] = H
-    fs = np.zeros(size + extra)
-    fs[:size] = f
-    Cs = np.zeros((tasks + rows, size + extra))
-    Cs[:tasks, :size] = A
-    Cs[tasks:, :size] = C
-    if soft:
-        Hs[size:, size:] = preview_bound_weight * np.eye(soft_count)
-        Cs[tasks + n:, size:] = -np.eye(soft_count)
     lower = np.concatenate([b, bqp.lower])
     upper = np.concatenate([b, bqp.upper])
     sense = np.zeros(tasks + rows, dtype=np.intc)
     sense[:tasks] = EQUALITY
-    sol = solve_qp(Hs, fs, Cs, lower, upper, sense)
+    # stage 1: the task exactly
+    sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
     if sol.optimal:
         box = sol.multipliers[tasks:]
         scale = max(float(np.abs(sol.multipliers).max()), 1.0)
         active = bool(np.any(np.abs(box) > ACTIVE_MULTIPLIER * scale))
-        return BoundedSolution(z=sol.z[:size], task_slack=np.zeros(tasks),
+        return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
                                status=Status.BOUND_ACTIVE if active else Status.OK,
                                qp=sol, relaxed=False)
-    # stage 2: a heavily penalised slack on every task row keeps the boxes hard
+    # stage 2: a heavily penalised slack s on every task row, A z + s = b; the boxes
+    # stay hard (always feasible: each sample's acceleration is then free)
     m = tasks // (size // n)
     weight = TASK_SLACK_WEIGHT * float(np.trace(H)) / size
     slack_weights = np.full(tasks, weight * PREVIEW_SLACK_WEIGHT)
     slack_weights[:m] = weight
-    total = size + extra + tasks
+    total = size + tasks
     H2 = np.zeros((total, total))
-    H2[:size + extra, :size + extra] = Hs
-    H2[size + extra:, size + extra:] = np.diag(slack_weights)
-    f2 = np.concatenate([fs, np.zeros(tasks)])
+    H2[:size, :size] = H
+    H2[size:, size:] = np.diag(slack_weights)
     C2 = np.zeros((tasks + rows, total))
-    C2[:, :size + extra] = Cs
-    C2[:tasks, size + extra:] = np.eye(tasks)
-    sol2 = solve_qp(H2, f2, C2, lower, upper, sense)
+    C2[:tasks, :size] = A
+    C2[:tasks, size:] = np.eye(tasks)
+    C2[tasks:, :size] = C
+    sol2 = solve_qp(H2, np.concatenate([f, np.zeros(tasks)]), C2, lower, upper, sense)
     if not sol2.optimal:
         raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
                                  f"{sol.exitflag}, relaxed {sol2.exitflag})")
-    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size + extra:],
+    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size:],
                            status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
 
 
@@ -258,8 +245,7 @@ class MBPB(Method):
         preview_samples: int = 1  # N: previewed samples at t + T, ..., t + N T
         weight_current: float = 1.0  # w_k
         weight_future: float = 1.0  # w_+, shared by the N previewed samples
-        bound_preview: str = "hard"  # the box on the previewed torques: hard, soft, off
-        preview_bound_weight: float = 100.0  # price of a soft preview bound's slack
+        bound_preview: bool = True  # the box also on the previewed torques (hard)
         damping: float = 0.0  # d [1/s]: momentum damping target -d M v (MBPD's)
         null_space_damping: float = 0.0  # [1/s]: self-motion damping target -d M P v
 
@@ -269,10 +255,6 @@ class MBPB(Method):
         require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
         require(p.weight_current > 0 and p.weight_future > 0, self.name,
                 "weights must be > 0")
-        require(p.bound_preview in BOUND_PREVIEW_MODES, self.name,
-                f"bound_preview must be one of {', '.join(BOUND_PREVIEW_MODES)}, "
-                f"got {p.bound_preview!r}")
-        require(p.preview_bound_weight > 0, self.name, "preview_bound_weight must be > 0")
         require(p.damping >= 0 and p.null_space_damping >= 0, self.name,
                 "damping and null_space_damping must be >= 0 [1/s]")
 
@@ -281,13 +263,12 @@ class MBPB(Method):
         p = self.params
         return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
                                   p.weight_current, p.weight_future, p.damping,
-                                  p.bound_preview != "off", p.null_space_damping)
+                                  p.bound_preview, p.null_space_damping)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         bqp = self.build(problem, snap, t)
         n = snap.q.size
-        sol = solve_bounded_preview(bqp, n, self.params.bound_preview,
-                                    self.params.preview_bound_weight)
+        sol = solve_bounded_preview(bqp, n)
         z = sol.z
         qdd = z[:n]
         plus = bqp.previews[0]

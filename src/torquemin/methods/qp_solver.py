@@ -20,6 +20,9 @@ from torquemin.errors import UserInputError
 EQUALITY = 5
 #: DAQP's exit flags that mean "optimal" (plain, with a soft slack, inexact).
 OPTIMAL_FLAGS = (1, 2, 4)
+#: Primal feasibility tolerance passed to DAQP (its default, 1e-6, is the goal's own
+#: tolerance on the torque limits [N m]; the box rows are torques).
+PRIMAL_TOL = 1e-10
 #: DAQP's exit flag of an empty feasible set.
 INFEASIBLE_FLAG = -1
 
@@ -59,6 +62,6 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
     equality rows and 0 for two-sided inequalities. ``H`` must be positive definite."""
     daqp = _daqp()
     z, _, exitflag, info = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(C),
-                                      upper, lower, sense)
+                                      upper, lower, sense, primal_tol=PRIMAL_TOL)
     return QPSolution(z=np.asarray(z), multipliers=np.asarray(info["lam"]),
                       exitflag=int(exitflag), iterations=int(info["iterations"]))
