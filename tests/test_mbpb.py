@@ -191,6 +191,36 @@ def test_the_report_conclusion_no_longer_holds(best_runs):
     six methods; mbpbd is both on long, where its torque integral is within a factor
     two of unbounded, whipping MBP's."""
     _, g = best_runs["long", 0.0]
-    mbp = tm.simulate(tm.load_scenario("long").problem(), tm.make_method("mbp"))
-    mbp_integral = float(np.sum(mbp.tau**2) * mbp.dt)
-    assert g["ok"] and g["torque_norm_sq_integral"] < 2 * mbp_integral
+    problem = tm.load_scenario("long").problem()
+    mbp = goal(tm.simulate(problem, tm.make_method("mbp")), problem)
+    assert not (mbp["bounded_ok"] or mbp["rest_ok"] or mbp["chatter_ok"])  # the check bites
+    assert g["ok"] and g["torque_norm_sq_integral"] < 2 * mbp["torque_norm_sq_integral"]
+
+
+def test_reference_jumps_are_the_bang_bang_switches():
+    """The chatter check leaves out the start, the switch at T_f/2 and the stop at T_f,
+    found from the reference itself; a quintic line has none."""
+    from torquemin.stability import reference_jumps
+    from torquemin.trajectories import QuinticLine
+
+    problem = tm.load_scenario("short").problem()
+    duration, dt = problem.trajectory.duration, problem.dt
+    jumps = reference_jumps(problem, duration + 0.5)
+    assert len(jumps) == 3
+    for k, at in zip(jumps, (0.0, duration / 2, duration)):
+        assert k * dt <= at + 1e-12 <= (k + 1) * dt + 1e-12
+    smooth = dataclasses.replace(problem, trajectory=QuinticLine(
+        start=problem.trajectory.start, displacement=problem.trajectory.displacement,
+        duration=duration))
+    assert len(reference_jumps(smooth, duration + 0.5)) == 0
+
+
+def test_missing_daqp_is_a_user_error(monkeypatch, problem):
+    import sys
+
+    from torquemin.errors import UserInputError
+
+    monkeypatch.setitem(sys.modules, "daqp", None)  # import daqp raises ImportError
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
+    with pytest.raises(UserInputError, match=r"pip install torquemin\[qp\]"):
+        tm.make_method("mbpb").step(problem, snap, 0.0)

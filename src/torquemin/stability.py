@@ -11,13 +11,14 @@ A run meets the goal when
 
 Why ``CHATTER_STEP = 0.05`` per step (of 1 ms in the report): a torque that follows the
 state continuously changes per step by ``dtau/dt * Ts``; on the report's motions the
-unbounded closed forms (MTN, MBP, MBPD), whose torques are smooth functions of the state
-and the reference, change by at most about 2 % of a limit per step away from the jumps,
-and a bound becoming active or inactive (a corner, not a jump) keeps a bounded method in
-the same range. Chatter is an active-set or solver flip-flop: a jump of the order of the
-limit itself (the reference's own switch makes bounded methods jump by 1.5 times the
-limit, from one side of the box to the other). 5 % per step, i.e. at least 20 steps to
-cross one limit, separates the two by a factor of more than two on either side.
+unbounded closed forms MTN, MTND and MBPD, whose torques are smooth functions of the
+state and the reference, change by at most 2.5 % of a limit per step away from the
+jumps, and bounds becoming active or inactive (corners, not jumps) keep ``mbpbd`` at
+3.3 %. Chatter is an active-set or solver flip-flop: a jump of the order of the limit
+itself (the reference's own switch makes bounded methods jump by 1.5 times the limit,
+from one side of the box to the other; MBP jumps by 0.6 of a limit when its preview
+passes the stop of ``long``). 5 % per step -- at least 20 steps to cross one limit --
+lies between the two. ``benchmarks/bounded_variants.py`` prints the value for each run.
 """
 
 from __future__ import annotations
