@@ -29,6 +29,21 @@ def states(rng, count, speed):
         yield q, rng.normal(scale=speed, size=3), rng.uniform(0, 1.8)
 
 
+def with_limits(problem, factor, **changes):
+    """The problem on the report's arm with its torque limits scaled by ``factor``."""
+    robot = dataclasses.replace(problem.robot, torque_limits=factor * problem.robot.torque_upper)
+    return dataclasses.replace(problem, robot=robot, **changes)
+
+
+def steps_with_status(method, problem, rng, count, speed, status):
+    """``(snap, t, step)`` for the random states whose step has ``status``."""
+    for q, qd, t in states(rng, count, speed):
+        snap = problem.robot.snapshot(q, qd)
+        step = method.step(problem, snap, t)
+        if step.status == status:
+            yield snap, t, step
+
+
 def inside(tau, robot, tol=1e-8):
     return bool(np.all(tau <= robot.torque_upper + tol) and
                 np.all(tau >= robot.torque_lower - tol))
@@ -38,16 +53,11 @@ def inside(tau, robot, tol=1e-8):
 def test_equals_mbp_where_no_bound_is_active(name, damping, problem, rng):
     """With limits 100 times the report's no bound is active on random states, and
     mbpb (mbpbd) is mbp (mbpd) to 1e-8."""
-    wide = dataclasses.replace(problem.robot, torque_limits=100 * problem.robot.torque_upper)
-    problem = dataclasses.replace(problem, robot=wide)
+    problem = with_limits(problem, 100.0)
     bounded = tm.make_method("mbpbd" if damping else "mbpb")
     plain = tm.make_method(name)
     checked = 0
-    for q, qd, t in states(rng, 8, 1.0):
-        snap = problem.robot.snapshot(q, qd)
-        step = bounded.step(problem, snap, t)
-        if step.status != Status.OK:
-            continue
+    for snap, t, step in steps_with_status(bounded, problem, rng, 8, 1.0, Status.OK):
         ref = plain.step(problem, snap, t)
         assert np.allclose(step.qdd, ref.qdd, rtol=0, atol=1e-8)
         assert np.allclose(step.tau, ref.tau, rtol=0, atol=1e-8)
@@ -89,15 +99,11 @@ def test_kkt_conditions_where_bounds_are_active(params, problem, rng):
     is that solution."""
     from torquemin.methods.qp_solver import EQUALITY, solve_qp
 
-    tight = dataclasses.replace(problem.robot, torque_limits=0.5 * problem.robot.torque_upper)
-    problem = dataclasses.replace(problem, robot=tight, kp=0 * problem.kp, kd=0 * problem.kd)
+    problem = with_limits(problem, 0.5, kp=0 * problem.kp, kd=0 * problem.kd)
     method = tm.make_method("mbpb", **params)
     active = 0
-    for q, qd, t in states(rng, 15, 0.5):
-        snap = problem.robot.snapshot(q, qd)
-        step = method.step(problem, snap, t)
-        if step.status != Status.BOUND_ACTIVE:
-            continue
+    for snap, t, step in steps_with_status(method, problem, rng, 15, 0.5,
+                                           Status.BOUND_ACTIVE):
         active += 1
         bqp = method.build(problem, snap, t)
         H, f = bqp.F.T @ bqp.F, bqp.F.T @ bqp.e
