@@ -23,6 +23,7 @@ from torquemin.stability import goal  # noqa: E402
 VARIANTS = (
     ("mbp (unbounded, reference)", "mbp", {}),
     ("mbpd (unbounded, reference)", "mbpd", {}),
+    ("ptr (bounded, reference)", "ptr", {}),
     ("mbpb", "mbpb", {}),
     ("mbpb bound_preview=false", "mbpb", {"bound_preview": False}),
     ("mbpbd (d = 10)", "mbpbd", {}),
