@@ -12,7 +12,7 @@ from typing import Any, List, Optional
 
 import typer
 
-from torquemin.errors import NumericalBreakdown, UserInputError
+from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
                   help="Torque-optimal redundancy resolution for robot manipulators.")
@@ -145,6 +145,44 @@ def scenarios() -> None:
         typer.echo(f"{name:12s} {description}")
 
 
+@app.command()
+def sweep(
+    study: Path = typer.Argument(..., help="Study TOML file (see studies/smoke.toml)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder (created; reruns resume)."),
+    workers: Optional[int] = typer.Option(
+        None, "--workers", "-w", help="Local worker processes (default: the CPUs; 0 runs "
+        "in this process)."),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT instead of "
+        "local workers."),
+    keep_series: bool = typer.Option(False, "--keep-series",
+                                     help="Also save each run's time series (.npz)."),
+    max_runs: Optional[int] = typer.Option(None, "--max-runs",
+                                           help="Stop after this many new runs."),
+) -> None:
+    """Run every (motion, method, parameters) combination of a study into one table."""
+    from torquemin.sweep import sweep_file
+
+    report = sweep_file(study, out, workers=workers, scheduler=scheduler,
+                        keep_series=keep_series, max_runs=max_runs,
+                        progress=sys.stderr.isatty())
+    typer.echo(report.summary())
+    if report.interrupted:
+        raise typer.Exit(130)
+
+
+@app.command()
+def summarize(
+    folder: Path = typer.Argument(..., help="A results folder written by `sweep`."),
+) -> None:
+    """Summarise a sweep: a table per method and parameters, and figures, into FOLDER."""
+    from torquemin.summarize import summarize as summarize_folder
+
+    summary = summarize_folder(folder)
+    typer.echo(summary.text())
+    typer.echo("wrote " + ", ".join(str(p) for p in summary.files + summary.figures))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user errors into one line and exit status 2
     (usage errors are typer's own, also status 2)."""
@@ -156,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo(f"error: {exc}", err=True)
         return 2
     except NumericalBreakdown as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 1
+    except TorqueminError as exc:  # e.g. a sweep whose worker processes died
         typer.echo(f"error: {exc}", err=True)
         return 1
     except KeyboardInterrupt:

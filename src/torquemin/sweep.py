@@ -331,14 +331,22 @@ class DaskBackend:
         if "://" not in address:
             raise SchedulerError(f"expected an address like tcp://HOST:8786, got {address!r}",
                                  field="--scheduler")
+        advice = ("start one with `dask scheduler` and workers with `dask worker "
+                  f"{address}`")
+        try:  # a plain TCP probe first: refuses or times out fast, without Dask's retries
+            host, port = distributed.comm.parse_host_port(
+                distributed.comm.parse_address(address)[1])
+            socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+        except (OSError, ValueError, TypeError) as exc:
+            raise SchedulerError(f"cannot reach a Dask scheduler at {address} ({exc}); "
+                                 f"{advice}", field="--scheduler") from None
         try:
             self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
                                              set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # anything else answering there is not a scheduler
             raise SchedulerError(
-                f"cannot reach a Dask scheduler at {address} within {CONNECT_TIMEOUT_S:g} s "
-                f"({type(exc).__name__}); start one with `dask scheduler` and workers with "
-                "`dask worker ADDRESS`", field="--scheduler") from None
+                f"no Dask scheduler answered at {address} within {CONNECT_TIMEOUT_S:g} s "
+                f"({type(exc).__name__}); {advice}", field="--scheduler") from None
         try:
             self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError):
