@@ -42,7 +42,6 @@ grid values extends a study, and a rerun into the same folder computes only what
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import inspect
@@ -404,6 +403,15 @@ def _control(data: dict, m: int) -> dict:
 
 def study_from_dict(data: dict, name: str, source: str = "") -> Study:
     """Validate a parsed study file and draw its motions."""
+    try:
+        return _study_from_dict(data, name, source)
+    except StudyError:
+        raise
+    except ScenarioError as exc:  # from the shared field readers
+        raise StudyError(str(exc)) from None
+
+
+def _study_from_dict(data: dict, name: str, source: str) -> Study:
     unknown = set(data) - TOP_KEYS
     if unknown:
         raise StudyError(f"unknown section or key {sorted(unknown)[0]!r}; allowed: "
@@ -431,6 +439,7 @@ def study_from_dict(data: dict, name: str, source: str = "") -> Study:
         raise StudyError("random motions need a robot; add a [robot] table",
                          field="robot")
     robot_labels: dict[str, dict] = {}
+    material: list[dict] = []  # what the fingerprint covers, normalised
     for index, table in enumerate(robot_tables):
         where = "robot" if "robot" in data else f"robots[{index}]"
         robot = build_robot(table, where)
@@ -440,6 +449,7 @@ def study_from_dict(data: dict, name: str, source: str = "") -> Study:
                              field=f"{where}.name")
         robot_labels[label] = table
         if not count:
+            material.append({"robot": table})
             continue
         control = _control(data, robot.task_dim)
         length = _range(motions_table, "length")
@@ -457,6 +467,9 @@ def study_from_dict(data: dict, name: str, source: str = "") -> Study:
             "hold": number(motions_table, "hold", "motions", default=0.0, nonnegative=True),
         }
         motions += random_motions(robot, table, label, index, settings, control, seed)
+        material.append({"robot": table, "control": control, "generator": {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in settings.items() if k != "count"}})
     for scenario in scenario_names:
         try:
             motion = scenario_motion(scenario)
@@ -475,16 +488,11 @@ def study_from_dict(data: dict, name: str, source: str = "") -> Study:
     if len(set(ids)) != len(ids):
         raise StudyError("a scenario is listed twice", field="motions.scenarios")
 
-    # The fingerprint covers what a run means (robots, generator settings, seed,
-    # control), not the study's extent (count, method grids, scenario list): a larger
-    # count or grid continues the same study, anything else is a different one.
-    definition = copy.deepcopy(data)
-    for k in ("count", "scenarios"):
-        definition.get("motions", {}).pop(k, None)
-    for k in ("methods", "name", "description"):
-        definition.pop(k, None)
-    definition.setdefault("seed", 0)
-    fingerprint = canonical_hash(definition)
+    # The fingerprint covers what a run means (each robot with its generator settings
+    # and control, and the seed), not the study's extent (the count, the method grids,
+    # the scenario list): a larger count or grid continues the same study, anything else
+    # is a different one.
+    fingerprint = canonical_hash({"seed": seed, "robots": material})
     return Study(name=str(data.get("name", name)), description=str(data.get("description", "")),
                  seed=seed, fingerprint=fingerprint, motions=motions, method_sets=methods,
                  definition=data, source=source)

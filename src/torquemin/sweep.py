@@ -362,12 +362,12 @@ class DaskBackend:
         return self.client.submit(execute_run, task, pure=False)
 
     def wait(self, pending: set) -> tuple[set, set]:
-        try:
-            done, rest = self._distributed.wait(list(pending), timeout=POLL_SECONDS,
-                                                return_when="FIRST_COMPLETED")
-        except TimeoutError:
-            return set(), pending
-        return set(done), set(rest)
+        deadline = time.monotonic() + POLL_SECONDS
+        while True:
+            done = {f for f in pending if f.done()}
+            if done or time.monotonic() >= deadline:
+                return done, pending - done
+            time.sleep(0.01)
 
     def close(self, interrupted: bool) -> None:
         self.client.close()
