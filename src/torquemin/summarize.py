@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import os
 from dataclasses import dataclass
@@ -175,6 +176,10 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
             points.sort()
             label = method if rest == "{}" or len(preview) == 1 else f"{method} {rest}"
             ax.plot([p for p, _ in points], [v for _, v in points], "o-", label=label)
+        others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])]
+        for i, (row, style) in enumerate(zip(others, itertools.cycle([":", "--", "-."]))):
+            ax.axhline(1.0 - row["within_limits"], ls=style, lw=1.2,
+                       color=f"C{(len(preview) + i) % 10}", label=f"{_label(row)} (no preview)")
         ax.set_xscale("log")
         ax.set_xlabel("preview length [control steps]"
                       + (f" (dt = {dts[0] * 1e3:g} ms)" if len(dts) == 1 else ""))
@@ -204,7 +209,9 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         ax.boxplot(series, orientation="horizontal", tick_labels=labels, whis=(5, 95), showfliers=True,
                    flierprops={"markersize": 2})
         ax.axvline(1.0, color="red", lw=1, ls="--", label="torque limit")
-        ax.set_xscale("log")
+        smallest = min(min(v) for v in series)
+        if max(max(v) for v in series) > 20 * max(smallest, 1e-12):
+            ax.set_xscale("log")
         ax.set_xlabel("peak normalised torque max |tau_i| / limit_i [-] (whiskers 5-95 %)")
         ax.invert_yaxis()
         ax.legend(fontsize=8, loc="lower right")
