@@ -48,7 +48,6 @@ import inspect
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,7 +57,8 @@ import numpy as np
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
 from torquemin.scenarios import load_scenario
-from torquemin.scenarios.schema import (ROBOT_KINDS, _table, gains, number, string)
+from torquemin.scenarios.schema import (ROBOT_KINDS, _table, gains, number, numbers,
+                                        read_toml, string)
 from torquemin.trajectories import BangBangLine, Line, QuinticLine
 
 
@@ -199,26 +199,12 @@ def _robot_tables(data: dict) -> list[dict]:
 
 
 # ---------------------------------------------------------------- value readers
-def _range(table: dict, key: str, *, positive: bool = True,
-           default: tuple[float, float] | None = None) -> tuple[float, float]:
-    where = f"motions.{key}"
-    if key not in table:
-        if default is None:
-            raise StudyError("missing; need a number or a range [low, high]", field=where)
-        return default
-    v = table[key]
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        v = [v, v]
-    if (not isinstance(v, list) or len(v) != 2
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                       and math.isfinite(x) for x in v)):
-        raise StudyError(f"must be a number or a range [low, high], got {v!r}", field=where)
-    low, high = float(v[0]), float(v[1])
+def _range(table: dict, key: str) -> tuple[float, float]:
+    """A positive ``[low, high]`` range (or one number: a fixed value) of ``[motions]``."""
+    low, high = numbers(table, key, "motions", length=2, scalar_ok=True, positive=True)
     if low > high:
-        raise StudyError(f"range [{low}, {high}] has low > high", field=where)
-    if positive and low <= 0:
-        raise StudyError(f"must be > 0, got {low}", field=where)
-    return low, high
+        raise StudyError(f"range [{low}, {high}] has low > high", field=f"motions.{key}")
+    return float(low), float(high)
 
 
 def _joint_ranges(table: dict, robot) -> np.ndarray:
@@ -501,12 +487,5 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
 def load_study(path: str | Path) -> Study:
     """Read and validate a study TOML file."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise StudyError(f"cannot read {path}: {exc.strerror}", field="study") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path} is not valid TOML: {exc}", field="study") from None
-    return study_from_dict(data, name=path.stem, source=str(path))
+    return study_from_dict(read_toml(path, StudyError, "study"), name=path.stem,
+                           source=str(path))

@@ -154,11 +154,7 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
     preview length, one line per method that has ``preview_steps``) and
     ``peak_torque_distribution.png`` (peak normalised torque per method and parameter
     set)."""
-    import matplotlib
-
-    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "cairo"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from torquemin.plotting import method_color, plt, save_figure
 
     paths = []
     preview = {}
@@ -175,7 +171,8 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         for (robot, method, rest), points in preview.items():
             points.sort()
             label = method if rest == "{}" or len(preview) == 1 else f"{method} {rest}"
-            ax.plot([p for p, _ in points], [v for _, v in points], "o-", label=label)
+            ax.plot([p for p, _ in points], [v for _, v in points], "o-", label=label,
+                    color=method_color(method) if len(preview) <= 2 else None)
         others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])]
         for i, (row, style) in enumerate(zip(others, itertools.cycle([":", "--", "-."]))):
             ax.axhline(1.0 - row["within_limits"], ls=style, lw=1.2,
@@ -188,11 +185,7 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
         ax.set_title("Torque-limit violations against preview length")
-        fig.tight_layout()
-        path = folder / "violation_vs_preview.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, folder / "violation_vs_preview.png"))
 
     data = table.to_pydict()
     series, labels = [], []
@@ -206,8 +199,8 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
             labels.append(_label(row))
     if series:
         fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(series) + 1.5))
-        ax.boxplot(series, orientation="horizontal", tick_labels=labels, whis=(5, 95), showfliers=True,
-                   flierprops={"markersize": 2})
+        ax.boxplot(series, orientation="horizontal", tick_labels=labels, whis=(5, 95),
+                   showfliers=True, flierprops={"markersize": 2})
         ax.axvline(1.0, color="red", lw=1, ls="--", label="torque limit")
         smallest = min(min(v) for v in series)
         if max(max(v) for v in series) > 20 * max(smallest, 1e-12):
@@ -216,10 +209,6 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         ax.invert_yaxis()
         ax.legend(fontsize=8, loc="lower right")
         ax.set_title("Peak normalised torque per method")
-        fig.tight_layout()
-        path = folder / "peak_torque_distribution.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, folder / "peak_torque_distribution.png"))
     return paths
 

@@ -244,13 +244,19 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
     )
 
 
-def read_scenario_file(path: Path) -> Scenario:
+def read_toml(path: Path, error: type[UserInputError] = ScenarioError,
+              field_name: str = "scenario") -> dict:
+    """The parsed TOML file at ``path``; an unreadable or malformed file raises ``error``
+    naming ``field_name``."""
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ScenarioError(f"cannot read {path}: {exc.strerror}", field="scenario") from None
+        raise error(f"cannot read {path}: {exc.strerror}", field=field_name) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path} is not valid TOML: {exc}", field="scenario") from None
-    return scenario_from_dict(data, name=path.stem, source=str(path))
+        raise error(f"{path} is not valid TOML: {exc}", field=field_name) from None
+
+
+def read_scenario_file(path: Path) -> Scenario:
+    return scenario_from_dict(read_toml(path), name=path.stem, source=str(path))
