@@ -490,7 +490,8 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
                 try:
                     output = future.result()
                 except Exception as exc:  # execute_run catches the run's own errors
-                    raise SweepAborted(f"the sweep stopped: {type(exc).__name__}: {exc}; the "
+                    raise SweepAborted(f"the sweep stopped: {type(exc).__name__}: "
+                                       f"{str(exc).rstrip('.')}; the "
                                        "finished runs are saved, rerun to resume") from exc
                 record(output)
                 bar.set_postfix(done=computed, failed=failed, refresh=False)
