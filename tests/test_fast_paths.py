@@ -13,6 +13,9 @@ from torquemin.robots.planar import PlanarArm
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
 
+#: The methods with a compiled fast path (issue 6); the others only use the snapshot's.
+FAST_METHODS = ("mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd")
+
 
 def arms():
     yield tm.robots.report_arm()
@@ -20,6 +23,21 @@ def arms():
                     link_com=[0.2, 0.3, 0.1, 0.15], link_inertia=[0.1, 0.05, 0.02, 0.01],
                     gravity=[0.5, -9.81], torque_limits=[80.0, 40.0, 20.0, 10.0],
                     q0=[0.1, 0.4, -0.3, 0.2])
+
+
+def test_line_scalars_reproduce_sample(rng):
+    from torquemin.kernels import line_scalars
+    from torquemin.trajectories import BangBangLine, QuinticLine
+
+    for traj in (BangBangLine.from_acceleration([1.0, -0.5], [0.3, -0.2], [1.5, 1.0]),
+                 QuinticLine([1.0, -0.5], [0.3, -0.2], 0.8)):
+        T = traj.duration
+        for t in [-0.1, 0.0, 0.5 * T, T, T + 0.1, *rng.uniform(0, T, size=5)]:
+            s, v, a = line_scalars(traj, t)
+            x, xd, xdd = traj.sample(t)
+            assert np.array_equal(traj.start + traj.displacement * s, x)
+            assert np.array_equal(traj.displacement * v, xd)
+            assert np.array_equal(traj.displacement * a, xdd)
 
 
 def test_snapshot_kernel_matches_numpy(rng):
@@ -33,7 +51,7 @@ def test_snapshot_kernel_matches_numpy(rng):
                                    atol=1e-12), name
 
 
-@pytest.mark.parametrize("name", list(tm.METHODS))
+@pytest.mark.parametrize("name", FAST_METHODS)
 def test_fast_step_matches_reference_at_random_states(name, rng):
     """Random states include infeasible PTR steps (large speeds) and, near the
     stretched arm, singular ones."""
@@ -67,7 +85,7 @@ def test_fast_and_reference_closed_loops_agree(scenario, report_runs):
     states) and 1e-9 of the torque limits (torques)."""
     problem = tm.load_scenario(scenario).problem()
     limit = float(np.max(problem.robot.torque_upper))
-    for name in tm.METHODS:
+    for name in FAST_METHODS:
         fast = report_runs[scenario, name]
         with kernels.reference_path():
             ref = tm.simulate(problem, tm.make_method(name))
@@ -142,7 +160,7 @@ def test_robot_agnostic_paths_match_reference():
     base = tm.load_scenario("short").problem()
     problem = tm.Problem(robot=NotPlanar(base.robot), trajectory=base.trajectory,
                          dt=base.dt, kp=base.kp, kd=base.kd)
-    for name in tm.METHODS:
+    for name in FAST_METHODS:
         method = tm.make_method(name)
         assert context(method, problem) is None
         fast = tm.simulate(problem, method)

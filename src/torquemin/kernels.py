@@ -73,7 +73,7 @@ def line_scalars(trajectory, t: float) -> tuple[float, float, float] | None:
     if not isinstance(trajectory, Line) or type(trajectory).sample is not Line.sample:
         return None
     T = trajectory.duration
-    if t <= 0.0:
+    if t < 0.0:  # the same branches as Line.sample (tests compare the two)
         return 0.0, 0.0, 0.0
     if t >= T:
         return 1.0, 0.0, 0.0
