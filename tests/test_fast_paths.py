@@ -79,6 +79,28 @@ def test_fast_step_matches_reference_at_random_states(name, rng):
         assert Status.INFEASIBLE_RELAXED in statuses
 
 
+def test_preview_qp_kernel_matches_reference(rng):
+    """The MBP problem (also the base of the bounded preview methods) built by the
+    kernel equals the numpy construction."""
+    from torquemin.methods.mbp import preview_qp
+
+    problem = tm.load_scenario("long").problem()
+    robot = problem.robot
+    for _ in range(5):
+        q, qd = robot.q0 + rng.normal(scale=0.4, size=3), rng.normal(size=3)
+        t, steps, damping = rng.uniform(0, 2.0), int(rng.integers(1, 400)), rng.uniform(0, 10)
+        fast = preview_qp(problem, robot.snapshot(q, qd), t, steps, 1.5, 0.7, damping)
+        with kernels.reference_path():
+            ref = preview_qp(problem, robot.snapshot(q, qd), t, steps, 1.5, 0.7, damping)
+        for name in ("F", "e", "A", "b"):
+            assert np.allclose(getattr(fast, name), getattr(ref, name), rtol=1e-12,
+                               atol=1e-12), name
+        for name in ("q", "qd", "M", "S", "g", "J", "h", "x"):
+            assert np.allclose(getattr(fast.preview, name), getattr(ref.preview, name),
+                               rtol=1e-12, atol=1e-12), name
+        assert fast.horizon == ref.horizon
+
+
 @pytest.mark.parametrize("scenario", ["short", "long"])
 def test_fast_and_reference_closed_loops_agree(scenario, report_runs):
     """Whole simulations: the reference path reproduces the fast one to 1e-9 (joint

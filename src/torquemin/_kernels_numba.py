@@ -348,6 +348,37 @@ def planar_preview(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, sta
     return preview_solve(M, S, g, J, qd, Mp, Sp, gp, Jp, b, horizon, wk, wp, damping)
 
 
+@njit(cache=True)
+def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start,
+                      disp, s, v, a, a_preview, kp, kd, horizon, wk, wp, damping):
+    """:func:`torquemin.methods.mbp.preview_qp` for a planar arm and a line: ``(F, e, A,
+    b)`` and the previewed model ``(M_+, S_+, g_+, J_+, h_+, x_+)``."""
+    n = M.shape[0]
+    m = J.shape[0]
+    T = horizon
+    q_plus = q + qd * T
+    Mp, Sp, gp, Jp, hp, xp = planar_model(q_plus, qd, K, inertia, lengths, mu, gx, gy)
+    Sd = Sp + damping * Mp
+    nk = matvec(S, qd) + g + damping * matvec(M, qd)
+    F = np.zeros((2 * n, 2 * n))
+    F[:n, :n] = wk * M
+    F[n:, :n] = (wp * T) * Sd
+    F[n:, n:] = wp * Mp
+    e = np.empty(2 * n)
+    e[:n] = wk * nk
+    e[n:] = wp * (matvec(Sd, qd) + gp)
+    A = np.zeros((2 * m, 2 * n))
+    A[:m, :n] = J
+    A[m:, :n] = Jp - J
+    A[m:, n:] = Jp
+    b = np.empty(2 * m)
+    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    dJqd = matvec(Jp - J, qd)
+    for i in range(m):
+        b[m + i] = disp[i] * a_preview - dJqd[i] / T
+    return F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp
+
+
 # ------------------------------------------------------------------ exact PTR
 @njit(cache=True)
 def _poly(c, u):

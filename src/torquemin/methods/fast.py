@@ -22,11 +22,12 @@ def _status(code: int) -> Status:
     return _STATUS[code]
 
 
-def context(method: Method, problem) -> FastContext | None:
-    """The fast-path context of ``method`` on ``problem``, or ``None`` (reference)."""
-    cache = method.__dict__.get("_kernel_cache")
+def context(owner: Method, problem) -> FastContext | None:
+    """The fast-path context on ``problem``, or ``None`` (reference); cached on
+    ``owner`` (a method instance, or a function)."""
+    cache = owner.__dict__.get("_kernel_cache")
     if cache is None:
-        cache = method.__dict__["_kernel_cache"] = {}
+        cache = owner.__dict__["_kernel_cache"] = {}
     return kernels.fast_context(cache, problem)
 
 
@@ -55,6 +56,24 @@ def preview_step(ctx: FastContext, snap: Snapshot, t: float, preview_steps: int,
         lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
         ctx.kd, horizon, math.sqrt(weight_current), math.sqrt(weight_future), damping)
     return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+
+
+def preview_problem(ctx: FastContext, snap: Snapshot, t: float, preview_steps: int,
+                    weight_current: float, weight_future: float, damping: float):
+    """:func:`torquemin.methods.mbp.preview_qp` built by one kernel call."""
+    from torquemin.methods.mbp import PreviewQP
+
+    trajectory = ctx.problem.trajectory
+    horizon = preview_steps * ctx.problem.dt
+    s, v, a = line_scalars(trajectory, t)
+    a_preview = line_scalars(trajectory, t + horizon)[2]
+    K, inertia, lengths, mu, gx, gy = ctx.arm
+    F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp = kernels.compiled().planar_preview_qp(
+        snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
+        lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
+        ctx.kd, horizon, math.sqrt(weight_current), math.sqrt(weight_future), damping)
+    plus = Snapshot(q=q_plus, qd=snap.qd, M=Mp, S=Sp, g=gp, J=Jp, h=hp, x=xp)
+    return PreviewQP(F=F, e=e, A=A, b=b, preview=plus, horizon=horizon)
 
 
 def preview_step_any_robot(problem, snap: Snapshot, t: float, preview_steps: int,

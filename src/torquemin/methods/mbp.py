@@ -49,7 +49,12 @@ class PreviewQP:
 
 def preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
                weight_current: float, weight_future: float, damping: float) -> PreviewQP:
-    """Build the MBP/MBPD problem of the spec at state ``snap`` and time ``t`` [s]."""
+    """Build the MBP/MBPD problem of the spec at state ``snap`` and time ``t`` [s]
+    (one compiled kernel call on the fast path, :mod:`torquemin.kernels`)."""
+    ctx = fast.context(preview_qp, problem)
+    if ctx is not None:
+        return fast.preview_problem(ctx, snap, t, preview_steps, weight_current,
+                                    weight_future, damping)
     n = snap.q.size
     T = preview_steps * problem.dt
     plus = problem.robot.snapshot(snap.q + snap.qd * T, snap.qd)
