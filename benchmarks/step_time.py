@@ -1,5 +1,5 @@
-"""Per-step time of every method on every benchmark robot: the fast path (compiled
-kernels, the default), the plain numpy reference path and, for PTR, the generic NLP
+"""Per-step time of every method on every benchmark robot: the default path (compiled
+kernels where they apply), the plain numpy reference path and, for PTR, the generic NLP
 solve, measured in one run on the same states, alternating step by step, after a
 warm-up. Only ``method.step`` is timed (the model at the current state is evaluated
 before, as in :func:`torquemin.simulate`).
@@ -92,10 +92,14 @@ def summary(samples: list[float]) -> dict:
 def bench_method(name: str, problem, steps: int | None, generic_states: int) -> dict:
     robot = problem.robot
     states = states_of(problem, name, steps)
-    paths = {"fast": tm.make_method(name), "reference": tm.make_method(name)}
+    paths = {"default": tm.make_method(name), "reference": tm.make_method(name)}
     if name == "ptr":
         paths["generic"] = tm.make_method(name, solver="generic")
-    has_fast = kernels.enabled() and context(paths["fast"], problem) is not None
+    method_cls = tm.METHODS[name]
+    # a compiled step of its own (else the default path differs only in the snapshots
+    # and shared kernels the method calls)
+    compiled = (kernels.enabled() and getattr(method_cls, "compiled_step", False)
+                and context(paths["default"], problem) is not None)
     samples = {key: [] for key in paths}
     every = max(1, len(states) // max(generic_states, 1))
     warm = states[:min(WARMUP_STEPS, len(states))]
@@ -111,15 +115,15 @@ def bench_method(name: str, problem, steps: int | None, generic_states: int) -> 
                     if key == "reference":
                         with kernels.reference_path():
                             dt = time_step(method, problem, robot.snapshot(q, qd), t)
-                    else:  # the fast path, and the generic solve as configured by default
+                    else:  # the default path, and the generic solve as configured by default
                         dt = time_step(method, problem, robot.snapshot(q, qd), t)
                     if phase == "timed":
                         samples[key].append(dt)
     out = {key: summary(v) for key, v in samples.items()}
-    out["fast_path"] = has_fast
-    out["speedup_vs_reference"] = out["reference"]["median_us"] / out["fast"]["median_us"]
+    out["compiled_step"] = bool(compiled)
+    out["speedup_vs_reference"] = out["reference"]["median_us"] / out["default"]["median_us"]
     if "generic" in out:
-        out["speedup_vs_generic"] = out["generic"]["median_us"] / out["fast"]["median_us"]
+        out["speedup_vs_generic"] = out["generic"]["median_us"] / out["default"]["median_us"]
     return out
 
 
@@ -150,18 +154,20 @@ def machine() -> dict:
 
 def table(results: dict) -> str:
     head = ("| robot | method | path | median [us] | p5 [us] | p95 [us] | steps/s | "
-            "x reference | x generic |")
+            "reference / default | generic / default |")
     lines = [head, "|" + " --- |" * 9]
     for robot, methods in results["robots"].items():
         for name, res in methods.items():
-            for key in ("fast", "reference", "generic"):
+            for key in ("default", "reference", "generic"):
                 if key not in res:
                     continue
                 r = res[key]
-                label = key if key != "fast" or res["fast_path"] else "fast (n/a: reference)"
-                ratio_ref = f"{res['speedup_vs_reference']:.1f}" if key == "fast" else ""
+                label = {"default": "default (compiled step)" if res["compiled_step"]
+                         else "default", "reference": "numpy reference",
+                         "generic": "generic NLP (scipy)"}[key]
+                ratio_ref = f"{res['speedup_vs_reference']:.1f}" if key == "default" else ""
                 ratio_gen = (f"{res['speedup_vs_generic']:.0f}"
-                             if key == "fast" and "speedup_vs_generic" in res else "")
+                             if key == "default" and "speedup_vs_generic" in res else "")
                 lines.append(f"| {robot} | {name} | {label} | {r['median_us']:.1f} | "
                              f"{r['p5_us']:.1f} | {r['p95_us']:.1f} | "
                              f"{r['steps_per_s']:.0f} | {ratio_ref} | {ratio_gen} |")

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import torquemin as tm
+from torquemin import kernels
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "step_time.py"
 
@@ -20,8 +21,10 @@ def test_step_time_benchmark_smoke(tmp_path, capsys):
     for robot, methods in data["robots"].items():
         assert set(methods) == set(tm.METHODS)
         for name, res in methods.items():
-            assert res["fast"]["samples"] == 3 and res["reference"]["samples"] == 3
-            assert res["fast"]["median_us"] > 0 and res["speedup_vs_reference"] > 0
+            assert res["default"]["samples"] == 3 and res["reference"]["samples"] == 3
+            assert res["default"]["median_us"] > 0 and res["speedup_vs_reference"] > 0
+            assert res["compiled_step"] == (kernels.AVAILABLE and getattr(
+                tm.METHODS[name], "compiled_step", False))
             assert f"| {robot} | {name} |" in printed
         assert "generic" in methods["ptr"] and methods["ptr"]["speedup_vs_generic"] > 0
     assert data["machine"]["cpus"] >= 1

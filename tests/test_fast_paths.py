@@ -13,8 +13,9 @@ from torquemin.robots.planar import PlanarArm
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
 
-#: The methods with a compiled fast path (issue 6); the others only use the snapshot's.
-FAST_METHODS = ("mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd")
+#: The methods with a compiled step of their own; the others only use shared kernels.
+FAST_METHODS = tuple(name for name, cls in tm.METHODS.items()
+                     if getattr(cls, "compiled_step", False))
 
 
 def arms():
@@ -23,6 +24,10 @@ def arms():
                     link_com=[0.2, 0.3, 0.1, 0.15], link_inertia=[0.1, 0.05, 0.02, 0.01],
                     gravity=[0.5, -9.81], torque_limits=[80.0, 40.0, 20.0, 10.0],
                     q0=[0.1, 0.4, -0.3, 0.2])
+
+
+def test_fast_methods_are_the_report_six():
+    assert set(FAST_METHODS) == {"mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd"}
 
 
 def test_line_scalars_reproduce_sample(rng):

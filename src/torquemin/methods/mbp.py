@@ -82,6 +82,7 @@ class MBP(Method):
 
     name = "mbp"
     description = "Model-Based Preview (Al Khudir et al.): ||tau_k||^2 + ||tau_k+T||^2"
+    compiled_step = True  # a numba fast path (torquemin.methods.fast)
     has_future_torque = True
 
     @dataclass(frozen=True)

@@ -17,6 +17,7 @@ class MTN(Method):
 
     name = "mtn"
     description = "Minimum Torque Norm (Hollerbach & Suh): instantaneous min ||tau||"
+    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         ctx = fast.context(self, problem)
@@ -33,6 +34,7 @@ class MTND(Method):
 
     name = "mtnd"
     description = "MTN with null-space momentum damping: min ||tau + d M qd||"
+    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
     @dataclass(frozen=True)
     class Params:

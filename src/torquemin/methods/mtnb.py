@@ -25,6 +25,7 @@ class MTNB(Method):
 
     name = "mtnb"
     description = "Minimum Torque Norm with Bounds: torque weighted by the limits, centred"
+    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         ctx = fast.context(self, problem)

@@ -182,6 +182,7 @@ class PTR(Method):
 
     name = "ptr"
     description = "Peak Torque Reduction (Li et al.): bounded tau_k minimising tau_k+1"
+    compiled_step = True  # a numba fast path (torquemin.methods.fast)
     has_future_torque = True
 
     @dataclass(frozen=True)
