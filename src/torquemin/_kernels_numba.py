@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from torquemin.methods import ptr_scalar
+
 #: Same thresholds as :mod:`torquemin.methods.linalg`.
 SINGULAR_RCOND = 1e-12
 SINGULAR_DAMPING = 1e-8
 #: Same as :data:`torquemin.methods.ptr.ACTIVE_TOL`.
 ACTIVE_TOL = 1e-9
-EPS = np.finfo(np.float64).eps
 
 STATUS_OK = 0
 STATUS_BOUND_ACTIVE = 1
@@ -84,13 +85,7 @@ def matvec(A, x):
 @njit(cache=True)
 def tmatvec(A, x):
     """``A^T x``."""
-    out = np.zeros(A.shape[1])
-    for j in range(A.shape[1]):
-        v = 0.0
-        for i in range(A.shape[0]):
-            v += A[i, j] * x[i]
-        out[j] = v
-    return out
+    return matvec(A.T, x)
 
 
 @njit(cache=True)
@@ -380,132 +375,9 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
 
 
 # ------------------------------------------------------------------ exact PTR
-@njit(cache=True)
-def _poly(c, u):
-    acc = 0.0
-    for i in range(c.size - 1, -1, -1):
-        acc = acc * u + c[i]
-    return acc
-
-
-@njit(cache=True)
-def _increasing_root(c, a, b):
-    """:func:`torquemin.methods.ptr_exact._increasing_root`."""
-    dc = np.array([c[1], 2 * c[2], 3 * c[3]])
-    u = 0.5 * (a + b)
-    for _ in range(100):
-        fu = _poly(c, u)
-        if fu == 0.0:
-            return u
-        if fu < 0:
-            a = u
-        else:
-            b = u
-        d = _poly(dc, u)
-        step = u - fu / d if d > 0 else 0.5 * (a + b)
-        if not (a < step < b):
-            step = 0.5 * (a + b)
-        tol = 4 * EPS * max(1.0, abs(u))
-        if abs(step - u) <= tol or b - a <= tol:
-            return step
-        u = step
-    return u
-
-
-@njit(cache=True)
-def minimise_on_interval(c):
-    """:func:`torquemin.methods.ptr_exact.minimise_on_interval`."""
-    deriv = np.array([c[1], 2 * c[2], 3 * c[3], 4 * c[4]])
-    # roots of the second derivative 12 c4 u^2 + 6 c3 u + 2 c2 (stable formula)
-    qa, qb, qc = 12 * c[4], 6 * c[3], 2 * c[2]
-    roots = np.empty(2)
-    nroots = 0
-    big = max(abs(qa), abs(qb), abs(qc))
-    if big > 0.0:
-        if abs(qa) <= 1e-14 * big:
-            if qb != 0.0:
-                roots[0] = -qc / qb
-                nroots = 1
-        else:
-            disc = qb * qb - 4.0 * qa * qc
-            if disc >= 0.0:
-                sq = np.sqrt(disc)
-                t = -0.5 * (qb + (sq if qb >= 0 else -sq))
-                roots[0] = t / qa
-                nroots = 1
-                if t != 0.0:
-                    roots[1] = qc / t
-                    nroots = 2
-                    if roots[1] < roots[0]:
-                        roots[0], roots[1] = roots[1], roots[0]
-    breaks = np.empty(4)
-    breaks[0] = -1.0
-    nb = 1
-    for i in range(nroots):
-        if -1.0 < roots[i] < 1.0:
-            breaks[nb] = roots[i]
-            nb += 1
-    breaks[nb] = 1.0
-    nb += 1
-    best_u, best_f = -1.0, _poly(c, -1.0)
-    f1 = _poly(c, 1.0)
-    if f1 < best_f:
-        best_u, best_f = 1.0, f1
-    for i in range(nb - 1):
-        a, b = breaks[i], breaks[i + 1]
-        da, db = _poly(deriv, a), _poly(deriv, b)
-        cand = np.nan
-        if da < 0.0 < db:
-            cand = _increasing_root(deriv, a, b)
-        elif da == 0.0 and db > 0.0:
-            cand = a
-        if not np.isnan(cand):
-            fc = _poly(c, cand)
-            if fc < best_f:
-                best_u, best_f = cand, fc
-    return best_u
-
-
-@njit(cache=True)
-def least_violation_on_line(tau_p, direction, lower, upper):
-    """:func:`torquemin.methods.ptr_exact.least_violation_on_line`."""
-    n = tau_p.size
-    a = np.empty(n)
-    b = np.empty(n)
-    bmax = 0.0
-    for i in range(n):
-        mid, half = 0.5 * (upper[i] + lower[i]), 0.5 * (upper[i] - lower[i])
-        a[i] = (tau_p[i] - mid) / half
-        b[i] = direction[i] / half
-        bmax = max(bmax, abs(b[i]))
-    moving = np.abs(b) > 1e-14 * max(bmax, 1e-300)
-    if not moving.any():
-        return 0.0, np.abs(a).max()
-    best_z, best_v = 0.0, np.inf
-    for i in range(n):
-        if not moving[i]:
-            continue
-        for j in range(-1, n):
-            for sign in (1.0, -1.0):
-                if j == -1:
-                    if sign < 0:
-                        continue
-                    z = -a[i] / b[i]
-                else:
-                    if not moving[j]:
-                        continue
-                    den = b[i] - sign * b[j]
-                    if den == 0.0:
-                        continue
-                    z = (sign * a[j] - a[i]) / den
-                if not np.isfinite(z):
-                    continue
-                viol = 0.0
-                for k in range(n):
-                    viol = max(viol, abs(a[k] + b[k] * z))
-                if viol < best_v:
-                    best_z, best_v = z, viol
-    return best_z, best_v
+#: The scalar solvers of :mod:`torquemin.methods.ptr_scalar`, compiled.
+minimise_on_interval = njit(cache=True)(ptr_scalar.minimise_on_interval)
+least_violation_on_line = njit(cache=True)(ptr_scalar.least_violation_on_line)
 
 
 @njit(cache=True)

@@ -41,6 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from torquemin import kernels
+from torquemin.methods import ptr_scalar
 from torquemin.methods.linalg import SINGULAR_DAMPING, SINGULAR_RCOND
 from torquemin.methods.mtnb import limit_weighting
 
@@ -139,97 +140,27 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float) -> PTRQuartic:
 
 
 # ---------------------------------------------------------------------- k = 1
-def _poly(c: np.ndarray, u: float) -> float:
-    acc = 0.0
-    for coef in c[::-1]:
-        acc = acc * u + coef
-    return acc
-
-
-def _quadratic_roots(a: float, b: float, c: float) -> list[float]:
-    """Real roots of ``a u^2 + b u + c`` (stable formula; ``a`` may vanish)."""
-    big = max(abs(a), abs(b), abs(c))
-    if big == 0.0:
-        return []
-    if abs(a) <= 1e-14 * big:
-        return [] if b == 0.0 else [-c / b]
-    disc = b * b - 4.0 * a * c
-    if disc < 0.0:
-        return []
-    s = np.sqrt(disc)
-    t = -0.5 * (b + (s if b >= 0 else -s))
-    roots = [t / a]
-    if t != 0.0:
-        roots.append(c / t)
-    return sorted(roots)
-
-
-def _increasing_root(c: np.ndarray, a: float, b: float) -> float:
-    """The root of the cubic ``c`` (increasing on ``[a, b]``, ``c(a) < 0 < c(b)``),
-    safeguarded Newton to machine precision."""
-    dc = np.array([c[1], 2 * c[2], 3 * c[3]])
-    u = 0.5 * (a + b)
-    for _ in range(100):
-        fu = _poly(c, u)
-        if fu == 0.0:
-            return u
-        if fu < 0:
-            a = u
-        else:
-            b = u
-        d = _poly(dc, u)
-        step = u - fu / d if d > 0 else 0.5 * (a + b)
-        if not (a < step < b):
-            step = 0.5 * (a + b)
-        if abs(step - u) <= 4 * np.finfo(float).eps * max(1.0, abs(u)) or b - a <= 4 * \
-                np.finfo(float).eps * max(1.0, abs(u)):
-            return step
-        u = step
-    return u  # pragma: no cover - Newton-bisection always converges well before
-
-
 def minimise_on_interval(coefficients: np.ndarray) -> float:
-    """The global minimiser on ``[-1, 1]`` of the quartic ``sum c_i u^i`` (this code, or
-    its compiled copy when :mod:`torquemin.kernels` is enabled)."""
-    c = np.asarray(coefficients, float)
+    """The global minimiser on ``[-1, 1]`` of the quartic ``sum c_i u^i``
+    (:func:`torquemin.methods.ptr_scalar.minimise_on_interval`, compiled when
+    :mod:`torquemin.kernels` is enabled)."""
+    c = np.ascontiguousarray(coefficients, dtype=float)
     if kernels.enabled():
         return float(kernels.compiled().minimise_on_interval(c))
-    deriv = np.array([c[1], 2 * c[2], 3 * c[3], 4 * c[4]])
-    breaks = [-1.0] + [r for r in _quadratic_roots(12 * c[4], 6 * c[3], 2 * c[2])
-                       if -1.0 < r < 1.0] + [1.0]
-    candidates = [-1.0, 1.0]
-    for a, b in zip(breaks[:-1], breaks[1:]):
-        da, db = _poly(deriv, a), _poly(deriv, b)
-        if da < 0.0 < db:
-            candidates.append(_increasing_root(deriv, a, b))
-        elif da == 0.0 and db > 0.0:
-            candidates.append(a)
-    values = [_poly(c, u) for u in candidates]
-    return candidates[int(np.argmin(values))]
+    return float(ptr_scalar.minimise_on_interval(c))
 
 
 def least_violation_on_line(tau_p: np.ndarray, direction: np.ndarray, lower: np.ndarray,
                             upper: np.ndarray) -> tuple[float, float]:
     """``min_z max_i |tau_p + d z - mid|_i / half_i`` (the smallest uniform scaling of the
-    box about its centre that meets the line). Returns ``(z, scaling)``."""
-    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
-    a, b = (tau_p - mid) / half, direction / half
-    moving = np.abs(b) > 1e-14 * max(float(np.abs(b).max()), np.finfo(float).tiny)
-    if not moving.any():
-        return 0.0, float(np.abs(a).max())
-    am, bm = a[moving], b[moving]
-    # breakpoints of max_i |a_i + b_i z|: zeros of each term and crossings of two terms
-    cands = [-am / bm]
-    A1, B1 = am[:, None], bm[:, None]
-    A2, B2 = am[None, :], bm[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for sign in (1.0, -1.0):
-            cands.append(((sign * A2 - A1) / (B1 - sign * B2)).ravel())
-    z = np.concatenate(cands)
-    z = z[np.isfinite(z)]
-    violation = np.abs(a[None, :] + b[None, :] * z[:, None]).max(axis=1)
-    best = int(np.argmin(violation))
-    return float(z[best]), float(violation[best])
+    box about its centre that meets the line). Returns ``(z, scaling)``
+    (:func:`torquemin.methods.ptr_scalar.least_violation_on_line`, compiled when
+    :mod:`torquemin.kernels` is enabled)."""
+    args = [np.ascontiguousarray(x, dtype=float) for x in (tau_p, direction, lower, upper)]
+    solve = (kernels.compiled().least_violation_on_line if kernels.enabled()
+             else ptr_scalar.least_violation_on_line)
+    z, scaling = solve(*args)
+    return float(z), float(scaling)
 
 
 # ---------------------------------------------------------------------- k > 1
