@@ -26,8 +26,9 @@ def arms():
                     q0=[0.1, 0.4, -0.3, 0.2])
 
 
-def test_fast_methods_are_the_report_six():
-    assert set(FAST_METHODS) == {"mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd"}
+def test_fast_methods_are_the_report_six_and_the_bounded_preview():
+    assert set(FAST_METHODS) == {"mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd", "mbpb",
+                                 "mbpbd"}
 
 
 def test_line_scalars_reproduce_sample(rng):
@@ -78,10 +79,16 @@ def test_fast_step_matches_reference_at_random_states(name, rng):
         assert np.allclose(fast.qdd, ref.qdd, rtol=1e-9, atol=1e-9)
         assert np.allclose(fast.tau, ref.tau, rtol=1e-9, atol=1e-9)
         if method.has_future_torque:
-            assert np.allclose(fast.tau_future, ref.tau_future, rtol=1e-9, atol=1e-9)
-    assert Status.SINGULAR_DAMPED in statuses or name == "ptr"
-    if name == "ptr":
+            # mbpb's relaxed QP (its own numpy code on both paths, task slack penalised
+            # 1e6 times the torque) determines the previewed acceleration weakly: the
+            # snapshots' round-off shows there at 1e-9 relative
+            loose = ref.status == Status.INFEASIBLE_RELAXED and name.startswith("mbpb")
+            assert np.allclose(fast.tau_future, ref.tau_future, rtol=1e-7 if loose else 1e-9,
+                               atol=1e-9)
+    if name in ("ptr", "mbpb", "mbpbd"):  # relaxed steps (mbpb: its own stage 2)
         assert Status.INFEASIBLE_RELAXED in statuses
+    else:
+        assert Status.SINGULAR_DAMPED in statuses
 
 
 def test_preview_qp_kernel_matches_reference(rng):

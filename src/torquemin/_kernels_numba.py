@@ -374,6 +374,44 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
     return F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp
 
 
+@njit(cache=True)
+def planar_bounded_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy,
+                              start, disp, s, v, a, a_preview, kp, kd, horizon, wk, wp,
+                              damping, lower, upper, bound_preview):
+    """The QP of :func:`torquemin.methods.mbpb.bounded_preview_qp` with one previewed
+    sample and no null-space damping, as DAQP takes it (stage 1 of
+    :func:`torquemin.methods.mbpb.solve_bounded_preview`): ``H = F^T F``, ``f = F^T e``,
+    the rows ``[A; C]`` and their bounds (task rows first, as equalities), and the
+    previewed ``M_+, S_+, g_+``."""
+    n = M.shape[0]
+    m = J.shape[0]
+    F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp = planar_preview_qp(
+        q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp, s, v, a,
+        a_preview, kp, kd, horizon, wk, wp, damping)
+    H = mm(F.T, F)
+    f = tmatvec(F, e)
+    count = 2 if bound_preview else 1
+    rows = 2 * m + n * count
+    C = np.zeros((rows, 2 * n))
+    lo = np.empty(rows)
+    hi = np.empty(rows)
+    C[:2 * m] = A
+    lo[:2 * m] = b
+    hi[:2 * m] = b
+    nk = matvec(S, qd) + g
+    C[2 * m:2 * m + n, :n] = M
+    lo[2 * m:2 * m + n] = lower - nk
+    hi[2 * m:2 * m + n] = upper - nk
+    if bound_preview:
+        r = 2 * m + n
+        C[r:, :n] = horizon * Sp
+        C[r:, n:] = Mp
+        offset = matvec(Sp, qd) + gp
+        lo[r:] = lower - offset
+        hi[r:] = upper - offset
+    return H, f, C, lo, hi, Mp, Sp, gp
+
+
 # ------------------------------------------------------------------ exact PTR
 #: The scalar solvers of :mod:`torquemin.methods.ptr_scalar`, compiled.
 minimise_on_interval = njit(cache=True)(ptr_scalar.minimise_on_interval)

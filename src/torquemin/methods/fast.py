@@ -76,6 +76,46 @@ def preview_problem(ctx: FastContext, snap: Snapshot, t: float, preview_steps: i
     return PreviewQP(F=F, e=e, A=A, b=b, preview=plus, horizon=horizon)
 
 
+def bounded_preview_step(method, problem, snap: Snapshot, t: float) -> Step | None:
+    """MBPB and MBPBD with one previewed sample and no null-space damping on the fast
+    path: the QP set up by one kernel, DAQP, the step; ``None`` (the method's own code
+    runs) elsewhere and when the box and the task cannot both hold (stage 2)."""
+    p = method.params
+    if p.preview_samples != 1 or p.null_space_damping:
+        return None
+    ctx = context(method, problem)
+    if ctx is None:
+        return None
+    from torquemin.methods import mbpb
+    from torquemin.methods.qp_solver import EQUALITY, solve_qp
+
+    trajectory = problem.trajectory
+    horizon = p.preview_steps * problem.dt
+    s, v, a = line_scalars(trajectory, t)
+    a_preview = line_scalars(trajectory, t + horizon)[2]
+    K, inertia, lengths, mu, gx, gy = ctx.arm
+    H, f, C, lower, upper, Mp, Sp, gp = kernels.compiled().planar_bounded_preview_qp(
+        snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
+        lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
+        ctx.kd, horizon, math.sqrt(p.weight_current), math.sqrt(p.weight_future),
+        p.damping, ctx.lower, ctx.upper, p.bound_preview)
+    m = snap.J.shape[0]
+    sense = np.zeros(lower.size, dtype=np.intc)
+    sense[:2 * m] = EQUALITY
+    sol = solve_qp(H, f, C, lower, upper, sense)
+    if not sol.optimal:
+        return None
+    box = sol.multipliers[2 * m:]
+    scale = max(float(np.abs(sol.multipliers).max()), 1.0)
+    active = bool(np.any(np.abs(box) > mbpb.ACTIVE_MULTIPLIER * scale))
+    n = snap.q.size
+    qdd = sol.z[:n]
+    tau_future = Mp @ sol.z[n:2 * n] + Sp @ (snap.qd + horizon * qdd) + gp
+    return Step(qdd=qdd, tau=snap.M @ qdd + snap.n,
+                status=Status.BOUND_ACTIVE if active else Status.OK,
+                tau_future=tau_future, task_slack=np.zeros(m))
+
+
 def preview_step_any_robot(problem, snap: Snapshot, t: float, preview_steps: int,
                            weight_current: float, weight_future: float,
                            damping: float) -> Step:

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from torquemin.errors import NumericalBreakdown
+from torquemin.methods import fast
 from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.mbp import preview_qp
 from torquemin.methods.qp_solver import EQUALITY, QPSolution, solve_qp
@@ -238,6 +239,7 @@ class MBPB(Method):
                    "a QP (DAQP) per step")
     has_future_torque = True
     has_task_slack = True
+    compiled_step = True  # with one preview sample (torquemin.methods.fast)
 
     @dataclass(frozen=True)
     class Params:
@@ -266,6 +268,9 @@ class MBPB(Method):
                                   p.bound_preview, p.null_space_damping)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        done = fast.bounded_preview_step(self, problem, snap, t)  # compiled set-up
+        if done is not None:
+            return done
         bqp = self.build(problem, snap, t)
         n = snap.q.size
         sol = solve_bounded_preview(bqp, n)
