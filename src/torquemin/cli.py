@@ -51,6 +51,10 @@ def _check_out(out: Path) -> Path:
     return Path(os.fspath(out))
 
 
+PLANT_HELP = ("What advances the state: model (the report's eq. 9 on the method's own "
+              "model) or mujoco (MuJoCo applies the torque); default: the scenario's [plant].")
+
+
 @app.command()
 def run(
     scenario: str = typer.Option(..., "--scenario", "-s",
@@ -61,20 +65,22 @@ def run(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
     out: Optional[Path] = typer.Option(None, "--out", "-o",
                                        help="Save result.npz and a torque figure here."),
+    plant: Optional[str] = typer.Option(None, "--plant", help=PLANT_HELP),
 ) -> None:
     """Run one simulation and print its metrics."""
     from torquemin.methods import make_method
     from torquemin.metrics import metrics
-    from torquemin.runner import run_scenario
+    from torquemin.runner import run_scenario, scenario_plant
     from torquemin.scenarios import load_scenario
     from torquemin.table import metrics_table
 
     params = parse_params(param)
     loaded = load_scenario(scenario)
     make_method(method, **params)  # refuse a bad method or parameter before any output
+    chosen = scenario_plant(loaded, plant)  # and a bad or missing plant
     if out is not None:
         out = _check_out(out)
-    result = run_scenario(loaded, method, params)
+    result = run_scenario(loaded, method, params, plant=chosen)
     values = metrics(result)
     if out is not None:
         from torquemin.plotting import save_torque_profile
@@ -99,6 +105,7 @@ def compare(
     scenario: str = typer.Option(..., "--scenario", "-s",
                                  help="Shipped scenario name or a TOML path."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON list of metrics."),
+    plant: Optional[str] = typer.Option(None, "--plant", help=PLANT_HELP),
 ) -> None:
     """Run every method on one scenario and print one table."""
     from tqdm import tqdm
@@ -106,19 +113,26 @@ def compare(
     from torquemin.methods import METHODS
     from torquemin.metrics import metrics
     from torquemin.scenarios import load_scenario
-    from torquemin.runner import run_scenario
-    from torquemin.table import compare_table
+    from torquemin.runner import run_scenario, scenario_plant
+    from torquemin.table import compare_table, render
 
     loaded = load_scenario(scenario)
+    chosen = scenario_plant(loaded, plant)
     rows = []
     for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
                      disable=as_json or not sys.stderr.isatty(), leave=False):
-        rows.append(metrics(run_scenario(loaded, name)))
+        rows.append(metrics(run_scenario(loaded, name, plant=chosen)))
     if as_json:
         typer.echo(json.dumps(rows))
         return
     typer.echo(f"scenario {loaded.name}: {loaded.description}")
     typer.echo(compare_table(rows))
+    if getattr(chosen, "independent", False):
+        typer.echo(f"\nplant {chosen.name} ({getattr(chosen, 'integrator', '')}): realised "
+                   "against commanded joint acceleration")
+        typer.echo(render(["method", "max ||qdd_realised - qdd|| [rad/s^2]", "max err [m]"],
+                          [[r["method"], r["max_acceleration_mismatch"],
+                            r["max_tracking_error"]] for r in rows]))
     for row in rows:
         if row["error"]:
             typer.echo(f"{row['method']}: {row['error']}", err=True)

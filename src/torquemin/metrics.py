@@ -22,6 +22,7 @@ UNITS = {
     "final_joint_speed_norm": "rad/s",
     "max_tracking_error": "m",
     "step_time_us_median": "us",
+    "max_acceleration_mismatch": "rad/s^2",
 }
 
 
@@ -48,6 +49,10 @@ def metrics(result: Result) -> dict[str, Any]:
     max_tracking_error : max task-error norm [m].
     step_time_us_median : median wall time of a method step [us].
     status_counts : steps per status label.
+    plant : what advanced the state (``euler``: the model's own eq. 9; ``mujoco``).
+    max_acceleration_mismatch : max over the steps of ``||qdd_realised - qdd||``, the
+        realised against the commanded joint acceleration [rad/s^2]; ``None`` for the
+        model's own integration.
     """
     if result.steps == 0:
         raise ValueError("the result has no steps")
@@ -72,4 +77,8 @@ def metrics(result: Result) -> dict[str, Any]:
         "step_time_us_median": float(np.median(result.step_time_ns) / 1e3),
         "status_counts": {s.label: int(counts[s]) for s in Status if counts[s]},
         "error": result.error,
+        "plant": result.meta.get("plant", "euler"),
+        "max_acceleration_mismatch": (
+            None if result.qdd_realised is None
+            else float(np.linalg.norm(result.qdd_realised - result.qdd, axis=1).max())),
     }

@@ -21,7 +21,7 @@ from torquemin.errors import ResultFormatError
 FORMAT_VERSION = 1
 
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
-          "status", "step_time_ns")
+          "status", "step_time_ns", "qdd_realised")
 
 
 @dataclass
@@ -34,6 +34,9 @@ class Result:
     q, qd, qdd : (N, n) joint positions [rad], velocities [rad/s], accelerations [rad/s^2].
     tau : (N, n) applied torques [N m].
     tau_future : (N, n) the method's estimated future torque [N m], or ``None``.
+    qdd_realised : (N, n) the joint acceleration an independent plant (MuJoCo) realised
+        over each step, ``(qd[k+1] - qd[k]) / dt`` [rad/s^2], or ``None`` for the
+        model's own integration (where it is ``qdd``).
     x, x_desired : (N, m) task value and its reference [m for positions].
     tracking_error : (N,) norm of the task error [m for positions].
     status : (N,) :class:`torquemin.methods.Status` codes.
@@ -56,6 +59,7 @@ class Result:
     torque_lower: np.ndarray
     torque_upper: np.ndarray
     tau_future: np.ndarray | None = None
+    qdd_realised: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -111,4 +115,5 @@ class Result:
         except (OSError, ValueError, KeyError) as exc:
             raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
                                     field="result") from None
-        return cls(meta=meta, tau_future=arrays.pop("tau_future", None), **arrays)
+        return cls(meta=meta, tau_future=arrays.pop("tau_future", None),
+                   qdd_realised=arrays.pop("qdd_realised", None), **arrays)

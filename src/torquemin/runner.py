@@ -6,17 +6,33 @@ from __future__ import annotations
 from typing import Any
 
 from torquemin.methods.registry import make_method
+from torquemin.plants.factory import make_plant
 from torquemin.result import Result
 from torquemin.scenarios import Scenario, load_scenario
 from torquemin.simulate import simulate
 
 
+def scenario_plant(scenario: Scenario, plant=None):
+    """The plant of a run: ``plant`` if it is a plant object; the plant called ``plant``
+    (``"model"`` or ``"mujoco"``, with the scenario's options when the scenario names
+    the same kind); else the scenario's own ``[plant]``."""
+    if plant is not None and not isinstance(plant, str):
+        return plant
+    kind = scenario.plant if plant is None else plant
+    options = scenario.plant_options if kind == scenario.plant else {}
+    return make_plant(kind, scenario.robot, scenario.dt, field="--plant", **options)
+
+
 def run_scenario(scenario: Scenario | str, method: str, params: dict[str, Any] | None = None,
                  *, plant=None) -> Result:
     """Simulate ``method`` (by name, with ``params`` over its defaults) on ``scenario``
-    (a :class:`Scenario`, a shipped name or a TOML path)."""
+    (a :class:`Scenario`, a shipped name or a TOML path). ``plant``: a plant object, a
+    plant name (``"model"``, ``"mujoco"``), or ``None`` for the scenario's choice."""
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     stepper = make_method(method, **(params or {}))
-    return simulate(scenario.problem(), stepper, hold=scenario.hold, plant=plant,
-                    meta={"scenario": scenario.name})
+    plant = scenario_plant(scenario, plant)
+    meta = {"scenario": scenario.name}
+    if getattr(plant, "integrator", None):
+        meta["plant_integrator"] = plant.integrator
+    return simulate(scenario.problem(), stepper, hold=scenario.hold, plant=plant, meta=meta)

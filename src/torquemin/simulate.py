@@ -28,7 +28,10 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
 
     The loop (spec): at ``t_k`` take the model at ``(q_k, qd_k)``, let the method choose
     ``qdd_k, tau_k``, then let the plant (default: Euler, report eq. 9) produce the next
-    state. A numerical breakdown (a singular system or a non-finite value) ends the run
+    state. An independent plant (``plant.independent``, e.g. MuJoCo) applies the
+    method's torque; then the result also holds the joint acceleration the plant
+    realised over each step, ``(qd_{k+1} - qd_k) / dt`` (``result.qdd_realised``).
+    A numerical breakdown (a singular system or a non-finite value) ends the run
     early; the steps so far are kept and ``result.error`` says where it happened.
     """
     robot = problem.robot
@@ -41,6 +44,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     plant.reset(q, qd)
     rec = {name: np.zeros((N, n)) for name in ("q", "qd", "qdd", "tau")}
     tau_future = np.zeros((N, n)) if method.has_future_torque else None
+    qdd_realised = np.zeros((N, n)) if getattr(plant, "independent", False) else None
     x_series, xd_series = np.zeros((N, m)), np.zeros((N, m))
     first_x = robot.task_value(q)
     if first_x.size != m:  # pose tasks store their own representation
@@ -71,7 +75,10 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         tracking[k] = np.linalg.norm(robot.task_error(x_d, snap.x))
         status[k] = int(step.status)
         done = k + 1
-        q, qd = plant.advance(q, qd, step, dt)
+        q_next, qd_next = plant.advance(q, qd, step, dt)
+        if qdd_realised is not None:
+            qdd_realised[k] = (qd_next - qd) / dt
+        q, qd = q_next, qd_next
     info = {
         "method": method.name,
         "params": method.describe_params(),
@@ -90,6 +97,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         t=np.arange(done) * dt,
         q=rec["q"][cut], qd=rec["qd"][cut], qdd=rec["qdd"][cut], tau=rec["tau"][cut],
         tau_future=None if tau_future is None else tau_future[cut],
+        qdd_realised=None if qdd_realised is None else qdd_realised[cut],
         x=x_series[cut], x_desired=xd_series[cut], tracking_error=tracking[cut],
         status=status[cut], step_time_ns=step_ns[cut],
         torque_lower=np.asarray(robot.torque_lower, float),

@@ -6,5 +6,6 @@ method's torque instead.
 """
 
 from torquemin.plants.base import EulerPlant, Plant
+from torquemin.plants.factory import PLANTS, make_plant
 
-__all__ = ["Plant", "EulerPlant"]
+__all__ = ["Plant", "EulerPlant", "PLANTS", "make_plant"]

@@ -23,6 +23,27 @@ Layout (units in brackets)::
     dt = 0.001                     # [s]
     kp = 10                        # [1/s^2]: K_P = kp I, or a list for a diagonal
     kd = 1                         # [1/s]:   K_D = kd I, or a list
+
+A URDF robot (Pinocchio) instead of the planar arm::
+
+    [robot]
+    kind = "urdf"
+    robot = "panda"                # a robot of example-robot-data by name, or
+    urdf = "path/to/arm.urdf"      # a URDF file (relative to the scenario file)
+    frame = "panda_hand_tcp"       # optional; default per robot
+    task = "position"              # "planar" (x, y), "position" (3) or "pose" (6)
+    gravity = [0, 0, -9.81]        # optional [m/s^2] in world axes; default -z; or 0
+    torque_limits = [...]          # optional [N m]; default the URDF's effort limits
+    q0_deg = [...]                 # optional [deg]; default per robot, else zero
+    locked_joints = ["..."]        # optional; default fingers and grippers
+
+The trajectory's ``displacement`` is then 3-D (2-D for a planar task); a pose task
+keeps the start orientation. An optional ``[plant]`` section chooses what advances
+the state::
+
+    [plant]
+    kind = "mujoco"                # default "model": the report's eq. 9
+    integrator = "rk4"             # mujoco only: rk4, euler, implicitfast or eq9
 """
 
 from __future__ import annotations
@@ -57,6 +78,8 @@ class Scenario:
     kd: np.ndarray
     hold: float = 0.0
     source: str = ""
+    plant: str = "model"
+    plant_options: dict = field(default_factory=dict)
     data: dict = field(default_factory=dict, repr=False)
 
     def problem(self) -> Problem:
@@ -156,11 +179,51 @@ def build_planar(table: dict) -> PlanarArm:
     )
 
 
+def build_urdf(table: dict) -> Any:
+    """A :class:`~torquemin.robots.pinocchio.PinocchioRobot` from the [robot] table."""
+    from torquemin.robots.pinocchio import DEFAULT_GRAVITY, TASKS, installed_robot, load_urdf
+
+    where = "robot"
+    if ("robot" in table) == ("urdf" in table):
+        raise ScenarioError("give exactly one of robot = NAME (an installed robot) or "
+                            "urdf = PATH", field="robot.robot")
+    options: dict[str, Any] = {"task": string(table, "task", where, list(TASKS),
+                                              default="position")}
+    if "frame" in table:
+        options["frame"] = string(table, "frame", where)
+    gravity = table.get("gravity", list(DEFAULT_GRAVITY))
+    if _is_number(gravity) and gravity == 0:
+        gravity = [0.0, 0.0, 0.0]
+    options["gravity"] = numbers({"gravity": gravity}, "gravity", where, length=3)
+    limits = numbers(table, "torque_limits", where, required=False, positive=True)
+    if limits is not None:
+        options["torque_limits"] = limits
+    q0 = numbers(table, "q0_deg", where, required=False)
+    if q0 is not None:
+        options["q0"] = np.deg2rad(q0)
+    if "locked_joints" in table:
+        locked = table["locked_joints"]
+        if not isinstance(locked, list) or not all(isinstance(j, str) for j in locked):
+            raise ScenarioError(f"must be a list of joint names, got {locked!r}",
+                                field="robot.locked_joints")
+        options["locked_joints"] = locked
+    if "name" in table:
+        options["name"] = string(table, "name", where)
+    if "robot" in table:
+        return installed_robot(string(table, "robot", where), **options)
+    return load_urdf(string(table, "urdf", where), **options)
+
+
 #: Robot kinds: ``kind`` -> (builder from the [robot] table, the table's allowed keys).
 ROBOT_KINDS: dict[str, tuple[Callable[[dict], Any], set[str]]] = {
     "planar": (build_planar, {"kind", "name", "link_lengths", "link_masses", "link_com",
                               "link_inertia", "gravity", "torque_limits", "q0_deg"}),
+    "urdf": (build_urdf, {"kind", "name", "robot", "urdf", "frame", "task", "gravity",
+                          "torque_limits", "q0_deg", "locked_joints"}),
 }
+
+#: Plant kinds of the [plant] section.
+PLANT_KINDS = ("model", "mujoco")
 
 TRAJECTORY_KEYS = {"kind", "displacement", "acceleration", "duration", "hold"}
 
@@ -203,10 +266,11 @@ def check_start(robot: Any, field_name: str = "robot.q0_deg") -> None:
 
 def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
     """Validate a parsed scenario file and build its objects."""
-    unknown = set(data) - {"name", "description", "robot", "trajectory", "control"}
+    unknown = set(data) - {"name", "description", "robot", "trajectory", "control", "plant"}
     if unknown:
         raise ScenarioError(f"unknown section or key {sorted(unknown)[0]!r}; allowed: name, "
-                            "description, [robot], [trajectory], [control]", field="scenario")
+                            "description, [robot], [trajectory], [control], [plant]",
+                            field="scenario")
     robot_table = data.get("robot")
     if not isinstance(robot_table, dict):
         raise ScenarioError("missing section", field="[robot]")
@@ -221,8 +285,15 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
         raise ScenarioError(str(exc)) from None
     check_start(robot)
     traj_table = _table(data, "trajectory", TRAJECTORY_KEYS)
-    start = np.asarray(robot.task_value(robot.q0), float)
+    # a robot whose task is not a point (a pose) says where its position line starts
+    # and how the line becomes its task trajectory
+    if hasattr(robot, "line_start"):
+        start = np.asarray(robot.line_start(), float)
+    else:
+        start = np.asarray(robot.task_value(robot.q0), float)
     trajectory = build_trajectory(traj_table, start)
+    if hasattr(robot, "trajectory_from_line"):
+        trajectory = robot.trajectory_from_line(trajectory)
     if hasattr(robot, "check_reachable"):
         try:
             robot.check_reachable(trajectory.path_points())
@@ -234,13 +305,24 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
         raise ScenarioError(f"dt = {dt} s is too coarse for a {trajectory.duration:.3f} s "
                             "motion; need dt <= duration / 10", field="control.dt")
     m = robot.task_dim
+    plant_table = _table(data, "plant", {"kind", "integrator"}, required=False)
+    plant = string(plant_table, "kind", "plant", list(PLANT_KINDS), default="model")
+    plant_options = {}
+    if "integrator" in plant_table:
+        from torquemin.plants.factory import MUJOCO_INTEGRATORS
+
+        if plant != "mujoco":
+            raise ScenarioError("only the mujoco plant takes an integrator",
+                                field="plant.integrator")
+        plant_options["integrator"] = string(plant_table, "integrator", "plant",
+                                             list(MUJOCO_INTEGRATORS))
     return Scenario(
         name=str(data.get("name", name)),
         description=str(data.get("description", "")),
         robot=robot, trajectory=trajectory, dt=dt,
         kp=gains(control, "kp", m), kd=gains(control, "kd", m),
         hold=number(traj_table, "hold", "trajectory", default=0.0, nonnegative=True),
-        source=source, data=data,
+        source=source, data=data, plant=plant, plant_options=plant_options,
     )
 
 
@@ -253,4 +335,9 @@ def read_scenario_file(path: Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path} is not valid TOML: {exc}", field="scenario") from None
+    robot = data.get("robot")
+    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str):
+        urdf = Path(robot["urdf"]).expanduser()
+        if not urdf.is_absolute() and (path.parent / urdf).exists():
+            data["robot"] = dict(robot, urdf=str(path.parent / urdf))
     return scenario_from_dict(data, name=path.stem, source=str(path))

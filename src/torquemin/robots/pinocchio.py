@@ -1,0 +1,490 @@
+"""Any URDF robot through Pinocchio (the ``pin`` package, extra ``torquemin[pinocchio]``).
+
+A :class:`PinocchioRobot` implements the same :class:`~torquemin.robots.base.Robot`
+interface as the analytic planar arm, so every method runs on it unchanged. At a state
+``(q, qd)`` it returns (SI units, radians)::
+
+    M = crba(q) (symmetrised)                 joint-space inertia [kg m^2]
+    S = computeCoriolisMatrix(q, qd)          Christoffel factorisation, c = S qd
+    g = computeGeneralizedGravity(q)          gravity torque [N m]
+    x = f(q), J                               task value and Jacobian of the chosen frame
+    h = Jdot qd                               the frame's *classical* acceleration at
+                                              qdd = 0 (not the spatial one)
+
+Frame quantities are taken in ``LOCAL_WORLD_ALIGNED``: the frame's origin and its
+velocity in world axes. Task kinds (:data:`TASKS`):
+
+- ``planar`` (m = 2): the world x and y of the frame's origin [m];
+- ``position`` (m = 3): the frame's origin in the world [m];
+- ``pose`` (m = 6): origin [m] and orientation. The task value ``x`` is then 12 numbers,
+  the origin and the rotation matrix row by row; the error is
+  ``(p_d - p, log3(R_d R^T))`` [m, rad], the orientation error on SO(3) in world axes,
+  which matches the angular rows of the ``LOCAL_WORLD_ALIGNED`` Jacobian.
+
+Robots come from a URDF file (:func:`load_urdf`), by name from the URDFs that the
+``example-robot-data`` package installs (:func:`installed_robot`, :data:`INSTALLED`),
+or from a :class:`~torquemin.robots.planar.PlanarArm` (:func:`from_planar_arm`, the
+same arm as a generated URDF). Joints that the controller must not move (gripper
+fingers) are locked at zero through Pinocchio's reduced model; fixed joints are merged
+by the URDF parser. Continuous joints are read as revolute joints without position
+limits, so that ``q`` has one coordinate per joint.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from torquemin.errors import UserInputError
+from torquemin.robots.base import Snapshot, check_redundant
+
+#: Task kinds and their dimension m.
+TASKS = {"planar": 2, "position": 3, "pose": 6}
+
+#: Default gravity for URDF robots: -z, the URDF convention [m/s^2].
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+#: Names of joints locked by default when a URDF is loaded by path (case-insensitive
+#: substrings): gripper fingers are not part of the arm's redundancy.
+GRIPPER_WORDS = ("finger", "gripper")
+
+#: Position limits written for continuous joints [rad] (never reached in practice;
+#: the methods ignore position limits anyway).
+CONTINUOUS_RANGE = 1e4
+
+PIN_EXTRA = "pip install torquemin[pinocchio]"
+
+
+def import_pinocchio():
+    """The ``pinocchio`` module, or a :class:`UserInputError` that names the extra."""
+    try:
+        import pinocchio
+    except ImportError:
+        raise UserInputError(f"URDF robots need Pinocchio, which is not installed; "
+                             f"install it with `{PIN_EXTRA}`", field="robot.kind") from None
+    return pinocchio
+
+
+# ---------------------------------------------------------------- installed robots
+@dataclass(frozen=True)
+class InstalledRobot:
+    """A robot shipped by ``example-robot-data`` and torquemin's defaults for it."""
+
+    urdf: str  # path below the package's ``robots`` folder
+    frame: str  # default end-effector frame
+    q0_deg: tuple[float, ...]  # default start configuration [deg], away from singularities
+    locked_joints: tuple[str, ...] = ()
+    description: str = ""
+
+
+#: Robots known by name: ``robot = "panda"`` in a scenario.
+INSTALLED: dict[str, InstalledRobot] = {
+    "panda": InstalledRobot("panda_description/urdf/panda.urdf", "panda_hand_tcp",
+                            (0.0, -45.0, 0.0, -135.0, 0.0, 90.0, 45.0),
+                            ("panda_finger_joint1", "panda_finger_joint2"),
+                            "Franka Emika Panda, 7 joints"),
+    "ur3": InstalledRobot("ur_description/urdf/ur3_robot.urdf", "tool0",
+                          (0.0, -60.0, 90.0, -120.0, -90.0, 0.0), (), "Universal Robots UR3"),
+    "ur5": InstalledRobot("ur_description/urdf/ur5_robot.urdf", "tool0",
+                          (0.0, -60.0, 90.0, -120.0, -90.0, 0.0), (), "Universal Robots UR5"),
+    "ur10": InstalledRobot("ur_description/urdf/ur10_robot.urdf", "tool0",
+                           (0.0, -60.0, 90.0, -120.0, -90.0, 0.0), (), "Universal Robots UR10"),
+    "kinova": InstalledRobot("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector",
+                             (0.0, 180.0, 90.0, 0.0, 60.0, 0.0), (),
+                             "Kinova Jaco j2s6s200, 6 joints"),
+    "xarm7": InstalledRobot("xarm_description/urdf/xarm7.urdf", "link_eef",
+                            (0.0, -30.0, 0.0, 60.0, 0.0, 90.0, 0.0), (), "UFactory xArm 7"),
+    "z1": InstalledRobot("z1_description/urdf/z1.urdf", "gripperStator",
+                         (0.0, 60.0, -60.0, 0.0, 0.0, 0.0), ("jointGripper",), "Unitree Z1"),
+}
+
+
+def robots_folder() -> Path:
+    """The ``robots`` folder that ``example-robot-data`` installs (under its share
+    folder; the package has no Python loader)."""
+    from importlib import metadata
+
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise UserInputError("robots by name need the example-robot-data package, which is "
+                             f"not installed; install it with `{PIN_EXTRA}`, or give a URDF "
+                             "path with `urdf = ...`", field="robot.robot") from None
+    marker = "share/example-robot-data/robots/"
+    for file in dist.files or ():
+        text = str(file).replace("\\", "/")
+        if marker in text:
+            full = Path(str(dist.locate_file(file)))
+            depth = text[text.index(marker) + len(marker):].count("/") + 1
+            return full.parents[depth - 1]
+    raise UserInputError("the example-robot-data package has no robots folder; reinstall "
+                         f"it with `{PIN_EXTRA}`", field="robot.robot")
+
+
+def installed_urdf(name: str) -> Path:
+    """The URDF file of the robot called ``name`` in :data:`INSTALLED`."""
+    key = name.lower()
+    if key not in INSTALLED:
+        raise UserInputError(f"unknown robot {name!r}; allowed: {', '.join(INSTALLED)}, or a "
+                             "URDF path with `urdf = ...`", field="robot.robot")
+    path = robots_folder() / INSTALLED[key].urdf
+    if not path.is_file():
+        raise UserInputError(f"robot {name!r} is not installed ({path} is missing); install "
+                             f"example-robot-data with `{PIN_EXTRA}`", field="robot.robot")
+    return path
+
+
+# ---------------------------------------------------------------- URDF text
+def prepare_urdf(text: str, source: str = "URDF") -> str:
+    """The URDF without geometry (``visual`` and ``collision``, whose mesh paths need not
+    resolve) and with continuous joints as revolute ones, so that every joint has one
+    coordinate. Raises :class:`UserInputError` if ``text`` is not a URDF."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise UserInputError(f"{source} does not parse as XML ({exc}); give a valid URDF file",
+                             field="robot.urdf") from None
+    if root.tag != "robot":
+        raise UserInputError(f"{source} is not a URDF (its root element is <{root.tag}>, "
+                             "need <robot>)", field="robot.urdf")
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag in ("visual", "collision"):
+                parent.remove(child)
+    for joint in root.iter("joint"):
+        if joint.get("type") == "continuous":
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = ET.SubElement(joint, "limit", effort="0", velocity="0")
+            limit.set("lower", f"{-CONTINUOUS_RANGE:g}")
+            limit.set("upper", f"{CONTINUOUS_RANGE:g}")
+    return ET.tostring(root, encoding="unicode")
+
+
+def _fmt(values: Sequence[float]) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def planar_arm_urdf(arm) -> str:
+    """A URDF of a :class:`~torquemin.robots.planar.PlanarArm`: revolute joints about z,
+    link ``i`` along its x axis, centre of mass at ``link_com[i]`` with the inertia
+    ``link_inertia[i]`` about z; the end effector is the frame ``end_effector`` at the
+    tip of the last link."""
+    parts = ['<robot name="planar_arm">', '<link name="base"/>']
+    parent, offset = "base", 0.0
+    for i, (length, mass, com, inertia) in enumerate(zip(
+            arm.link_lengths, arm.link_masses, arm.link_com, arm.link_inertia)):
+        link = f"link{i + 1}"
+        parts.append(
+            f'<link name="{link}"><inertial><origin xyz="{_fmt([com, 0, 0])}" rpy="0 0 0"/>'
+            f'<mass value="{float(mass)!r}"/>'
+            f'<inertia ixx="0" ixy="0" ixz="0" iyy="{float(inertia)!r}" iyz="0" '
+            f'izz="{float(inertia)!r}"/></inertial></link>')
+        parts.append(
+            f'<joint name="joint{i + 1}" type="revolute"><parent link="{parent}"/>'
+            f'<child link="{link}"/><origin xyz="{_fmt([offset, 0, 0])}" rpy="0 0 0"/>'
+            f'<axis xyz="0 0 1"/><limit effort="{float(arm.torque_limits[i])!r}" '
+            f'lower="{-CONTINUOUS_RANGE:g}" upper="{CONTINUOUS_RANGE:g}" velocity="0"/></joint>')
+        parent, offset = link, float(length)
+    parts.append('<link name="end_effector"/>')
+    parts.append(f'<joint name="end_effector_joint" type="fixed"><parent link="{parent}"/>'
+                 f'<child link="end_effector"/><origin xyz="{_fmt([offset, 0, 0])}" '
+                 'rpy="0 0 0"/></joint>')
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+# ---------------------------------------------------------------- the robot
+class PinocchioRobot:
+    """A URDF robot whose task is a frame's planar position, position or pose.
+
+    Parameters
+    ----------
+    urdf_xml : the URDF text (geometry is ignored).
+    frame : end-effector frame name; default: the last link of the chain.
+    task : ``"planar"`` (m = 2), ``"position"`` (m = 3) or ``"pose"`` (m = 6).
+    gravity : (3,) gravity acceleration in world axes [m/s^2].
+    torque_limits : (n,) symmetric limits [N m]; default: the URDF's effort limits.
+    q0 : (n,) start configuration [rad]; default: zero.
+    locked_joints : names of joints held at zero (removed by a reduced model);
+        default: joints whose name contains "finger" or "gripper".
+    name : a label for tables and plots.
+    source : where the URDF came from (a path or a robot name), for messages.
+
+    Examples
+    --------
+    >>> robot = installed_robot("panda")          # doctest: +SKIP
+    >>> robot.snapshot(robot.q0, 0 * robot.q0).x  # doctest: +SKIP
+    array([ 0.3069, -0.    ,  0.4869])
+    """
+
+    def __init__(self, urdf_xml: str, *, frame: str | None = None, task: str = "position",
+                 gravity: Sequence[float] = DEFAULT_GRAVITY,
+                 torque_limits: Sequence[float] | None = None,
+                 q0: Sequence[float] | None = None,
+                 locked_joints: Sequence[str] | None = None,
+                 name: str = "urdf robot", source: str = "URDF"):
+        pin = import_pinocchio()
+        self._args = dict(urdf_xml=urdf_xml, frame=frame, task=task, gravity=gravity,
+                          torque_limits=torque_limits, q0=q0, locked_joints=locked_joints,
+                          name=name, source=source)
+        if task not in TASKS:
+            raise UserInputError(f"got {task!r}; allowed: {', '.join(TASKS)}", field="robot.task")
+        self.task = task
+        self.name = name
+        self.source = source
+        self.urdf_xml = prepare_urdf(urdf_xml, source)
+        try:
+            full = pin.buildModelFromXML(self.urdf_xml)
+        except (RuntimeError, ValueError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserInputError(f"{source} is not a valid URDF ({first})",
+                                 field="robot.urdf") from None
+        movable = [full.names[i] for i in range(1, full.njoints)]
+        if any(full.joints[i].nq != 1 or full.joints[i].nv != 1 for i in range(1, full.njoints)):
+            raise UserInputError(f"{source} has joints with more than one coordinate; "
+                                 "only revolute and prismatic joints are supported",
+                                 field="robot.urdf")
+        if locked_joints is None:
+            locked_joints = [j for j in movable if any(w in j.lower() for w in GRIPPER_WORDS)]
+        unknown = [j for j in locked_joints if j not in movable]
+        if unknown:
+            raise UserInputError(f"no joint {unknown[0]!r} in {source}; its joints: "
+                                 f"{', '.join(movable)}", field="robot.locked_joints")
+        self.locked_joints = tuple(locked_joints)
+        if self.locked_joints:
+            ids = [full.getJointId(j) for j in self.locked_joints]
+            model = pin.buildReducedModel(full, ids, pin.neutral(full))
+        else:
+            model = full
+        self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+        n = model.nv
+        if n == 0:
+            raise UserInputError(f"{source} has no movable joint left", field="robot.urdf")
+        check_redundant(n, TASKS[task])
+
+        gravity = np.array(gravity, dtype=float).reshape(-1)
+        if gravity.size != 3 or not np.all(np.isfinite(gravity)):
+            raise UserInputError("must be a 3-vector in world axes [m/s^2]",
+                                 field="robot.gravity")
+        model.gravity = pin.Motion(gravity, np.zeros(3))
+        self.gravity = gravity
+
+        if torque_limits is None:
+            limits = np.array(model.effortLimit, dtype=float)
+            missing = [self.joint_names[i] for i in np.flatnonzero(~(limits > 0))]
+            if missing:
+                raise UserInputError(f"{source} gives no effort limit for joint {missing[0]!r}; "
+                                     f"set torque_limits (one per joint: "
+                                     f"{', '.join(self.joint_names)}) [N m]",
+                                     field="robot.torque_limits")
+        else:
+            limits = np.array(torque_limits, dtype=float).reshape(-1)
+            if limits.size != n:
+                raise UserInputError(f"has {limits.size} entries, need one per joint ({n}: "
+                                     f"{', '.join(self.joint_names)})", field="robot.torque_limits")
+            if not np.all(np.isfinite(limits)) or np.any(limits <= 0):
+                raise UserInputError("torque limits must be finite and > 0 [N m]",
+                                     field="robot.torque_limits")
+        self.torque_limits = limits
+
+        q0 = np.zeros(n) if q0 is None else np.array(q0, dtype=float).reshape(-1)
+        if q0.size != n or not np.all(np.isfinite(q0)):
+            raise UserInputError(f"has {q0.size} entries, need one per joint ({n}: "
+                                 f"{', '.join(self.joint_names)})", field="robot.q0_deg")
+        self.q0 = q0
+
+        frames = [f.name for f in model.frames][1:]
+        if frame is None:
+            frame = self._default_frame(model, pin)
+        matches = [i for i, f in enumerate(model.frames) if f.name == frame]
+        if not matches:
+            raise UserInputError(f"no frame {frame!r} in {source}; available: "
+                                 f"{', '.join(dict.fromkeys(frames))}", field="robot.frame")
+        # a link and a joint may share a name: prefer the link's frame
+        preference = {pin.FrameType.BODY: 0, pin.FrameType.FIXED_JOINT: 1}
+        self.frame = frame
+        self._frame_id = min(matches, key=lambda i: preference.get(model.frames[i].type, 2))
+        self._model = model
+        self._data = model.createData()
+        self._pin = pin
+        self._zeros = np.zeros(n)
+        for a in (self.gravity, self.torque_limits, self.q0):
+            a.setflags(write=False)
+
+    @staticmethod
+    def _default_frame(model, pin) -> str:
+        """The last link frame attached to the last joint of the chain."""
+        last = model.njoints - 1
+        bodies = [f.name for f in model.frames
+                  if f.parentJoint == last and f.type == pin.FrameType.BODY]
+        return bodies[-1] if bodies else model.frames[-1].name
+
+    def __reduce__(self):  # rebuild from the constructor's arguments (for workers)
+        return (_rebuild, (self._args,))
+
+    def __repr__(self) -> str:
+        return (f"PinocchioRobot({self.name!r}, {self.n_joints} joints, frame={self.frame!r}, "
+                f"task={self.task!r})")
+
+    # ------------------------------------------------------------------ interface
+    @property
+    def n_joints(self) -> int:
+        return self._model.nv
+
+    @property
+    def task_dim(self) -> int:
+        return TASKS[self.task]
+
+    @property
+    def torque_upper(self) -> np.ndarray:
+        return self.torque_limits
+
+    @property
+    def torque_lower(self) -> np.ndarray:
+        return -self.torque_limits
+
+    @property
+    def model(self):
+        """The (reduced) Pinocchio model; do not modify it."""
+        return self._model
+
+    def _frame_value(self, placement) -> np.ndarray:
+        p = placement.translation
+        if self.task == "planar":
+            return p[:2].copy()
+        if self.task == "position":
+            return p.copy()
+        return np.concatenate([p, placement.rotation.reshape(-1)])
+
+    def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians]."""
+        pin, model, data, fid = self._pin, self._model, self._data, self._frame_id
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        S = pin.computeCoriolisMatrix(model, data, q, qd).copy()
+        g = pin.computeGeneralizedGravity(model, data, q).copy()
+        pin.forwardKinematics(model, data, q, qd, self._zeros)
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        J6 = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        x = self._frame_value(pin.updateFramePlacement(model, data, fid))
+        m = self.task_dim
+        if m == 6:
+            J, h = J6.copy(), np.concatenate([acc.linear, acc.angular])
+        else:
+            J, h = J6[:m].copy(), acc.linear[:m].copy()
+        return Snapshot(q=q, qd=qd, M=M, S=S, g=g, J=J, h=h, x=x)
+
+    def task_value(self, q: np.ndarray) -> np.ndarray:
+        """The frame's position [m] (planar: world x, y; pose: then the rotation matrix
+        row by row)."""
+        pin, model, data = self._pin, self._model, self._data
+        pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
+        return self._frame_value(pin.updateFramePlacement(model, data, self._frame_id))
+
+    def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``x_desired - x`` [m]; for a pose ``(p_d - p, log3(R_d R^T))`` [m, rad]."""
+        x_desired, x = np.asarray(x_desired, float), np.asarray(x, float)
+        if self.task != "pose":
+            return x_desired - x
+        R_d, R = x_desired[3:].reshape(3, 3), x[3:].reshape(3, 3)
+        return np.concatenate([x_desired[:3] - x[:3], self._pin.log3(R_d @ R.T)])
+
+    # ------------------------------------------------------------------ scenarios
+    def line_start(self) -> np.ndarray:
+        """Where a straight-line trajectory starts: the task's position part at ``q0`` [m]."""
+        x = self.task_value(self.q0)
+        return x[:3] if self.task == "pose" else x
+
+    def trajectory_from_line(self, line):
+        """The task trajectory for a position ``line``: the line itself, or for a pose
+        the line with the start orientation held constant."""
+        if self.task != "pose":
+            return line
+        from torquemin.trajectories_pose import ConstantOrientationLine
+
+        rotation = self.task_value(self.q0)[3:].reshape(3, 3)
+        return ConstantOrientationLine(position=line, rotation=rotation)
+
+    def reach(self) -> tuple[np.ndarray, float]:
+        """``(centre, radius)``: a ball around the first joint [m] that contains every
+        position the frame can reach (the sum of the distances between consecutive
+        joints and from the last joint to the frame)."""
+        pin, model, data = self._pin, self._model, self._data
+        pin.forwardKinematics(model, data, self.q0)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        radius = sum(float(np.linalg.norm(model.jointPlacements[i].translation))
+                     for i in range(2, model.njoints))
+        radius += float(np.linalg.norm(model.frames[self._frame_id].placement.translation))
+        return data.oMi[1].translation.copy(), radius
+
+    def check_reachable(self, points: np.ndarray, margin: float = 1e-6) -> None:
+        """Raise :class:`UserInputError` if a point of the line is certainly out of reach
+        (outside the ball of :meth:`reach`)."""
+        centre, radius = self.reach()
+        pts = np.atleast_2d(points)
+        dist = np.linalg.norm(pts - centre[: pts.shape[1]], axis=1)
+        bad = np.flatnonzero(dist > radius - margin)
+        if bad.size:
+            p = ", ".join(f"{v:.4f}" for v in pts[bad[0]])
+            raise UserInputError(f"the target passes through ({p}) m, {dist[bad[0]]:.4f} m from "
+                                 f"the first joint, beyond the arm's reach of {radius:.4f} m",
+                                 field="trajectory.displacement")
+
+
+def _rebuild(args: dict[str, Any]) -> PinocchioRobot:
+    return PinocchioRobot(**args)
+
+
+# ---------------------------------------------------------------- factories
+def load_urdf(path: str | Path, **options: Any) -> PinocchioRobot:
+    """A :class:`PinocchioRobot` from a URDF file; ``options`` as for the class."""
+    path = Path(path).expanduser()
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise UserInputError(f"no URDF file {path}", field="robot.urdf") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"cannot read {path}: {getattr(exc, 'strerror', None) or exc}",
+                             field="robot.urdf") from None
+    options.setdefault("name", path.stem)
+    return PinocchioRobot(text, source=str(path), **options)
+
+
+def installed_robot(name: str, **options: Any) -> PinocchioRobot:
+    """A robot of ``example-robot-data`` by name (:data:`INSTALLED`), with its default
+    frame, start configuration and locked gripper joints unless ``options`` say
+    otherwise."""
+    spec = INSTALLED.get(name.lower())
+    path = installed_urdf(name)
+    options.setdefault("frame", spec.frame)
+    options.setdefault("locked_joints", spec.locked_joints)
+    if options.get("q0") is None:
+        options["q0"] = np.deg2rad(spec.q0_deg)
+    options.setdefault("name", name.lower())
+    return PinocchioRobot(path.read_text(), source=f"robot {name!r}", **options)
+
+
+def from_planar_arm(arm, **options: Any) -> PinocchioRobot:
+    """The planar arm as a Pinocchio robot with the planar position task (for checking
+    one backend against the other). The arm's in-plane gravity becomes ``(gx, gy, 0)``."""
+    options.setdefault("task", "planar")
+    options.setdefault("frame", "end_effector")
+    options.setdefault("gravity", (float(arm.gravity[0]), float(arm.gravity[1]), 0.0))
+    options.setdefault("torque_limits", arm.torque_limits)
+    options.setdefault("q0", arm.q0)
+    options.setdefault("locked_joints", ())
+    options.setdefault("name", f"{arm.name} (pinocchio)")
+    return PinocchioRobot(planar_arm_urdf(arm), source="generated planar arm URDF", **options)
+
+
+__all__ = ["PinocchioRobot", "TASKS", "INSTALLED", "load_urdf", "installed_robot",
+           "from_planar_arm", "planar_arm_urdf", "prepare_urdf", "robots_folder",
+           "installed_urdf", "import_pinocchio"]
