@@ -1,0 +1,152 @@
+"""MuJoCo as an independent plant: the same robot as the methods' model, the same
+torques as the model's own integration, and the tracking it achieves."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+import torquemin as tm  # noqa: E402
+from torquemin.cli import main  # noqa: E402
+from torquemin.errors import UserInputError  # noqa: E402
+from torquemin.plants import make_plant  # noqa: E402
+from torquemin.plants.mujoco import MujocoPlant  # noqa: E402
+from torquemin.robots.planar import PlanarArm, report_arm  # noqa: E402
+
+CLOSED_FORMS = ("mtn", "mtnb", "mbp", "mtnd", "mbpd")
+TRACKED = ("mtn", "mbp", "mtnd", "mbpd")
+
+
+def relative_torque_difference(a, b):
+    """max |tau_a - tau_b| over max |tau_b|, over the common steps."""
+    k = min(a.steps, b.steps)
+    return float(np.abs(a.tau[:k] - b.tau[:k]).max() / np.abs(b.tau[:k]).max())
+
+
+def check_same_dynamics(robot, plant, rng, count=4):
+    n = robot.n_joints
+    for _ in range(count):
+        q, qd, tau = rng.uniform(-np.pi, np.pi, n), rng.uniform(-2, 2, n), rng.normal(size=n)
+        s = robot.snapshot(q, qd)
+        scale = max(1.0, np.abs(s.M).max())
+        np.testing.assert_allclose(plant.inertia(q), s.M, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(plant.bias(q, qd), s.n, rtol=0,
+                                   atol=1e-9 * max(1.0, np.abs(s.n).max()))
+        np.testing.assert_allclose(plant.acceleration(q, qd, tau),
+                                   np.linalg.solve(s.M, tau - s.n), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("gravity", [(0.0, 0.0), (3.0, -9.81)])
+def test_generated_mjcf_is_the_analytic_arm(rng, gravity):
+    arm = PlanarArm(link_lengths=[0.5, 0.4, 0.3, 0.2], link_masses=[4, 3, 2, 1],
+                    link_com=[0.2, 0.1, 0.15, 0.05], link_inertia=[0.1, 0.05, 0.02, 0.01],
+                    torque_limits=[30, 15, 6, 2], q0=[0.5, -1.0, -0.5, -0.5], gravity=gravity)
+    check_same_dynamics(arm, MujocoPlant(arm, 0.001), rng)
+    check_same_dynamics(report_arm(), MujocoPlant(report_arm(), 0.001), rng)
+
+
+def test_mujoco_reads_the_same_urdf_as_pinocchio(rng):
+    pytest.importorskip("pinocchio")
+    from torquemin.robots.pinocchio import installed_robot
+
+    for name in ("panda", "ur5"):
+        robot = installed_robot(name)
+        check_same_dynamics(robot, MujocoPlant(robot, 0.001), rng)
+
+
+@pytest.mark.parametrize("scenario", ["short", "long"])
+def test_eq9_integrator_gives_the_model_plant_torques(scenario):
+    """With MuJoCo's forward dynamics integrated by eq. 9, only the model differs from
+    the default plant, and it is the same robot: the torque profiles agree to
+    rounding (1e-9 relative)."""
+    loaded = tm.load_scenario(scenario)
+    methods = CLOSED_FORMS if scenario == "short" else ("mtn", "mbpd")
+    for method in methods:
+        model = tm.simulate(loaded.problem(), tm.make_method(method))
+        plant = MujocoPlant(loaded.robot, loaded.dt, "eq9")
+        real = tm.simulate(loaded.problem(), tm.make_method(method), plant=plant)
+        assert real.steps == model.steps
+        assert relative_torque_difference(real, model) < 1e-9, method
+        assert tm.metrics(real)["max_acceleration_mismatch"] < 1e-8
+
+
+# MuJoCo's RK4 holds the torque over the step (the continuous robot under a zero-order
+# hold); eq. 9 holds the acceleration. Their difference is the first-order
+# discretisation error of eq. 9, ~ Ts / 2 times the rate of change of qdd, so halving
+# Ts halves it (test below). On `short` it is below 1e-3 of the peak torque at
+# Ts = 1 ms; on `long` the methods' end-of-motion whip (report) amplifies every
+# perturbation, by ~25 for MTN. Tolerances: 3e-3 and 3e-2 of the peak torque.
+RK4_TOLERANCE = {"short": 3e-3, "long": 3e-2}
+
+
+@pytest.mark.parametrize("scenario", ["short", "long"])
+def test_rk4_plant_gives_the_same_torques_and_tracks(scenario):
+    loaded = tm.load_scenario(scenario)
+    for method in TRACKED:
+        model = tm.simulate(loaded.problem(), tm.make_method(method))
+        real = tm.simulate(loaded.problem(), tm.make_method(method),
+                           plant=MujocoPlant(loaded.robot, loaded.dt, "rk4"))
+        assert real.error is None and real.steps == model.steps
+        assert relative_torque_difference(real, model) < RK4_TOLERANCE[scenario], method
+        values = tm.metrics(real)
+        assert values["max_tracking_error"] < 2e-3, method
+        assert values["plant"] == "mujoco"
+        mismatch = np.linalg.norm(real.qdd_realised - real.qdd, axis=1)
+        assert values["max_acceleration_mismatch"] == pytest.approx(mismatch.max())
+        assert mismatch.max() > 0  # a real integrator difference, not the same numbers
+
+
+def test_rk4_difference_is_first_order_in_the_step():
+    loaded = tm.load_scenario("short")
+    diffs = []
+    for dt in (1e-3, 5e-4):
+        problem = dataclasses.replace(loaded.problem(), dt=dt)
+        model = tm.simulate(problem, tm.make_method("mtn"))
+        real = tm.simulate(problem, tm.make_method("mtn"), plant=MujocoPlant(loaded.robot, dt))
+        diffs.append(relative_torque_difference(real, model))
+    assert 1.8 < diffs[0] / diffs[1] < 2.2, diffs
+
+
+def test_realised_acceleration_survives_save_and_load(tmp_path):
+    from torquemin.runner import run_scenario
+
+    result = run_scenario("short", "mtn", plant="mujoco")
+    assert result.meta["plant"] == "mujoco" and result.meta["plant_integrator"] == "rk4"
+    back = tm.Result.load(result.save(tmp_path / "r.npz"))
+    np.testing.assert_array_equal(back.qdd_realised, result.qdd_realised)
+    assert tm.metrics(back) == tm.metrics(result)
+    model = run_scenario("short", "mtn")
+    assert model.qdd_realised is None and tm.metrics(model)["max_acceleration_mismatch"] is None
+
+
+def test_scenario_plant_section_and_cli(tmp_path, capsys):
+    from torquemin.scenarios import _packaged
+
+    body = _packaged()["short"].read_text() + '\n[plant]\nkind = "mujoco"\nintegrator = "euler"\n'
+    path = tmp_path / "short_mujoco.toml"
+    path.write_text(body)
+    loaded = tm.load_scenario(path)
+    assert loaded.plant == "mujoco" and loaded.plant_options == {"integrator": "euler"}
+    assert main(["run", "-s", str(path), "-m", "mtnd", "--json"]) == 0
+    values = json.loads(capsys.readouterr().out)
+    assert values["plant"] == "mujoco" and values["max_acceleration_mismatch"] > 0
+    assert main(["run", "-s", str(path), "-m", "mtnd", "--json", "--plant", "model"]) == 0
+    values = json.loads(capsys.readouterr().out)
+    assert values["plant"] == "euler" and values["max_acceleration_mismatch"] is None
+    assert main(["run", "-s", "short", "-m", "mtn", "--plant", "gazebo"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--plant" in err and "mujoco" in err
+    path.write_text(body.replace('"euler"', '"verlet"'))
+    assert main(["run", "-s", str(path), "-m", "mtn"]) == 2
+    assert "plant.integrator" in capsys.readouterr().err
+
+
+def test_missing_mujoco_names_the_extra(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now fails
+    with pytest.raises(UserInputError, match=r"torquemin\[mujoco\]"):
+        make_plant("mujoco", report_arm(), 0.001)
