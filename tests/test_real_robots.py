@@ -152,3 +152,18 @@ def test_missing_pinocchio_names_the_extra(monkeypatch, tmp_path, capsys):
     assert main(["run", "-s", str(path), "-m", "mtn"]) == 2
     err = capsys.readouterr().err
     assert "torquemin[pinocchio]" in err and err.count("\n") == 1
+
+
+def test_benchmark_smoke(monkeypatch, capsys):
+    """The step-time benchmark runs (a few steps; timings are not checked)."""
+    import json
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "benchmarks" / "robots_step_time.py"
+    monkeypatch.setattr(sys, "argv", [str(script), "--method", "mtn", "--method", "mbpd",
+                                      "--steps", "3", "--warmup", "1", "--json"])
+    runpy.run_path(str(script), run_name="__main__")
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["method"] for r in rows] == ["mtn", "mbpd"]
+    assert all(r["joints"] == 7 and r["total_us_median"] > 0 for r in rows)
