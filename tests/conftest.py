@@ -27,3 +27,16 @@ def report_runs():
             out[scenario, name] = tm.simulate(loaded.problem(), tm.make_method(name),
                                               meta={"scenario": scenario})
     return out
+
+
+class FirstPart:
+    """The first ``duration`` seconds [s] of a trajectory: the same reference, fewer
+    steps (for slow methods in tests)."""
+
+    def __init__(self, trajectory, duration):
+        self.sample, self.duration = trajectory.sample, duration
+
+
+@pytest.fixture
+def first_part():
+    return FirstPart

@@ -63,25 +63,18 @@ def _same_metrics(a, b, rtol=1e-6):
             np.testing.assert_allclose(b[key], a[key], rtol=rtol, atol=1e-12, err_msg=key)
 
 
-class FirstPart:
-    """The first ``duration`` seconds of a trajectory (the same reference, fewer steps)."""
-
-    def __init__(self, trajectory, duration):
-        self.sample, self.duration = trajectory.sample, duration
-
-
 # PTR is the slow generic solve (10 to 20 s per run on `short`) until the exact PTR of
 # issue 6 lands; until then it is compared on the first 0.1 s of `short` only.
 CASES = [(s, m) for s in ("short", "long") for m in tm.METHODS if m != "ptr"] + [("short", "ptr")]
 
 
 @pytest.mark.parametrize("scenario,method", CASES)
-def test_same_metrics_through_pinocchio(scenario, method):
+def test_same_metrics_through_pinocchio(scenario, method, first_part):
     analytic = tm.load_scenario(scenario)
     through_pin = _replace_robot(analytic, from_planar_arm(analytic.robot))
     problems = [analytic.problem(), through_pin.problem()]
     if method == "ptr":
-        problems = [dataclasses.replace(p, trajectory=FirstPart(p.trajectory, 0.1))
+        problems = [dataclasses.replace(p, trajectory=first_part(p.trajectory, 0.1))
                     for p in problems]
     a, b = (tm.metrics(simulate(p, tm.make_method(method))) for p in problems)
     _same_metrics(a, b)

@@ -15,13 +15,6 @@ from torquemin.scenarios import load_scenario  # noqa: E402
 from torquemin.simulate import sample_count  # noqa: E402
 
 
-class FirstPart:
-    """The first ``duration`` seconds of a trajectory (the same reference, fewer steps)."""
-
-    def __init__(self, trajectory, duration):
-        self.sample, self.duration = trajectory.sample, duration
-
-
 @pytest.fixture(scope="module")
 def panda_line():
     return load_scenario("panda_line")
@@ -39,10 +32,10 @@ def test_panda_line_is_what_it_says(panda_line):
 # PTR is the slow generic solve (about 25 ms a step on the Panda) until the exact PTR of
 # issue 6 lands; it runs the first 0.05 s here, the others the whole motion.
 @pytest.mark.parametrize("method", list(tm.METHODS))
-def test_every_method_keeps_the_task_on_the_panda(panda_line, method):
+def test_every_method_keeps_the_task_on_the_panda(panda_line, method, first_part):
     problem = panda_line.problem()
     if method == "ptr":
-        problem = dataclasses.replace(problem, trajectory=FirstPart(problem.trajectory, 0.05))
+        problem = dataclasses.replace(problem, trajectory=first_part(problem.trajectory, 0.05))
     result = tm.simulate(problem, tm.make_method(method))
     assert result.error is None
     assert result.steps == sample_count(problem.trajectory.duration, problem.dt)

@@ -34,9 +34,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from torquemin.errors import UserInputError
+from torquemin.optional import require
 from torquemin.plants.factory import MUJOCO_INTEGRATORS
-
-MUJOCO_EXTRA = "pip install torquemin[mujoco]"
 
 #: Integrators of :class:`MujocoPlant` (the first is the default).
 INTEGRATORS = MUJOCO_INTEGRATORS
@@ -48,12 +47,7 @@ OFF_AXIS_INERTIA = 1e-9
 
 def import_mujoco():
     """The ``mujoco`` module, or a :class:`UserInputError` that names the extra."""
-    try:
-        import mujoco
-    except ImportError:
-        raise UserInputError(f"the MuJoCo plant needs MuJoCo, which is not installed; install "
-                             f"it with `{MUJOCO_EXTRA}`", field="plant") from None
-    return mujoco
+    return require("mujoco", "the MuJoCo plant", "mujoco", field="plant")
 
 
 def full_inertia(mujoco, model, data) -> np.ndarray:

@@ -40,6 +40,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from torquemin.errors import UserInputError
+from torquemin.optional import require
 from torquemin.robots.base import Snapshot, check_redundant
 
 #: Task kinds and their dimension m.
@@ -61,12 +62,7 @@ PIN_EXTRA = "pip install torquemin[pinocchio]"
 
 def import_pinocchio():
     """The ``pinocchio`` module, or a :class:`UserInputError` that names the extra."""
-    try:
-        import pinocchio
-    except ImportError:
-        raise UserInputError(f"URDF robots need Pinocchio, which is not installed; "
-                             f"install it with `{PIN_EXTRA}`", field="robot.kind") from None
-    return pinocchio
+    return require("pinocchio", "a URDF robot", "pinocchio", field="robot.kind")
 
 
 # ---------------------------------------------------------------- installed robots
@@ -292,6 +288,7 @@ class PinocchioRobot:
                 raise UserInputError("torque limits must be finite and > 0 [N m]",
                                      field="robot.torque_limits")
         self.torque_limits = limits
+        self.torque_upper, self.torque_lower = limits, -limits  # [N m]
 
         q0 = np.zeros(n) if q0 is None else np.array(q0, dtype=float).reshape(-1)
         if q0.size != n or not np.all(np.isfinite(q0)):
@@ -314,7 +311,7 @@ class PinocchioRobot:
         self._data = model.createData()
         self._pin = pin
         self._zeros = np.zeros(n)
-        for a in (self.gravity, self.torque_limits, self.q0):
+        for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0):
             a.setflags(write=False)
 
     @staticmethod
@@ -340,14 +337,6 @@ class PinocchioRobot:
     @property
     def task_dim(self) -> int:
         return TASKS[self.task]
-
-    @property
-    def torque_upper(self) -> np.ndarray:
-        return self.torque_limits
-
-    @property
-    def torque_lower(self) -> np.ndarray:
-        return -self.torque_limits
 
     @property
     def model(self):
