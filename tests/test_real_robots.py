@@ -29,13 +29,14 @@ def test_panda_line_is_what_it_says(panda_line):
     assert np.abs(robot.snapshot(robot.q0, np.zeros(7)).g).max() > 1  # gravity is in n
 
 
-# PTR is the slow generic solve (about 25 ms a step on the Panda) until the exact PTR of
-# issue 6 lands; it runs the first 0.05 s here, the others the whole motion.
+# PTR takes about 8 ms a step on the Panda (its exact solve is a bound-constrained Newton
+# method in n - m = 4 dimensions there); it runs the first 0.2 s here, the others the
+# whole motion.
 @pytest.mark.parametrize("method", list(tm.METHODS))
 def test_every_method_keeps_the_task_on_the_panda(panda_line, method, first_part):
     problem = panda_line.problem()
     if method == "ptr":
-        problem = dataclasses.replace(problem, trajectory=first_part(problem.trajectory, 0.05))
+        problem = dataclasses.replace(problem, trajectory=first_part(problem.trajectory, 0.2))
     result = tm.simulate(problem, tm.make_method(method))
     assert result.error is None
     assert result.steps == sample_count(problem.trajectory.duration, problem.dt)
@@ -53,11 +54,11 @@ def test_every_method_keeps_the_task_on_the_panda(panda_line, method, first_part
         else:
             commanded = problem.task_acceleration(snap, t)
             residual = snap.J @ qdd + snap.h - commanded
+            if result.task_slack is not None:  # a bounded method relaxed the task by this
+                residual = residual + result.task_slack[k]
             scale = max(1.0, np.abs(commanded).max(), np.abs(snap.h).max())
         worst = max(worst, float(np.abs(residual).max() / scale))
-    # The generic PTR clips SLSQP's torque into the box, which leaves the task's affine
-    # set by up to ~1e-3 N m (~2e-7 relative here); the exact PTR of issue 6 replaces it.
-    assert worst < (1e-6 if method == "ptr" else 1e-8), worst
+    assert worst < 1e-8, worst
 
 
 @pytest.mark.parametrize("name,joints,task", [("ur5_line", 6, 3), ("planar4r", 4, 2)])
