@@ -26,6 +26,15 @@ from torquemin.runner import run_scenario  # noqa: E402
 
 #: The y range of a panel ends at this multiple of the joint's limit.
 CLIP = 3.0
+#: Colours for methods that plotting.METHOD_COLORS does not know (it gives grey).
+SPARE_COLORS = ("tab:olive", "tab:cyan", "tab:pink", "tab:gray")
+
+
+def colors(names):
+    """One distinct colour per method name."""
+    spare = iter(SPARE_COLORS)
+    return {n: method_color(n) if method_color(n) != "tab:gray" else next(spare, "k")
+            for n in names}
 
 
 def torque_grid(results, title: str, columns: int = 4):
@@ -39,8 +48,9 @@ def torque_grid(results, title: str, columns: int = 4):
             ax.axis("off")
             continue
         hi = results[0].torque_upper[j]
+        palette = colors([r.method for r in results])
         for r in results:
-            ax.plot(r.t, r.tau[:, j], color=method_color(r.method), lw=1.1,
+            ax.plot(r.t, r.tau[:, j], color=palette[r.method], lw=1.1,
                     label=method_label(r.method))
         for level in (hi, -hi):
             ax.axhline(level, color="k", ls="--", lw=0.8)
