@@ -21,8 +21,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/torquemin compare --scenario short
-	$(BIN)/torquemin compare --scenario long
+	$(BIN)/torquemin reproduce
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2

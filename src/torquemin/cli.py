@@ -124,6 +124,43 @@ def compare(
             typer.echo(f"{row['method']}: {row['error']}", err=True)
 
 
+def _list_written(summary) -> None:
+    typer.echo(f"wrote {len(summary.files)} files under {summary.root} in "
+               f"{summary.seconds:.1f} s:")
+    for path in summary.files:
+        typer.echo(f"  {path}")
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
+    no_video: bool = typer.Option(False, "--no-video", help="Skip the videos."),
+    scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
+                                       help="Scenario name or TOML path; repeatable."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Reproduce the report's study: every run, figure, video, table and report.html."""
+    from torquemin.reproduce import reproduce as run_study
+
+    summary = run_study(out, scenario, video=not no_video, workers=jobs,
+                        progress=sys.stderr.isatty())
+    _list_written(summary)
+
+
+@app.command()
+def plot(
+    result_dir: Path = typer.Argument(..., help="An output folder of `reproduce`."),
+    video: bool = typer.Option(False, "--video", help="Render the videos again too."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Redraw every figure and table of a `reproduce` folder from its saved results."""
+    from torquemin.reproduce import plot as replot
+
+    _list_written(replot(result_dir, video=video, workers=jobs, progress=sys.stderr.isatty()))
+
+
 @app.command()
 def methods() -> None:
     """List the methods, with their parameters and report defaults."""
