@@ -21,12 +21,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torquemin.errors import UserInputError  # noqa: E402
+from torquemin.plotting import current_umask  # noqa: E402
 from torquemin.metrics import over_limit  # noqa: E402
 from torquemin.plotting import method_color, method_label  # noqa: E402
 from torquemin.result import Result  # noqa: E402
 
 #: Pixels of one method's panel; multiples of 16 so that H.264 needs no resizing.
-PANEL_PIXELS = (400, 416)
+PANEL_PIXELS = (400, 432)
 DPI = 80
 ENCODERS = ("auto", "mp4", "gif")
 
@@ -91,7 +92,7 @@ class _Scene:
                       ha="left", va="top", fontsize=10)
         self.clock = self.fig.text(0.99, 0.985, "", ha="right", va="top", fontsize=12,
                                    family="monospace", animated=True)
-        self.fig.tight_layout(rect=(0, 0, 1, 0.93))
+        self.fig.subplots_adjust(left=0.045, right=0.995, bottom=0.11, top=0.9, wspace=0.16)
         self.canvas = self.fig.canvas
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
@@ -177,6 +178,7 @@ def render_video(results: Sequence[Result], robot, stem: str | os.PathLike, *,
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~current_umask())
     scene = _Scene(results, robot, title)
     try:
         (_write_mp4 if encoder == "mp4" else _write_gif)(Path(tmp), scene, times, fps)

@@ -53,12 +53,21 @@ def method_label(name: str) -> str:
     return METHOD_LABELS.get(name, name.upper())
 
 
+def current_umask() -> int:
+    """The process's file-creation mask (temporary files of ``mkstemp`` are 0600; the
+    final files get the permissions a plain ``open`` would give)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save atomically (temporary name, then rename) and close the figure."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~current_umask())
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
         os.replace(tmp, path)

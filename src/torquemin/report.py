@@ -153,8 +153,10 @@ MD_COLUMNS = (
 
 
 def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    def cells(items: Sequence[str]) -> str:  # a literal | inside a cell must be escaped
+        return "| " + " | ".join(str(c).replace("|", "\\|") for c in items) + " |"
+
+    lines = [cells(headers), "|" + "---|" * len(headers)] + [cells(r) for r in rows]
     return "\n".join(lines)
 
 

@@ -34,6 +34,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from torquemin import __version__
 from torquemin.errors import ResultFormatError, UserInputError
+from torquemin.plotting import current_umask
 from torquemin.methods.registry import METHODS, REPORT_METHODS
 from torquemin.result import FORMAT_VERSION, Result
 
@@ -175,6 +176,7 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~current_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)
