@@ -22,13 +22,23 @@ def run_cli(args, capsys):
     return code, out.out, out.err
 
 
-@pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    """One `reproduce --no-video` of both scenarios (the CLI, two workers)."""
-    out = tmp_path_factory.mktemp("study")
-    code = main(["reproduce", "--no-video", "--out", str(out), "--jobs", "2"])
-    assert code == 0
-    return out
+
+
+@pytest.mark.slow
+def test_reproduce_both_scenarios_then_plot(tmp_path, monkeypatch, capsys):
+    """One `reproduce --no-video` of both scenarios (the CLI, two workers), checked
+    file by file, then `plot` on its folder. A single test, so that `pytest -n 2`
+    runs the study once."""
+    study = tmp_path / "study"
+    code, out, err = run_cli(["reproduce", "--no-video", "--out", str(study), "--jobs", "2"],
+                             capsys)
+    assert code == 0, err
+    assert str(study / "report.html") in out  # the list of written files
+    check_reproduce_writes_every_file(study)
+    check_results_csv_has_a_row_per_scenario_and_method(study)
+    check_report_html_parses_and_embeds_every_figure(study)
+    check_plot_refuses_results_of_another_version(study, tmp_path, capsys)
+    check_plot_redraws_from_saved_results_without_simulating(study, monkeypatch, capsys)
 
 
 class PageParser(HTMLParser):
@@ -42,8 +52,7 @@ class PageParser(HTMLParser):
             self.images.append(dict(attrs))
 
 
-@pytest.mark.slow
-def test_reproduce_writes_every_file(study):
+def check_reproduce_writes_every_file(study):
     for name in ("short", "long"):
         assert (study / "runs" / f"{name}.toml").is_file()
         for method in METHODS:
@@ -61,8 +70,7 @@ def test_reproduce_writes_every_file(study):
     assert not [p for p in study.rglob(".*") if p.is_file()]
 
 
-@pytest.mark.slow
-def test_results_csv_has_a_row_per_scenario_and_method(study):
+def check_results_csv_has_a_row_per_scenario_and_method(study):
     rows = list(csv.DictReader((study / "results.csv").open()))
     assert len(rows) == 12
     assert [(r["scenario"], r["method"]) for r in rows] == [
@@ -82,8 +90,7 @@ def test_results_csv_has_a_row_per_scenario_and_method(study):
     assert [int(r["preview_steps"]) for r in sweep] == list(reproduce.PREVIEW_SWEEP_STEPS) * 2
 
 
-@pytest.mark.slow
-def test_report_html_parses_and_embeds_every_figure(study):
+def check_report_html_parses_and_embeds_every_figure(study):
     parser = PageParser()
     parser.feed((study / "report.html").read_text())
     parser.close()
@@ -102,8 +109,7 @@ def test_report_html_parses_and_embeds_every_figure(study):
     assert "This run agrees" in text or "This run does not agree" in text
 
 
-@pytest.mark.slow
-def test_plot_redraws_from_saved_results_without_simulating(study, monkeypatch, capsys):
+def check_plot_redraws_from_saved_results_without_simulating(study, monkeypatch, capsys):
     def no_simulation(*args, **kwargs):
         raise AssertionError("plot must not simulate")
 
@@ -117,8 +123,7 @@ def test_plot_redraws_from_saved_results_without_simulating(study, monkeypatch, 
     assert str(figure) in out
 
 
-@pytest.mark.slow
-def test_plot_refuses_results_of_another_version(study, tmp_path, capsys):
+def check_plot_refuses_results_of_another_version(study, tmp_path, capsys):
     import shutil
 
     copy = tmp_path / "copy"
