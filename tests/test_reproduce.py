@@ -4,7 +4,6 @@ and one-line errors with exit status 2."""
 import csv
 import json
 from html.parser import HTMLParser
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +11,7 @@ import pytest
 import torquemin as tm
 from torquemin import findings, reproduce
 from torquemin.cli import main
+from torquemin.files import write_atomic
 
 METHODS = ["mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd"]
 
@@ -171,7 +171,7 @@ def test_write_atomic_leaves_nothing_when_interrupted(tmp_path, monkeypatch):
 
     monkeypatch.setattr("os.replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        reproduce.write_atomic(target, "a,b\n")
+        write_atomic(target, "a,b\n")
     assert list(tmp_path.iterdir()) == []
 
 

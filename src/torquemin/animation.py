@@ -10,7 +10,6 @@ matplotlib already needs). A few seconds of motion render in a few seconds.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -21,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torquemin.errors import UserInputError  # noqa: E402
-from torquemin.plotting import current_umask  # noqa: E402
+from torquemin.files import temporary_beside  # noqa: E402
 from torquemin.metrics import over_limit  # noqa: E402
 from torquemin.plotting import method_color, method_label  # noqa: E402
 from torquemin.result import Result  # noqa: E402
@@ -175,10 +174,7 @@ def render_video(results: Sequence[Result], robot, stem: str | os.PathLike, *,
     if max_frames is not None:
         times = times[:max_frames]
     path = Path(f"{os.fspath(stem)}.{encoder}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~current_umask())
+    tmp = temporary_beside(path)
     scene = _Scene(results, robot, title)
     try:
         (_write_mp4 if encoder == "mp4" else _write_gif)(Path(tmp), scene, times, fps)

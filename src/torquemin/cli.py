@@ -38,17 +38,9 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 
 def _check_out(out: Path) -> Path:
     """Create ``out`` (if needed) and check it is writable, before any work is done."""
-    import os
-    import tempfile
+    from torquemin.files import check_writable
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}",
-                             field="--out") from None
-    return Path(os.fspath(out))
+    return check_writable(out, field_name="--out")
 
 
 @app.command()

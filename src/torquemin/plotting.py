@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -13,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from torquemin.files import temporary_beside  # noqa: E402
 from torquemin.result import Result  # noqa: E402
 
 #: One colour per method, the same in every figure.
@@ -53,21 +53,10 @@ def method_label(name: str) -> str:
     return METHOD_LABELS.get(name, name.upper())
 
 
-def current_umask() -> int:
-    """The process's file-creation mask (temporary files of ``mkstemp`` are 0600; the
-    final files get the permissions a plain ``open`` would give)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save atomically (temporary name, then rename) and close the figure."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~current_umask())
+    tmp = temporary_beside(path)
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
         os.replace(tmp, path)
@@ -110,6 +99,16 @@ def _mark_clipped(ax, t: np.ndarray, y: np.ndarray, bottom: float, top: float,
                 xytext=(4, -12 if above else 5), textcoords="offset points", fontsize=8,
                 color=color, ha="left", zorder=6)
     return True
+
+
+def _outlier_top(series: Sequence[np.ndarray], clip: float | None) -> float:
+    """Top of a y range from 0: the largest value, or ``clip`` times the second largest
+    curve's peak when one curve towers over the others (plus a margin)."""
+    peaks = np.sort([np.max(y) for y in series])
+    top = peaks[-1]
+    if clip and len(peaks) > 1 and peaks[-1] > clip * peaks[-2]:
+        top = clip * peaks[-2]
+    return 1.08 * top
 
 
 def _figure_legend(fig, handles, labels, title: str = "") -> None:
@@ -219,11 +218,7 @@ def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = ""):
         series = [value(r) for r in results]
         for r, y in zip(results, series):
             ax.plot(r.t, y, **method_style(r.method))
-        peaks = np.sort([y.max() for y in series])
-        top = peaks[-1]
-        if clip and len(peaks) > 1 and peaks[-1] > clip * peaks[-2]:
-            top = clip * peaks[-2]
-        top *= 1.08
+        top = _outlier_top(series, clip)
         ax.set_ylim(0, top)
         for r, y in zip(results, series):
             if _mark_clipped(ax, r.t, y, -np.inf, top, method_color(r.method), unit):
@@ -249,11 +244,7 @@ def future_torque(entries: Sequence[tuple[str, str, str, Result]], clip: float |
     series = [np.linalg.norm(r.tau_future, axis=1) for *_, r in entries]
     for (label, color, ls, r), y in zip(entries, series):
         ax.plot(r.t, y, color=color, ls=ls, lw=1.5, label=label)
-    peaks = np.sort([y.max() for y in series])
-    top = peaks[-1]
-    if clip and len(peaks) > 1 and peaks[-1] > clip * peaks[-2]:
-        top = clip * peaks[-2]
-    top *= 1.08
+    top = _outlier_top(series, clip)
     ax.set_ylim(0, top)
     for (_, color, _, r), y in zip(entries, series):
         _mark_clipped(ax, r.t, y, -np.inf, top, color, "N m")

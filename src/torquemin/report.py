@@ -280,7 +280,8 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
 def write_reports(folder: "StudyFolder") -> list[Path]:
     """Write results.csv, results.md, preview_sweep.csv and report.html into the folder
     (atomically); return their paths."""
-    from torquemin.reproduce import FIGURE_KINDS, write_atomic
+    from torquemin.files import write_atomic
+    from torquemin.reproduce import FIGURE_KINDS
 
     rows = study_rows(folder)
     sweep = sweep_table_rows(folder)

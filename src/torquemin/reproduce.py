@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -34,7 +33,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from torquemin import __version__
 from torquemin.errors import ResultFormatError, UserInputError
-from torquemin.plotting import current_umask
+from torquemin.files import check_writable, write_atomic
 from torquemin.methods.registry import METHODS, REPORT_METHODS
 from torquemin.result import FORMAT_VERSION, Result
 
@@ -167,36 +166,6 @@ class StudyFolder:
                 f"torquemin {__version__} reads layout {LAYOUT_VERSION}, format "
                 f"{FORMAT_VERSION}; run `torquemin reproduce` again", field="RESULT_DIR")
         return cls(root=root, manifest=manifest)
-
-
-# ------------------------------------------------------------------ atomic files
-def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` under a temporary name, then rename it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~current_umask())
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def check_writable(folder: str | os.PathLike, field_name: str = "--out") -> Path:
-    """Create ``folder`` if needed and check a file can be written in it."""
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {folder}: {exc.strerror or exc}",
-                             field=field_name) from None
-    return folder
 
 
 # ------------------------------------------------------------------ jobs (workers)
