@@ -59,10 +59,10 @@ class Claim:
 
 # ------------------------------------------------------------------ measures
 def in_motion(result: Result) -> np.ndarray:
-    """Mask of the samples strictly inside the motion, ``0 < t < duration`` (the first
-    sample starts at rest, the last is already at the end point)."""
+    """Mask of the samples of the motion, ``0 <= t < duration`` (the sample at
+    ``t = duration`` already has the reference at rest at the end point)."""
     duration = float(result.meta.get("duration", result.t[-1]))
-    return (result.t > 0) & (result.t < duration - 1e-12)
+    return result.t < duration - 1e-12
 
 
 def whip_ratio(result: Result, tail: float = WHIP_TAIL) -> float:
@@ -79,7 +79,7 @@ def start_roughness(result: Result, window: float = START_WINDOW) -> float:
     """Largest one-step second difference of a joint torque in the first ``window``
     seconds of the motion, over that joint's limit [-]."""
     stop = int(round(window / result.dt))
-    tau = result.tau[1:stop + 1]  # sample 0 is the torque at rest
+    tau = result.tau[:stop + 1]
     second = np.abs(np.diff(tau, n=2, axis=0))
     return float((second / result.torque_upper).max())
 

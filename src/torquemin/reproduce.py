@@ -41,8 +41,9 @@ from torquemin.result import FORMAT_VERSION, Result
 LAYOUT_VERSION = 1
 #: The scenarios of the report, run by default.
 REPORT_SCENARIOS = ("short", "long")
-#: Every method of the report, one row each in the results table.
-STUDY_METHODS = tuple(METHODS)
+#: Every method of the report, one row each in the results table (methods added beyond
+#: the report, such as ``mbpb``, are not part of its reproduction).
+STUDY_METHODS = ("mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd")
 #: Preview lengths of the MBP sweep, in steps (report: 100 Ts <= T <= 900 Ts).
 PREVIEW_SWEEP_STEPS = tuple(range(100, 1000, 100))
 #: MBP previews whose estimated future torque is drawn (report figures 6 and 7).
