@@ -286,6 +286,10 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
         if video or sub != "videos":
             check_writable(root / sub)
     folder = StudyFolder(root=root)
+    if not video:  # a video of an earlier run would no longer match these results
+        for name in names:
+            for suffix in (".mp4", ".gif"):
+                Path(f"{folder.video_stem(name)}{suffix}").unlink(missing_ok=True)
     written: list[Path] = []
     for s in loaded:
         written.append(write_atomic(folder.scenario_path(s.name), Path(s.source).read_bytes()))
