@@ -42,7 +42,7 @@ DESCRIPTIONS = {
     "future_torque": "Norm of the torque each method estimates for its preview instant: "
                      "PTR one step ahead, MBP 100 and 500 steps ahead.",
     "preview_sweep": "MBP's peak |tau| per joint (limits dashed) and final ||qd|| against "
-                     "its preview length T from 100 Ts to 900 Ts (Ts = 1 ms).",
+                     "its preview length T from 100 Ts to 900 Ts.",
 }
 #: The report's figure for each of our figures, per scenario.
 REPORT_FIGURES = {
@@ -221,6 +221,20 @@ def _claims_html(items: Sequence[Claim]) -> str:
     return "<ul>" + "".join(lis) + "</ul>"
 
 
+def _settings(folder: "StudyFolder") -> str:
+    """The control settings of each scenario, as run."""
+    import numpy as np
+
+    parts = []
+    for name in folder.scenarios:
+        sc = folder.scenario(name)
+        kp = ", ".join(f"{v:g}" for v in np.diag(sc.kp))
+        kd = ", ".join(f"{v:g}" for v in np.diag(sc.kd))
+        parts.append(f"{name}: Ts = {1e3 * sc.dt:g} ms, K_P = diag({kp}) 1/s^2, "
+                     f"K_D = diag({kd}) 1/s, motion {sc.trajectory.duration:.4f} s")
+    return "; ".join(parts)
+
+
 def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
          claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim]) -> str:
     from torquemin.reproduce import FIGURE_KINDS
@@ -228,10 +242,9 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>torquemin: reproducing the report</title><style>{CSS}</style></head><body>",
              "<h1>Torque minimisation for redundant manipulators: this run</h1>",
-             f"<p>torquemin {html.escape(__version__)}; scenarios "
-             f"{html.escape(', '.join(folder.scenarios))}; report parameters (Ts = 1 ms, "
-             "K<sub>P</sub> = 10 I, K<sub>D</sub> = I, MBP T = 100 Ts, d = 10). Every verdict "
-             "below is computed from this run's results; the thresholds are in each line.</p>",
+             f"<p>torquemin {html.escape(__version__)}; {html.escape(_settings(folder))}; "
+             "methods at their report defaults. Every verdict below is computed from this "
+             "run's results; the thresholds are in each line.</p>",
              "<h2>Results</h2>",
              _html_table([h for h, _ in MD_COLUMNS], [[f(m) for _, f in MD_COLUMNS]
                                                          for m in rows]),
