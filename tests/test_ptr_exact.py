@@ -6,7 +6,7 @@ import pytest
 
 import torquemin as tm
 from torquemin.methods import Status
-from torquemin.methods.ptr import PTR, least_violation, ptr_problem, segment
+from torquemin.methods.ptr import PTR, least_violation, ptr_problem
 from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
                                          ptr_quartic)
 from torquemin.problem import Problem

@@ -21,7 +21,8 @@ def test_save_load_round_trip(tmp_path):
     assert back.meta["params"] == {"preview_steps": 100, "weight_current": 1.0,
                                    "weight_future": 1.0}
     assert tm.metrics(back) == tm.metrics(r)
-    assert not list(tmp_path.glob(".*tmp"))
+    assert [p.name for p in tmp_path.iterdir()] == ["r.npz"]  # no temporary left
+    assert path.stat().st_mode & 0o044  # readable like any plain file
 
 
 def test_foreign_and_old_files_are_refused(tmp_path):

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torquemin.errors import UserInputError  # noqa: E402
-from torquemin.files import temporary_beside  # noqa: E402
+from torquemin.files import atomic_output  # noqa: E402
 from torquemin.metrics import over_limit  # noqa: E402
 from torquemin.plotting import method_color, method_label  # noqa: E402
 from torquemin.result import Result  # noqa: E402
@@ -174,14 +174,10 @@ def render_video(results: Sequence[Result], robot, stem: str | os.PathLike, *,
     if max_frames is not None:
         times = times[:max_frames]
     path = Path(f"{os.fspath(stem)}.{encoder}")
-    tmp = temporary_beside(path)
     scene = _Scene(results, robot, title)
     try:
-        (_write_mp4 if encoder == "mp4" else _write_gif)(Path(tmp), scene, times, fps)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_output(path) as tmp:
+            (_write_mp4 if encoder == "mp4" else _write_gif)(tmp, scene, times, fps)
     finally:
         scene.close()
     return path

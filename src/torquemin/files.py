@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from torquemin.errors import UserInputError
 
@@ -28,18 +30,29 @@ def temporary_beside(path: Path) -> str:
     return tmp
 
 
-def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` under a temporary name, then rename it."""
+@contextmanager
+def atomic_output(path: str | os.PathLike, durable: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it to ``path`` (after
+    an fsync when ``durable``), on any error or interrupt delete it. So ``path`` is
+    either complete or untouched."""
     path = Path(path)
-    tmp = temporary_beside(path)
+    tmp = Path(temporary_beside(path))
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
+        yield tmp
+        if durable:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
-    return path
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes, durable: bool = False) -> Path:
+    """Write ``data`` to ``path`` under a temporary name, then rename it."""
+    with atomic_output(path, durable=durable) as tmp:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    return Path(path)
 
 
 def check_writable(folder: str | os.PathLike, field_name: str = "--out") -> Path:

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from torquemin.files import temporary_beside  # noqa: E402
+from torquemin.files import atomic_output  # noqa: E402
 from torquemin.result import Result  # noqa: E402
 
 #: One colour per method, the same in every figure.
@@ -55,17 +55,12 @@ def method_label(name: str) -> str:
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save atomically (temporary name, then rename) and close the figure."""
-    path = Path(path)
-    tmp = temporary_beside(path)
     try:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     finally:
         plt.close(fig)
-    return path
+    return Path(path)
 
 
 def _clipped_range(series: Sequence[np.ndarray], lower: float, upper: float,

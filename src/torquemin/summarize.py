@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 import numpy as np
 
-from torquemin.sweep import ResultsFolder, atomic_write, load_table
+from torquemin.files import write_atomic
+from torquemin.sweep import ResultsFolder, load_table
 from torquemin.table import render
 
 #: A run "ends at rest" when its final joint speed norm is below this [rad/s].
@@ -120,9 +121,9 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
     writer = csv.DictWriter(buffer, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write(csv_path, buffer.getvalue().encode())
+    write_atomic(csv_path, buffer.getvalue())
     txt_path = folder.path / "summary.txt"
-    atomic_write(txt_path, (summary.text() + "\n").encode())
+    write_atomic(txt_path, summary.text() + "\n")
     summary.files += [csv_path, txt_path]
     if figures:
         summary.figures = save_figures(table, rows, folder.path)

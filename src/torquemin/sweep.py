@@ -34,6 +34,7 @@ import numpy as np
 
 from torquemin import __version__
 from torquemin.errors import TorqueminError, UserInputError
+from torquemin.files import atomic_output, write_atomic
 from torquemin.study import Motion, Run, Study, build_robot, canonical_hash
 
 #: Seconds to wait for a Dask scheduler to answer (and for it to have a worker).
@@ -179,7 +180,7 @@ class ResultsFolder:
                 "description": study.description, "source": study.source,
                 "definition": study.definition, "created_by": __version__,
                 "created": _now()}
-        atomic_write(info_path, json.dumps(info, indent=1, default=str).encode())
+        write_atomic(info_path, json.dumps(info, indent=1, default=str), durable=True)
 
     def info(self) -> dict:
         info_path = self.path / "study.json"
@@ -205,15 +206,8 @@ class ResultsFolder:
         pq = require_extra("pyarrow.parquet")
         name = f"part-{datetime.now(timezone.utc):%Y%m%dT%H%M%S%f}-{uuid.uuid4().hex[:8]}.parquet"
         final = self.runs / name
-        tmp = self.runs / f".{name}.tmp"
-        try:
+        with atomic_output(final, durable=True) as tmp:
             pq.write_table(rows_to_table(rows, pa), tmp)
-            with open(tmp, "rb") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, final)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
         return final
 
     def table(self):
@@ -240,19 +234,6 @@ def rows_to_table(rows: list[dict], pa):
     for row in rows:
         keys.update(dict.fromkeys(row))
     return pa.table({k: pa.array([row.get(k) for row in rows]) for k in keys})
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _now() -> str:
