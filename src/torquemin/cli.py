@@ -38,17 +38,9 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 
 def _check_out(out: Path) -> Path:
     """Create ``out`` (if needed) and check it is writable, before any work is done."""
-    import os
-    import tempfile
+    from torquemin.files import check_writable
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}",
-                             field="--out") from None
-    return Path(os.fspath(out))
+    return check_writable(out, field_name="--out")
 
 
 PLANT_HELP = ("What advances the state: model (the report's eq. 9 on the method's own "
@@ -136,6 +128,43 @@ def compare(
     for row in rows:
         if row["error"]:
             typer.echo(f"{row['method']}: {row['error']}", err=True)
+
+
+def _list_written(summary) -> None:
+    typer.echo(f"wrote {len(summary.files)} files under {summary.root} in "
+               f"{summary.seconds:.1f} s:")
+    for path in summary.files:
+        typer.echo(f"  {path}")
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
+    no_video: bool = typer.Option(False, "--no-video", help="Skip the videos."),
+    scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
+                                       help="Scenario name or TOML path; repeatable."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Reproduce the report's study: every run, figure, video, table and report.html."""
+    from torquemin.reproduce import reproduce as run_study
+
+    summary = run_study(out, scenario, video=not no_video, workers=jobs,
+                        progress=sys.stderr.isatty())
+    _list_written(summary)
+
+
+@app.command()
+def plot(
+    result_dir: Path = typer.Argument(..., help="An output folder of `reproduce`."),
+    video: bool = typer.Option(False, "--video", help="Render the videos again too."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Redraw every figure and table of a `reproduce` folder from its saved results."""
+    from torquemin.reproduce import plot as replot
+
+    _list_written(replot(result_dir, video=video, workers=jobs, progress=sys.stderr.isatty()))
 
 
 @app.command()
