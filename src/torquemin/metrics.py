@@ -22,6 +22,7 @@ UNITS = {
     "final_joint_speed_norm": "rad/s",
     "max_tracking_error": "m",
     "step_time_us_median": "us",
+    "max_acceleration_mismatch": "rad/s^2",
 }
 
 
@@ -50,6 +51,10 @@ def metrics(result: Result) -> dict[str, Any]:
     status_counts : steps per status label.
     max_task_slack : largest norm of a relaxed task row [m/s^2], or ``None`` for
         methods that never relax the task.
+    plant : what advanced the state (``euler``: the model's own eq. 9; ``mujoco``).
+    max_acceleration_mismatch : max over the steps of ``||qdd_realised - qdd||``, the
+        realised against the commanded joint acceleration [rad/s^2]; ``None`` for the
+        model's own integration.
     """
     if result.steps == 0:
         raise ValueError("the result has no steps")
@@ -76,4 +81,8 @@ def metrics(result: Result) -> dict[str, Any]:
         "max_task_slack": (None if result.task_slack is None else
                            float(np.linalg.norm(result.task_slack, axis=1).max())),
         "error": result.error,
+        "plant": result.meta.get("plant", "euler"),
+        "max_acceleration_mismatch": (
+            None if result.qdd_realised is None
+            else float(np.linalg.norm(result.qdd_realised - result.qdd, axis=1).max())),
     }

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,12 +15,13 @@ from typing import Any
 import numpy as np
 
 from torquemin.errors import ResultFormatError
+from torquemin.files import atomic_output
 
 #: Bumped whenever the saved layout changes; :meth:`Result.load` refuses others.
 FORMAT_VERSION = 1
 
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
-          "status", "step_time_ns", "task_slack")
+          "status", "step_time_ns", "task_slack", "qdd_realised")
 
 
 @dataclass
@@ -34,6 +34,9 @@ class Result:
     q, qd, qdd : (N, n) joint positions [rad], velocities [rad/s], accelerations [rad/s^2].
     tau : (N, n) applied torques [N m].
     tau_future : (N, n) the method's estimated future torque [N m], or ``None``.
+    qdd_realised : (N, n) the joint acceleration an independent plant (MuJoCo) realised
+        over each step, ``(qd[k+1] - qd[k]) / dt`` [rad/s^2], or ``None`` for the
+        model's own integration (where it is ``qdd``).
     x, x_desired : (N, m) task value and its reference [m for positions].
     tracking_error : (N,) norm of the task error [m for positions].
     status : (N,) :class:`torquemin.methods.Status` codes.
@@ -61,6 +64,7 @@ class Result:
     tau_future: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     task_slack: np.ndarray | None = None
+    qdd_realised: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -86,15 +90,8 @@ class Result:
         arrays["torque_upper"] = self.torque_upper
         meta = dict(self.meta, format_version=FORMAT_VERSION)
         arrays["meta"] = np.array(json.dumps(meta))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod
@@ -115,4 +112,5 @@ class Result:
         except (OSError, ValueError, KeyError) as exc:
             raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
                                     field="result") from None
-        return cls(meta=meta, tau_future=arrays.pop("tau_future", None), **arrays)
+        return cls(meta=meta, tau_future=arrays.pop("tau_future", None),
+                   qdd_realised=arrays.pop("qdd_realised", None), **arrays)
