@@ -181,6 +181,11 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
         if len(working) < k and np.linalg.matrix_rank(C[working + [int(i)]]) == len(working) + 1:
             working.append(int(i))
     f = quartic.value(u)
+    # round-off floor of f: the residual cannot be resolved below eps times its terms
+    # (on the redundant robots the future torque can often reach mid exactly: f -> 0)
+    e_scale = (np.linalg.norm(quartic.e0) + np.linalg.norm(quartic.E1)
+               + np.linalg.norm(quartic.E2)) * max(1.0, float(np.abs(u).max()))
+    f_floor = 0.5 * (64 * np.finfo(float).eps * e_scale) ** 2 + 1e-300
     for _ in range(max_iterations):
         g, H = quartic.gradient_hessian(u)
         if working:
@@ -197,7 +202,7 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
         else:
             p = np.zeros(k)
         # stationary on the working set when the predicted decrease is round-off of f
-        if -float(g @ p) <= 1e-14 * f + 1e-300:
+        if -float(g @ p) <= 1e-14 * f + f_floor:
             if not working:
                 return u, True
             lam = np.linalg.lstsq(Cw.T, -g, rcond=None)[0]
@@ -223,7 +228,7 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
             alpha *= 0.5
             blocking = None
         else:
-            return u, False
+            return u, f <= 1e3 * f_floor  # no decrease left: converged only at the floor
         u, f = u + alpha * p, f_new
         if blocking is not None:
             working.append(blocking)
