@@ -11,7 +11,8 @@ from torquemin.methods import ptr_exact
 from torquemin.methods.fast import context
 from torquemin.robots.planar import PlanarArm
 
-pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed")
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE,
+                                reason="no compiled kernels (numba missing or TORQUEMIN_NO_NUMBA)")
 
 #: The methods with a compiled step of their own; the others only use shared kernels.
 FAST_METHODS = tuple(name for name, cls in tm.METHODS.items()
