@@ -204,3 +204,20 @@ def test_robot_agnostic_paths_match_reference():
         assert np.array_equal(fast.status, ref.status), name
         assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9), name
         assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-7), name
+
+
+@pytest.mark.parametrize("name,params", [
+    ("ptr", {"velocity_feedback": False}),
+    ("mbpd", {"preview_steps": 1, "weight_current": 2.0, "weight_future": 0.5,
+              "damping": 3.0}),
+    ("mtnd", {"damping": 3.0}),
+    ("mbpb", {"bound_preview": False, "preview_steps": 250}),
+])
+def test_fast_paths_with_non_default_parameters(name, params):
+    problem = tm.load_scenario("short").problem()
+    fast = tm.simulate(problem, tm.make_method(name, **params))
+    with kernels.reference_path():
+        ref = tm.simulate(problem, tm.make_method(name, **params))
+    assert np.array_equal(fast.status, ref.status)
+    assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9)
+    assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-7)
