@@ -35,6 +35,7 @@ import numpy as np
 from torquemin import __version__
 from torquemin.errors import TorqueminError, UserInputError
 from torquemin.files import atomic_output, write_atomic
+from torquemin.optional import require
 from torquemin.study import Motion, Run, Study, build_robot, canonical_hash
 
 #: Seconds to wait for a Dask scheduler to answer (and for it to have a worker).
@@ -60,15 +61,9 @@ class SweepAborted(TorqueminError, RuntimeError):
     the runs finished before are saved and a rerun resumes."""
 
 
-def require_extra(module: str, extra: str = "sweep"):
-    """Import an optional dependency or say which extra installs it."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        raise UserInputError(f"needs the {module!r} package; install it with "
-                             f"`pip install torquemin[{extra}]`", field="sweep") from None
+def require_extra(module: str):
+    """Import an optional dependency of the sweeps, or say which extra installs it."""
+    return require(module, "sweeps", "sweep", "sweep")
 
 
 # ---------------------------------------------------------------- one run (on a worker)

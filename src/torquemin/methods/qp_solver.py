@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torquemin.errors import UserInputError
+from torquemin.optional import require
 
 #: DAQP's ``sense`` code of an equality row.
 EQUALITY = 5
@@ -28,13 +28,7 @@ INFEASIBLE_FLAG = -1
 
 
 def _daqp():
-    try:
-        import daqp
-    except ImportError:
-        raise UserInputError("the bounded preview methods (mbpb, mbpbd) need the QP "
-                             "solver DAQP; install it with: pip install torquemin[qp]",
-                             field="method") from None
-    return daqp
+    return require("daqp", "the bounded preview methods (mbpb, mbpbd)", "qp", "method")
 
 
 @dataclass(frozen=True, slots=True)
