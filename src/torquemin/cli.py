@@ -145,6 +145,76 @@ def scenarios() -> None:
         typer.echo(f"{name:12s} {description}")
 
 
+@app.command()
+def optimal(
+    scenario: str = typer.Option(..., "--scenario", "-s",
+                                 help="Shipped scenario name or a TOML path (planar arm)."),
+    bounds: bool = typer.Option(False, "--bounds", help="Keep every torque in its limits."),
+    rest: bool = typer.Option(False, "--rest", help="End at rest (qd = 0 at the last sample)."),
+    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width [m]."),
+    exact: bool = typer.Option(False, "--exact",
+                               help="Exact task f(q_k) = x_d(t_k) instead of the tube."),
+    objective: str = typer.Option("energy", "--objective",
+                                  help="energy (sum ||tau||^2 Ts), weighted (W of MTNB) or "
+                                       "peak (smallest limit scaling, by bisection)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Save result.npz and a torque figure here."),
+) -> None:
+    """The whole-motion optimum (CasADi + IPOPT): print its metrics and IPOPT's status."""
+    from torquemin.metrics import metrics
+    from torquemin.optimal import solve_optimal
+    from torquemin.table import metrics_table
+
+    if out is not None:
+        out = _check_out(out)
+    result = solve_optimal(scenario, bounds=bounds, rest=rest, objective=objective,
+                           tube=None if exact else tube)
+    values = metrics(result)
+    summary = {key: result.meta[key] for key in (
+        "label", "ipopt_status", "optimal", "objective", "constraint_violation",
+        "ipopt_iterations", "solve_seconds", "build_seconds")}
+    if "margin" in result.meta:
+        summary["margin"] = result.meta["margin"]
+    if out is not None:
+        from torquemin.plotting import save_torque_profile
+
+        stem = f"{values['scenario']}_optimal"
+        result.save(out / f"{stem}.npz")
+        save_torque_profile(result, out / f"{stem}_torque.png")
+    if as_json:
+        typer.echo(json.dumps(dict(values, optimal=summary)))
+    else:
+        typer.echo(f"{values['scenario']} / optimal ({summary['label']})")
+        typer.echo(f"IPOPT: {summary['ipopt_status']}"
+                   + ("" if summary["optimal"] else "  (not an optimum)")
+                   + f", {summary['ipopt_iterations']} iterations, constraint violation "
+                     f"{summary['constraint_violation']:.2e}, solve {summary['solve_seconds']:.1f} s"
+                     f" + build {summary['build_seconds']:.1f} s")
+        if "margin" in summary:
+            m = summary["margin"]
+            typer.echo(f"limit scaling: feasible at s = {m['feasible']:.4g}, not found "
+                       f"feasible at s = {m['infeasible']:.4g}")
+        typer.echo(metrics_table({k: v for k, v in values.items()
+                                  if k not in ("scenario", "method", "step_time_us_median")}))
+        if out is not None:
+            typer.echo(f"saved {out / (stem + '.npz')} and {out / (stem + '_torque.png')}")
+
+
+@app.command("optimal-table")
+def optimal_table(
+    scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
+                                       help="Scenarios (repeatable)."),
+    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width of the optima [m]."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+) -> None:
+    """Every method against the bounded whole-motion optima: a markdown table."""
+    from torquemin.optimal import comparison, comparison_markdown
+
+    rows = comparison(scenario, tube=tube)
+    typer.echo(json.dumps(rows) if as_json else comparison_markdown(rows))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user errors into one line and exit status 2
     (usage errors are typer's own, also status 2)."""

@@ -228,7 +228,7 @@ class Transcription:
         position = ca.Function("position", [qk], [ca.vertcat(*expr.task_position(robot, qk, ops))])
 
         # Variables: w = [q_1, qd_1, ..., q_N, qd_N]; q_0 = q0 and qd_0 = 0 are fixed.
-        W = ca.SX.sym("w", 2 * n, N)
+        W = ca.MX.sym("w", 2 * n, N)  # MX over mapped SX functions: fast to build
         Q = ca.horzcat(ca.DM(np.asarray(robot.q0, float)), W[:n, :])
         QD = ca.horzcat(ca.DM.zeros(n, 1), W[n:, :])
         self.w = ca.vec(W)
@@ -288,16 +288,32 @@ class Transcription:
             "ipopt.print_level": settings.print_level,
             "ipopt.mu_strategy": "adaptive",
             "ipopt.linear_solver": "mumps",
+            "ipopt.sb": "yes",  # no banner
             "print_time": False,
         }
         self._ipopt_opts = opts
         self._nlp = nlp
-        self.solver = ca.nlpsol("optimal", "ipopt", nlp, opts)
-        self._warm_solver = None
+        self._solvers: dict = {}
         self.torque_fn = ca.Function("torques", [self.w], [TAU])
         self.g_fn = ca.Function("g", [self.w], [g])
 
     # ------------------------------------------------------------------ helpers
+    def _solver(self, warm: bool, max_iter: int | None):
+        """The IPOPT instance for a cold or a warm (multipliers given) start."""
+        key = (warm, max_iter)
+        if key not in self._solvers:
+            ca = import_casadi()
+            opts = dict(self._ipopt_opts)
+            if max_iter is not None:
+                opts["ipopt.max_iter"] = max_iter
+            if warm:
+                opts.update({"ipopt.warm_start_init_point": "yes",
+                             "ipopt.warm_start_bound_push": 1e-9,
+                             "ipopt.warm_start_mult_bound_push": 1e-9,
+                             "ipopt.mu_init": 1e-6})
+            self._solvers[key] = ca.nlpsol("optimal", "ipopt", self._nlp, opts)
+        return self._solvers[key]
+
     def pack(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """``(N + 1, n)`` states to the variable vector (drops the fixed first sample)."""
         return np.hstack([q[1:], qd[1:]]).ravel()
@@ -332,23 +348,15 @@ class Transcription:
         return float(max(over.max(initial=0.0), wv.max(initial=0.0)))
 
     def solve(self, q: np.ndarray, qd: np.ndarray, *, bounds: bool, rest: bool,
-              limit_scale: float = 1.0, multipliers: dict | None = None) -> Solution:
+              limit_scale: float = 1.0, multipliers: dict | None = None,
+              max_iter: int | None = None) -> Solution:
         """One IPOPT call from the guess ``(q, qd)`` (``(N + 1, n)``, first row
         ignored); with ``multipliers`` (from a previous :class:`Solution`) IPOPT's
         warm-start options are used."""
-        ca = import_casadi()
         lbx, ubx, lbg, ubg = self.bounds_for(bounds, rest, limit_scale)
         args = dict(x0=self.pack(q, qd), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        solver = self.solver
+        solver = self._solver(bool(multipliers), max_iter)
         if multipliers:
-            if self._warm_solver is None:
-                opts = dict(self._ipopt_opts)
-                opts.update({"ipopt.warm_start_init_point": "yes",
-                             "ipopt.warm_start_bound_push": 1e-9,
-                             "ipopt.warm_start_mult_bound_push": 1e-9,
-                             "ipopt.mu_init": 1e-6})
-                self._warm_solver = ca.nlpsol("optimal_warm", "ipopt", self._nlp, opts)
-            solver = self._warm_solver
             args.update(lam_x0=multipliers["lam_x"], lam_g0=multipliers["lam_g"])
         start = time.perf_counter()
         out = solver(**args)
@@ -443,6 +451,7 @@ class OptimalSolver:
         self._fine: Transcription | None = None
         self._coarse: Transcription | None = None
         self._guess: tuple[np.ndarray, np.ndarray] | None = None
+        self._solved: dict = {}  # (bounds, rest, limit_scale) -> (Solution, stages), cold starts
         self.build_seconds = 0.0
 
     # --------------------------------------------------------------- pieces
@@ -493,6 +502,10 @@ class OptimalSolver:
         from its own last iterate; with the box, the box is then tightened in stages
         from the unbounded solution (``box_stages``, default 2x, 1.3x, 1.1x, 1x).
         """
+        key = (bounds, rest, limit_scale)
+        if warm_start is None and key in self._solved:
+            sol, stages = self._solved[key]
+            return sol, list(stages)
         fine = self.fine
         stages: list[Stage] = []
 
@@ -529,6 +542,8 @@ class OptimalSolver:
                 free = sol
             if not sol.success:
                 sol = run(fine, "fine retry", sol.q, sol.qd, sol.multipliers)
+        if warm_start is None:
+            self._solved[key] = (sol, list(stages))
         return sol, stages
 
     def solve(self, *, bounds: bool = False, rest: bool = False, limit_scale: float = 1.0,
@@ -601,7 +616,8 @@ class OptimalSolver:
 
     # --------------------------------------------------------------- margin
     def margin(self, *, rest: bool = False, tolerance: float = 1e-2,
-               lower: float = 0.0, max_solves: int = 20) -> "Margin":
+               lower: float = 0.0, max_solves: int = 20,
+               trial_iterations: int = 60) -> "Margin":
         """The smallest uniform scaling ``s`` of the limits (``|tau_i - mid_i| <= s
         half_range_i``) that still admits the motion, by bisection on ``s`` with the box
         problem.
@@ -609,8 +625,9 @@ class OptimalSolver:
         The bracket starts at ``[lower, s0]`` with ``s0`` the peak normalised torque of
         the unbounded optimum, a known feasible trajectory for the box ``s0``. Each
         trial warm-starts from the last feasible solution; ``s`` counts as feasible when
-        IPOPT ends in ``Solve_Succeeded``, as infeasible otherwise (IPOPT is a local
-        solver: "infeasible" means it found no feasible point, not a proof).
+        IPOPT ends in ``Solve_Succeeded`` within ``trial_iterations`` iterations, as
+        infeasible otherwise (IPOPT is a local solver: "infeasible" means it found no
+        feasible point, not a proof).
         """
         free, stages = self.solve_states(bounds=False, rest=rest)
         if not free.success:
@@ -622,7 +639,8 @@ class OptimalSolver:
         best, trials = free, []
         while high - low > tolerance and len(trials) < max_solves:
             mid = 0.5 * (low + high)
-            sol = self.fine.solve(best.q, best.qd, bounds=True, rest=rest, limit_scale=mid)
+            sol = self.fine.solve(best.q, best.qd, bounds=True, rest=rest, limit_scale=mid,
+                                  max_iter=trial_iterations)
             stages.append(Stage(f"box x{mid:.4g}", sol.status, sol.iterations, sol.solve_time))
             trials.append((mid, sol.status))
             if sol.success:
@@ -672,3 +690,96 @@ def solve_optimal(scenario, *, bounds: bool = False, rest: bool = False,
         return solver.margin(rest=rest).result
     return solver.solve(bounds=bounds, rest=rest, limit_scale=limit_scale,
                         warm_start=warm_start)
+
+
+# ---------------------------------------------------------------------- comparison
+#: Columns of the comparison table: (row key, header).
+COMPARISON_COLUMNS = (
+    ("scenario", "scenario"),
+    ("method", "method"),
+    ("torque_norm_sq_integral", "int ||tau||^2 [N^2 m^2 s]"),
+    ("ratio_bounded", "/ bounded optimum"),
+    ("ratio_bounded_rest", "/ bounded at-rest optimum"),
+    ("in_bounds", "in bounds"),
+    ("final_joint_speed_norm", "final ||qd|| [rad/s]"),
+    ("max_tracking_error", "max err [m]"),
+    ("inside_tube", "inside tube"),
+)
+
+
+def comparison_rows(runs: dict, optima: dict) -> list[dict]:
+    """The comparison table as rows (dicts keyed as :data:`COMPARISON_COLUMNS`).
+
+    runs : ``{(scenario, method): Result}`` of the local methods.
+    optima : ``{scenario: {"bounded": Result, "bounded_rest": Result}}`` from
+        :meth:`OptimalSolver.solve` (``bounds=True`` with ``rest`` false / true).
+
+    Each method's integral of ``||tau||^2`` [N^2 m^2 s] is divided by each optimum's;
+    "in bounds" is no torque over a limit by more than ``metrics.LIMIT_TOL``; "inside
+    tube" is a tracking error within the optimum's tube, i.e. whether the method's own
+    trajectory is a feasible point of the tube problem, so the ratio must be >= 1 for it
+    (for the at-rest optimum, also only if the method ends at rest).
+    """
+    from torquemin.metrics import metrics
+
+    rows = []
+    for scenario, pair in optima.items():
+        references = {key: metrics(pair[key])["torque_norm_sq_integral"]
+                      for key in ("bounded", "bounded_rest")}
+        tube = pair["bounded"].meta["params"]["tube"]
+        entries = [(name, result) for (sc, name), result in runs.items() if sc == scenario]
+        entries += [("optimal (bounded)", pair["bounded"]),
+                    ("optimal (bounded, at rest)", pair["bounded_rest"])]
+        for name, result in entries:
+            values = metrics(result)
+            cost = values["torque_norm_sq_integral"]
+            error = values["max_tracking_error"]
+            rows.append({
+                "scenario": scenario,
+                "method": name,
+                "torque_norm_sq_integral": cost,
+                "ratio_bounded": cost / references["bounded"],
+                "ratio_bounded_rest": cost / references["bounded_rest"],
+                "in_bounds": not any(values["over_limit_fraction"]),
+                "final_joint_speed_norm": values["final_joint_speed_norm"],
+                "max_tracking_error": error,
+                "inside_tube": bool(tube is None or error <= tube * (1 + 1e-9)),
+                "ipopt_status": result.meta.get("ipopt_status"),
+            })
+    return rows
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.3g}"
+    return str(value)
+
+
+def comparison_markdown(rows: Sequence[dict]) -> str:
+    """The comparison rows as a GitHub-flavoured markdown table."""
+    headers = [h for _, h in COMPARISON_COLUMNS]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for row in rows:
+        lines.append("| " + " | ".join(_cell(row[k]) for k, _ in COMPARISON_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[str] | None = None,
+               *, tube: float | None = DEFAULT_TUBE) -> list[dict]:
+    """Run every method (default: all registered) and the two bounded optima on each
+    scenario, and return :func:`comparison_rows`."""
+    from torquemin.methods import METHODS
+    from torquemin.runner import run_scenario
+    from torquemin.scenarios import load_scenario
+
+    runs, optima = {}, {}
+    for name in scenarios:
+        scenario = load_scenario(name)
+        for method in (methods or list(METHODS)):
+            runs[scenario.name, method] = run_scenario(scenario, method)
+        solver = OptimalSolver(scenario, tube=tube)
+        optima[scenario.name] = {"bounded": solver.solve(bounds=True, rest=False),
+                                 "bounded_rest": solver.solve(bounds=True, rest=True)}
+    return comparison_rows(runs, optima)
