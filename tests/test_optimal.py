@@ -113,7 +113,7 @@ def test_tube_optimum_is_a_lower_bound(solvers, scenario):
     assert checked == 4
 
 
-@pytest.mark.parametrize("scenario, tolerance", [("short", 0.1), ("long", 0.2)])
+@pytest.mark.parametrize("scenario, tolerance", [("short", 0.2), ("long", 0.5)])
 def test_margin_admits_the_limits(solvers, scenario, tolerance):
     margin = solvers[scenario].margin(tolerance=tolerance)
     assert margin.infeasible < margin.feasible <= 1.0

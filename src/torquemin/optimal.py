@@ -759,7 +759,7 @@ def _cell(value: Any) -> str:
 
 def comparison_markdown(rows: Sequence[dict]) -> str:
     """The comparison rows as a GitHub-flavoured markdown table."""
-    headers = [h for _, h in COMPARISON_COLUMNS]
+    headers = [h.replace("|", "\\|") for _, h in COMPARISON_COLUMNS]  # a bare | splits cells
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in rows:
         lines.append("| " + " | ".join(_cell(row[k]) for k, _ in COMPARISON_COLUMNS) + " |")
