@@ -65,15 +65,10 @@ def test_refuses_non_planar_robot():
         optimal.OptimalOptions(tube=-1.0)
 
 
-@pytest.fixture(scope="session")
-def solvers():
-    return {name: optimal.OptimalSolver(name) for name in ("short", "long")}
-
-
-@pytest.mark.parametrize("scenario", ["short", "long"])
-@pytest.mark.parametrize("rest", [False, True])
-def test_bounded_optimum_converges(solvers, scenario, rest):
-    result = solvers[scenario].solve(bounds=True, rest=rest)
+def check_bounded_optimum(solver, rest):
+    """IPOPT converges with the box; the result is a simulation-like run inside the
+    limits and the tube; rest cannot make it cheaper."""
+    result = solver.solve(bounds=True, rest=rest)
     meta = result.meta
     assert meta["ipopt_status"] == "Solve_Succeeded" and meta["optimal"]
     assert meta["constraint_violation"] < 1e-8
@@ -82,61 +77,110 @@ def test_bounded_optimum_converges(solvers, scenario, rest):
     assert not any(values["over_limit_fraction"])
     assert values["max_tracking_error"] <= optimal.DEFAULT_TUBE * (1 + 1e-8)
     # The series are the simulation's: eq. 9 between samples and tau = M qdd + n.
-    arm = solvers[scenario].scenario.robot
+    arm = solver.scenario.robot
+    dt = result.dt
     for k in (0, result.steps // 2, result.steps - 2):
         snap = arm.snapshot(result.q[k], result.qd[k])
         np.testing.assert_allclose(result.tau[k], snap.M @ result.qdd[k] + snap.n, atol=1e-9)
-        dt = result.dt
         np.testing.assert_allclose(result.q[k + 1], result.q[k] + result.qd[k] * dt
                                    + 0.5 * result.qdd[k] * dt * dt, atol=1e-12)
     if rest:
         assert values["final_joint_speed_norm"] < 1e-9
-        # Rest is a constraint: it cannot make the optimum cheaper.
-        free_end = solvers[scenario].solve(bounds=True, rest=False)
-        assert values["torque_norm_sq_integral"] >= tm.metrics(free_end)["torque_norm_sq_integral"] - 1e-6
+        free_end = solver.solve(bounds=True, rest=False)  # solved once, cached
+        assert (values["torque_norm_sq_integral"]
+                >= tm.metrics(free_end)["torque_norm_sq_integral"] - 1e-6)
+    return result
 
 
-@pytest.mark.parametrize("scenario", ["short", "long"])
-def test_tube_optimum_is_a_lower_bound(solvers, scenario):
+def check_lower_bound(solver):
     """Every local run whose tracking stays in the tube is a feasible point of the tube
     problem (same grid, same integration, same start), so it cannot cost less."""
-    free = solvers[scenario].solve(bounds=False, rest=False)
+    free = solver.solve(bounds=False, rest=False)
     assert free.meta["ipopt_status"] == "Solve_Succeeded"
     best = tm.metrics(free)["torque_norm_sq_integral"]
-    loaded = solvers[scenario].scenario
     checked = 0
     for method in ("mtn", "mtnd", "mbp", "mbpd"):
-        values = tm.metrics(tm.simulate(loaded.problem(), tm.make_method(method)))
+        values = tm.metrics(tm.simulate(solver.scenario.problem(), tm.make_method(method)))
         if values["max_tracking_error"] <= optimal.DEFAULT_TUBE:
             checked += 1
             assert best <= values["torque_norm_sq_integral"] * (1 + 1e-9), method
     assert checked == 4
 
 
-@pytest.mark.parametrize("scenario, tolerance", [("short", 0.2), ("long", 0.5)])
-def test_margin_admits_the_limits(solvers, scenario, tolerance):
-    margin = solvers[scenario].margin(tolerance=tolerance)
+def check_margin(solver, tolerance):
+    margin = solver.margin(tolerance=tolerance)
     assert margin.infeasible < margin.feasible <= 1.0
     assert margin.feasible - margin.infeasible <= tolerance
     result = margin.result
     assert result.meta["ipopt_status"] == "Solve_Succeeded"
     assert result.meta["peak_normalised_torque"] <= margin.feasible + 1e-8
+    return margin
 
 
-def test_result_saves_and_tabulates(solvers, tmp_path):
-    bounded = solvers["short"].solve(bounds=True, rest=False)
-    at_rest = solvers["short"].solve(bounds=True, rest=True)
-    path = bounded.save(tmp_path / "short_optimal.npz")
-    loaded = tm.Result.load(path)
+def check_save_and_table(solver, bounded, at_rest, tmp_path):
+    name = solver.scenario.name
+    loaded = tm.Result.load(bounded.save(tmp_path / f"{name}_optimal.npz"))
     assert loaded.meta["method"] == "optimal"
     np.testing.assert_array_equal(loaded.tau, bounded.tau)
-    runs = {("short", "mtnd"): tm.simulate(solvers["short"].scenario.problem(),
-                                           tm.make_method("mtnd"))}
-    rows = optimal.comparison_rows(runs, {"short": {"bounded": bounded,
-                                                    "bounded_rest": at_rest}})
+    runs = {(name, "mtnd"): tm.simulate(solver.scenario.problem(), tm.make_method("mtnd"))}
+    rows = optimal.comparison_rows(runs, {name: {"bounded": bounded, "bounded_rest": at_rest}})
     by_method = {row["method"]: row for row in rows}
     assert by_method["optimal (bounded)"]["ratio_bounded"] == pytest.approx(1.0)
     assert by_method["optimal (bounded, at rest)"]["ratio_bounded_rest"] == pytest.approx(1.0)
-    assert by_method["mtnd"]["in_bounds"] is False  # MTND exceeds joint 3 on short
+    assert by_method["mtnd"]["in_bounds"] is False  # MTND exceeds joint 3 on both
     text = optimal.comparison_markdown(rows)
-    assert text.count("\n") == len(rows) + 1 and "| short | mtnd |" in text
+    assert text.count("\n") == len(rows) + 1 and f"| {name} | mtnd |" in text
+
+
+# One test per scenario, so that under pytest-xdist each scenario's transcription is
+# built and each variant solved once, on one worker.
+@pytest.mark.parametrize("scenario", ["short", "long"])
+def test_whole_motion_optimum(scenario, tmp_path):
+    solver = optimal.OptimalSolver(scenario)
+    bounded = check_bounded_optimum(solver, rest=False)
+    at_rest = check_bounded_optimum(solver, rest=True)
+    check_lower_bound(solver)
+    # The bisection on s: on short the unbounded optimum needs 1.5x the limits, so the
+    # bisection must work its way under 1; on long it already fits (peak 0.82), so a
+    # tolerance of 1 checks that without spending trials.
+    check_margin(solver, tolerance=0.2 if scenario == "short" else 1.0)
+    check_save_and_table(solver, bounded, at_rest, tmp_path)
+
+
+def test_cli_optimal(tmp_path, capsys):
+    """A small scenario through the CLI: JSON with IPOPT's status, a saved result, and
+    a one-line error for a bad option."""
+    import json
+
+    from torquemin.cli import main
+
+    scenario = tmp_path / "small.toml"
+    scenario.write_text("""
+[robot]
+kind = "planar"
+link_lengths = [1.0, 1.0, 1.0]
+link_masses = [10.0, 10.0, 10.0]
+torque_limits = [54.0, 24.0, 6.0]
+q0_deg = [-45.0, 135.0, -135.0]
+[trajectory]
+kind = "quintic_line"
+displacement = [0.05, 0.05]
+duration = 0.5
+[control]
+dt = 0.002
+kp = 10.0
+kd = 1.0
+""")
+    code = main(["optimal", "-s", str(scenario), "--bounds", "--rest", "--json",
+                 "--out", str(tmp_path / "out")])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    values = json.loads(out.out)
+    assert values["method"] == "optimal"
+    assert values["optimal"]["ipopt_status"] == "Solve_Succeeded"
+    assert values["final_joint_speed_norm"] < 1e-9
+    saved = tm.Result.load(tmp_path / "out" / "small_optimal.npz")
+    assert saved.meta["optimal"] is True
+    code = main(["optimal", "-s", str(scenario), "--objective", "fastest"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "objective" in err

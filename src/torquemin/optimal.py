@@ -294,6 +294,7 @@ class Transcription:
         self._ipopt_opts = opts
         self._nlp = nlp
         self._solvers: dict = {}
+        self.setup_seconds = 0.0  # creating IPOPT instances (CasADi derives the Hessian)
         self.torque_fn = ca.Function("torques", [self.w], [TAU])
         self.g_fn = ca.Function("g", [self.w], [g])
 
@@ -311,7 +312,9 @@ class Transcription:
                              "ipopt.warm_start_bound_push": 1e-9,
                              "ipopt.warm_start_mult_bound_push": 1e-9,
                              "ipopt.mu_init": 1e-6})
+            start = time.perf_counter()
             self._solvers[key] = ca.nlpsol("optimal", "ipopt", self._nlp, opts)
+            self.setup_seconds += time.perf_counter() - start
         return self._solvers[key]
 
     def pack(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -452,15 +455,21 @@ class OptimalSolver:
         self._coarse: Transcription | None = None
         self._guess: tuple[np.ndarray, np.ndarray] | None = None
         self._solved: dict = {}  # (bounds, rest, limit_scale) -> (Solution, stages), cold starts
-        self.build_seconds = 0.0
+        self._build_seconds = 0.0
 
     # --------------------------------------------------------------- pieces
+    @property
+    def build_seconds(self) -> float:
+        """Time spent building the transcriptions and their IPOPT instances [s]."""
+        return self._build_seconds + sum(t.setup_seconds for t in (self._fine, self._coarse)
+                                         if t is not None)
+
     @property
     def fine(self) -> Transcription:
         if self._fine is None:
             start = time.perf_counter()
             self._fine = Transcription(self.scenario, self.grid, self.options, self.settings)
-            self.build_seconds += time.perf_counter() - start
+            self._build_seconds += time.perf_counter() - start
         return self._fine
 
     @property
@@ -474,7 +483,7 @@ class OptimalSolver:
             coarse_scenario = replace(self.scenario, dt=self.grid.dt * factor)
             self._coarse = Transcription(coarse_scenario, Grid(self.grid.dt * factor, steps),
                                          self.options, self.settings)
-            self.build_seconds += time.perf_counter() - start
+            self._build_seconds += time.perf_counter() - start
         return self._coarse
 
     def first_guess(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
