@@ -154,23 +154,10 @@ def test_cli_optimal(tmp_path, capsys):
 
     from torquemin.cli import main
 
+    from test_cli import GOOD  # the CLI tests' small scenario, slowed to fit the box
+
     scenario = tmp_path / "small.toml"
-    scenario.write_text("""
-[robot]
-kind = "planar"
-link_lengths = [1.0, 1.0, 1.0]
-link_masses = [10.0, 10.0, 10.0]
-torque_limits = [54.0, 24.0, 6.0]
-q0_deg = [-45.0, 135.0, -135.0]
-[trajectory]
-kind = "quintic_line"
-displacement = [0.05, 0.05]
-duration = 0.5
-[control]
-dt = 0.002
-kp = 10.0
-kd = 1.0
-""")
+    scenario.write_text(GOOD.replace("duration = 0.3", "duration = 0.5"))
     code = main(["optimal", "-s", str(scenario), "--bounds", "--rest", "--json",
                  "--out", str(tmp_path / "out")])
     out = capsys.readouterr()

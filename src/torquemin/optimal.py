@@ -32,12 +32,13 @@ on ``short``):
   Hessian banded.)
 - *normalised torques*: the box is written on ``(tau - mid) / half_range`` in
   ``[-s, s]``; the objective is divided by a constant of its own size.
-- *continuation*: the problem is first solved on a coarse grid (``coarse_factor`` Ts)
-  from a kinematic warm start, then its solution, interpolated, warm-starts the fine
-  grid; with the box, the fine grid is solved first without (or with a wider) box and
-  the box is then tightened in stages (``box_stages``), each stage warm-started from the
-  last. A user-given warm start (a :class:`~torquemin.result.Result`, e.g. a bounded run
-  of PTR) replaces the coarse stage.
+- *continuation*: the problem (box included) is first solved on a coarse grid
+  (``coarse_factor`` Ts) from a run of a cheap local method (MTND), then its solution,
+  interpolated, warm-starts the fine grid. Should the fine solve not succeed, it is
+  retried from its last iterate, and with the box the box is then tightened in stages
+  from the unbounded solution (``box_stages``), each stage warm-started from the last.
+  A user-given warm start (a :class:`~torquemin.result.Result`, e.g. a bounded run of
+  PTR) replaces the coarse stage.
 
 Only a run whose last IPOPT call returns ``Solve_Succeeded`` is called an optimum
 (``meta["optimal"]``); anything else is reported with IPOPT's own status.
@@ -142,8 +143,8 @@ class SolverSettings:
     constr_viol_tol : IPOPT's ``constr_viol_tol`` (absolute, on the scaled constraints).
     max_iter : iterations per IPOPT call.
     coarse_factor : the coarse grid's step is this many Ts (0 or 1: no coarse stage).
-    box_stages : normalised box half-widths of the fine-grid stages before the final one,
-        as multiples of the final ``limit_scale`` (empty: the box at once).
+    box_stages : the fallback's box half-widths before the final one, as multiples of
+        the final ``limit_scale`` (empty: 2, 1.3, 1.1).
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
     """
 
