@@ -105,6 +105,14 @@ def check_lower_bound(solver):
             checked += 1
             assert best <= values["torque_norm_sq_integral"] * (1 + 1e-9), method
     assert checked == 4
+    # The bounded local methods against the bounded optimum, where they are feasible
+    # points of it (in bounds, inside the tube).
+    bounded = tm.metrics(solver.solve(bounds=True, rest=False))["torque_norm_sq_integral"]
+    for method in ("mbpb", "mbpbd"):
+        values = tm.metrics(tm.simulate(solver.scenario.problem(), tm.make_method(method)))
+        if not any(values["over_limit_fraction"]) and \
+                values["max_tracking_error"] <= optimal.DEFAULT_TUBE:
+            assert bounded <= values["torque_norm_sq_integral"] * (1 + 1e-9), method
 
 
 def check_margin(solver, tolerance):

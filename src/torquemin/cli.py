@@ -12,7 +12,7 @@ from typing import Any, List, Optional
 
 import typer
 
-from torquemin.errors import NumericalBreakdown, UserInputError
+from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
                   help="Torque-optimal redundancy resolution for robot manipulators.")
@@ -38,17 +38,9 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 
 def _check_out(out: Path) -> Path:
     """Create ``out`` (if needed) and check it is writable, before any work is done."""
-    import os
-    import tempfile
+    from torquemin.files import check_writable
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}",
-                             field="--out") from None
-    return Path(os.fspath(out))
+    return check_writable(out, field_name="--out")
 
 
 @app.command()
@@ -124,6 +116,43 @@ def compare(
             typer.echo(f"{row['method']}: {row['error']}", err=True)
 
 
+def _list_written(summary) -> None:
+    typer.echo(f"wrote {len(summary.files)} files under {summary.root} in "
+               f"{summary.seconds:.1f} s:")
+    for path in summary.files:
+        typer.echo(f"  {path}")
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
+    no_video: bool = typer.Option(False, "--no-video", help="Skip the videos."),
+    scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
+                                       help="Scenario name or TOML path; repeatable."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Reproduce the report's study: every run, figure, video, table and report.html."""
+    from torquemin.reproduce import reproduce as run_study
+
+    summary = run_study(out, scenario, video=not no_video, workers=jobs,
+                        progress=sys.stderr.isatty())
+    _list_written(summary)
+
+
+@app.command()
+def plot(
+    result_dir: Path = typer.Argument(..., help="An output folder of `reproduce`."),
+    video: bool = typer.Option(False, "--video", help="Render the videos again too."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Worker processes (default: up to 2 cores)."),
+) -> None:
+    """Redraw every figure and table of a `reproduce` folder from its saved results."""
+    from torquemin.reproduce import plot as replot
+
+    _list_written(replot(result_dir, video=video, workers=jobs, progress=sys.stderr.isatty()))
+
+
 @app.command()
 def methods() -> None:
     """List the methods, with their parameters and report defaults."""
@@ -143,6 +172,44 @@ def scenarios() -> None:
 
     for name, description in list_scenarios().items():
         typer.echo(f"{name:12s} {description}")
+
+
+@app.command()
+def sweep(
+    study: Path = typer.Argument(..., help="Study TOML file (see studies/smoke.toml)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder (created; reruns resume)."),
+    workers: Optional[int] = typer.Option(
+        None, "--workers", "-w", help="Local worker processes (default: the CPUs; 0 runs "
+        "in this process)."),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT instead of "
+        "local workers."),
+    keep_series: bool = typer.Option(False, "--keep-series",
+                                     help="Also save each run's time series (.npz)."),
+    max_runs: Optional[int] = typer.Option(None, "--max-runs",
+                                           help="Stop after this many new runs."),
+) -> None:
+    """Run every (motion, method, parameters) combination of a study into one table."""
+    from torquemin.sweep import sweep_file
+
+    report = sweep_file(study, out, workers=workers, scheduler=scheduler,
+                        keep_series=keep_series, max_runs=max_runs,
+                        progress=sys.stderr.isatty())
+    typer.echo(report.summary())
+    if report.interrupted:
+        raise typer.Exit(130)
+
+
+@app.command()
+def summarize(
+    folder: Path = typer.Argument(..., help="A results folder written by `sweep`."),
+) -> None:
+    """Summarise a sweep: a table per method and parameters, and figures, into FOLDER."""
+    from torquemin.summarize import summarize as summarize_folder
+
+    summary = summarize_folder(folder)
+    typer.echo(summary.text())
+    typer.echo("wrote " + ", ".join(str(p) for p in summary.files + summary.figures))
 
 
 @app.command()
@@ -226,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo(f"error: {exc}", err=True)
         return 2
     except NumericalBreakdown as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 1
+    except TorqueminError as exc:  # e.g. a sweep whose worker processes died
         typer.echo(f"error: {exc}", err=True)
         return 1
     except KeyboardInterrupt:

@@ -1,0 +1,289 @@
+"""MBPB and MBPBD: the MBP problem with the torque box as hard constraints, solved as a
+small dense QP every step (the report's "future work": MTNB's bounds with MBP's preview).
+
+The variables are the joint accelerations at the current sample and at
+``preview_samples`` previewed ones, ``z = (qdd_0, qdd_1, ..., qdd_N)`` [rad/s^2], with the
+LQ approximations of MBP (spec, "MBP"): sample ``j`` is at ``t_k + j T``,
+``T = preview_steps * dt``, its model at ``q_j = q_k + qd_k j T`` with the current
+velocity, its velocity ``v_j = qd_k + T (qdd_0 + ... + qdd_{j-1})`` and
+
+    tau_j = M_j qdd_j + S_j v_j + g_j,
+    task row j:  J_j qdd_j + (J_j - J_{j-1}) / T * v_j = xdd_d(t_k + j T)   (j >= 1),
+    task row 0:  J_k qdd_0 = xdd_k - h_k                                      (feedback).
+
+With one preview sample this is exactly MBP (the problem is built by
+:func:`torquemin.methods.mbp.preview_qp` and extended sample by sample). The objective is
+``0.5 (w_k ||tau_0 - tau_D,0||^2 + sum_j (w_+ / N) ||tau_j - tau_D,j||^2)`` with the
+momentum-damping target ``tau_D,j = -d M_j v_j`` (``d = 0`` for ``mbpb``; MBPD's
+substitution ``S -> S + d M``, report eq. 28). ``null_space_damping`` ``d_N`` [1/s]
+adds the target ``-d_N M_j P_j v_j`` at the current and first previewed sample, with
+``P = I - M^-1 J^T (J M^-1 J^T)^-1 J`` the inertia-weighted null-space projector: it
+damps only the self-motion, not the momentum the task itself needs.
+
+Constraints:
+
+* the current torque box, always hard: ``tau- - n_k <= M_k qdd_0 <= tau+ - n_k``;
+* the box on every previewed torque ``tau_j`` (with its true ``S_j``), hard, when
+  ``bound_preview`` (default; a softened preview box -- a penalised slack -- was tried,
+  behaved as the hard one on ``long`` and worse on ``short``, and was dropped: README);
+* the task rows as equalities.
+
+When that QP has no solution (the box and the task cannot both hold), a second QP puts a
+slack ``s`` [m/s^2 for a position task] on every task row, ``A z + s = b``, penalised far
+above the torque cost (the current row's slack 1000 times more than the previewed ones),
+keeps every box hard (so the applied torque stays inside the box), reports
+``INFEASIBLE_RELAXED`` and records the current row's slack in ``Step.task_slack``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from torquemin.errors import NumericalBreakdown
+from torquemin.methods.base import Method, Status, Step, require
+from torquemin.methods.mbp import preview_qp
+from torquemin.methods.qp_solver import EQUALITY, QPSolution, solve_qp
+from torquemin.problem import Problem
+from torquemin.robots.base import Snapshot
+
+#: Penalty on the current task row's slack, relative to the mean diagonal of the torque
+#: Hessian (units: see the module docstring); the previewed rows' slack costs
+#: ``PREVIEW_SLACK_WEIGHT`` times that.
+TASK_SLACK_WEIGHT = 1e6
+PREVIEW_SLACK_WEIGHT = 1e-3
+#: A multiplier above this (relative to the largest) marks a box row as active.
+ACTIVE_MULTIPLIER = 1e-9
+
+
+@dataclass(frozen=True)
+class BoundedPreviewQP:
+    """The bounded preview problem at one state (see the module docstring).
+
+    ``F, e``: the objective ``0.5 ||F z + e||^2``; ``A z = b``: the task rows;
+    ``C z`` in ``[lower, upper]``: the torque rows, ``C[:n]`` the current torque's;
+    ``previews``: the model at each previewed sample; ``horizon``: ``T`` [s].
+    """
+
+    F: np.ndarray
+    e: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    previews: tuple[Snapshot, ...]
+    horizon: float
+
+    def torques(self, z: np.ndarray, snap: Snapshot) -> np.ndarray:
+        """``(N + 1, n)`` torques ``tau_j = M_j qdd_j + S_j v_j + g_j`` [N m] of the
+        accelerations ``z`` (``tau_0`` the applied one)."""
+        n = snap.q.size
+        qdd = z.reshape(-1, n)
+        out = [snap.M @ qdd[0] + snap.n]
+        velocity = snap.qd.copy()
+        for j, p in enumerate(self.previews, start=1):
+            velocity = velocity + self.horizon * qdd[j - 1]
+            out.append(p.M @ qdd[j] + p.S @ velocity + p.g)
+        return np.vstack(out)
+
+
+def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
+                       preview_samples: int, weight_current: float, weight_future: float,
+                       damping: float, bound_preview: bool,
+                       null_space_damping: float = 0.0) -> BoundedPreviewQP:
+    """Build the problem of the module docstring at ``snap``, time ``t`` [s]."""
+    n, m = snap.q.size, snap.J.shape[0]
+    N = preview_samples
+    wf = weight_future / N
+    base = preview_qp(problem, snap, t, preview_steps, weight_current, wf, damping)
+    T = base.horizon
+    previews = [base.preview]
+    size = n * (N + 1)
+    if null_space_damping:
+        base = _add_null_space_damping(base, snap, null_space_damping, weight_current, wf)
+    if N == 1:
+        F, e, A, b = base.F, base.e, base.A, base.b
+    else:
+        F = np.zeros((size, size))
+        F[:2 * n, :2 * n] = base.F
+        e = np.zeros(size)
+        e[:2 * n] = base.e
+        A = np.zeros((m * (N + 1), size))
+        A[:2 * m, :2 * n] = base.A
+        b = np.zeros(m * (N + 1))
+        b[:2 * m] = base.b
+        sw = np.sqrt(wf)
+        robot = problem.robot
+        for j in range(2, N + 1):
+            p = robot.snapshot(snap.q + snap.qd * (j * T), snap.qd)
+            Sd = p.S + damping * p.M
+            if null_space_damping:
+                Sd = Sd + null_space_damping * null_space_inertia(p)
+            rows = slice(j * n, (j + 1) * n)
+            for i in range(j):
+                F[rows, i * n:(i + 1) * n] = (sw * T) * Sd
+            F[rows, rows] = sw * p.M
+            e[rows] = sw * (Sd @ snap.qd + p.g)
+            dJ = p.J - previews[-1].J
+            trow = slice(j * m, (j + 1) * m)
+            for i in range(j):
+                A[trow, i * n:(i + 1) * n] = dJ
+            A[trow, rows] = p.J
+            _, _, xdd_j = problem.reference(t + j * T)
+            b[trow] = xdd_j - dJ @ snap.qd / T
+            previews.append(p)
+    robot = problem.robot
+    lo, hi = np.asarray(robot.torque_lower, float), np.asarray(robot.torque_upper, float)
+    count = N + 1 if bound_preview else 1
+    C = np.zeros((n * count, size))
+    lower = np.empty(n * count)
+    upper = np.empty(n * count)
+    C[:n, :n] = snap.M
+    lower[:n], upper[:n] = lo - snap.n, hi - snap.n
+    for j in range(1, count):
+        p = previews[j - 1]
+        rows = slice(j * n, (j + 1) * n)
+        for i in range(j):
+            C[rows, i * n:(i + 1) * n] = T * p.S
+        C[rows, rows] = p.M
+        offset = p.S @ snap.qd + p.g
+        lower[rows], upper[rows] = lo - offset, hi - offset
+    return BoundedPreviewQP(F=F, e=e, A=A, b=b, C=C, lower=lower, upper=upper,
+                            previews=tuple(previews), horizon=T)
+
+
+def null_space_inertia(snap: Snapshot) -> np.ndarray:
+    """``M P`` with ``P = I - J#_M J`` the inertia-weighted null-space projector,
+    ``J#_M = M^-1 J^T (J M^-1 J^T)^-1``: ``M P = M - J^T (J M^-1 J^T)^-1 J``
+    [kg m^2]. ``-d M P qd`` damps only the self-motion, not the task's momentum."""
+    MinvJt = np.linalg.solve(snap.M, snap.J.T)
+    return snap.M - snap.J.T @ np.linalg.solve(snap.J @ MinvJt, snap.J)
+
+
+def _add_null_space_damping(base, snap: Snapshot, d: float, wk: float, wf: float):
+    """The null-space damping target ``-d M P v`` at the current and the first
+    previewed sample, added to MBP's ``(F, e)``."""
+    n = snap.q.size
+    F, e = base.F.copy(), base.e.copy()
+    MP_k, MP_p = null_space_inertia(snap), null_space_inertia(base.preview)
+    e[:n] += np.sqrt(wk) * d * (MP_k @ snap.qd)
+    F[n:, :n] += (np.sqrt(wf) * base.horizon * d) * MP_p
+    e[n:] += np.sqrt(wf) * d * (MP_p @ snap.qd)
+    return dataclasses.replace(base, F=F, e=e)
+
+
+@dataclass(frozen=True)
+class BoundedSolution:
+    """What :func:`solve_bounded_preview` found: ``z`` the accelerations, ``task_slack``
+    the slack of every task row (zero unless relaxed), the QP's solution and status."""
+
+    z: np.ndarray
+    task_slack: np.ndarray
+    status: Status
+    qp: QPSolution
+    relaxed: bool
+
+
+def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
+    """Solve the bounded preview QP; relax the task rows when the box and the task
+    cannot both hold. ``n`` is the number of joints."""
+    F, e, A, b, C = bqp.F, bqp.e, bqp.A, bqp.b, bqp.C
+    size, tasks, rows = F.shape[1], A.shape[0], C.shape[0]
+    H = F.T @ F
+    f = F.T @ e
+    lower = np.concatenate([b, bqp.lower])
+    upper = np.concatenate([b, bqp.upper])
+    sense = np.zeros(tasks + rows, dtype=np.intc)
+    sense[:tasks] = EQUALITY
+    # stage 1: the task exactly
+    sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
+    if sol.optimal:
+        box = sol.multipliers[tasks:]
+        scale = max(float(np.abs(sol.multipliers).max()), 1.0)
+        active = bool(np.any(np.abs(box) > ACTIVE_MULTIPLIER * scale))
+        return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
+                               status=Status.BOUND_ACTIVE if active else Status.OK,
+                               qp=sol, relaxed=False)
+    # stage 2: a heavily penalised slack s on every task row, A z + s = b; the boxes
+    # stay hard (always feasible: each sample's acceleration is then free)
+    m = tasks // (size // n)
+    weight = TASK_SLACK_WEIGHT * float(np.trace(H)) / size
+    slack_weights = np.full(tasks, weight * PREVIEW_SLACK_WEIGHT)
+    slack_weights[:m] = weight
+    total = size + tasks
+    H2 = np.zeros((total, total))
+    H2[:size, :size] = H
+    H2[size:, size:] = np.diag(slack_weights)
+    C2 = np.zeros((tasks + rows, total))
+    C2[:tasks, :size] = A
+    C2[:tasks, size:] = np.eye(tasks)
+    C2[tasks:, :size] = C
+    sol2 = solve_qp(H2, np.concatenate([f, np.zeros(tasks)]), C2, lower, upper, sense)
+    if not sol2.optimal:
+        raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
+                                 f"{sol.exitflag}, relaxed {sol2.exitflag})")
+    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size:],
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
+
+
+class MBPB(Method):
+    """Bounded model-based preview: MBP's torque-norm preview with the torque box as
+    hard constraints on the current (and the previewed) torques, one QP per step."""
+
+    name = "mbpb"
+    description = ("Bounded MBP: MBP's preview with the torque box as hard constraints, "
+                   "a QP (DAQP) per step")
+    has_future_torque = True
+    has_task_slack = True
+
+    @dataclass(frozen=True)
+    class Params:
+        preview_steps: int = 100  # p: spacing of the preview samples, T = p dt
+        preview_samples: int = 1  # N: previewed samples at t + T, ..., t + N T
+        weight_current: float = 1.0  # w_k
+        weight_future: float = 1.0  # w_+, shared by the N previewed samples
+        bound_preview: bool = True  # the box also on the previewed torques (hard)
+        damping: float = 0.0  # d [1/s]: momentum damping target -d M v (MBPD's)
+        null_space_damping: float = 0.0  # [1/s]: self-motion damping target -d M P v
+
+    def validate(self) -> None:
+        p = self.params
+        require(p.preview_steps >= 1, self.name, "preview_steps must be >= 1")
+        require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
+        require(p.weight_current > 0 and p.weight_future > 0, self.name,
+                "weights must be > 0")
+        require(p.damping >= 0 and p.null_space_damping >= 0, self.name,
+                "damping and null_space_damping must be >= 0 [1/s]")
+
+    def build(self, problem: Problem, snap: Snapshot, t: float) -> BoundedPreviewQP:
+        """The QP of this step (for tests and inspection)."""
+        p = self.params
+        return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
+                                  p.weight_current, p.weight_future, p.damping,
+                                  p.bound_preview, p.null_space_damping)
+
+    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        bqp = self.build(problem, snap, t)
+        n = snap.q.size
+        sol = solve_bounded_preview(bqp, n)
+        z = sol.z
+        qdd = z[:n]
+        plus = bqp.previews[0]
+        tau_future = plus.M @ z[n:2 * n] + plus.S @ (snap.qd + bqp.horizon * qdd) + plus.g
+        m = snap.J.shape[0]
+        return Step(qdd=qdd, tau=snap.M @ qdd + snap.n, status=sol.status,
+                    tau_future=tau_future, task_slack=sol.task_slack[:m])
+
+
+class MBPBD(MBPB):
+    """MBPB with MBP's momentum damping (report eq. 28) at every sample."""
+
+    name = "mbpbd"
+    description = "Bounded MBP with momentum damping at every sample"
+
+    @dataclass(frozen=True)
+    class Params(MBPB.Params):
+        damping: float = 10.0  # d [1/s] in D = d I (the report's MBPD value)
