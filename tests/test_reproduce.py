@@ -39,6 +39,7 @@ def test_reproduce_both_scenarios_then_plot(tmp_path, monkeypatch, capsys):
     check_report_html_parses_and_embeds_every_figure(study)
     check_plot_refuses_results_of_another_version(study, tmp_path, capsys)
     check_plot_redraws_from_saved_results_without_simulating(study, monkeypatch, capsys)
+    check_optimal_table_goes_into_the_study(study, capsys)
 
 
 class PageParser(HTMLParser):
@@ -222,3 +223,18 @@ def test_segment_peaks_and_whip_ratio():
                        torque_upper=np.ones(3), meta={"dt": 0.01, "duration": 1.0})
     assert findings.whip_ratio(result) == pytest.approx(2.0)
     assert findings.start_roughness(result) == 0.0
+
+
+def check_optimal_table_goes_into_the_study(study, capsys):
+    """`optimal-table --study` saves the optima in runs/ and puts the comparison table
+    into results.md and report.html (issue 5, section 2)."""
+    pytest.importorskip("casadi")
+    code, out, err = run_cli(["optimal-table", "--study", str(study)], capsys)
+    assert code == 0, err
+    for name in ("short", "long"):
+        for variant in ("bounded", "bounded_rest"):
+            saved = tm.Result.load(study / "runs" / f"{name}_optimal_{variant}.npz")
+            assert saved.meta["ipopt_status"] == "Solve_Succeeded"
+    md = (study / "results.md").read_text()
+    assert "## Against the whole-motion optimum" in md and "| long | ptr |" in md
+    assert "Against the whole-motion optimum" in (study / "report.html").read_text()

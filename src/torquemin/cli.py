@@ -274,10 +274,23 @@ def optimal_table(
                                        help="Scenarios (repeatable)."),
     tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width of the optima [m]."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+    study: Optional[Path] = typer.Option(
+        None, "--study", help="A `reproduce` folder: solve its scenarios' optima into its "
+        "runs/ and add the table to its results.md and report.html (ignores --scenario)."),
 ) -> None:
     """Every method against the bounded whole-motion optima: a markdown table."""
-    from torquemin.optimal import comparison, comparison_markdown
+    from torquemin.optimal import (add_optima_to_study, comparison, comparison_markdown,
+                                   study_comparison_rows)
 
+    if study is not None:
+        from torquemin.reproduce import StudyFolder
+
+        written = add_optima_to_study(study, tube=tube)
+        rows = study_comparison_rows(StudyFolder.open(study))
+        typer.echo(json.dumps(rows) if as_json else comparison_markdown(rows))
+        if not as_json:
+            typer.echo("wrote " + ", ".join(str(p) for p in written))
+        return
     rows = comparison(scenario, tube=tube)
     typer.echo(json.dumps(rows) if as_json else comparison_markdown(rows))
 

@@ -793,3 +793,48 @@ def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[s
         optima[scenario.name] = {"bounded": solver.solve(bounds=True, rest=False),
                                  "bounded_rest": solver.solve(bounds=True, rest=True)}
     return comparison_rows(runs, optima)
+
+
+# ---------------------------------------------------------------------- study folders
+#: The optima a study folder of :func:`torquemin.reproduce.reproduce` can hold, as
+#: ``runs/<scenario>_optimal_<variant>.npz``.
+STUDY_VARIANTS = {"bounded": {"bounds": True, "rest": False},
+                  "bounded_rest": {"bounds": True, "rest": True}}
+
+
+def study_optimum_path(folder, scenario: str, variant: str):
+    """Where a study folder keeps one optimum."""
+    return folder.root / "runs" / f"{scenario}_optimal_{variant}.npz"
+
+
+def study_comparison_rows(folder) -> list[dict] | None:
+    """:func:`comparison_rows` of a study folder's methods against the optima saved in
+    it, or ``None`` when some scenario has none (see :func:`add_optima_to_study`)."""
+    from torquemin.reproduce import STUDY_METHODS, RunSpec
+
+    optima = {}
+    for scenario in folder.scenarios:
+        paths = {v: study_optimum_path(folder, scenario, v) for v in STUDY_VARIANTS}
+        if not all(p.is_file() for p in paths.values()):
+            return None
+        optima[scenario] = {v: Result.load(p) for v, p in paths.items()}
+    runs = {(s, m): folder.result(RunSpec(s, m)) for s in folder.scenarios for m in STUDY_METHODS}
+    return comparison_rows(runs, optima)
+
+
+def add_optima_to_study(root, *, tube: float | None = DEFAULT_TUBE) -> list:
+    """Solve the bounded and the bounded at-rest optimum of every scenario of the study
+    folder ``root`` (written by ``torquemin reproduce``), save them in its ``runs/``,
+    and rewrite its tables and page (``results.md`` and ``report.html`` then carry the
+    comparison table). Returns the written paths."""
+    from torquemin.report import write_reports
+    from torquemin.reproduce import StudyFolder
+
+    folder = StudyFolder.open(root)
+    written = []
+    for scenario in folder.scenarios:
+        solver = OptimalSolver(folder.scenario(scenario), tube=tube)
+        for variant, flags in STUDY_VARIANTS.items():
+            result = solver.solve(**flags)
+            written.append(result.save(study_optimum_path(folder, scenario, variant)))
+    return written + write_reports(folder)

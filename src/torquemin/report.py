@@ -165,7 +165,8 @@ def _verdict(claim: Claim) -> str:
 
 
 def markdown(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
-             claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim]) -> str:
+             claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
+             optimum: Sequence[dict] | None = None) -> str:
     out = [f"# Results (torquemin {__version__})", "",
            "One row per scenario and method; report parameters; SI units.", ""]
     out.append(_md_table([h for h, _ in MD_COLUMNS],
@@ -189,6 +190,11 @@ def markdown(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
         for claim in items:
             out.append(f"- **{_verdict(claim)}** ({scenario}, {kind.replace('_', ' ')}): "
                        f"{claim.text} {claim.evidence}")
+    if optimum:
+        from torquemin.optimal import comparison_markdown
+
+        out += ["", "## Against the whole-motion optimum", "", OPTIMUM_NOTE, "",
+                comparison_markdown(optimum)]
     return "\n".join(out) + "\n"
 
 
@@ -235,8 +241,16 @@ def _settings(folder: "StudyFolder") -> str:
     return "; ".join(parts)
 
 
+#: What the optimum table of results.md and report.html says.
+OPTIMUM_NOTE = ("Each method's integral of ||tau||^2 over that of the bounded and of the "
+                "bounded, at-rest whole-motion optimum (`torquemin optimal`, task in a "
+                "tube of the tracking error's size); a ratio below 1 is possible only for a "
+                "run outside the bounds (or, against the at-rest one, not at rest).")
+
+
 def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
-         claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim]) -> str:
+         claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
+         optimum: Sequence[dict] | None = None) -> str:
     from torquemin.reproduce import FIGURE_KINDS
 
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
@@ -249,6 +263,13 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
              _html_table([h for h, _ in MD_COLUMNS], [[f(m) for _, f in MD_COLUMNS]
                                                          for m in rows]),
              _claims_html(general)]
+    if optimum:
+        from torquemin.optimal import COMPARISON_COLUMNS, _cell
+
+        parts += ["<h2>Against the whole-motion optimum</h2>",
+                  f"<p>{html.escape(OPTIMUM_NOTE)}</p>",
+                  _html_table([h for _, h in COMPARISON_COLUMNS],
+                              [[_cell(r[k]) for k, _ in COMPARISON_COLUMNS] for r in optimum])]
     joints = len(rows[0]["peak_abs_torque"])
     for scenario in folder.scenarios:
         parts.append(f"<h2>The {html.escape(scenario)} motion</h2>")
@@ -301,10 +322,14 @@ def write_reports(folder: "StudyFolder") -> list[Path]:
     claims = {(s, k): claims_for(folder, s, k) for s in folder.scenarios for k in FIGURE_KINDS}
     claims = {key: items for key, items in claims.items() if items}
     general = study_claims(folder, rows)
+    from torquemin.optimal import study_comparison_rows
+
+    optimum = study_comparison_rows(folder)  # None unless the optima are in the folder
     root = folder.root
     return [
         write_atomic(root / "results.csv", _csv_text([flat_row(m) for m in rows])),
         write_atomic(root / "preview_sweep.csv", _csv_text(sweep)),
-        write_atomic(root / "results.md", markdown(folder, rows, sweep, claims, general)),
-        write_atomic(root / "report.html", page(folder, rows, sweep, claims, general)),
+        write_atomic(root / "results.md", markdown(folder, rows, sweep, claims, general,
+                                                   optimum)),
+        write_atomic(root / "report.html", page(folder, rows, sweep, claims, general, optimum)),
     ]
