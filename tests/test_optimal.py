@@ -153,6 +153,14 @@ def test_whole_motion_optimum(scenario, tmp_path):
     # tolerance of 1 checks that without spending trials.
     check_margin(solver, tolerance=0.2 if scenario == "short" else 1.0)
     check_save_and_table(solver, bounded, at_rest, tmp_path)
+    if scenario == "short":
+        # A bounded PTR run as the warm start (no coarse stage) reaches the same optimum.
+        from torquemin.runner import run_scenario
+
+        again = solver.solve(bounds=True, rest=True, warm_start=run_scenario(scenario, "ptr"))
+        assert again.meta["ipopt_status"] == "Solve_Succeeded"
+        assert [s["name"] for s in again.meta["stages"]] == ["fine"]
+        assert again.meta["objective"] == pytest.approx(at_rest.meta["objective"], rel=1e-6)
 
 
 def test_cli_optimal(tmp_path, capsys):
