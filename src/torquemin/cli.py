@@ -218,7 +218,7 @@ def optimal(
                                  help="Shipped scenario name or a TOML path (planar arm)."),
     bounds: bool = typer.Option(False, "--bounds", help="Keep every torque in its limits."),
     rest: bool = typer.Option(False, "--rest", help="End at rest (qd = 0 at the last sample)."),
-    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width [m]."),
+    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width, in m."),
     exact: bool = typer.Option(False, "--exact",
                                help="Exact task f(q_k) = x_d(t_k) instead of the tube."),
     objective: str = typer.Option("energy", "--objective",
@@ -272,7 +272,7 @@ def optimal(
 def optimal_table(
     scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
                                        help="Scenarios (repeatable)."),
-    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width of the optima [m]."),
+    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width of the optima, in m."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
     study: Optional[Path] = typer.Option(
         None, "--study", help="A `reproduce` folder: solve its scenarios' optima into its "
