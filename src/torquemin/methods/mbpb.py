@@ -19,6 +19,12 @@ substitution ``S -> S + d M``, report eq. 28). ``null_space_damping`` ``d_N`` [1
 adds the target ``-d_N M_j P_j v_j`` at the current and first previewed sample, with
 ``P = I - M^-1 J^T (J M^-1 J^T)^-1 J`` the inertia-weighted null-space projector: it
 damps only the self-motion, not the momentum the task itself needs.
+``terminal_rest_weight`` ``w_r`` (dimensionless, relative to ``w_+ / N``) adds, for the
+previewed velocities ``v_j`` at ``t_k + j T`` (``j = 1 .. N + 1``) that lie past the end
+of the motion ``T_f`` (where the reference is at rest), the penalty
+``w_r (w_+ / N) ||M_j v_j / T||^2`` -- the torque [N m] that would stop ``v_j`` within
+one preview interval -- ramped in linearly over one interval (see
+:func:`_add_terminal_rest`). It uses only the reference, which the preview already sees.
 
 Constraints:
 
@@ -93,7 +99,8 @@ class BoundedPreviewQP:
 def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
                        preview_samples: int, weight_current: float, weight_future: float,
                        damping: float, bound_preview: bool,
-                       null_space_damping: float = 0.0) -> BoundedPreviewQP:
+                       null_space_damping: float = 0.0,
+                       terminal_rest_weight: float = 0.0) -> BoundedPreviewQP:
     """Build the problem of the module docstring at ``snap``, time ``t`` [s]."""
     n, m = snap.q.size, snap.J.shape[0]
     N = preview_samples
@@ -135,6 +142,9 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
             _, _, xdd_j = problem.reference(t + j * T)
             b[trow] = xdd_j - dJ @ snap.qd / T
             previews.append(p)
+    if terminal_rest_weight:
+        F, e = _add_terminal_rest(problem, snap, t, T, F, e, previews,
+                                  terminal_rest_weight * wf)
     robot = problem.robot
     lo, hi = np.asarray(robot.torque_lower, float), np.asarray(robot.torque_upper, float)
     count = N + 1 if bound_preview else 1
@@ -173,6 +183,39 @@ def _add_null_space_damping(base, snap: Snapshot, d: float, wk: float, wf: float
     F[n:, :n] += (np.sqrt(wf) * base.horizon * d) * MP_p
     e[n:] += np.sqrt(wf) * d * (MP_p @ snap.qd)
     return dataclasses.replace(base, F=F, e=e)
+
+
+def _add_terminal_rest(problem: Problem, snap: Snapshot, t: float, T: float,
+                       F: np.ndarray, e: np.ndarray, previews, weight: float):
+    """Rest rows for the previewed velocities past the end of the motion.
+
+    The velocity at ``t + j T`` is ``v_j = qd_k + T (qdd_0 + ... + qdd_{j-1})``,
+    ``j = 1 .. N + 1`` (``N + 1``: after the last previewed acceleration acted for
+    ``T``). Where ``t + j T >= T_f`` the reference is at rest, and the row
+    ``sqrt(weight r_j) M_j v_j / T`` [N m] -- the torque that would stop ``v_j`` within
+    one preview interval -- is penalised like a torque; ``r_j = min(1, (t + j T - T_f)
+    / T)`` ramps it in over one interval, so the torque does not jump when it appears.
+    """
+    duration = getattr(problem.trajectory, "duration", None)
+    if duration is None:
+        return F, e
+    n = snap.q.size
+    N = len(previews)
+    rows, rhs = [], []
+    for j in range(1, N + 2):
+        ramp = (t + j * T - duration) / T
+        if ramp <= 0:
+            continue
+        M = previews[min(j, N) - 1].M
+        sw = np.sqrt(weight * min(1.0, ramp))
+        row = np.zeros((n, F.shape[1]))
+        for i in range(j):
+            row[:, i * n:(i + 1) * n] = sw * M
+        rows.append(row)
+        rhs.append(sw * (M @ snap.qd) / T)
+    if not rows:
+        return F, e
+    return np.vstack([F, *rows]), np.concatenate([e, *rhs])
 
 
 @dataclass(frozen=True)
@@ -248,6 +291,9 @@ class MBPB(Method):
         bound_preview: bool = True  # the box also on the previewed torques (hard)
         damping: float = 0.0  # d [1/s]: momentum damping target -d M v (MBPD's)
         null_space_damping: float = 0.0  # [1/s]: self-motion damping target -d M P v
+        # w_r (dimensionless, relative to w_+ / N): penalty on the previewed velocities
+        # past the end of the motion, ||M_j v_j / T||^2 [N^2 m^2] (module docstring)
+        terminal_rest_weight: float = 0.0
 
     def validate(self) -> None:
         p = self.params
@@ -255,6 +301,8 @@ class MBPB(Method):
         require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
         require(p.weight_current > 0 and p.weight_future > 0, self.name,
                 "weights must be > 0")
+        require(p.terminal_rest_weight >= 0, self.name,
+                "terminal_rest_weight must be >= 0 (dimensionless)")
         require(p.damping >= 0 and p.null_space_damping >= 0, self.name,
                 "damping and null_space_damping must be >= 0 [1/s]")
 
@@ -263,7 +311,8 @@ class MBPB(Method):
         p = self.params
         return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
                                   p.weight_current, p.weight_future, p.damping,
-                                  p.bound_preview, p.null_space_damping)
+                                  p.bound_preview, p.null_space_damping,
+                                  p.terminal_rest_weight)
 
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         bqp = self.build(problem, snap, t)
@@ -287,3 +336,19 @@ class MBPBD(MBPB):
     @dataclass(frozen=True)
     class Params(MBPB.Params):
         damping: float = 10.0  # d [1/s] in D = d I (the report's MBPD value)
+
+
+class MBPBR(MBPB):
+    """MBPB brought to rest: self-motion (null-space) damping and a rest penalty on the
+    previewed velocities past the end of the motion, no whole-momentum damping. The
+    variant that meets the bounded-and-stable goal on the report's scenarios at the
+    lowest torque (README, "Bounded and stable: mbpb")."""
+
+    name = "mbpbr"
+    description = ("Bounded MBP brought to rest: self-motion damping and a rest penalty "
+                   "past the end of the motion")
+
+    @dataclass(frozen=True)
+    class Params(MBPB.Params):
+        null_space_damping: float = 6.0  # [1/s]: self-motion damping target -d M P v
+        terminal_rest_weight: float = 20.0  # w_r, dimensionless (module docstring)
