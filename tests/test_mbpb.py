@@ -90,7 +90,8 @@ def test_one_preview_sample_is_mbps_problem(problem, rng):
 
 
 @pytest.mark.parametrize("params", [{}, {"preview_samples": 2}, {"damping": 10.0},
-                                    {"null_space_damping": 20.0}])
+                                    {"null_space_damping": 20.0},
+                                    {"null_space_damping": 6.0, "terminal_rest_weight": 20.0}])
 def test_kkt_conditions_where_bounds_are_active(params, problem, rng):
     """Limits halved, no task feedback (so random states are not far off the reference):
     many random states make a bound active. At the QP's solution, stationarity
@@ -132,6 +133,37 @@ def test_kkt_conditions_where_bounds_are_active(params, problem, rng):
     assert active >= 3
 
 
+@pytest.mark.parametrize("samples", [1, 2])
+def test_terminal_rest_penalises_the_previewed_velocities_past_the_end(samples, problem, rng):
+    """The rest rows: nothing while every previewed velocity is before T_f; past it,
+    the objective grows by w_r (w_+/N) r_j ||M_j v_j / T||^2 for each velocity v_j at
+    t + j T >= T_f (j = 1 .. N + 1), with the ramp r_j = min(1, (t + j T - T_f) / T)."""
+    duration, T, weight = problem.trajectory.duration, 0.1, 20.0
+    q, qd, _ = next(states(rng, 1, 0.5))
+    snap = problem.robot.snapshot(q, qd)
+    n, size = 3, 3 * (samples + 2)
+    for t in (duration - (samples + 1.5) * T, duration - 1.5 * T, duration - 0.4 * T,
+              duration + 0.3):
+        args = (problem, snap, t, 100, samples, 1.0, 2.0, 0.0, True, 6.0)
+        plain = bounded_preview_qp(*args)
+        rest = bounded_preview_qp(*args, terminal_rest_weight=weight)
+        assert np.array_equal(rest.A, plain.A) and np.array_equal(rest.C, plain.C)
+        for _ in range(3):
+            z = rng.normal(size=size - n)
+            expected = 0.0
+            velocity = qd.copy()
+            for j in range(1, samples + 2):
+                velocity = velocity + T * z[(j - 1) * n:j * n]
+                ramp = min(1.0, (t + j * T - duration) / T)
+                if ramp > 0:
+                    M = rest.previews[min(j, samples) - 1].M
+                    expected += weight * (2.0 / samples) * ramp * np.sum((M @ velocity / T)**2)
+            gained = np.sum((rest.F @ z + rest.e)**2) - np.sum((plain.F @ z + plain.e)**2)
+            assert gained == pytest.approx(expected, rel=1e-10, abs=1e-9)
+        if t < duration - samples * T - T:
+            assert np.array_equal(rest.F, plain.F)
+
+
 def test_infeasible_state_relaxes_the_task_inside_the_box(problem):
     """At a high joint speed the Coriolis torques alone exceed joint 3's limit by far:
     no torque in the box gives the task's acceleration. The step says so, its torques
@@ -140,7 +172,7 @@ def test_infeasible_state_relaxes_the_task_inside_the_box(problem):
     q = np.deg2rad([-45.0, 135.0, -135.0])
     qd = np.array([8.0, -8.0, 8.0])
     snap = robot.snapshot(q, qd)
-    for name in ("mbpb", "mbpbd"):
+    for name in ("mbpb", "mbpbd", "mbpbr"):
         step = tm.make_method(name).step(problem, snap, 0.2)
         assert step.status == Status.INFEASIBLE_RELAXED
         assert inside(step.tau, robot)
@@ -166,23 +198,25 @@ def test_slack_is_recorded_and_saved(tmp_path):
 
 @pytest.fixture(scope="module")
 def best_runs():
-    """The best variant (mbpbd, defaults) on both report scenarios, with and without
-    a 0.5 s hold at the end."""
+    """The variants that meet the goal (mbpbd and mbpbr, defaults) on both report
+    scenarios, with and without a 0.5 s hold at the end."""
     out = {}
-    for name in ("short", "long"):
-        scenario = tm.load_scenario(name)
-        for hold in (0.0, 0.5):
-            problem = scenario.problem()
-            result = tm.simulate(problem, tm.make_method("mbpbd"), hold=hold)
-            out[name, hold] = result, goal(result, problem)
+    for method in ("mbpbd", "mbpbr"):
+        for name in ("short", "long"):
+            scenario = tm.load_scenario(name)
+            for hold in (0.0, 0.5):
+                problem = scenario.problem()
+                result = tm.simulate(problem, tm.make_method(method), hold=hold)
+                out[method, name, hold] = result, goal(result, problem)
     return out
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("method", ["mbpbd", "mbpbr"])
 @pytest.mark.parametrize("scenario", ["short", "long"])
 @pytest.mark.parametrize("hold", [0.0, 0.5])
-def test_best_variant_is_bounded_and_stable(best_runs, scenario, hold):
-    result, g = best_runs[scenario, hold]
+def test_best_variant_is_bounded_and_stable(best_runs, method, scenario, hold):
+    result, g = best_runs[method, scenario, hold]
     assert result.error is None
     assert g["steps_over_limit"] == 0  # tolerance 1e-6 N m (metrics.LIMIT_TOL)
     assert g["final_joint_speed_norm"] < FINAL_SPEED
@@ -196,11 +230,13 @@ def test_the_report_conclusion_no_longer_holds(best_runs):
     """The report: "no method is stable and within bounds at the same time" -- for its
     six methods; mbpbd is both on long, where its torque integral is within a factor
     two of unbounded, whipping MBP's."""
-    _, g = best_runs["long", 0.0]
+    _, g = best_runs["mbpbd", "long", 0.0]
     problem = tm.load_scenario("long").problem()
     mbp = goal(tm.simulate(problem, tm.make_method("mbp")), problem)
     assert not (mbp["bounded_ok"] or mbp["rest_ok"] or mbp["chatter_ok"])  # the check bites
     assert g["ok"] and g["torque_norm_sq_integral"] < 2 * mbp["torque_norm_sq_integral"]
+    _, low = best_runs["mbpbr", "long", 0.0]  # ratio to the optimum: tests/test_optimal.py
+    assert low["ok"] and low["torque_norm_sq_integral"] < g["torque_norm_sq_integral"]
 
 
 def test_reference_jumps_are_the_bang_bang_switches():

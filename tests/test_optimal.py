@@ -108,11 +108,23 @@ def check_lower_bound(solver):
     # The bounded local methods against the bounded optimum, where they are feasible
     # points of it (in bounds, inside the tube).
     bounded = tm.metrics(solver.solve(bounds=True, rest=False))["torque_norm_sq_integral"]
-    for method in ("mbpb", "mbpbd"):
+    for method in ("mbpb", "mbpbd", "mbpbr"):
         values = tm.metrics(tm.simulate(solver.scenario.problem(), tm.make_method(method)))
         if not any(values["over_limit_fraction"]) and \
                 values["max_tracking_error"] <= optimal.DEFAULT_TUBE:
             assert bounded <= values["torque_norm_sq_integral"] * (1 + 1e-9), method
+
+
+def check_bounded_preview_ratio(solver, at_rest):
+    """Issue 5's torque goal: mbpbr, which meets the bounded-and-stable goal
+    (tests/test_mbpb.py), costs at most 1.5 times the bounded at-rest optimum on long.
+    Returns its ratio (on short it is about 2.1; README)."""
+    problem = solver.scenario.problem()
+    cost = tm.metrics(tm.simulate(problem, tm.make_method("mbpbr")))["torque_norm_sq_integral"]
+    ratio = cost / tm.metrics(at_rest)["torque_norm_sq_integral"]
+    if solver.scenario.name == "long":
+        assert ratio <= 1.5
+    return ratio
 
 
 def check_margin(solver, tolerance):
@@ -148,6 +160,7 @@ def test_whole_motion_optimum(scenario, tmp_path):
     bounded = check_bounded_optimum(solver, rest=False)
     at_rest = check_bounded_optimum(solver, rest=True)
     check_lower_bound(solver)
+    check_bounded_preview_ratio(solver, at_rest)
     # The bisection on s: on short the unbounded optimum needs 1.5x the limits, so the
     # bisection must work its way under 1; on long it already fits (peak 0.82), so a
     # tolerance of 1 checks that without spending trials.
