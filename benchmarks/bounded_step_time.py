@@ -29,6 +29,7 @@ CANDIDATES = (
     ("mbpbd", "mbpbd", {}),
     ("mbpb null_space_damping=20", "mbpb", {"null_space_damping": 20.0}),
     ("mbpbd preview_samples=2", "mbpbd", {"preview_samples": 2}),
+    ("mbpbr", "mbpbr", {}),
 )
 
 

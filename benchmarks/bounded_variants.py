@@ -5,10 +5,12 @@ Prints the README's table (markdown): per scenario the steps over a limit, the f
 ||qd|| at T_f and after the hold [rad/s], the max tracking error [mm], the largest
 step-to-step torque change away from the reference's jumps [share of the limit], the
 integral of ||tau||^2 [N^2 m^2 s], and whether the goal (torquemin.stability) holds on
-all four runs. The last column is long's integral over MBP's (the unbounded preview,
-which ends long whipping): the yardstick until the whole-motion optimum lands.
+all four runs. The last two columns are each scenario's integral over the bounded,
+at-rest whole-motion optimum's (``torquemin optimal --bounds --rest``, 2 mm tube;
+needs ``pip install torquemin[optimal]``, about 10 s per scenario); issue 5 aims at
+<= 1.5 on long.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bounded_variants.py      (about a minute)
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bounded_variants.py      (about two minutes)
 """
 
 from __future__ import annotations
@@ -39,6 +41,28 @@ VARIANTS = (
     ("mbpb null_space_damping=5", "mbpb", {"null_space_damping": 5.0}),
     ("mbpb null_space_damping=20", "mbpb", {"null_space_damping": 20.0}),
     ("mbpbd null_space_damping=20", "mbpbd", {"null_space_damping": 20.0}),
+    ("mbpbd terminal_rest_weight=20", "mbpbd", {"terminal_rest_weight": 20.0}),
+    ("mbpbd damping=3 terminal_rest_weight=20", "mbpbd",
+     {"damping": 3.0, "terminal_rest_weight": 20.0}),
+    ("mbpb terminal_rest_weight=10", "mbpb", {"terminal_rest_weight": 10.0}),
+    ("mbpb null_space_damping=3 terminal_rest_weight=10", "mbpb",
+     {"null_space_damping": 3.0, "terminal_rest_weight": 10.0}),
+    ("mbpb null_space_damping=6 terminal_rest_weight=20", "mbpb",
+     {"null_space_damping": 6.0, "terminal_rest_weight": 20.0}),
+    ("mbpbr (weight_future=2, null_space_damping=6, terminal_rest_weight=20)", "mbpbr", {}),
+    ("mbpbr null_space_damping=4", "mbpbr", {"null_space_damping": 4.0}),
+    ("mbpbr null_space_damping=5", "mbpbr", {"null_space_damping": 5.0}),
+    ("mbpbr null_space_damping=7", "mbpbr", {"null_space_damping": 7.0}),
+    ("mbpbr null_space_damping=8", "mbpbr", {"null_space_damping": 8.0}),
+    ("mbpbr terminal_rest_weight=10", "mbpbr", {"terminal_rest_weight": 10.0}),
+    ("mbpbr terminal_rest_weight=50", "mbpbr", {"terminal_rest_weight": 50.0}),
+    ("mbpbr terminal_rest_weight=100", "mbpbr", {"terminal_rest_weight": 100.0}),
+    ("mbpbr weight_future=3", "mbpbr", {"weight_future": 3.0}),
+    ("mbpbr weight_current=0.5", "mbpbr", {"weight_current": 0.5}),
+    ("mbpbr damping=2", "mbpbr", {"damping": 2.0}),
+    ("mbpbr preview_samples=2", "mbpbr", {"preview_samples": 2}),
+    ("mbpbr preview_steps=80", "mbpbr", {"preview_steps": 80}),
+    ("mbpbr preview_steps=120", "mbpbr", {"preview_steps": 120}),
 )
 
 
@@ -48,15 +72,28 @@ def run(scenario: str, method: str, params: dict, hold: float) -> dict:
     return goal(result, problem)
 
 
+def optimum_integral(scenario: str) -> float:
+    """The bounded, at-rest whole-motion optimum's integral of ||tau||^2 [N^2 m^2 s]."""
+    from torquemin.optimal import solve_optimal
+
+    result = solve_optimal(scenario, bounds=True, rest=True)
+    if result.meta["ipopt_status"] != "Solve_Succeeded":
+        raise SystemExit(f"the optimum of {scenario} did not converge: "
+                         f"{result.meta['ipopt_status']}")
+    return float(tm.metrics(result)["torque_norm_sq_integral"])
+
+
 def main() -> None:
+    optimum = {name: optimum_integral(name) for name in ("short", "long")}
+    print(f"bounded at-rest optimum: short {optimum['short']:.2f}, "
+          f"long {optimum['long']:.2f} N^2 m^2 s\n")
     header = ("| variant | short: over / final qd / after hold / err mm / step / int "
               "| long: over / final qd / after hold / err mm / step / int | goal | "
-              "long int / mbp |")
+              "short int / opt | long int / opt |")
     print(header)
-    print("|" + "---|" * 5)
-    mbp_long = None
+    print("|" + "---|" * 6)
     for label, method, params in VARIANTS:
-        cells, ok = [], True
+        cells, ratios, ok = [], [], True
         for scenario in ("short", "long"):
             g0, g1 = run(scenario, method, params, 0.0), run(scenario, method, params, 0.5)
             ok = ok and g0["ok"] and g1["ok"]
@@ -66,11 +103,9 @@ def main() -> None:
                          f"{1e3 * g0['max_tracking_error']:.2f} / "
                          f"{g0['max_torque_step']:.3f} / "
                          f"{g0['torque_norm_sq_integral']:.0f}")
-            if scenario == "long":
-                integral = g0["torque_norm_sq_integral"]
-        mbp_long = mbp_long or integral
+            ratios.append(g0["torque_norm_sq_integral"] / optimum[scenario])
         print(f"| {label} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} | "
-              f"{integral / mbp_long:.2f} |", flush=True)
+              f"{ratios[0]:.2f} | {ratios[1]:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

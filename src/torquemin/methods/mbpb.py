@@ -340,9 +340,10 @@ class MBPBD(MBPB):
 
 class MBPBR(MBPB):
     """MBPB brought to rest: self-motion (null-space) damping and a rest penalty on the
-    previewed velocities past the end of the motion, no whole-momentum damping. The
-    variant that meets the bounded-and-stable goal on the report's scenarios at the
-    lowest torque (README, "Bounded and stable: mbpb")."""
+    previewed velocities past the end of the motion, no whole-momentum damping, the
+    previewed torque weighted twice the current one. The variant that meets the
+    bounded-and-stable goal on the report's scenarios at the lowest torque found (README,
+    "Bounded and stable: mbpb"; its values were tuned on those two motions)."""
 
     name = "mbpbr"
     description = ("Bounded MBP brought to rest: self-motion damping and a rest penalty "
@@ -350,5 +351,6 @@ class MBPBR(MBPB):
 
     @dataclass(frozen=True)
     class Params(MBPB.Params):
+        weight_future: float = 2.0  # w_+ (dimensionless), shared by the N samples
         null_space_damping: float = 6.0  # [1/s]: self-motion damping target -d M P v
         terminal_rest_weight: float = 20.0  # w_r, dimensionless (module docstring)
