@@ -1,4 +1,4 @@
-"""MBPB and MBPBD: the MBP problem with the torque box as hard constraints, solved as a
+"""MBPB, MBPBD and MBPBR: the MBP problem with the torque box as hard constraints, solved as a
 small dense QP every step (the report's "future work": MTNB's bounds with MBP's preview).
 
 The variables are the joint accelerations at the current sample and at
