@@ -86,7 +86,7 @@ def test_fast_step_matches_reference_at_random_states(name, rng):
             loose = ref.status == Status.INFEASIBLE_RELAXED and name.startswith("mbpb")
             assert np.allclose(fast.tau_future, ref.tau_future, rtol=1e-7 if loose else 1e-9,
                                atol=1e-9)
-    if name in ("ptr", "mbpb", "mbpbd"):  # relaxed steps (mbpb: its own stage 2)
+    if name == "ptr" or name.startswith("mbpb"):  # relaxed steps (mbpb: its own stage 2)
         assert Status.INFEASIBLE_RELAXED in statuses
     else:
         assert Status.SINGULAR_DAMPED in statuses
@@ -221,3 +221,22 @@ def test_fast_paths_with_non_default_parameters(name, params):
     assert np.array_equal(fast.status, ref.status)
     assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9)
     assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("params", [{"terminal_rest_weight": 20.0},
+                                    {"null_space_damping": 6.0}])
+def test_bounded_preview_options_without_a_kernel_take_the_reference_path(params):
+    """Options the compiled set-up does not model must not be dropped silently: the
+    step with them differs from the step without, and equals the reference path's."""
+    problem = tm.load_scenario("long").problem()
+    robot = problem.robot
+    run = tm.simulate(problem, tm.make_method("mbpbd"))  # a feasible state near the end,
+    k = int(round((problem.trajectory.duration - 0.05) / problem.dt))  # preview past it
+    t, snap = run.t[k], robot.snapshot(run.q[k], run.qd[k])
+    with_option = tm.make_method("mbpb", **params).step(problem, snap, t)
+    without = tm.make_method("mbpb").step(problem, snap, t)
+    with kernels.reference_path():
+        ref = tm.make_method("mbpb", **params).step(problem, snap, t)
+    assert with_option.status == without.status == Status.OK
+    assert not np.allclose(with_option.tau, without.tau, atol=1e-6)
+    assert np.allclose(with_option.tau, ref.tau, rtol=1e-9, atol=1e-9)

@@ -77,11 +77,12 @@ def preview_problem(ctx: FastContext, snap: Snapshot, t: float, preview_steps: i
 
 
 def bounded_preview_step(method, problem, snap: Snapshot, t: float) -> Step | None:
-    """MBPB and MBPBD with one previewed sample and no null-space damping on the fast
-    path: the QP set up by one kernel, DAQP, the step; ``None`` (the method's own code
-    runs) elsewhere and when the box and the task cannot both hold (stage 2)."""
+    """MBPB and MBPBD with one previewed sample, no null-space damping and no terminal
+    rest penalty on the fast path: the QP set up by one kernel, DAQP, the step; ``None``
+    (the method's own code runs) elsewhere and when the box and the task cannot both
+    hold (stage 2)."""
     p = method.params
-    if p.preview_samples != 1 or p.null_space_damping:
+    if p.preview_samples != 1 or p.null_space_damping or p.terminal_rest_weight:
         return None
     ctx = context(method, problem)
     if ctx is None:
