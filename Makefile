@@ -21,7 +21,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/torquemin reproduce
+	$(BIN)/torquemin reproduce --optimal
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2

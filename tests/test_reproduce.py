@@ -238,3 +238,70 @@ def check_optimal_table_goes_into_the_study(study, capsys):
     md = (study / "results.md").read_text()
     assert "## Against the whole-motion optimum" in md and "| long | ptr |" in md
     assert "Against the whole-motion optimum" in (study / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tmp_path, capsys):
+    """`reproduce --optimal` (issue 5) on `short`: mbpb and mbpbd saved in runs/ but not
+    in results.csv, the two optima solved, the comparison table (every method, the
+    optima) in results.md and report.html, and `short_beyond.png` embedded with a
+    computed caption; then `plot` redraws it from the saved results."""
+    pytest.importorskip("casadi")
+    pytest.importorskip("daqp")
+    from torquemin.optimal import COMPARISON_COLUMNS, STUDY_VARIANTS
+
+    study = tmp_path / "opt"
+    code, out, err = run_cli(["reproduce", "--optimal", "--no-video", "-s", "short",
+                              "--out", str(study), "--jobs", "2"], capsys)
+    assert code == 0, err
+    for method in ("mbpb", "mbpbd"):
+        assert tm.Result.load(study / "runs" / f"short_{method}.npz").method == method
+    for variant in STUDY_VARIANTS:
+        assert tm.Result.load(study / "runs" / f"short_optimal_{variant}.npz").meta[
+            "ipopt_status"] == "Solve_Succeeded"
+    rows = list(csv.DictReader((study / "results.csv").open()))
+    assert [r["method"] for r in rows] == METHODS  # the report's six only
+    # the comparison table: one row per method and optimum, every column
+    md = (study / "results.md").read_text()
+    table = md[md.index("## Against the whole-motion optimum"):].splitlines()
+    header = next(line for line in table if line.startswith("| scenario"))
+    assert header.count("|") - 1 - header.count("\\|") == len(COMPARISON_COLUMNS)
+    assert "issue 5 goal" in header
+    body = [line.split(" | ") for line in table if line.startswith("| short |")]
+    expected = METHODS + ["mbpb", "mbpbd", "optimal (bounded)", "optimal (bounded, at rest)"]
+    assert [cells[1] for cells in body] == expected
+    by_method = {cells[1]: cells for cells in body}
+    assert by_method["optimal (bounded, at rest)"][4] == "1"  # its own ratio
+    assert by_method["mbpbd"][-1].startswith("yes")  # meets the goal on short (issue 5)
+    # the page: the table, and every figure embedded, the new one with its caption
+    parser = PageParser()
+    text = (study / "report.html").read_text()
+    parser.feed(text)
+    files = {img.get("data-file") for img in parser.images}
+    kinds = reproduce.FIGURE_KINDS + reproduce.OPTIMAL_FIGURE_KINDS
+    assert {f"figures/short_{k}.png" for k in kinds} <= files
+    assert "issue 5 goal" in text and "times the bounded at-rest optimum" in text
+    beyond = study / "figures" / "short_beyond.png"
+    assert beyond.read_bytes()[:4] == b"\x89PNG"
+    beyond.unlink()
+    code, out, err = run_cli(["plot", str(study), "--jobs", "1"], capsys)
+    assert code == 0, err
+    assert beyond.read_bytes()[:4] == b"\x89PNG" and str(beyond) in out
+    # a later plain run into the same folder drops the optimum's files (stale)
+    code, out, err = run_cli(["reproduce", "--no-video", "-s", "short", "--out", str(study),
+                              "--jobs", "2"], capsys)
+    assert code == 0, err
+    assert not beyond.exists() and not (study / "runs" / "short_mbpb.npz").exists()
+    assert "Against the whole-motion optimum" not in (study / "results.md").read_text()
+
+
+def test_reproduce_optimal_without_casadi_fails_in_one_line(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "casadi", None)  # `import casadi` raises ImportError
+    out_dir = tmp_path / "never"
+    code, out, err = run_cli(["reproduce", "--optimal", "--no-video", "-o", str(out_dir)],
+                             capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "pip install torquemin[optimal]" in err
+    assert not out_dir.exists()

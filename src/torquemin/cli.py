@@ -145,11 +145,15 @@ def reproduce(
                                        help="Scenario name or TOML path; repeatable."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
                                        help="Worker processes (default: up to 2 cores)."),
+    optimal: bool = typer.Option(
+        False, "--optimal", help="Also run mbpb and mbpbd, solve the bounded (at-rest) "
+        "whole-motion optima and add the comparison table and figures (needs "
+        "torquemin[optimal])."),
 ) -> None:
     """Reproduce the report's study: every run, figure, video, table and report.html."""
     from torquemin.reproduce import reproduce as run_study
 
-    summary = run_study(out, scenario, video=not no_video, workers=jobs,
+    summary = run_study(out, scenario, video=not no_video, optimal=optimal, workers=jobs,
                         progress=sys.stderr.isatty())
     _list_written(summary)
 

@@ -714,15 +714,49 @@ COMPARISON_COLUMNS = (
     ("final_joint_speed_norm", "final ||qd|| [rad/s]"),
     ("max_tracking_error", "max err [m]"),
     ("inside_tube", "inside tube"),
+    ("goal_text", "issue 5 goal"),
 )
 
 
-def comparison_rows(runs: dict, optima: dict) -> list[dict]:
+def comparison_columns(rows: Sequence[dict]) -> list[tuple[str, str]]:
+    """The :data:`COMPARISON_COLUMNS` that ``rows`` carry (the goal only when
+    :func:`comparison_rows` was given the problems)."""
+    keys = set(rows[0]) if rows else set()
+    return [(k, h) for k, h in COMPARISON_COLUMNS if k in keys]
+
+
+def goal_text(report: dict) -> str:
+    """One cell for :func:`torquemin.stability.goal`: ``yes``, or ``no (...)`` naming the
+    parts it misses (bounds, rest, tracking, chatter)."""
+    misses = [part for part in ("bounded", "rest", "tracking", "chatter")
+              if not report[f"{part}_ok"]]
+    if report["ok"]:
+        return "yes"
+    names = {"bounded": "bounds"}
+    return "no (" + ", ".join(names.get(m, m) for m in misses or ["error"]) + ")"
+
+
+def optimum_label(result: Result) -> str:
+    """``optimal (bounded)`` or ``optimal (bounded, at rest)`` (from the run's options),
+    with IPOPT's status when it did not succeed: such a run is not an optimum."""
+    params = result.meta.get("params", {})
+    parts = [p for p, on in (("bounded", params.get("bounds")), ("at rest", params.get("rest")))
+             if on]
+    label = "optimal" + (f" ({', '.join(parts)})" if parts else "")
+    if not result.meta.get("optimal", False):
+        label += f" [IPOPT {result.meta.get('ipopt_status')}: not an optimum]"
+    return label
+
+
+def comparison_rows(runs: dict, optima: dict, problems: dict | None = None) -> list[dict]:
     """The comparison table as rows (dicts keyed as :data:`COMPARISON_COLUMNS`).
 
     runs : ``{(scenario, method): Result}`` of the local methods.
     optima : ``{scenario: {"bounded": Result, "bounded_rest": Result}}`` from
         :meth:`OptimalSolver.solve` (``bounds=True`` with ``rest`` false / true).
+    problems : ``{scenario: Problem}``; when given, each row also gets issue 5's goal
+        (:func:`torquemin.stability.goal`: ``goal`` true/false, ``goal_text`` naming what
+        is missed, ``goal_report`` the numbers).
 
     Each method's integral of ``||tau||^2`` [N^2 m^2 s] is divided by each optimum's;
     "in bounds" is no torque over a limit by more than ``metrics.LIMIT_TOL``; "inside
@@ -738,8 +772,7 @@ def comparison_rows(runs: dict, optima: dict) -> list[dict]:
                       for key in ("bounded", "bounded_rest")}
         tube = pair["bounded"].meta["params"]["tube"]
         entries = [(name, result) for (sc, name), result in runs.items() if sc == scenario]
-        entries += [("optimal (bounded)", pair["bounded"]),
-                    ("optimal (bounded, at rest)", pair["bounded_rest"])]
+        entries += [(optimum_label(pair[key]), pair[key]) for key in ("bounded", "bounded_rest")]
         for name, result in entries:
             values = metrics(result)
             cost = values["torque_norm_sq_integral"]
@@ -756,6 +789,12 @@ def comparison_rows(runs: dict, optima: dict) -> list[dict]:
                 "inside_tube": bool(tube is None or error <= tube * (1 + 1e-9)),
                 "ipopt_status": result.meta.get("ipopt_status"),
             })
+            if problems is not None:
+                from torquemin.stability import goal
+
+                report = goal(result, problems[scenario])
+                rows[-1].update(goal=report["ok"], goal_text=goal_text(report),
+                                goal_report=report)
     return rows
 
 
@@ -769,10 +808,11 @@ def _cell(value: Any) -> str:
 
 def comparison_markdown(rows: Sequence[dict]) -> str:
     """The comparison rows as a GitHub-flavoured markdown table."""
-    headers = [h.replace("|", "\\|") for _, h in COMPARISON_COLUMNS]  # a bare | splits cells
+    columns = comparison_columns(rows)
+    headers = [h.replace("|", "\\|") for _, h in columns]  # a bare | splits cells
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in rows:
-        lines.append("| " + " | ".join(_cell(row[k]) for k, _ in COMPARISON_COLUMNS) + " |")
+        lines.append("| " + " | ".join(_cell(row[k]) for k, _ in columns) + " |")
     return "\n".join(lines)
 
 
@@ -784,7 +824,7 @@ def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[s
     from torquemin.runner import run_scenario
     from torquemin.scenarios import load_scenario
 
-    runs, optima = {}, {}
+    runs, optima, problems = {}, {}, {}
     for name in scenarios:
         scenario = load_scenario(name)
         for method in (methods or list(METHODS)):
@@ -792,7 +832,8 @@ def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[s
         solver = OptimalSolver(scenario, tube=tube)
         optima[scenario.name] = {"bounded": solver.solve(bounds=True, rest=False),
                                  "bounded_rest": solver.solve(bounds=True, rest=True)}
-    return comparison_rows(runs, optima)
+        problems[scenario.name] = scenario.problem()
+    return comparison_rows(runs, optima, problems)
 
 
 # ---------------------------------------------------------------------- study folders
@@ -803,23 +844,53 @@ STUDY_VARIANTS = {"bounded": {"bounds": True, "rest": False},
 
 
 def study_optimum_path(folder, scenario: str, variant: str):
-    """Where a study folder keeps one optimum."""
-    return folder.root / "runs" / f"{scenario}_optimal_{variant}.npz"
+    """Where a study folder (a :class:`~torquemin.reproduce.StudyFolder` or its root
+    path) keeps one optimum."""
+    from pathlib import Path
+
+    return Path(getattr(folder, "root", folder)) / "runs" / f"{scenario}_optimal_{variant}.npz"
 
 
-def study_comparison_rows(folder) -> list[dict] | None:
-    """:func:`comparison_rows` of a study folder's methods against the optima saved in
-    it, or ``None`` when some scenario has none (see :func:`add_optima_to_study`)."""
-    from torquemin.reproduce import STUDY_METHODS, RunSpec
-
+def study_optima(folder) -> dict[str, dict[str, Result]] | None:
+    """The optima saved in a study folder, ``{scenario: {variant: Result}}``, or
+    ``None`` when some scenario lacks one (see :func:`add_optima_to_study`)."""
     optima = {}
     for scenario in folder.scenarios:
         paths = {v: study_optimum_path(folder, scenario, v) for v in STUDY_VARIANTS}
         if not all(p.is_file() for p in paths.values()):
             return None
         optima[scenario] = {v: Result.load(p) for v, p in paths.items()}
-    runs = {(s, m): folder.result(RunSpec(s, m)) for s in folder.scenarios for m in STUDY_METHODS}
-    return comparison_rows(runs, optima)
+    return optima
+
+
+def study_comparison_rows(folder) -> list[dict] | None:
+    """:func:`comparison_rows` of a study folder's methods (the report's six, then the
+    bounded preview methods when the folder holds their runs) against the optima saved
+    in it, with issue 5's goal; ``None`` when some scenario has no optima (see
+    :func:`add_optima_to_study`)."""
+    optima = study_optima(folder)
+    if optima is None:
+        return None
+    runs = {(s, m): folder.result(run) for s in folder.scenarios
+            for m, run in folder.comparison_runs(s)}
+    problems = {s: folder.scenario(s).problem() for s in folder.scenarios}
+    return comparison_rows(runs, optima, problems)
+
+
+def solve_study_optima(root, scenario, *, tube: float | None = DEFAULT_TUBE) -> list:
+    """Solve the bounded and the bounded at-rest optimum of ``scenario`` (a name, a TOML
+    path or a :class:`~torquemin.scenarios.schema.Scenario`) and save them in the study
+    folder ``root``'s ``runs/`` (one IPOPT problem built, two solves). Returns the
+    written paths. A solve that does not end in ``Solve_Succeeded`` is saved too, with
+    IPOPT's status in its ``meta``; the comparison table then says it is not an
+    optimum."""
+    from torquemin.scenarios import load_scenario
+
+    if not hasattr(scenario, "trajectory"):
+        scenario = load_scenario(scenario)
+    solver = OptimalSolver(scenario, tube=tube)
+    return [solver.solve(**flags).save(study_optimum_path(root, scenario.name, variant))
+            for variant, flags in STUDY_VARIANTS.items()]
 
 
 def add_optima_to_study(root, *, tube: float | None = DEFAULT_TUBE) -> list:
@@ -833,8 +904,5 @@ def add_optima_to_study(root, *, tube: float | None = DEFAULT_TUBE) -> list:
     folder = StudyFolder.open(root)
     written = []
     for scenario in folder.scenarios:
-        solver = OptimalSolver(folder.scenario(scenario), tube=tube)
-        for variant, flags in STUDY_VARIANTS.items():
-            result = solver.solve(**flags)
-            written.append(result.save(study_optimum_path(folder, scenario, variant)))
+        written += solve_study_optima(root, folder.scenario(scenario), tube=tube)
     return written + write_reports(folder)

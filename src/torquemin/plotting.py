@@ -29,7 +29,7 @@ METHOD_LABELS = {"mtn": "MTN", "mtnb": "MTNB", "ptr": "PTR", "mbp": "MBP",
 
 #: Line style per method: the damped variants dashed, so they stay apart from the
 #: undamped methods they are drawn over.
-METHOD_LINESTYLES = {"mtnd": "--", "mbpd": "--"}
+METHOD_LINESTYLES = {"mtnd": "--", "mbpd": "--", "mbpbd": "--"}
 #: Line width per method: MTN wide (as in the report), so that MBP, which nearly
 #: coincides with it on the short motion, stays visible on top of it.
 METHOD_LINEWIDTHS = {"mtn": 3.4}
@@ -53,6 +53,27 @@ def method_style(name: str) -> dict:
 
 def method_label(name: str) -> str:
     return METHOD_LABELS.get(name, name.upper())
+
+
+def result_label(result: Result) -> str:
+    """A run's name in legends: the method's, and for a whole-motion optimum its
+    variant (``optimum (bounded, at rest)``)."""
+    if result.method != "optimal":
+        return method_label(result.method)
+    params = result.meta.get("params", {})
+    parts = [p for p, on in (("bounded", params.get("bounds")), ("at rest", params.get("rest")))
+             if on]
+    return method_label("optimal") + (f" ({', '.join(parts)})" if parts else "")
+
+
+def result_style(result: Result) -> dict:
+    """:func:`method_style` of a run; the optimum at rest drawn solid, the others
+    dash-dotted, so the two optima stay apart."""
+    style = method_style(result.method)
+    if result.method == "optimal":
+        style.update(lw=1.8, ls="-" if result.meta.get("params", {}).get("rest") else "-.")
+    style["label"] = result_label(result)
+    return style
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> Path:
@@ -116,6 +137,59 @@ def _figure_legend(fig, handles, labels, title: str = "") -> None:
                title_fontsize="large")
 
 
+def _torque_panels(axes, results: Sequence[Result], styles: Sequence[dict],
+                   clip: float | None) -> set[str]:
+    """Torque of each joint over time [N m vs s], one axis per joint, limits dashed and
+    written; returns the labels of the curves clipped at ``clip`` times the limit."""
+    clipped = set()
+    for j, ax in enumerate(axes):
+        lo, hi = results[0].torque_lower[j], results[0].torque_upper[j]
+        for r, style in zip(results, styles):
+            ax.plot(r.t, r.tau[:, j], **style)
+        ax.axhline(hi, color="k", ls="--", lw=0.9, label="limit")
+        ax.axhline(lo, color="k", ls="--", lw=0.9)
+        bottom, top = _clipped_range([r.tau[:, j] for r in results], lo, hi, clip)
+        ax.set_ylim(bottom, top)
+        for r, style in zip(results, styles):
+            if _mark_clipped(ax, r.t, r.tau[:, j], bottom, top, style["color"], "N m"):
+                clipped.add(style["label"])
+        ax.set_ylabel(f"joint {j + 1} [N m]")
+        ax.text(1.0, 1.0, f"limit ±{hi:g} N m", transform=ax.transAxes, ha="right",
+                va="bottom", fontsize=8, color="0.3")
+        ax.grid(alpha=0.3)
+    return clipped
+
+
+def _norm_panels(axes, results: Sequence[Result], styles: Sequence[dict],
+                 clip: float | None) -> set[str]:
+    """``||tau||`` [N m] on ``axes[0]`` and ``||qd||`` [rad/s] on ``axes[1]`` over time;
+    returns the labels of the curves clipped above ``clip`` times the others' peak."""
+    panels = ((axes[0], "||tau|| [N m]", "N m", lambda r: np.linalg.norm(r.tau, axis=1)),
+              (axes[1], "||qd|| [rad/s]", "rad/s", lambda r: np.linalg.norm(r.qd, axis=1)))
+    clipped = set()
+    for ax, ylabel, unit, value in panels:
+        series = [value(r) for r in results]
+        for r, y, style in zip(results, series, styles):
+            ax.plot(r.t, y, **style)
+        top = _outlier_top(series, clip)
+        ax.set_ylim(0, top)
+        for r, y, style in zip(results, series, styles):
+            if _mark_clipped(ax, r.t, y, -np.inf, top, style["color"], unit):
+                clipped.add(style["label"])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    return clipped
+
+
+def _finish(fig, axes, clipped: set[str], title: str) -> None:
+    """x label on the last axis, one legend (clipped curves marked) with the title."""
+    axes[-1].set_xlabel("time [s]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    labels = [f"{lab} (clipped)" if lab in clipped else lab for lab in labels]
+    fig.tight_layout(h_pad=0.6)
+    _figure_legend(fig, handles, labels, title)
+
+
 def torque_profiles(results: Sequence[Result], title: str = "", clip: float | None = 3.0):
     """Torque per joint over time [N m vs s], one panel per joint, limits dashed.
 
@@ -126,27 +200,8 @@ def torque_profiles(results: Sequence[Result], title: str = "", clip: float | No
     n = results[0].tau.shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(8.0, 1.9 * n + 0.9), sharex=True, squeeze=False)
     axes = axes[:, 0]
-    clipped = set()
-    for j, ax in enumerate(axes):
-        lo, hi = results[0].torque_lower[j], results[0].torque_upper[j]
-        for r in results:
-            ax.plot(r.t, r.tau[:, j], **method_style(r.method))
-        ax.axhline(hi, color="k", ls="--", lw=0.9, label="limit")
-        ax.axhline(lo, color="k", ls="--", lw=0.9)
-        bottom, top = _clipped_range([r.tau[:, j] for r in results], lo, hi, clip)
-        ax.set_ylim(bottom, top)
-        for r in results:
-            if _mark_clipped(ax, r.t, r.tau[:, j], bottom, top, method_color(r.method), "N m"):
-                clipped.add(method_label(r.method))
-        ax.set_ylabel(f"joint {j + 1} [N m]")
-        ax.text(1.0, 1.0, f"limit ±{hi:g} N m", transform=ax.transAxes, ha="right",
-                va="bottom", fontsize=8, color="0.3")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time [s]")
-    handles, labels = axes[0].get_legend_handles_labels()
-    labels = [f"{lab} (clipped)" if lab in clipped else lab for lab in labels]
-    fig.tight_layout(h_pad=0.6)
-    _figure_legend(fig, handles, labels, title)
+    clipped = _torque_panels(axes, results, [result_style(r) for r in results], clip)
+    _finish(fig, axes, clipped, title)
     return fig
 
 
@@ -208,25 +263,29 @@ def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = ""):
     (MTNB on ``long``), so the others stay readable.
     """
     fig, axes = plt.subplots(2, 1, figsize=(8.0, 5.6), sharex=True)
-    panels = ((axes[0], "||tau|| [N m]", "N m", lambda r: np.linalg.norm(r.tau, axis=1)),
-              (axes[1], "||qd|| [rad/s]", "rad/s", lambda r: np.linalg.norm(r.qd, axis=1)))
-    clipped = set()
-    for ax, ylabel, unit, value in panels:
-        series = [value(r) for r in results]
-        for r, y in zip(results, series):
-            ax.plot(r.t, y, **method_style(r.method))
-        top = _outlier_top(series, clip)
-        ax.set_ylim(0, top)
-        for r, y in zip(results, series):
-            if _mark_clipped(ax, r.t, y, -np.inf, top, method_color(r.method), unit):
-                clipped.add(method_label(r.method))
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-    axes[1].set_xlabel("time [s]")
-    handles, labels = axes[0].get_legend_handles_labels()
-    labels = [f"{lab} (clipped)" if lab in clipped else lab for lab in labels]
-    fig.tight_layout(h_pad=0.6)
-    _figure_legend(fig, handles, labels, title)
+    clipped = _norm_panels(axes, results, [result_style(r) for r in results], clip)
+    _finish(fig, axes, clipped, title)
+    return fig
+
+
+def beyond(background: Sequence[Result], foreground: Sequence[Result], title: str = "",
+           clip: float | None = 3.0, norm_clip: float | None = 2.0):
+    """Torque per joint [N m], ``||tau||`` [N m] and ``||qd||`` [rad/s] over time [s]:
+    the ``foreground`` runs (bounded preview methods, the optima) drawn bold over the
+    ``background`` runs (the report's methods) drawn thin and faint, one panel per
+    joint then the two norms. Clipping as in :func:`torque_profiles` and :func:`norms`
+    (``clip`` times the limit, ``norm_clip`` times the other runs' peak norm)."""
+    results = list(background) + list(foreground)
+    styles = [dict(result_style(r), lw=1.0, alpha=0.35) for r in background]
+    styles += [dict(result_style(r), lw=max(result_style(r)["lw"], 1.8), alpha=1.0)
+               for r in foreground]
+    n = results[0].tau.shape[1]
+    fig, axes = plt.subplots(n + 2, 1, figsize=(8.0, 1.9 * (n + 2) + 0.9), sharex=True,
+                             squeeze=False)
+    axes = axes[:, 0]
+    clipped = _torque_panels(axes[:n], results, styles, clip)
+    clipped |= _norm_panels(axes[n:], results, styles, norm_clip)
+    _finish(fig, axes, clipped, title)
     return fig
 
 

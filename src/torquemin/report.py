@@ -43,6 +43,8 @@ DESCRIPTIONS = {
                      "PTR one step ahead, MBP 100 and 500 steps ahead.",
     "preview_sweep": "MBP's peak |tau| per joint (limits dashed) and final ||qd|| against "
                      "its preview length T from 100 Ts to 900 Ts.",
+    "beyond": "Torque of each joint (limits dashed), ||tau|| [N m] and ||qd|| [rad/s] over "
+              "time for {new} (bold) beside the report's {old} (faint).",
 }
 #: The report's figure for each of our figures, per scenario.
 REPORT_FIGURES = {
@@ -193,8 +195,12 @@ def markdown(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
     if optimum:
         from torquemin.optimal import comparison_markdown
 
-        out += ["", "## Against the whole-motion optimum", "", OPTIMUM_NOTE, "",
+        out += ["", "## Against the whole-motion optimum", "", optimum_note(optimum), "",
                 comparison_markdown(optimum)]
+        for scenario in folder.scenarios:
+            if "beyond" in folder.figure_kinds():
+                out += ["", f"- {scenario} (figure `figures/{scenario}_beyond.png`): "
+                        + beyond_caption(folder, scenario, optimum)]
     return "\n".join(out) + "\n"
 
 
@@ -248,11 +254,62 @@ OPTIMUM_NOTE = ("Each method's integral of ||tau||^2 over that of the bounded an
                 "run outside the bounds (or, against the at-rest one, not at rest).")
 
 
+def goal_note() -> str:
+    """What the goal column means, with the thresholds of :mod:`torquemin.stability`."""
+    from torquemin import stability
+    from torquemin.metrics import LIMIT_TOL
+
+    return (f"Issue 5 goal (`torquemin.stability.goal`, on the run as saved, without the "
+            f"0.5 s hold): no torque over a limit by more than {LIMIT_TOL:g} N m, final "
+            f"||qd|| < {stability.FINAL_SPEED:g} rad/s, max tracking error < "
+            f"{stability.TRACKING:g} m, and no torque step larger than "
+            f"{100 * stability.CHATTER_STEP:g} % of a limit away from the reference's "
+            "acceleration jumps; 'no' names the parts missed.")
+
+
+def optimum_note(optimum: Sequence[dict]) -> str:
+    """The note above the comparison table (the goal's only when the rows carry it)."""
+    return OPTIMUM_NOTE + (" " + goal_note() if optimum and "goal" in optimum[0] else "")
+
+
+def _names(labels: Sequence[str]) -> str:
+    labels = list(labels)
+    return labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
+
+
+def beyond_caption(folder: "StudyFolder", scenario: str, optimum: Sequence[dict]) -> str:
+    """The ``beyond`` figure's caption: what it shows, then this run's numbers for its
+    bold curves (from the comparison rows)."""
+    from torquemin.methods.registry import REPORT_METHODS
+    from torquemin.plotting import result_label
+    from torquemin.reproduce import beyond_results
+
+    old, new = beyond_results(folder, scenario)
+    text = DESCRIPTIONS["beyond"].format(new=_names([result_label(r) for r in new]),
+                                         old=_names([method_label(m) for m in REPORT_METHODS]))
+    rows = {r["method"]: r for r in optimum if r["scenario"] == scenario}
+    facts = []
+    for result in new:
+        if result.method == "optimal":
+            continue
+        row = rows[result.method]
+        facts.append(
+            f"{method_label(result.method)} {'stays in' if row['in_bounds'] else 'leaves'} "
+            f"the bounds, ends at {row['final_joint_speed_norm']:.3g} rad/s and uses "
+            f"{row['ratio_bounded_rest']:.3g} times the bounded at-rest optimum's integral "
+            f"of ||tau||^2" + (f" (issue 5 goal: {row['goal_text']})" if "goal_text" in row
+                               else ""))
+    rest = [r for r in optimum if r["scenario"] == scenario and r["method"].startswith(
+        "optimal (bounded, at rest)")]
+    if rest:
+        facts.append(f"the bounded at-rest optimum's integral is "
+                     f"{rest[0]['torque_norm_sq_integral']:.3g} N^2 m^2 s")
+    return text + (" On this run: " + "; ".join(facts) + "." if facts else "")
+
+
 def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
          claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
          optimum: Sequence[dict] | None = None) -> str:
-    from torquemin.reproduce import FIGURE_KINDS
-
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>torquemin: reproducing the report</title><style>{CSS}</style></head><body>",
              "<h1>Torque minimisation for redundant manipulators: this run</h1>",
@@ -264,29 +321,34 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
                                                          for m in rows]),
              _claims_html(general)]
     if optimum:
-        from torquemin.optimal import COMPARISON_COLUMNS, _cell
+        from torquemin.optimal import _cell, comparison_columns
 
+        columns = comparison_columns(optimum)
         parts += ["<h2>Against the whole-motion optimum</h2>",
-                  f"<p>{html.escape(OPTIMUM_NOTE)}</p>",
-                  _html_table([h for _, h in COMPARISON_COLUMNS],
-                              [[_cell(r[k]) for k, _ in COMPARISON_COLUMNS] for r in optimum])]
+                  f"<p>{html.escape(optimum_note(optimum))}</p>",
+                  _html_table([h for _, h in columns],
+                              [[_cell(r[k]) for k, _ in columns] for r in optimum])]
     joints = len(rows[0]["peak_abs_torque"])
     for scenario in folder.scenarios:
         parts.append(f"<h2>The {html.escape(scenario)} motion</h2>")
-        for kind in FIGURE_KINDS:
+        for kind in folder.figure_kinds():
             path = folder.figure_path(scenario, kind)
             if not path.is_file():
                 continue
             data = base64.b64encode(path.read_bytes()).decode()
-            ref = REPORT_FIGURES.get(scenario, {}).get(kind)
-            where = f" The report's counterpart: {ref}." if ref else ""
+            if kind == "beyond":  # beyond the report: no counterpart, no finding
+                text = beyond_caption(folder, scenario, optimum or [])
+            else:
+                ref = REPORT_FIGURES.get(scenario, {}).get(kind)
+                where = f" The report's counterpart: {ref}." if ref else ""
+                none = ("" if claims.get((scenario, kind))
+                        else " The report states no finding about it to check.")
+                text = DESCRIPTIONS[kind] + where + none
             items = claims.get((scenario, kind), [])
-            none = "" if items else " The report states no finding about it to check."
             parts.append(
                 f"<figure id='{scenario}_{kind}'><img src='data:image/png;base64,{data}' "
                 f"alt='{scenario} {kind}' data-file='{path.relative_to(folder.root).as_posix()}'>"
-                f"<figcaption>{html.escape(DESCRIPTIONS[kind])}{html.escape(where)}"
-                f"{html.escape(none)}{_claims_html(items)}</figcaption></figure>")
+                f"<figcaption>{html.escape(text)}{_claims_html(items)}</figcaption></figure>")
             if kind == "preview_sweep":
                 mine = [r for r in sweep if r["scenario"] == scenario]
                 parts.append(_html_table(

@@ -8,7 +8,11 @@ rename, so an interrupted run leaves no half-written file under a final name)::
       runs/<scenario>.toml                 the scenario file as it was run
       runs/<scenario>_<method>.npz         one Result per method (all six)
       runs/<scenario>_mbp_preview<p>.npz   the MBP preview sweep (p = 200 .. 900)
-      figures/<scenario>_<kind>.png        kinds: see FIGURE_KINDS
+      runs/<scenario>_mbpb.npz, _mbpbd.npz  with --optimal: the bounded preview methods
+      runs/<scenario>_optimal_bounded.npz, _optimal_bounded_rest.npz
+                                           with --optimal: the bounded (at-rest) optima
+      figures/<scenario>_<kind>.png        kinds: see FIGURE_KINDS (and OPTIMAL_FIGURE_KINDS
+                                           with --optimal)
       videos/<scenario>_methods.mp4        (.gif when no MP4 encoder is available)
       results.csv, results.md              one row per scenario and method
       preview_sweep.csv                    one row per scenario and preview length
@@ -53,6 +57,12 @@ DEFAULT_PREVIEW = METHODS["mbp"].Params().preview_steps
 #: Figure kinds, in the order of the report.
 FIGURE_KINDS = ("torque_profiles", "arm_motions", "damped", "norms", "future_torque",
                 "preview_sweep")
+#: Methods beyond the report (issue 5), run with ``--optimal`` (``runs/`` and the
+#: comparison with the optimum, not results.csv, which holds the report's six).
+BEYOND_METHODS = ("mbpb", "mbpbd")
+#: Figures drawn when the folder holds the optima: the bounded preview methods and the
+#: optima beside the report's methods.
+OPTIMAL_FIGURE_KINDS = ("beyond",)
 
 
 @dataclass(frozen=True)
@@ -81,11 +91,14 @@ def mbp_run(scenario: str, preview_steps: int) -> RunSpec:
     return RunSpec(scenario, "mbp", preview_steps)
 
 
-def study_runs(scenarios: Iterable[str]) -> list[RunSpec]:
-    """Every run of the study on ``scenarios``: the six methods, then the MBP sweep."""
+def study_runs(scenarios: Iterable[str], beyond: bool = False) -> list[RunSpec]:
+    """Every run of the study on ``scenarios``: the six methods, then the MBP sweep;
+    with ``beyond``, the methods of :data:`BEYOND_METHODS` too."""
     runs: list[RunSpec] = []
     for name in scenarios:
         runs += [RunSpec(name, method) for method in STUDY_METHODS]
+        if beyond:
+            runs += [RunSpec(name, method) for method in BEYOND_METHODS]
         previews = sorted(set(PREVIEW_SWEEP_STEPS) | set(FUTURE_TORQUE_PREVIEWS))
         runs += [mbp_run(name, p) for p in previews if p != DEFAULT_PREVIEW]
     return runs
@@ -134,6 +147,33 @@ class StudyFolder:
     def method_results(self, scenario: str, methods: Sequence[str]) -> list[Result]:
         return [self.result(RunSpec(scenario, m)) for m in methods]
 
+    def comparison_runs(self, scenario: str) -> list[tuple[str, RunSpec]]:
+        """``(method, run)`` of the methods compared with the optimum: the report's six,
+        then those of :data:`BEYOND_METHODS` that this folder ran."""
+        ran = {run for run in self.runs if run.scenario == scenario}
+        return [(m, RunSpec(scenario, m)) for m in STUDY_METHODS + BEYOND_METHODS
+                if m in STUDY_METHODS or RunSpec(scenario, m) in ran]
+
+    def has_optima(self) -> bool:
+        """Whether every scenario's bounded and bounded at-rest optima are saved here."""
+        from torquemin.optimal import STUDY_VARIANTS, study_optimum_path
+
+        return all(study_optimum_path(self, s, v).is_file()
+                   for s in self.scenarios for v in STUDY_VARIANTS)
+
+    def optimum(self, scenario: str, variant: str) -> Result:
+        """A saved optimum (``variant``: ``bounded`` or ``bounded_rest``)."""
+        from torquemin.optimal import study_optimum_path
+
+        path = study_optimum_path(self, scenario, variant)
+        if path.name not in self._results:
+            self._results[path.name] = Result.load(path)
+        return self._results[path.name]
+
+    def figure_kinds(self) -> tuple[str, ...]:
+        """The figures of this folder: the report's, and the optimum's when it is here."""
+        return FIGURE_KINDS + (OPTIMAL_FIGURE_KINDS if self.has_optima() else ())
+
     def sweep_results(self, scenario: str) -> list[tuple[int, Result]]:
         return [(p, self.result(mbp_run(scenario, p))) for p in PREVIEW_SWEEP_STEPS]
 
@@ -180,6 +220,12 @@ def _simulate_job(scenario_file: str, method: str, params: dict, out: str) -> st
 def _figure_job(root: str, scenario: str, kind: str) -> str | None:
     path = make_figure(StudyFolder.open(root), scenario, kind)
     return None if path is None else str(path)
+
+
+def _optimum_job(root: str, scenario_file: str) -> list[str]:
+    from torquemin.optimal import solve_study_optima
+
+    return [str(p) for p in solve_study_optima(root, scenario_file)]
 
 
 def _video_job(root: str, scenario: str, fps: float) -> str | None:
@@ -262,15 +308,48 @@ class Summary:
     simulated: int = 0
 
 
+def check_optimal_available(scenarios: Sequence[Any]) -> None:
+    """Refuse ``--optimal`` in one line before any work: CasADi (``torquemin[optimal]``)
+    and DAQP (``torquemin[qp]``) must be installed and every robot must be the planar
+    arm (the optimum's dynamics are written for it only)."""
+    from torquemin.optimal import check_robot, import_casadi
+    from torquemin.optional import require
+
+    import_casadi()
+    require("daqp", "reproduce --optimal (the bounded preview methods mbpb, mbpbd)", "qp",
+            "--optimal")
+    for scenario in scenarios:
+        check_robot(scenario.robot)
+
+
+def _remove_stale_optimal(folder: "StudyFolder", names: Sequence[str]) -> None:
+    """Without ``--optimal``, files of an earlier ``--optimal`` run of the same scenarios
+    would no longer match the results (the page would show them): remove them."""
+    from torquemin.optimal import STUDY_VARIANTS, study_optimum_path
+
+    for name in names:
+        stale = [study_optimum_path(folder, name, v) for v in STUDY_VARIANTS]
+        stale += [folder.run_path(RunSpec(name, m)) for m in BEYOND_METHODS]
+        stale += [folder.figure_path(name, kind) for kind in OPTIMAL_FIGURE_KINDS]
+        for path in stale:
+            path.unlink(missing_ok=True)
+
+
 def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REPORT_SCENARIOS,
-              *, video: bool = True, workers: int | None = None, progress: bool = True,
-              fps: float = 30.0) -> Summary:
+              *, video: bool = True, optimal: bool = False, workers: int | None = None,
+              progress: bool = True, fps: float = 30.0) -> Summary:
     """Run the report's study on ``scenarios`` (shipped names or TOML paths) into
     ``out`` and write every figure, video (unless ``video`` is false), table and the
     HTML page. Returns the written files.
 
+    With ``optimal`` (issue 5), also run the bounded preview methods (``mbpb``,
+    ``mbpbd``, defaults), solve the bounded and bounded at-rest whole-motion optima of
+    each scenario (CasADi/IPOPT), and add the comparison table (results.md,
+    report.html) and a figure per scenario (``<scenario>_beyond.png``).
+
     Bad input raises :class:`UserInputError` before anything is written: an unknown
-    scenario, a repeated one, or an output folder that cannot be written.
+    scenario, a repeated one, an output folder that cannot be written, or ``optimal``
+    without CasADi or DAQP installed.
     """
     from torquemin.scenarios import load_scenario
 
@@ -281,6 +360,8 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
     names = [s.name for s in loaded]
     if len(set(names)) != len(names):
         raise UserInputError(f"scenario names repeat: {', '.join(names)}", field="--scenario")
+    if optimal:
+        check_optimal_available(loaded)
     root = check_writable(out)
     for sub in ("runs", "figures", "videos"):
         if video or sub != "videos":
@@ -290,32 +371,39 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
         for name in names:
             for suffix in (".mp4", ".gif"):
                 Path(f"{folder.video_stem(name)}{suffix}").unlink(missing_ok=True)
+    if not optimal:
+        _remove_stale_optimal(folder, names)
     written: list[Path] = []
     for s in loaded:
         written.append(write_atomic(folder.scenario_path(s.name), Path(s.source).read_bytes()))
-    runs = study_runs(names)
+    runs = study_runs(names, beyond=optimal)
     manifest = {
         "layout_version": LAYOUT_VERSION, "result_format": FORMAT_VERSION,
         "torquemin": __version__, "scenarios": names,
         "runs": [{"scenario": r.scenario, "method": r.method, "preview_steps": r.preview_steps,
                   "file": folder.run_path(r).relative_to(root).as_posix()} for r in runs],
-        "video": video,
+        "video": video, "optimal": optimal,
     }
     # the manifest goes last (after the runs) so that an interrupted run is not a folder
     # that `plot` accepts with results missing
     steps = {s.name: round((s.trajectory.duration + s.hold) / s.dt) for s in loaded}
     order = sorted(runs, key=lambda r: -_cost(r, steps))
-    jobs = [(str(folder.scenario_path(r.scenario)), r.method, r.params, str(folder.run_path(r)))
+    jobs = [(Path(folder.run_path(r)).stem, _simulate_job,
+             (str(folder.scenario_path(r.scenario)), r.method, r.params, str(folder.run_path(r))))
             for r in order]
-    n_render = len(names) * (len(FIGURE_KINDS) + (1 if video else 0)) + 1
+    if optimal:  # the longest jobs (IPOPT, several seconds each) first
+        jobs = [(f"{name} optimum", _optimum_job, (str(root), str(folder.scenario_path(name))))
+                for name in sorted(names, key=lambda n: -steps[n])] + jobs
+    kinds = FIGURE_KINDS + (OPTIMAL_FIGURE_KINDS if optimal else ())
+    n_render = len(names) * (len(kinds) + (1 if video else 0)) + 1
     runner = _Runner(workers or default_workers(), progress, len(jobs) + n_render)
     ok = False
     try:
-        written += [Path(p) for p in runner.run([(Path(j[3]).stem, _simulate_job, j)
-                                                 for j in jobs])]
+        for done in runner.run(jobs):
+            written += [Path(p) for p in ([done] if isinstance(done, str) else done)]
         written.append(write_atomic(root / "manifest.json", json.dumps(manifest, indent=1)))
         folder.manifest = manifest
-        written += _render(folder, runner, video=video, fps=fps)
+        written += _render(folder, runner, video=video, fps=fps, kinds=kinds)
         ok = True
     finally:
         runner.close(cancel=not ok)
@@ -332,18 +420,20 @@ def plot(result_dir: str | os.PathLike, *, video: bool = False, workers: int | N
     check_writable(folder.root / "figures", field_name="RESULT_DIR")
     for run in folder.runs:  # refuse missing or foreign files before drawing anything
         folder.result(run)
-    n_render = len(folder.scenarios) * (len(FIGURE_KINDS) + (1 if video else 0)) + 1
+    kinds = folder.figure_kinds()
+    n_render = len(folder.scenarios) * (len(kinds) + (1 if video else 0)) + 1
     runner = _Runner(workers or default_workers(), progress, n_render)
     ok = False
     try:
-        files = _render(folder, runner, video=video, fps=fps)
+        files = _render(folder, runner, video=video, fps=fps, kinds=kinds)
         ok = True
     finally:
         runner.close(cancel=not ok)
     return Summary(root=folder.root, files=files, seconds=time.perf_counter() - start)
 
 
-def _render(folder: StudyFolder, runner: _Runner, *, video: bool, fps: float) -> list[Path]:
+def _render(folder: StudyFolder, runner: _Runner, *, video: bool, fps: float,
+            kinds: Sequence[str] = FIGURE_KINDS) -> list[Path]:
     from torquemin import report
 
     root = str(folder.root)
@@ -351,7 +441,7 @@ def _render(folder: StudyFolder, runner: _Runner, *, video: bool, fps: float) ->
     if video:  # first: the longest jobs
         tasks += [(f"{s} video", _video_job, (root, s, fps)) for s in folder.scenarios]
     tasks += [(f"{s} {kind}", _figure_job, (root, s, kind))
-              for s in folder.scenarios for kind in FIGURE_KINDS]
+              for s in folder.scenarios for kind in kinds]
     written = [Path(p) for p in runner.run(tasks) if p]
     written += report.write_reports(folder)
     runner.bar.update()
@@ -368,6 +458,7 @@ FIGURE_TITLES = {
     "norms": "joint torque and speed norms",
     "future_torque": "estimated future torque",
     "preview_sweep": "MBP preview sweep",
+    "beyond": "bounded preview and the whole-motion optimum",
 }
 
 
@@ -397,6 +488,18 @@ def future_torque_entries(folder: StudyFolder, scenario: str) -> list[tuple]:
     return entries
 
 
+def beyond_results(folder: StudyFolder, scenario: str) -> tuple[list[Result], list[Result]]:
+    """The runs of the ``beyond`` figure: the report's methods of figures 1-2, and the
+    bounded preview methods this folder ran followed by the bounded and the bounded
+    at-rest optima."""
+    from torquemin.optimal import STUDY_VARIANTS
+
+    new = [folder.result(run) for m, run in folder.comparison_runs(scenario)
+           if m in BEYOND_METHODS]
+    new += [folder.optimum(scenario, v) for v in STUDY_VARIANTS]
+    return folder.method_results(scenario, REPORT_METHODS), new
+
+
 def make_figure(folder: StudyFolder, scenario: str, kind: str) -> Path | None:
     """Draw figure ``kind`` of ``scenario`` from the saved results and save it; ``None``
     when it does not apply (an arm figure for a robot without ``joint_positions``)."""
@@ -422,8 +525,14 @@ def make_figure(folder: StudyFolder, scenario: str, kind: str) -> Path | None:
     elif kind == "preview_sweep":
         limits = folder.result(RunSpec(scenario, "mbp")).torque_upper
         fig = plotting.preview_sweep(sweep_rows(folder, scenario), limits, title=title)
+    elif kind == "beyond":
+        if not folder.has_optima():
+            return None
+        report_runs, new_runs = beyond_results(folder, scenario)
+        fig = plotting.beyond(report_runs, new_runs, title=title)
     else:
-        raise ValueError(f"unknown figure kind {kind!r}; allowed: {', '.join(FIGURE_KINDS)}")
+        raise ValueError(f"unknown figure kind {kind!r}; allowed: "
+                         f"{', '.join(FIGURE_KINDS + OPTIMAL_FIGURE_KINDS)}")
     return plotting.save_figure(fig, folder.figure_path(scenario, kind))
 
 
