@@ -846,9 +846,11 @@ STUDY_VARIANTS = {"bounded": {"bounds": True, "rest": False},
 def study_optimum_path(folder, scenario: str, variant: str):
     """Where a study folder (a :class:`~torquemin.reproduce.StudyFolder` or its root
     path) keeps one optimum."""
+    import os
     from pathlib import Path
 
-    return Path(getattr(folder, "root", folder)) / "runs" / f"{scenario}_optimal_{variant}.npz"
+    root = Path(folder) if isinstance(folder, (str, os.PathLike)) else folder.root
+    return root / "runs" / f"{scenario}_optimal_{variant}.npz"
 
 
 def study_optima(folder) -> dict[str, dict[str, Result]] | None:
