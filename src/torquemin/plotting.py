@@ -269,7 +269,7 @@ def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = ""):
 
 
 def beyond(background: Sequence[Result], foreground: Sequence[Result], title: str = "",
-           clip: float | None = 3.0, norm_clip: float | None = 2.0):
+           clip: float | None = 1.5, norm_clip: float | None = 2.0):
     """Torque per joint [N m], ``||tau||`` [N m] and ``||qd||`` [rad/s] over time [s]:
     the ``foreground`` runs (bounded preview methods, the optima) drawn bold over the
     ``background`` runs (the report's methods) drawn thin and faint, one panel per
