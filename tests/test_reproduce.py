@@ -10,6 +10,7 @@ import pytest
 
 import torquemin as tm
 from torquemin import findings, reproduce
+from torquemin.reproduce import BEYOND_METHODS
 from torquemin.cli import main
 from torquemin.files import write_atomic
 
@@ -242,7 +243,7 @@ def check_optimal_table_goes_into_the_study(study, capsys):
 
 @pytest.mark.slow
 def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tmp_path, capsys):
-    """`reproduce --optimal` (issue 5) on `short`: mbpb and mbpbd saved in runs/ but not
+    """`reproduce --optimal` (issue 5) on `short`: the bounded preview methods saved in runs/ but not
     in results.csv, the two optima solved, the comparison table (every method, the
     optima) in results.md and report.html, and `short_beyond.png` embedded with a
     computed caption; then `plot` redraws it from the saved results."""
@@ -254,7 +255,7 @@ def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tm
     code, out, err = run_cli(["reproduce", "--optimal", "--no-video", "-s", "short",
                               "--out", str(study), "--jobs", "2"], capsys)
     assert code == 0, err
-    for method in ("mbpb", "mbpbd"):
+    for method in BEYOND_METHODS:
         assert tm.Result.load(study / "runs" / f"short_{method}.npz").method == method
     for variant in STUDY_VARIANTS:
         assert tm.Result.load(study / "runs" / f"short_optimal_{variant}.npz").meta[
@@ -268,11 +269,13 @@ def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tm
     assert header.count("|") - 1 - header.count("\\|") == len(COMPARISON_COLUMNS)
     assert "issue 5 goal" in header
     body = [line.split(" | ") for line in table if line.startswith("| short |")]
-    expected = METHODS + ["mbpb", "mbpbd", "optimal (bounded)", "optimal (bounded, at rest)"]
+    expected = METHODS + list(BEYOND_METHODS) + ["optimal (bounded)",
+                                                 "optimal (bounded, at rest)"]
     assert [cells[1] for cells in body] == expected
     by_method = {cells[1]: cells for cells in body}
     assert by_method["optimal (bounded, at rest)"][4] == "1"  # its own ratio
     assert by_method["mbpbd"][-1].startswith("yes")  # meets the goal on short (issue 5)
+    assert by_method["mbpbr"][-1].startswith("yes")
     # the page: the table, and every figure embedded, the new one with its caption
     parser = PageParser()
     text = (study / "report.html").read_text()

@@ -8,7 +8,7 @@ rename, so an interrupted run leaves no half-written file under a final name)::
       runs/<scenario>.toml                 the scenario file as it was run
       runs/<scenario>_<method>.npz         one Result per method (all six)
       runs/<scenario>_mbp_preview<p>.npz   the MBP preview sweep (p = 200 .. 900)
-      runs/<scenario>_mbpb.npz, _mbpbd.npz  with --optimal: the bounded preview methods
+      runs/<scenario>_mbpb.npz, _mbpbd.npz, _mbpbr.npz  with --optimal: the bounded preview methods
       runs/<scenario>_optimal_bounded.npz, _optimal_bounded_rest.npz
                                            with --optimal: the bounded (at-rest) optima
       figures/<scenario>_<kind>.png        kinds: see FIGURE_KINDS (and OPTIMAL_FIGURE_KINDS
@@ -59,7 +59,7 @@ FIGURE_KINDS = ("torque_profiles", "arm_motions", "damped", "norms", "future_tor
                 "preview_sweep")
 #: Methods beyond the report (issue 5), run with ``--optimal`` (``runs/`` and the
 #: comparison with the optimum, not results.csv, which holds the report's six).
-BEYOND_METHODS = ("mbpb", "mbpbd")
+BEYOND_METHODS = ("mbpb", "mbpbd", "mbpbr")
 #: Figures drawn when the folder holds the optima: the bounded preview methods and the
 #: optima beside the report's methods.
 OPTIMAL_FIGURE_KINDS = ("beyond",)
@@ -316,7 +316,7 @@ def check_optimal_available(scenarios: Sequence[Any]) -> None:
     from torquemin.optional import require
 
     import_casadi()
-    require("daqp", "reproduce --optimal (the bounded preview methods mbpb, mbpbd)", "qp",
+    require("daqp", "reproduce --optimal (the bounded preview methods mbpb, mbpbd, mbpbr)", "qp",
             "--optimal")
     for scenario in scenarios:
         check_robot(scenario.robot)
@@ -342,8 +342,8 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
     ``out`` and write every figure, video (unless ``video`` is false), table and the
     HTML page. Returns the written files.
 
-    With ``optimal`` (issue 5), also run the bounded preview methods (``mbpb``,
-    ``mbpbd``, defaults), solve the bounded and bounded at-rest whole-motion optima of
+    With ``optimal`` (issue 5), also run the bounded preview methods
+    (``BEYOND_METHODS``, defaults), solve the bounded and bounded at-rest whole-motion optima of
     each scenario (CasADi/IPOPT), and add the comparison table (results.md,
     report.html) and a figure per scenario (``<scenario>_beyond.png``).
 
