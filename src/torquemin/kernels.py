@@ -28,7 +28,8 @@ import numpy as np
 AVAILABLE = (importlib.util.find_spec("numba") is not None
              and os.environ.get("TORQUEMIN_NO_NUMBA", "") in ("", "0"))
 
-_state = {"enabled": AVAILABLE, "module": None}
+_state = {"enabled": AVAILABLE, "module": None,
+          "reference": os.environ.get("TORQUEMIN_NO_NUMBA", "") not in ("", "0")}
 
 
 def enabled() -> bool:
@@ -36,21 +37,30 @@ def enabled() -> bool:
     return _state["enabled"]
 
 
+def fast_paths() -> bool:
+    """True unless the plain reference was asked for (:func:`reference_path`,
+    ``set_enabled(False)`` or ``TORQUEMIN_NO_NUMBA=1``): the numpy fast paths that need
+    no numba (the exact PTR's model terms and its phase 1 on Pinocchio robots) run then,
+    with or without numba installed."""
+    return not _state["reference"]
+
+
 def set_enabled(flag: bool) -> None:
     """Use the compiled kernels (``True``, only if numba is installed) or the numpy
     reference (``False``) from now on."""
     _state["enabled"] = bool(flag) and AVAILABLE
+    _state["reference"] = not flag
 
 
 @contextlib.contextmanager
 def reference_path() -> Iterator[None]:
     """Run the plain numpy reference inside the ``with`` block."""
-    before = _state["enabled"]
-    _state["enabled"] = False
+    before = _state["enabled"], _state["reference"]
+    _state["enabled"], _state["reference"] = False, True
     try:
         yield
     finally:
-        _state["enabled"] = before
+        _state["enabled"], _state["reference"] = before
 
 
 def compiled():

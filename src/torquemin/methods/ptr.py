@@ -31,6 +31,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
 
+from torquemin import kernels
+from torquemin.errors import UserInputError
 from torquemin.methods import fast
 from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.linalg import min_torque_deviation
@@ -57,6 +59,7 @@ class PTRProblem:
     tau_p: np.ndarray  # (n,) a torque on the affine set [N m]
     N: np.ndarray  # (n, n - m) orthonormal basis of its directions
     M_factor: tuple | None = None  # Cholesky factor of M_k (scipy.linalg.cho_factor)
+    at_next: Snapshot | None = None  # the model at (q_+, qd_k): M, J, g, x at q_+
 
     def next_state(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, dt = self.snap, self.problem.dt
@@ -105,7 +108,23 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
     N = sla.null_space(E)
     return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N,
-                      M_factor=M_factor)
+                      M_factor=M_factor, at_next=at_next)
+
+
+def project_on_feasible_set(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
+                            z_target: np.ndarray) -> np.ndarray | None:
+    """The feasible point nearest to ``tau_p + N z_target`` (N orthonormal: the
+    Euclidean projection in torque space), a small QP solved by DAQP: a start for the
+    active-set Newton method without the feasibility LP. ``None`` when the box misses
+    the affine set (then the LP finds the least-violating torque) or DAQP is not
+    installed (extra ``qp``)."""
+    try:
+        from torquemin.methods.qp_solver import solve_qp
+        sol = solve_qp(np.eye(ptr.N.shape[1]), -np.asarray(z_target, float), ptr.N,
+                       lower - ptr.tau_p, upper - ptr.tau_p, np.zeros(lower.size, np.int32))
+    except UserInputError:  # DAQP missing
+        return None
+    return sol.z if sol.optimal else None
 
 
 def least_violation(ptr: PTRProblem, lower: np.ndarray,
@@ -249,12 +268,14 @@ class PTR(Method):
                 quartic = ptr_quartic(ptr, np.array([0.5 * (lo + hi)]), 0.5 * (hi - lo))
                 u = np.array([minimise_on_interval(quartic.interval_coefficients())])
         else:
-            z_start = None
+            z_start, z_target = None, np.zeros(k)
             if self._warm is not None and self._warm[0] < t:
-                z_warm = ptr.N.T @ (self._warm[1] - ptr.tau_p)
+                z_warm = z_target = ptr.N.T @ (self._warm[1] - ptr.tau_p)
                 tau_warm = ptr.torque(z_warm)
                 if np.all(tau_warm >= lower) and np.all(tau_warm <= upper):
                     z_start = z_warm
+            if z_start is None and kernels.fast_paths():
+                z_start = project_on_feasible_set(ptr, lower, upper, z_target)
             if z_start is None:
                 z_start, scaling = least_violation(ptr, lower, upper)
                 if scaling > 1.0:

@@ -99,42 +99,75 @@ def residual_map(G: np.ndarray) -> np.ndarray:
         return np.linalg.solve(GG + SINGULAR_DAMPING * scale * np.eye(len(GG)), G).T
 
 
-def ptr_quartic(ptr, z0: np.ndarray, scale: float) -> PTRQuartic:
+def velocity_terms_of(robot):
+    """The robot's optional ``velocity_quadratic_terms(q, velocities)`` (see
+    :meth:`torquemin.robots.pinocchio.PinocchioRobot.velocity_quadratic_terms`) when
+    the fast paths are on (:func:`torquemin.kernels.fast_paths`), else ``None``."""
+    if not kernels.fast_paths():
+        return None
+    return getattr(robot, "velocity_quadratic_terms", None)
+
+
+def ptr_quartic(ptr, z0: np.ndarray, scale: float,
+                polarise: bool | None = None) -> PTRQuartic:
     """The exact polynomial of the PTR problem ``ptr`` (a :class:`.ptr.PTRProblem`)
-    about ``z0`` with the step ``scale`` [N m]. Uses ``1 + k (k + 3) / 2`` snapshots at
-    ``q_+`` (3 for ``k = 1``)."""
+    about ``z0`` with the step ``scale`` [N m].
+
+    The quadratic form ``Q`` comes from the robot's ``velocity_quadratic_terms`` when
+    it has one (``k + 1`` evaluations of the velocity-linear factors ``S(q_+, v)``,
+    ``Jdot(q_+, v)``) or, with ``polarise = True`` or without that method (or on the
+    reference path, the default ``polarise = None``), by polarising
+    ``1 + k (k + 3) / 2`` snapshots at ``q_+`` (3 for ``k = 1``). Both give the same
+    coefficients to round-off."""
     problem, snap = ptr.problem, ptr.snap
     robot, dt = problem.robot, problem.dt
     k = ptr.N.shape[1]
     q1 = snap.q + snap.qd * dt
-    M_chol = sla.cho_factor(snap.M, check_finite=False)
+    M_chol = getattr(ptr, "M_factor", None) or sla.cho_factor(snap.M, check_finite=False)
     w0 = snap.qd + dt * sla.cho_solve(M_chol, ptr.tau_p + ptr.N @ z0 - snap.n,
                                       check_finite=False)
     D = (dt * scale) * sla.cho_solve(M_chol, ptr.N, check_finite=False)  # (n, k)
-    at0 = robot.snapshot(q1, w0)
+    if polarise is None:
+        terms = velocity_terms_of(robot)
+    else:
+        terms = None if polarise else getattr(robot, "velocity_quadratic_terms", None)
+    at_next = getattr(ptr, "at_next", None)
+    # M, J and g at q_+ do not depend on the velocity: the set-up's snapshot serves
+    at0 = at_next if terms is not None and at_next is not None else robot.snapshot(q1, w0)
     JMinv = sla.cho_solve(sla.cho_factor(at0.M, check_finite=False), at0.J.T,
                           check_finite=False).T  # J_+ M_+^-1
     mid, weight_sqrt = limit_weighting(robot)
     K = residual_map(JMinv / weight_sqrt)
-
-    def quad(v: np.ndarray, at=None) -> np.ndarray:
-        s = robot.snapshot(q1, v) if at is None else at
-        return JMinv @ (s.S @ v) - s.h
-
     _, _, xdd_next = problem.reference(ptr.t_next)
-    Q0 = quad(w0, at0)
-    rho0 = xdd_next + JMinv @ (at0.g - mid) + Q0
-    m = rho0.size
+    m = at0.J.shape[0]
     R1 = np.empty((m, k))
     R2 = np.empty((m, k, k))
-    for i in range(k):
-        Qi = quad(D[:, i])
-        R2[:, i, i] = Qi
-        R1[:, i] = quad(w0 + D[:, i]) - Q0 - Qi
-    for i in range(k):
-        for j in range(i + 1, k):
-            Bij = 0.5 * (quad(D[:, i] + D[:, j]) - R2[:, i, i] - R2[:, j, j])
-            R2[:, i, j] = R2[:, j, i] = Bij
+    if terms is not None:
+        V = np.vstack([w0, D.T])  # (k + 1, n): the velocities a, d_1 .. d_k
+        S, Jdot = terms(q1, V)
+        # P[i, j] = J_+ M_+^-1 S(V_i) V_j - Jdot(V_i) V_j: Q(a) = P[a, a], 2 B(a, b) =
+        # P[a, b] + P[b, a]
+        P = (np.einsum("inm,jm->ijn", S, V) @ JMinv.T
+             - np.einsum("iam,jm->ija", Jdot, V))
+        Q0 = P[0, 0]
+        R1[:] = (P[0, 1:] + P[1:, 0]).T
+        B = 0.5 * (P[1:, 1:] + P[1:, 1:].transpose(1, 0, 2))  # (k, k, m)
+        R2[:] = B.transpose(2, 0, 1)
+    else:
+        def quad(v: np.ndarray, at=None) -> np.ndarray:
+            s = robot.snapshot(q1, v) if at is None else at
+            return JMinv @ (s.S @ v) - s.h
+
+        Q0 = quad(w0, at0)
+        for i in range(k):
+            Qi = quad(D[:, i])
+            R2[:, i, i] = Qi
+            R1[:, i] = quad(w0 + D[:, i]) - Q0 - Qi
+        for i in range(k):
+            for j in range(i + 1, k):
+                Bij = 0.5 * (quad(D[:, i] + D[:, j]) - R2[:, i, i] - R2[:, j, j])
+                R2[:, i, j] = R2[:, j, i] = Bij
+    rho0 = xdd_next + JMinv @ (at0.g - mid) + Q0
     return PTRQuartic(e0=K @ rho0, E1=K @ R1, E2=np.einsum("am,mij->aij", K, R2),
                       z0=np.asarray(z0, float), scale=float(scale))
 

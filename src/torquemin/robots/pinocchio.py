@@ -371,6 +371,29 @@ class PinocchioRobot:
             J, h = J6[:m].copy(), acc.linear[:m].copy()
         return Snapshot(q=q, qd=qd, M=M, S=S, g=g, J=J, h=h, x=x)
 
+    def velocity_quadratic_terms(self, q: np.ndarray,
+                                 velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity-linear factors of the two velocity quadratics at ``q`` [rad], for
+        each row ``v`` of ``velocities`` (r, n) [rad/s]: ``S[i] = S(q, v)`` (the Coriolis
+        matrix of :meth:`snapshot`, ``c = S(q, v) v``) [N m s/rad] and ``Jdot[i]``
+        (m, n), the task Jacobian's time derivative along ``v``, so ``h = Jdot v``
+        [m/s^2] (rows as in :meth:`snapshot`). Both are linear in ``v``, so the bilinear
+        forms ``S(a) b``, ``Jdot(a) b`` of any two velocities follow from these
+        (used by the exact PTR instead of polarising snapshots). Returns ``(S, Jdot)``
+        with shapes (r, n, n) and (r, m, n)."""
+        pin, model, data, fid = self._pin, self._model, self._data, self._frame_id
+        q = np.asarray(q, dtype=float)
+        V = np.atleast_2d(np.asarray(velocities, dtype=float))
+        n, m = model.nv, self.task_dim
+        S = np.empty((V.shape[0], n, n))
+        Jdot = np.empty((V.shape[0], m, n))
+        for i, v in enumerate(V):
+            S[i] = pin.computeCoriolisMatrix(model, data, q, v)
+            pin.computeJointJacobiansTimeVariation(model, data, q, v)
+            Jdot[i] = pin.getFrameJacobianTimeVariation(model, data, fid,
+                                                        pin.LOCAL_WORLD_ALIGNED)[:m]
+        return S, Jdot
+
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """The frame's position [m] (planar: world x, y; pose: then the rotation matrix
         row by row)."""
