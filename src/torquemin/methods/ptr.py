@@ -37,6 +37,8 @@ from torquemin.methods import fast
 from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
+from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
+from torquemin.methods.qp_solver import _daqp as require_daqp
 from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
                                          minimise_on_polytope, ptr_quartic)
 from torquemin.problem import Problem
@@ -111,22 +113,6 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
                       M_factor=M_factor, at_next=at_next)
 
 
-def project_on_feasible_set(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
-                            z_target: np.ndarray) -> np.ndarray | None:
-    """The feasible point nearest to ``tau_p + N z_target`` (N orthonormal: the
-    Euclidean projection in torque space), a small QP solved by DAQP: a start for the
-    active-set Newton method without the feasibility LP. ``None`` when the box misses
-    the affine set (then the LP finds the least-violating torque) or DAQP is not
-    installed (extra ``qp``)."""
-    try:
-        from torquemin.methods.qp_solver import solve_qp
-        sol = solve_qp(np.eye(ptr.N.shape[1]), -np.asarray(z_target, float), ptr.N,
-                       lower - ptr.tau_p, upper - ptr.tau_p, np.zeros(lower.size, np.int32))
-    except UserInputError:  # DAQP missing
-        return None
-    return sol.z if sol.optimal else None
-
-
 def least_violation(ptr: PTRProblem, lower: np.ndarray,
                     upper: np.ndarray) -> tuple[np.ndarray, float]:
     """The point of the affine set that needs the smallest uniform scaling ``s`` of the
@@ -134,6 +120,10 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
     ``s <= 1`` means the box meets the affine set."""
     mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
     k = ptr.N.shape[1]
+    if kernels.fast_paths():
+        found = least_violation_daqp(ptr, mid, half)
+        if found is not None:
+            return found
     # variables (z, s): +-(tau_p + N z - mid) - s half <= 0
     A = np.vstack([np.hstack([ptr.N, -half[:, None]]), np.hstack([-ptr.N, -half[:, None]])])
     b = np.concatenate([mid - ptr.tau_p, ptr.tau_p - mid])
@@ -143,6 +133,42 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
     if not res.success:  # pragma: no cover - the LP is always feasible and bounded
         raise np.linalg.LinAlgError(f"PTR feasibility LP failed: {res.message}")
     return res.x[:k], float(res.x[-1])
+
+
+#: DAQP's proximal weight for the least-violation LP (its Hessian is zero): the
+#: proximal iterations end on the LP's optimal vertex, the same point as HiGHS's to
+#: about 1e-12 N m on the Panda's closed loop (tests/test_ptr_exact.py compares them).
+LP_PROXIMAL_WEIGHT = 1.0
+
+
+def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
+                         half: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """:func:`least_violation`'s LP solved by DAQP (proximal point iterations on the
+    LP, some 20 times faster than scipy's ``linprog``): ``(z, s)``, or ``None`` when
+    DAQP is not installed (extra ``qp``) or does not report an optimum."""
+    try:
+        daqp = require_daqp()
+    except UserInputError:
+        return None
+    n, k = ptr.N.shape
+    # rows: N z - half s <= mid - tau_p  and  N z + half s >= mid - tau_p
+    A = np.empty((2 * n, k + 1))
+    A[:n, :k] = A[n:, :k] = ptr.N
+    A[:n, k], A[n:, k] = -half, half
+    target = mid - ptr.tau_p
+    big = np.full(n, 1e30)  # DAQP's "no bound"
+    cost = np.zeros(k + 1)
+    cost[k] = 1.0
+    x, _, exitflag, _ = daqp.solve(np.zeros((k + 1, k + 1)), cost, A,
+                                   np.concatenate([target, big]),
+                                   np.concatenate([-big, target]),
+                                   np.zeros(2 * n, dtype=np.int32),
+                                   primal_tol=PRIMAL_TOL, eps_prox=LP_PROXIMAL_WEIGHT,
+                                   eta_prox=1e-14)
+    if exitflag not in OPTIMAL_FLAGS:
+        return None
+    x = np.asarray(x)
+    return x[:k].copy(), float(x[k])
 
 
 def segment(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray) -> tuple[float, float]:
@@ -268,14 +294,12 @@ class PTR(Method):
                 quartic = ptr_quartic(ptr, np.array([0.5 * (lo + hi)]), 0.5 * (hi - lo))
                 u = np.array([minimise_on_interval(quartic.interval_coefficients())])
         else:
-            z_start, z_target = None, np.zeros(k)
+            z_start = None
             if self._warm is not None and self._warm[0] < t:
-                z_warm = z_target = ptr.N.T @ (self._warm[1] - ptr.tau_p)
+                z_warm = ptr.N.T @ (self._warm[1] - ptr.tau_p)
                 tau_warm = ptr.torque(z_warm)
                 if np.all(tau_warm >= lower) and np.all(tau_warm <= upper):
                     z_start = z_warm
-            if z_start is None and kernels.fast_paths():
-                z_start = project_on_feasible_set(ptr, lower, upper, z_target)
             if z_start is None:
                 z_start, scaling = least_violation(ptr, lower, upper)
                 if scaling > 1.0:
