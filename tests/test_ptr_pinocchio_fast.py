@@ -8,7 +8,7 @@ import pytest
 
 import torquemin as tm
 from torquemin import kernels
-from torquemin.methods.ptr import PTR, least_violation, ptr_problem
+from torquemin.methods.ptr import PTR, least_violation, least_violation_daqp, ptr_problem
 from torquemin.methods.ptr_exact import ptr_quartic
 
 pytest.importorskip("pinocchio")
@@ -20,10 +20,12 @@ def panda_problem():
     return tm.load_scenario("panda_line").problem()
 
 
-def random_states(robot, rng, count):
+def random_states(robot, rng, count, speed=1.0, spread=0.3):
+    """``count`` states near ``q0``: position noise ``spread`` [rad], velocity noise
+    ``speed`` [rad/s]."""
+    n = robot.n_joints
     for _ in range(count):
-        yield robot.q0 + 0.3 * rng.standard_normal(robot.n_joints), rng.standard_normal(
-            robot.n_joints)
+        yield robot.q0 + spread * rng.standard_normal(n), speed * rng.standard_normal(n)
 
 
 @pytest.mark.parametrize("task", ["position", "pose"])
@@ -62,18 +64,24 @@ def test_quartic_from_velocity_factors_equals_polarisation(panda_problem, rng):
 
 def test_daqp_least_violation_equals_linprog(panda_problem, rng):
     """DAQP's solution of the least-violation LP is HiGHS's (``linprog``): the same
-    scaling and point, at states where the box meets the affine set and where it
-    does not (limits shrunk)."""
+    scaling and torque, at states where the box meets the affine set (slow, s < 1)
+    and where it does not (far from the line and fast, s > 1)."""
     robot = panda_problem.robot
-    for shrink in (1.0, 0.05):
-        lower, upper = shrink * robot.torque_lower, shrink * robot.torque_upper
-        for q, qd in random_states(robot, rng, 4):
-            ptr = ptr_problem(panda_problem, robot.snapshot(q, qd), 0.3, True)
-            z_fast, s_fast = least_violation(ptr, lower, upper)
+    lower, upper = robot.torque_lower, robot.torque_upper
+    scalings = []
+    for speed, spread, t in ((0.01, 0.001, 0.0), (1.0, 0.3, 0.3)):
+        for q, qd in random_states(robot, rng, 4, speed, spread):
+            ptr = ptr_problem(panda_problem, robot.snapshot(q, qd), t, True)
+            found = least_violation_daqp(ptr, 0.5 * (upper + lower), 0.5 * (upper - lower))
+            assert found is not None  # DAQP's optimum, no fall-back to linprog
+            z_fast, s_fast = found
             with kernels.reference_path():
                 z_ref, s_ref = least_violation(ptr, lower, upper)
             assert abs(s_fast - s_ref) <= 1e-9 * max(1.0, s_ref)
-            assert np.allclose(ptr.torque(z_fast), ptr.torque(z_ref), rtol=0, atol=1e-7)
+            assert np.allclose(ptr.torque(z_fast), ptr.torque(z_ref), rtol=0,
+                               atol=1e-9 * max(1.0, s_ref) * upper.max())
+            scalings.append(s_ref)
+    assert min(scalings) < 1.0 < max(scalings)
 
 
 def test_panda_closed_loop_matches_reference_path(panda_problem):

@@ -135,10 +135,11 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
     return res.x[:k], float(res.x[-1])
 
 
-#: DAQP's proximal weight for the least-violation LP (its Hessian is zero): the
-#: proximal iterations end on the LP's optimal vertex, the same point as HiGHS's to
-#: about 1e-12 N m on the Panda's closed loop (tests/test_ptr_exact.py compares them).
-LP_PROXIMAL_WEIGHT = 1.0
+#: DAQP's proximal weight for the least-violation LP (its Hessian is zero), on ``z``
+#: scaled by the largest half-range: the proximal iterations end on the LP's optimal
+#: vertex, the same point as HiGHS's to about 3e-12 N m at Panda states, in 11-20
+#: iterations (tests/test_ptr_pinocchio_fast.py compares them).
+LP_PROXIMAL_WEIGHT = 1e-2
 
 
 def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
@@ -151,9 +152,10 @@ def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
     except UserInputError:
         return None
     n, k = ptr.N.shape
+    z_scale = float(half.max())  # z = z_scale y: y and s of one size
     # rows: N z - half s <= mid - tau_p  and  N z + half s >= mid - tau_p
     A = np.empty((2 * n, k + 1))
-    A[:n, :k] = A[n:, :k] = ptr.N
+    A[:n, :k] = A[n:, :k] = z_scale * ptr.N
     A[:n, k], A[n:, k] = -half, half
     target = mid - ptr.tau_p
     big = np.full(n, 1e30)  # DAQP's "no bound"
@@ -168,7 +170,7 @@ def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
     if exitflag not in OPTIMAL_FLAGS:
         return None
     x = np.asarray(x)
-    return x[:k].copy(), float(x[k])
+    return z_scale * x[:k], float(x[k])
 
 
 def segment(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray) -> tuple[float, float]:
