@@ -40,7 +40,7 @@ from torquemin.methods.mtnb import limit_weighting
 from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
 from torquemin.methods.qp_solver import _daqp as require_daqp
 from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
-                                         minimise_on_polytope, ptr_quartic)
+                                         minimise_on_polytope, null_space, ptr_quartic)
 from torquemin.problem import Problem
 from torquemin.robots.base import Snapshot
 
@@ -108,7 +108,7 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     E = dt * Minv_T.T
     r = xd_target - J1 @ snap.qd + E @ snap.n
     tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
-    N = sla.null_space(E)
+    N = null_space(E)
     return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N,
                       M_factor=M_factor, at_next=at_next)
 

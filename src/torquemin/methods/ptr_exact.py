@@ -197,6 +197,16 @@ def least_violation_on_line(tau_p: np.ndarray, direction: np.ndarray, lower: np.
 
 
 # ---------------------------------------------------------------------- k > 1
+def null_space(A: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of the null space of ``A`` (columns), as
+    :func:`scipy.linalg.null_space` computes it (SVD, rank to ``max(A.shape) eps``
+    of the largest singular value) without scipy's per-call checks (a third of the
+    active-set loop's time on the Panda)."""
+    _, sv, vt = np.linalg.svd(A, full_matrices=True)
+    tol = max(A.shape) * np.finfo(float).eps * (sv.max() if sv.size else 0.0)
+    return vt[int(np.sum(sv > tol)):].T
+
+
 def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
                          u_start: np.ndarray, max_iterations: int = 100,
                          ) -> tuple[np.ndarray, bool]:
@@ -223,7 +233,7 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
         g, H = quartic.gradient_hessian(u)
         if working:
             Cw = C[working]
-            Z = sla.null_space(Cw)
+            Z = null_space(Cw)
         else:
             Cw = np.zeros((0, k))
             Z = np.eye(k)
