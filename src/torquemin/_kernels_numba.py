@@ -416,6 +416,7 @@ def planar_bounded_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, 
 #: The scalar solvers of :mod:`torquemin.methods.ptr_scalar`, compiled.
 minimise_on_interval = njit(cache=True)(ptr_scalar.minimise_on_interval)
 least_violation_on_line = njit(cache=True)(ptr_scalar.least_violation_on_line)
+active_set_newton = njit(cache=True)(ptr_scalar.active_set_newton)
 
 
 @njit(cache=True)

@@ -214,65 +214,19 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
     ``u_start`` by a primal active-set Newton method (Newton steps on the working
     set's null space, the Hessian's negative curvature clipped, Armijo backtracking,
     blocking constraints added, the most negative multiplier dropped). Returns
-    ``(u, converged)``: ``converged`` means the KKT conditions hold to tolerance."""
-    u = np.array(u_start, float)
-    k = u.size
-    row_norm = np.linalg.norm(C, axis=1)
-    tol_c = 1e-12 * np.maximum(1.0, np.abs(d))
-    working: list[int] = []
-    for i in np.flatnonzero(d - C @ u <= tol_c):
-        if len(working) < k and np.linalg.matrix_rank(C[working + [int(i)]]) == len(working) + 1:
-            working.append(int(i))
-    f = quartic.value(u)
+    ``(u, converged)``: ``converged`` means the KKT conditions hold to tolerance.
+    (:func:`torquemin.methods.ptr_scalar.active_set_newton`, compiled when
+    :mod:`torquemin.kernels` is enabled.)"""
+    u = np.ascontiguousarray(u_start, dtype=float)
     # round-off floor of f: the residual cannot be resolved below eps times its terms
     # (on the redundant robots the future torque can often reach mid exactly: f -> 0)
     e_scale = (np.linalg.norm(quartic.e0) + np.linalg.norm(quartic.E1)
                + np.linalg.norm(quartic.E2)) * max(1.0, float(np.abs(u).max()))
     f_floor = 0.5 * (64 * np.finfo(float).eps * e_scale) ** 2 + 1e-300
-    for _ in range(max_iterations):
-        g, H = quartic.gradient_hessian(u)
-        if working:
-            Cw = C[working]
-            Z = null_space(Cw)
-        else:
-            Cw = np.zeros((0, k))
-            Z = np.eye(k)
-        if Z.shape[1]:
-            gz = Z.T @ g
-            w, V = np.linalg.eigh(Z.T @ H @ Z)
-            w = np.maximum(w, max(1e-12 * float(np.abs(w).max()), 1e-300))
-            p = -Z @ (V @ ((V.T @ gz) / w))
-        else:
-            p = np.zeros(k)
-        # stationary on the working set when the predicted decrease is round-off of f
-        if -float(g @ p) <= 1e-14 * f + f_floor:
-            if not working:
-                return u, True
-            lam = np.linalg.lstsq(Cw.T, -g, rcond=None)[0]
-            tol = 1e-9 * float(np.linalg.norm(g)) / row_norm[working].min() + 1e-300
-            if lam.min() >= -tol:
-                return u, True
-            working.pop(int(np.argmin(lam)))
-            continue
-        Cp = C @ p
-        slack = d - C @ u
-        alpha_max, blocking = 1.0, None
-        for i in np.flatnonzero(Cp > 1e-15 * row_norm * np.linalg.norm(p)):
-            if i in working:
-                continue
-            a = max(slack[i], 0.0) / Cp[i]
-            if a < alpha_max:
-                alpha_max, blocking = a, int(i)
-        alpha, slope = alpha_max, float(g @ p)
-        for _ in range(60):
-            f_new = quartic.value(u + alpha * p)
-            if f_new <= f + 1e-4 * alpha * slope:
-                break
-            alpha *= 0.5
-            blocking = None
-        else:
-            return u, f <= 1e3 * f_floor  # no decrease left: converged only at the floor
-        u, f = u + alpha * p, f_new
-        if blocking is not None:
-            working.append(blocking)
-    return u, False
+    n, k = quartic.E1.shape
+    args = [np.ascontiguousarray(a, dtype=float) for a in
+            (quartic.e0, quartic.E1, quartic.E2.reshape(n * k, k), C, d)]
+    solve = (kernels.compiled().active_set_newton if kernels.enabled()
+             else ptr_scalar.active_set_newton)
+    u, converged = solve(*args, u, float(f_floor), int(max_iterations))
+    return np.asarray(u), bool(converged)

@@ -1,4 +1,4 @@
-"""The two small scalar solvers of the exact PTR, written once in plain Python that
+"""The small solvers of the exact PTR, written once in plain Python (and numpy) that
 numba also compiles (:mod:`torquemin._kernels_numba` wraps these very functions), so the
 reference and the compiled path share one implementation. Self-contained on purpose:
 no calls to other Python functions, arrays in, floats out.
@@ -7,6 +7,8 @@ no calls to other Python functions, arrays in, floats out.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 EPS = 2.220446049250313e-16  # float64 machine epsilon
 
@@ -136,3 +138,110 @@ def least_violation_on_line(tau_p, direction, lower, upper):
                 if violation < best_v:
                     best_z, best_v = z, violation
     return best_z, best_v
+
+
+def active_set_newton(e0, E1, E2, C, d, u_start, f_floor, max_iterations):
+    """Minimise ``0.5 ||e(u)||^2``, ``e(u) = e0 + E1 u + E2[u, u]``, subject to
+    ``C u <= d`` from the feasible ``u_start``: the primal active-set Newton method of
+    :func:`torquemin.methods.ptr_exact.minimise_on_polytope` (which documents it).
+    ``E2`` is given as the (n k, k) array ``E2.reshape(n * k, k)``; ``f_floor`` is the
+    objective's round-off floor. Returns ``(u, converged)``."""
+    n, k, rows = e0.shape[0], u_start.shape[0], C.shape[0]
+    u = u_start.copy()
+    row_norm = np.sqrt((C * C).sum(axis=1))
+    tol_c = 1e-12 * np.maximum(1.0, np.abs(d))
+    working = np.full(rows, -1)  # the working set's rows: working[:nw]
+    nw = 0
+    slack = d - C @ u
+    for i in range(rows):
+        if nw < k and slack[i] <= tol_c[i]:
+            trial = np.empty((nw + 1, k))
+            for r in range(nw):
+                trial[r] = C[working[r]]
+            trial[nw] = C[i]
+            if np.linalg.matrix_rank(trial) == nw + 1:
+                working[nw] = i
+                nw += 1
+    E2_rows = E2.reshape(n, k * k)
+    Eu = (E2 @ u).reshape(n, k)
+    e = e0 + E1 @ u + Eu @ u
+    f = 0.5 * (e @ e)
+    for _ in range(max_iterations):
+        Je = E1 + 2.0 * Eu
+        g = Je.T @ e
+        H = Je.T @ Je + 2.0 * (e @ E2_rows).reshape(k, k)
+        if nw > 0:
+            Cw = np.empty((nw, k))
+            for r in range(nw):
+                Cw[r] = C[working[r]]
+            _, sv, vt = np.linalg.svd(Cw)
+            tol = max(nw, k) * EPS * sv.max()
+            rank = 0
+            for s in sv:
+                if s > tol:
+                    rank += 1
+            Z = vt[rank:].T.copy()
+        else:
+            Cw = np.zeros((0, k))
+            Z = np.eye(k)
+        p = np.zeros(k)
+        if Z.shape[1] > 0:
+            gz = Z.T @ g
+            w, V = np.linalg.eigh(Z.T @ H @ Z)
+            w = np.maximum(w, max(1e-12 * np.abs(w).max(), 1e-300))
+            p = -(Z @ (V @ ((V.T @ gz) / w)))
+        # stationary on the working set when the predicted decrease is round-off of f
+        if -(g @ p) <= 1e-14 * f + f_floor:
+            if nw == 0:
+                return u, True
+            lam = np.linalg.lstsq(Cw.T, -g)[0]
+            norm_min = math.inf
+            for r in range(nw):
+                norm_min = min(norm_min, row_norm[working[r]])
+            tol = 1e-9 * np.sqrt(g @ g) / norm_min + 1e-300
+            drop = 0
+            for r in range(nw):
+                if lam[r] < lam[drop]:
+                    drop = r
+            if lam[drop] >= -tol:
+                return u, True
+            for r in range(drop, nw - 1):
+                working[r] = working[r + 1]
+            nw -= 1
+            working[nw] = -1
+            continue
+        Cp = C @ p
+        slack = d - C @ u
+        p_norm = np.sqrt(p @ p)
+        alpha_max, blocking = 1.0, -1
+        for i in range(rows):
+            if Cp[i] <= 1e-15 * row_norm[i] * p_norm:
+                continue
+            in_working = False
+            for r in range(nw):
+                if working[r] == i:
+                    in_working = True
+            if in_working:
+                continue
+            a = max(slack[i], 0.0) / Cp[i]
+            if a < alpha_max:
+                alpha_max, blocking = a, i
+        alpha, slope = alpha_max, g @ p
+        accepted = False
+        for _ in range(60):
+            u_new = u + alpha * p
+            Eu_new = (E2 @ u_new).reshape(n, k)
+            e_new = e0 + E1 @ u_new + Eu_new @ u_new
+            f_new = 0.5 * (e_new @ e_new)
+            if f_new <= f + 1e-4 * alpha * slope:
+                accepted = True
+                break
+            alpha *= 0.5
+            blocking = -1
+        if not accepted:
+            return u, f <= 1e3 * f_floor  # no decrease left: converged only at the floor
+        u, f, e, Eu = u_new, f_new, e_new, Eu_new
+        if blocking >= 0:
+            working[nw] = blocking
+            nw += 1
+    return u, False
