@@ -39,7 +39,8 @@ from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
 from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
 from torquemin.methods.qp_solver import _daqp as require_daqp
-from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
+from torquemin.methods.ptr_exact import (cholesky_factor, cholesky_solve,
+                                         least_violation_on_line, minimise_on_interval,
                                          minimise_on_polytope, null_space, ptr_quartic)
 from torquemin.problem import Problem
 from torquemin.robots.base import Snapshot
@@ -68,7 +69,7 @@ class PTRProblem:
         if self.M_factor is None:
             qdd = sla.solve(s.M, tau - s.n, assume_a="pos")
         else:
-            qdd = sla.cho_solve(self.M_factor, tau - s.n, check_finite=False)
+            qdd = cholesky_solve(self.M_factor, tau - s.n)
         return s.q + s.qd * dt, s.qd + qdd * dt
 
     def future_torque(self, tau: np.ndarray) -> np.ndarray:
@@ -103,8 +104,8 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     if velocity_feedback:
         xd_target = xd_d + problem.kp @ problem.robot.task_error(x_d, at_next.x)
     # J1 (qd + dt M^-1 (tau - n)) = xd_target  <=>  E tau = r
-    M_factor = sla.cho_factor(snap.M, check_finite=False)
-    Minv_T = sla.cho_solve(M_factor, J1.T, check_finite=False)  # M^-1 J1^T
+    M_factor = cholesky_factor(snap.M)
+    Minv_T = cholesky_solve(M_factor, J1.T)  # M^-1 J1^T
     E = dt * Minv_T.T
     r = xd_target - J1 @ snap.qd + E @ snap.n
     tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
@@ -259,7 +260,7 @@ class PTR(Method):
         else:
             tau, status, tau_future = self._solve_exact(ptr, lower, upper, t)
         self._warm = (t, tau)
-        qdd = sla.solve(snap.M, tau - snap.n, assume_a="pos")
+        qdd = cholesky_solve(ptr.M_factor, tau - snap.n)
         return Step(qdd=qdd, tau=tau, status=status, tau_future=tau_future)
 
     @staticmethod

@@ -38,7 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
+from scipy.linalg import lapack
 
 from torquemin import kernels
 from torquemin.methods import ptr_scalar
@@ -83,17 +83,36 @@ class PTRQuartic:
                          0.5 * r2 @ r2])
 
 
+def cholesky_factor(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``scipy.linalg.cho_factor(A, check_finite=False)`` (the same LAPACK call, so the
+    same bits) without scipy's per-call overhead (some 20 us, several calls a step).
+    Raises :class:`numpy.linalg.LinAlgError` when ``A`` is not positive definite."""
+    c, info = lapack.dpotrf(A, lower=0, clean=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"not positive definite (LAPACK dpotrf info {info})")
+    return c, False
+
+
+def cholesky_solve(factor: tuple[np.ndarray, bool], b: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.cho_solve(factor, b, check_finite=False)`` for a factor of
+    :func:`cholesky_factor` (the same LAPACK call)."""
+    x, info = lapack.dpotrs(factor[0], b, lower=0)
+    if info != 0:  # pragma: no cover - only for malformed arguments
+        raise ValueError(f"LAPACK dpotrs info {info}")
+    return x
+
+
 def residual_map(G: np.ndarray) -> np.ndarray:
     """``K = G^T Gamma^-1`` with ``Gamma = G G^T``, damped exactly as
     :func:`torquemin.methods.linalg.min_norm_residual` damps it, so that the MTNB
     residual is ``K rho``."""
     GG = G @ G.T
     try:
-        chol = sla.cho_factor(GG, check_finite=False)
+        chol = cholesky_factor(GG)
         diag = np.diag(chol[0]) ** 2
         if diag.min() <= SINGULAR_RCOND * diag.max():
             raise np.linalg.LinAlgError("ill-conditioned task")
-        return sla.cho_solve(chol, G, check_finite=False).T
+        return cholesky_solve(chol, G).T
     except np.linalg.LinAlgError:
         scale = max(float(np.trace(GG)), np.finfo(float).tiny)
         return np.linalg.solve(GG + SINGULAR_DAMPING * scale * np.eye(len(GG)), G).T
@@ -123,10 +142,9 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float,
     robot, dt = problem.robot, problem.dt
     k = ptr.N.shape[1]
     q1 = snap.q + snap.qd * dt
-    M_chol = getattr(ptr, "M_factor", None) or sla.cho_factor(snap.M, check_finite=False)
-    w0 = snap.qd + dt * sla.cho_solve(M_chol, ptr.tau_p + ptr.N @ z0 - snap.n,
-                                      check_finite=False)
-    D = (dt * scale) * sla.cho_solve(M_chol, ptr.N, check_finite=False)  # (n, k)
+    M_chol = getattr(ptr, "M_factor", None) or cholesky_factor(snap.M)
+    w0 = snap.qd + dt * cholesky_solve(M_chol, ptr.tau_p + ptr.N @ z0 - snap.n)
+    D = (dt * scale) * cholesky_solve(M_chol, ptr.N)  # (n, k)
     if polarise is None:
         terms = velocity_terms_of(robot)
     else:
@@ -134,8 +152,7 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float,
     at_next = getattr(ptr, "at_next", None)
     # M, J and g at q_+ do not depend on the velocity: the set-up's snapshot serves
     at0 = at_next if terms is not None and at_next is not None else robot.snapshot(q1, w0)
-    JMinv = sla.cho_solve(sla.cho_factor(at0.M, check_finite=False), at0.J.T,
-                          check_finite=False).T  # J_+ M_+^-1
+    JMinv = cholesky_solve(cholesky_factor(at0.M), at0.J.T).T  # J_+ M_+^-1
     mid, weight_sqrt = limit_weighting(robot)
     K = residual_map(JMinv / weight_sqrt)
     _, _, xdd_next = problem.reference(ptr.t_next)
