@@ -41,7 +41,7 @@ from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
 from torquemin.methods.qp_solver import _daqp as require_daqp
 from torquemin.methods.ptr_exact import (cholesky_factor, cholesky_solve,
                                          least_violation_on_line, minimise_on_interval,
-                                         minimise_on_polytope, null_space, ptr_quartic)
+                                         minimise_on_polytope, ptr_quartic)
 from torquemin.problem import Problem
 from torquemin.robots.base import Snapshot
 
@@ -108,8 +108,12 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     Minv_T = cholesky_solve(M_factor, J1.T)  # M^-1 J1^T
     E = dt * Minv_T.T
     r = xd_target - J1 @ snap.qd + E @ snap.n
-    tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
-    N = null_space(E)
+    # one SVD for both: the minimum-norm solution (as lstsq, rcond = max(E.shape) eps)
+    # and the null space (as scipy.linalg.null_space)
+    U, sv, Vt = np.linalg.svd(E, full_matrices=True)
+    rank = int(np.sum(sv > max(E.shape) * np.finfo(float).eps * sv.max()))
+    tau_p = Vt[:rank].T @ ((U[:, :rank].T @ r) / sv[:rank])
+    N = Vt[rank:].T
     return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N,
                       M_factor=M_factor, at_next=at_next)
 

@@ -162,14 +162,12 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float,
     if terms is not None:
         V = np.vstack([w0, D.T])  # (k + 1, n): the velocities a, d_1 .. d_k
         S, Jdot = terms(q1, V)
-        # P[i, j] = J_+ M_+^-1 S(V_i) V_j - Jdot(V_i) V_j: Q(a) = P[a, a], 2 B(a, b) =
-        # P[a, b] + P[b, a]
-        P = (np.einsum("inm,jm->ijn", S, V) @ JMinv.T
-             - np.einsum("iam,jm->ija", Jdot, V))
-        Q0 = P[0, 0]
-        R1[:] = (P[0, 1:] + P[1:, 0]).T
-        B = 0.5 * (P[1:, 1:] + P[1:, 1:].transpose(1, 0, 2))  # (k, k, m)
-        R2[:] = B.transpose(2, 0, 1)
+        # P[i, :, j] = J_+ M_+^-1 S(V_i) V_j - Jdot(V_i) V_j: Q(a) = P[a, :, a],
+        # 2 B(a, b) = P[a, :, b] + P[b, :, a]
+        P = JMinv @ (S @ V.T) - Jdot @ V.T  # (k + 1, m, k + 1)
+        Q0 = P[0, :, 0]
+        R1[:] = P[0, :, 1:] + P[1:, :, 0].T
+        R2[:] = 0.5 * (P[1:, :, 1:].transpose(1, 0, 2) + P[1:, :, 1:].transpose(1, 2, 0))
     else:
         def quad(v: np.ndarray, at=None) -> np.ndarray:
             s = robot.snapshot(q1, v) if at is None else at
@@ -185,7 +183,8 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float,
                 Bij = 0.5 * (quad(D[:, i] + D[:, j]) - R2[:, i, i] - R2[:, j, j])
                 R2[:, i, j] = R2[:, j, i] = Bij
     rho0 = xdd_next + JMinv @ (at0.g - mid) + Q0
-    return PTRQuartic(e0=K @ rho0, E1=K @ R1, E2=np.einsum("am,mij->aij", K, R2),
+    E2 = (K @ R2.reshape(m, k * k)).reshape(-1, k, k)
+    return PTRQuartic(e0=K @ rho0, E1=K @ R1, E2=E2,
                       z0=np.asarray(z0, float), scale=float(scale))
 
 
@@ -214,16 +213,6 @@ def least_violation_on_line(tau_p: np.ndarray, direction: np.ndarray, lower: np.
 
 
 # ---------------------------------------------------------------------- k > 1
-def null_space(A: np.ndarray) -> np.ndarray:
-    """An orthonormal basis of the null space of ``A`` (columns), as
-    :func:`scipy.linalg.null_space` computes it (SVD, rank to ``max(A.shape) eps``
-    of the largest singular value) without scipy's per-call checks (a third of the
-    active-set loop's time on the Panda)."""
-    _, sv, vt = np.linalg.svd(A, full_matrices=True)
-    tol = max(A.shape) * np.finfo(float).eps * (sv.max() if sv.size else 0.0)
-    return vt[int(np.sum(sv > tol)):].T
-
-
 def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
                          u_start: np.ndarray, max_iterations: int = 100,
                          ) -> tuple[np.ndarray, bool]:
