@@ -311,6 +311,7 @@ class PinocchioRobot:
         self._data = model.createData()
         self._pin = pin
         self._zeros = np.zeros(n)
+        self._below_diagonal = np.tril_indices(n, -1)
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0):
             a.setflags(write=False)
 
@@ -356,8 +357,8 @@ class PinocchioRobot:
         pin, model, data, fid = self._pin, self._model, self._data, self._frame_id
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = np.array(pin.crba(model, data, q))  # the upper triangle is filled
+        M[self._below_diagonal] = M.T[self._below_diagonal]
         S = pin.computeCoriolisMatrix(model, data, q, qd).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
         pin.forwardKinematics(model, data, q, qd, self._zeros)
