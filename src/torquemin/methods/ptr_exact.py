@@ -15,9 +15,12 @@ quadratic polynomial in ``u``,
     e(u) = e_0 + E_1 u + E_2[u, u],
 
 and the objective ``0.5 ||e(u)||^2`` a quartic. The coefficients are exact: the
-quadratic form ``Q(v) = J_+ M_+^-1 S(q_+, v) v - h(q_+, v)`` is sampled with the robot's
-own snapshots at ``q_+`` and its bilinear form recovered by polarisation,
-``2 B(a, b) = Q(a + b) - Q(a) - Q(b)``. The variable ``u`` is scaled to the feasible
+quadratic form ``Q(v) = J_+ M_+^-1 S(q_+, v) v - h(q_+, v)`` comes either from the
+velocity-linear factors ``S(q_+, v)`` and ``Jdot(q_+, v)`` (``h = Jdot v``) at ``k + 1``
+velocities, when the robot has ``velocity_quadratic_terms`` (Pinocchio robots), since
+``2 B(a, b) = J_+ M_+^-1 (S(a) b + S(b) a) - Jdot(a) b - Jdot(b) a``; or from the robot's
+own snapshots at ``q_+``, its bilinear form recovered by polarisation,
+``2 B(a, b) = Q(a + b) - Q(a) - Q(b)`` (any robot, and the reference path). The variable ``u`` is scaled to the feasible
 set's extent so that the coefficients are of comparable size.
 
 Minimisers:
