@@ -31,11 +31,16 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
 
+from torquemin import kernels
+from torquemin.errors import UserInputError
 from torquemin.methods import fast
 from torquemin.methods.base import Method, Status, Step, require
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
-from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
+from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
+from torquemin.methods.qp_solver import _daqp as require_daqp
+from torquemin.methods.ptr_exact import (cholesky_factor, cholesky_solve,
+                                         least_violation_on_line, minimise_on_interval,
                                          minimise_on_polytope, ptr_quartic)
 from torquemin.problem import Problem
 from torquemin.robots.base import Snapshot
@@ -57,13 +62,14 @@ class PTRProblem:
     tau_p: np.ndarray  # (n,) a torque on the affine set [N m]
     N: np.ndarray  # (n, n - m) orthonormal basis of its directions
     M_factor: tuple | None = None  # Cholesky factor of M_k (scipy.linalg.cho_factor)
+    at_next: Snapshot | None = None  # the model at (q_+, qd_k): M, J, g, x at q_+
 
     def next_state(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, dt = self.snap, self.problem.dt
         if self.M_factor is None:
             qdd = sla.solve(s.M, tau - s.n, assume_a="pos")
         else:
-            qdd = sla.cho_solve(self.M_factor, tau - s.n, check_finite=False)
+            qdd = cholesky_solve(self.M_factor, tau - s.n)
         return s.q + s.qd * dt, s.qd + qdd * dt
 
     def future_torque(self, tau: np.ndarray) -> np.ndarray:
@@ -98,14 +104,18 @@ def ptr_problem(problem: Problem, snap: Snapshot, t: float,
     if velocity_feedback:
         xd_target = xd_d + problem.kp @ problem.robot.task_error(x_d, at_next.x)
     # J1 (qd + dt M^-1 (tau - n)) = xd_target  <=>  E tau = r
-    M_factor = sla.cho_factor(snap.M, check_finite=False)
-    Minv_T = sla.cho_solve(M_factor, J1.T, check_finite=False)  # M^-1 J1^T
+    M_factor = cholesky_factor(snap.M)
+    Minv_T = cholesky_solve(M_factor, J1.T)  # M^-1 J1^T
     E = dt * Minv_T.T
     r = xd_target - J1 @ snap.qd + E @ snap.n
-    tau_p = np.linalg.lstsq(E, r, rcond=None)[0]
-    N = sla.null_space(E)
+    # one SVD for both: the minimum-norm solution (as lstsq, rcond = max(E.shape) eps)
+    # and the null space (as scipy.linalg.null_space)
+    U, sv, Vt = np.linalg.svd(E, full_matrices=True)
+    rank = int(np.sum(sv > max(E.shape) * np.finfo(float).eps * sv.max()))
+    tau_p = Vt[:rank].T @ ((U[:, :rank].T @ r) / sv[:rank])
+    N = Vt[rank:].T
     return PTRProblem(problem=problem, snap=snap, t_next=t1, tau_p=tau_p, N=N,
-                      M_factor=M_factor)
+                      M_factor=M_factor, at_next=at_next)
 
 
 def least_violation(ptr: PTRProblem, lower: np.ndarray,
@@ -115,6 +125,10 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
     ``s <= 1`` means the box meets the affine set."""
     mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
     k = ptr.N.shape[1]
+    if kernels.fast_paths():
+        found = least_violation_daqp(ptr, mid, half)
+        if found is not None:
+            return found
     # variables (z, s): +-(tau_p + N z - mid) - s half <= 0
     A = np.vstack([np.hstack([ptr.N, -half[:, None]]), np.hstack([-ptr.N, -half[:, None]])])
     b = np.concatenate([mid - ptr.tau_p, ptr.tau_p - mid])
@@ -124,6 +138,44 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
     if not res.success:  # pragma: no cover - the LP is always feasible and bounded
         raise np.linalg.LinAlgError(f"PTR feasibility LP failed: {res.message}")
     return res.x[:k], float(res.x[-1])
+
+
+#: DAQP's proximal weight for the least-violation LP (its Hessian is zero), on ``z``
+#: scaled by the largest half-range: the proximal iterations end on the LP's optimal
+#: vertex, the same point as HiGHS's to about 3e-12 N m at Panda states, in 11-20
+#: iterations (tests/test_ptr_pinocchio_fast.py compares them).
+LP_PROXIMAL_WEIGHT = 1e-2
+
+
+def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
+                         half: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """:func:`least_violation`'s LP solved by DAQP (proximal point iterations on the
+    LP, some 20 times faster than scipy's ``linprog``): ``(z, s)``, or ``None`` when
+    DAQP is not installed (extra ``qp``) or does not report an optimum."""
+    try:
+        daqp = require_daqp()
+    except UserInputError:
+        return None
+    n, k = ptr.N.shape
+    z_scale = float(half.max())  # z = z_scale y: y and s of one size
+    # rows: N z - half s <= mid - tau_p  and  N z + half s >= mid - tau_p
+    A = np.empty((2 * n, k + 1))
+    A[:n, :k] = A[n:, :k] = z_scale * ptr.N
+    A[:n, k], A[n:, k] = -half, half
+    target = mid - ptr.tau_p
+    big = np.full(n, 1e30)  # DAQP's "no bound"
+    cost = np.zeros(k + 1)
+    cost[k] = 1.0
+    x, _, exitflag, _ = daqp.solve(np.zeros((k + 1, k + 1)), cost, A,
+                                   np.concatenate([target, big]),
+                                   np.concatenate([-big, target]),
+                                   np.zeros(2 * n, dtype=np.int32),
+                                   primal_tol=PRIMAL_TOL, eps_prox=LP_PROXIMAL_WEIGHT,
+                                   eta_prox=1e-14)
+    if exitflag not in OPTIMAL_FLAGS:
+        return None
+    x = np.asarray(x)
+    return z_scale * x[:k], float(x[k])
 
 
 def segment(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray) -> tuple[float, float]:
@@ -212,7 +264,7 @@ class PTR(Method):
         else:
             tau, status, tau_future = self._solve_exact(ptr, lower, upper, t)
         self._warm = (t, tau)
-        qdd = sla.solve(snap.M, tau - snap.n, assume_a="pos")
+        qdd = cholesky_solve(ptr.M_factor, tau - snap.n)
         return Step(qdd=qdd, tau=tau, status=status, tau_future=tau_future)
 
     @staticmethod

@@ -15,9 +15,12 @@ quadratic polynomial in ``u``,
     e(u) = e_0 + E_1 u + E_2[u, u],
 
 and the objective ``0.5 ||e(u)||^2`` a quartic. The coefficients are exact: the
-quadratic form ``Q(v) = J_+ M_+^-1 S(q_+, v) v - h(q_+, v)`` is sampled with the robot's
-own snapshots at ``q_+`` and its bilinear form recovered by polarisation,
-``2 B(a, b) = Q(a + b) - Q(a) - Q(b)``. The variable ``u`` is scaled to the feasible
+quadratic form ``Q(v) = J_+ M_+^-1 S(q_+, v) v - h(q_+, v)`` comes either from the
+velocity-linear factors ``S(q_+, v)`` and ``Jdot(q_+, v)`` (``h = Jdot v``) at ``k + 1``
+velocities, when the robot has ``velocity_quadratic_terms`` (Pinocchio robots), since
+``2 B(a, b) = J_+ M_+^-1 (S(a) b + S(b) a) - Jdot(a) b - Jdot(b) a``; or from the robot's
+own snapshots at ``q_+``, its bilinear form recovered by polarisation,
+``2 B(a, b) = Q(a + b) - Q(a) - Q(b)`` (any robot, and the reference path). The variable ``u`` is scaled to the feasible
 set's extent so that the coefficients are of comparable size.
 
 Minimisers:
@@ -38,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
+from scipy.linalg import lapack
 
 from torquemin import kernels
 from torquemin.methods import ptr_scalar
@@ -83,59 +86,108 @@ class PTRQuartic:
                          0.5 * r2 @ r2])
 
 
+def cholesky_factor(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``scipy.linalg.cho_factor(A, check_finite=False)`` (the same LAPACK call, so the
+    same bits) without scipy's per-call overhead (some 20 us, several calls a step).
+    Raises :class:`numpy.linalg.LinAlgError` when ``A`` is not positive definite."""
+    c, info = lapack.dpotrf(A, lower=0, clean=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"not positive definite (LAPACK dpotrf info {info})")
+    return c, False
+
+
+def cholesky_solve(factor: tuple[np.ndarray, bool], b: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.cho_solve(factor, b, check_finite=False)`` for a factor of
+    :func:`cholesky_factor` (the same LAPACK call)."""
+    x, info = lapack.dpotrs(factor[0], b, lower=0)
+    if info != 0:  # pragma: no cover - only for malformed arguments
+        raise ValueError(f"LAPACK dpotrs info {info}")
+    return x
+
+
 def residual_map(G: np.ndarray) -> np.ndarray:
     """``K = G^T Gamma^-1`` with ``Gamma = G G^T``, damped exactly as
     :func:`torquemin.methods.linalg.min_norm_residual` damps it, so that the MTNB
     residual is ``K rho``."""
     GG = G @ G.T
     try:
-        chol = sla.cho_factor(GG, check_finite=False)
+        chol = cholesky_factor(GG)
         diag = np.diag(chol[0]) ** 2
         if diag.min() <= SINGULAR_RCOND * diag.max():
             raise np.linalg.LinAlgError("ill-conditioned task")
-        return sla.cho_solve(chol, G, check_finite=False).T
+        return cholesky_solve(chol, G).T
     except np.linalg.LinAlgError:
         scale = max(float(np.trace(GG)), np.finfo(float).tiny)
         return np.linalg.solve(GG + SINGULAR_DAMPING * scale * np.eye(len(GG)), G).T
 
 
-def ptr_quartic(ptr, z0: np.ndarray, scale: float) -> PTRQuartic:
+def velocity_terms_of(robot):
+    """The robot's optional ``velocity_quadratic_terms(q, velocities)`` (see
+    :meth:`torquemin.robots.pinocchio.PinocchioRobot.velocity_quadratic_terms`) when
+    the fast paths are on (:func:`torquemin.kernels.fast_paths`), else ``None``."""
+    if not kernels.fast_paths():
+        return None
+    return getattr(robot, "velocity_quadratic_terms", None)
+
+
+def ptr_quartic(ptr, z0: np.ndarray, scale: float,
+                polarise: bool | None = None) -> PTRQuartic:
     """The exact polynomial of the PTR problem ``ptr`` (a :class:`.ptr.PTRProblem`)
-    about ``z0`` with the step ``scale`` [N m]. Uses ``1 + k (k + 3) / 2`` snapshots at
-    ``q_+`` (3 for ``k = 1``)."""
+    about ``z0`` with the step ``scale`` [N m].
+
+    The quadratic form ``Q`` comes from the robot's ``velocity_quadratic_terms`` when
+    it has one (``k + 1`` evaluations of the velocity-linear factors ``S(q_+, v)``,
+    ``Jdot(q_+, v)``) or, with ``polarise = True`` or without that method (or on the
+    reference path, the default ``polarise = None``), by polarising
+    ``1 + k (k + 3) / 2`` snapshots at ``q_+`` (3 for ``k = 1``). Both give the same
+    coefficients to round-off."""
     problem, snap = ptr.problem, ptr.snap
     robot, dt = problem.robot, problem.dt
     k = ptr.N.shape[1]
     q1 = snap.q + snap.qd * dt
-    M_chol = sla.cho_factor(snap.M, check_finite=False)
-    w0 = snap.qd + dt * sla.cho_solve(M_chol, ptr.tau_p + ptr.N @ z0 - snap.n,
-                                      check_finite=False)
-    D = (dt * scale) * sla.cho_solve(M_chol, ptr.N, check_finite=False)  # (n, k)
-    at0 = robot.snapshot(q1, w0)
-    JMinv = sla.cho_solve(sla.cho_factor(at0.M, check_finite=False), at0.J.T,
-                          check_finite=False).T  # J_+ M_+^-1
+    M_chol = getattr(ptr, "M_factor", None) or cholesky_factor(snap.M)
+    w0 = snap.qd + dt * cholesky_solve(M_chol, ptr.tau_p + ptr.N @ z0 - snap.n)
+    D = (dt * scale) * cholesky_solve(M_chol, ptr.N)  # (n, k)
+    if polarise is None:
+        terms = velocity_terms_of(robot)
+    else:
+        terms = None if polarise else getattr(robot, "velocity_quadratic_terms", None)
+    at_next = getattr(ptr, "at_next", None)
+    # M, J and g at q_+ do not depend on the velocity: the set-up's snapshot serves
+    at0 = at_next if terms is not None and at_next is not None else robot.snapshot(q1, w0)
+    JMinv = cholesky_solve(cholesky_factor(at0.M), at0.J.T).T  # J_+ M_+^-1
     mid, weight_sqrt = limit_weighting(robot)
     K = residual_map(JMinv / weight_sqrt)
-
-    def quad(v: np.ndarray, at=None) -> np.ndarray:
-        s = robot.snapshot(q1, v) if at is None else at
-        return JMinv @ (s.S @ v) - s.h
-
     _, _, xdd_next = problem.reference(ptr.t_next)
-    Q0 = quad(w0, at0)
-    rho0 = xdd_next + JMinv @ (at0.g - mid) + Q0
-    m = rho0.size
+    m = at0.J.shape[0]
     R1 = np.empty((m, k))
     R2 = np.empty((m, k, k))
-    for i in range(k):
-        Qi = quad(D[:, i])
-        R2[:, i, i] = Qi
-        R1[:, i] = quad(w0 + D[:, i]) - Q0 - Qi
-    for i in range(k):
-        for j in range(i + 1, k):
-            Bij = 0.5 * (quad(D[:, i] + D[:, j]) - R2[:, i, i] - R2[:, j, j])
-            R2[:, i, j] = R2[:, j, i] = Bij
-    return PTRQuartic(e0=K @ rho0, E1=K @ R1, E2=np.einsum("am,mij->aij", K, R2),
+    if terms is not None:
+        V = np.vstack([w0, D.T])  # (k + 1, n): the velocities a, d_1 .. d_k
+        S, Jdot = terms(q1, V)
+        # P[i, :, j] = J_+ M_+^-1 S(V_i) V_j - Jdot(V_i) V_j: Q(a) = P[a, :, a],
+        # 2 B(a, b) = P[a, :, b] + P[b, :, a]
+        P = JMinv @ (S @ V.T) - Jdot @ V.T  # (k + 1, m, k + 1)
+        Q0 = P[0, :, 0]
+        R1[:] = P[0, :, 1:] + P[1:, :, 0].T
+        R2[:] = 0.5 * (P[1:, :, 1:].transpose(1, 0, 2) + P[1:, :, 1:].transpose(1, 2, 0))
+    else:
+        def quad(v: np.ndarray, at=None) -> np.ndarray:
+            s = robot.snapshot(q1, v) if at is None else at
+            return JMinv @ (s.S @ v) - s.h
+
+        Q0 = quad(w0, at0)
+        for i in range(k):
+            Qi = quad(D[:, i])
+            R2[:, i, i] = Qi
+            R1[:, i] = quad(w0 + D[:, i]) - Q0 - Qi
+        for i in range(k):
+            for j in range(i + 1, k):
+                Bij = 0.5 * (quad(D[:, i] + D[:, j]) - R2[:, i, i] - R2[:, j, j])
+                R2[:, i, j] = R2[:, j, i] = Bij
+    rho0 = xdd_next + JMinv @ (at0.g - mid) + Q0
+    E2 = (K @ R2.reshape(m, k * k)).reshape(-1, k, k)
+    return PTRQuartic(e0=K @ rho0, E1=K @ R1, E2=E2,
                       z0=np.asarray(z0, float), scale=float(scale))
 
 
@@ -171,65 +223,19 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
     ``u_start`` by a primal active-set Newton method (Newton steps on the working
     set's null space, the Hessian's negative curvature clipped, Armijo backtracking,
     blocking constraints added, the most negative multiplier dropped). Returns
-    ``(u, converged)``: ``converged`` means the KKT conditions hold to tolerance."""
-    u = np.array(u_start, float)
-    k = u.size
-    row_norm = np.linalg.norm(C, axis=1)
-    tol_c = 1e-12 * np.maximum(1.0, np.abs(d))
-    working: list[int] = []
-    for i in np.flatnonzero(d - C @ u <= tol_c):
-        if len(working) < k and np.linalg.matrix_rank(C[working + [int(i)]]) == len(working) + 1:
-            working.append(int(i))
-    f = quartic.value(u)
+    ``(u, converged)``: ``converged`` means the KKT conditions hold to tolerance.
+    (:func:`torquemin.methods.ptr_scalar.active_set_newton`, compiled when
+    :mod:`torquemin.kernels` is enabled.)"""
+    u = np.ascontiguousarray(u_start, dtype=float)
     # round-off floor of f: the residual cannot be resolved below eps times its terms
     # (on the redundant robots the future torque can often reach mid exactly: f -> 0)
     e_scale = (np.linalg.norm(quartic.e0) + np.linalg.norm(quartic.E1)
                + np.linalg.norm(quartic.E2)) * max(1.0, float(np.abs(u).max()))
     f_floor = 0.5 * (64 * np.finfo(float).eps * e_scale) ** 2 + 1e-300
-    for _ in range(max_iterations):
-        g, H = quartic.gradient_hessian(u)
-        if working:
-            Cw = C[working]
-            Z = sla.null_space(Cw)
-        else:
-            Cw = np.zeros((0, k))
-            Z = np.eye(k)
-        if Z.shape[1]:
-            gz = Z.T @ g
-            w, V = np.linalg.eigh(Z.T @ H @ Z)
-            w = np.maximum(w, max(1e-12 * float(np.abs(w).max()), 1e-300))
-            p = -Z @ (V @ ((V.T @ gz) / w))
-        else:
-            p = np.zeros(k)
-        # stationary on the working set when the predicted decrease is round-off of f
-        if -float(g @ p) <= 1e-14 * f + f_floor:
-            if not working:
-                return u, True
-            lam = np.linalg.lstsq(Cw.T, -g, rcond=None)[0]
-            tol = 1e-9 * float(np.linalg.norm(g)) / row_norm[working].min() + 1e-300
-            if lam.min() >= -tol:
-                return u, True
-            working.pop(int(np.argmin(lam)))
-            continue
-        Cp = C @ p
-        slack = d - C @ u
-        alpha_max, blocking = 1.0, None
-        for i in np.flatnonzero(Cp > 1e-15 * row_norm * np.linalg.norm(p)):
-            if i in working:
-                continue
-            a = max(slack[i], 0.0) / Cp[i]
-            if a < alpha_max:
-                alpha_max, blocking = a, int(i)
-        alpha, slope = alpha_max, float(g @ p)
-        for _ in range(60):
-            f_new = quartic.value(u + alpha * p)
-            if f_new <= f + 1e-4 * alpha * slope:
-                break
-            alpha *= 0.5
-            blocking = None
-        else:
-            return u, f <= 1e3 * f_floor  # no decrease left: converged only at the floor
-        u, f = u + alpha * p, f_new
-        if blocking is not None:
-            working.append(blocking)
-    return u, False
+    n, k = quartic.E1.shape
+    args = [np.ascontiguousarray(a, dtype=float) for a in
+            (quartic.e0, quartic.E1, quartic.E2.reshape(n * k, k), C, d)]
+    solve = (kernels.compiled().active_set_newton if kernels.enabled()
+             else ptr_scalar.active_set_newton)
+    u, converged = solve(*args, u, float(f_floor), int(max_iterations))
+    return np.asarray(u), bool(converged)
