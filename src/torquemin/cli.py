@@ -44,7 +44,7 @@ def _check_out(out: Path) -> Path:
 
 
 PLANT_HELP = ("What advances the state: model (the report's eq. 9 on the method's own "
-              "model) or mujoco (MuJoCo applies the torque); default: the scenario's [plant].")
+              "model) or mujoco (MuJoCo applies the torque); default: the scenario's \\[plant] table.")
 
 
 @app.command()
@@ -148,7 +148,7 @@ def reproduce(
     optimal: bool = typer.Option(
         False, "--optimal", help="Also run mbpb and mbpbd, solve the bounded (at-rest) "
         "whole-motion optima and add the comparison table and figures (needs "
-        "torquemin[optimal])."),
+        "torquemin\\[optimal])."),
 ) -> None:
     """Reproduce the report's study: every run, figure, video, table and report.html."""
     from torquemin.reproduce import reproduce as run_study
