@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -105,8 +106,10 @@ def _coerce(method: str, key: str, value: Any, annotation: Any) -> Any:
             raise MethodError(f"{where} must be an integer, got {value!r}", field="param")
         return int(value)
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise MethodError(f"{where} must be a number, got {value!r}", field="param")
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value)):
+            raise MethodError(f"{where} must be a finite number, got {value!r}",
+                              field="param")
         return float(value)
     return value
 
