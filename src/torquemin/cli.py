@@ -73,6 +73,8 @@ def run(
     if out is not None:
         out = _check_out(out)
     result = run_scenario(loaded, method, params, plant=chosen)
+    if result.steps == 0:  # broke down at the first step: nothing to measure
+        raise NumericalBreakdown(result.error)
     values = metrics(result)
     if out is not None:
         from torquemin.plotting import save_torque_profile
@@ -110,10 +112,14 @@ def compare(
 
     loaded = load_scenario(scenario)
     chosen = scenario_plant(loaded, plant)
-    rows = []
+    rows, errors = [], []
     for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
                      disable=as_json or not sys.stderr.isatty(), leave=False):
-        rows.append(metrics(run_scenario(loaded, name, plant=chosen)))
+        result = run_scenario(loaded, name, plant=chosen)
+        if result.error:
+            errors.append(f"{name}: {result.error}")
+        if result.steps:  # a run that broke down at its first step has no row
+            rows.append(metrics(result))
     if as_json:
         typer.echo(json.dumps(rows))
         return
@@ -125,9 +131,8 @@ def compare(
         typer.echo(render(["method", "max ||qdd_realised - qdd|| [rad/s^2]", "max err [m]"],
                           [[r["method"], r["max_acceleration_mismatch"],
                             r["max_tracking_error"]] for r in rows]))
-    for row in rows:
-        if row["error"]:
-            typer.echo(f"{row['method']}: {row['error']}", err=True)
+    for line in errors:
+        typer.echo(line, err=True)
 
 
 def _list_written(summary) -> None:

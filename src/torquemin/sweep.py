@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from torquemin import __version__
-from torquemin.errors import TorqueminError, UserInputError
+from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 from torquemin.files import atomic_output, write_atomic
 from torquemin.optional import require
 from torquemin.study import Motion, Run, Study, build_robot, canonical_hash
@@ -109,6 +109,8 @@ def execute_run(task: dict) -> dict:
     result = None
     try:
         result = simulate_motion(motion, task["method"], task["params"])
+        if result.steps == 0:  # broke down at the first step: no metrics, say why
+            raise NumericalBreakdown(result.error)
         values = metrics(result)
         row["outcome"] = "breakdown" if result.error else "ok"
         row.update(metric_columns(values))
