@@ -185,7 +185,7 @@ class ResultsFolder:
             return json.loads(info_path.read_text())
         except (OSError, ValueError):
             raise SweepFolderError(f"{self.path} is not a sweep results folder (no readable "
-                                   "study.json)", field="DIR") from None
+                                   "study.json)", field="FOLDER") from None
 
     def parts(self) -> list[Path]:
         return sorted(self.runs.glob("part-*.parquet")) if self.runs.is_dir() else []
@@ -213,7 +213,7 @@ class ResultsFolder:
         pq = require_extra("pyarrow.parquet")
         parts = self.parts()
         if not parts:
-            raise SweepFolderError(f"{self.path} has no finished runs yet", field="DIR")
+            raise SweepFolderError(f"{self.path} has no finished runs yet", field="FOLDER")
         table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
         ids = table.column("run_id").to_pylist()
         first: dict[str, int] = {}
