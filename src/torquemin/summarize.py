@@ -14,11 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from torquemin.files import write_atomic
+from torquemin.stability import FINAL_SPEED
 from torquemin.sweep import ResultsFolder, load_table
 from torquemin.table import render
 
-#: A run "ends at rest" when its final joint speed norm is below this [rad/s].
-REST_SPEED = 0.05
+#: A run "ends at rest" when its final joint speed norm is below this [rad/s]: the
+#: bounded-and-stable goal's own threshold (:data:`torquemin.stability.FINAL_SPEED`).
+REST_SPEED = FINAL_SPEED
 
 #: (key, header) of the summary table, in order.
 COLUMNS = (
