@@ -16,7 +16,7 @@ With one preview sample this is exactly MBP (the problem is built by
 ``0.5 (w_k ||tau_0 - tau_D,0||^2 + sum_j (w_+ / N) ||tau_j - tau_D,j||^2)`` with the
 momentum-damping target ``tau_D,j = -d M_j v_j`` (``d = 0`` for ``mbpb``; MBPD's
 substitution ``S -> S + d M``, report eq. 28). ``null_space_damping`` ``d_N`` [1/s]
-adds the target ``-d_N M_j P_j v_j`` at the current and first previewed sample, with
+adds the target ``-d_N M_j P_j v_j`` at the current and every previewed sample, with
 ``P = I - M^-1 J^T (J M^-1 J^T)^-1 J`` the inertia-weighted null-space projector: it
 damps only the self-motion, not the momentum the task itself needs.
 ``terminal_rest_weight`` ``w_r`` (dimensionless, relative to ``w_+ / N``) adds, for the
