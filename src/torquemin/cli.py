@@ -12,7 +12,8 @@ from typing import Any, List, Optional
 
 import typer
 
-from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
+from torquemin.errors import (MissingDependency, NumericalBreakdown, TorqueminError,
+                              UserInputError)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
                   help="Torque-optimal redundancy resolution for robot manipulators.")
@@ -112,14 +113,22 @@ def compare(
 
     loaded = load_scenario(scenario)
     chosen = scenario_plant(loaded, plant)
-    rows, errors = [], []
+    rows, errors, skipped = [], [], []
     for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
                      disable=as_json or not sys.stderr.isatty(), leave=False):
-        result = run_scenario(loaded, name, plant=chosen)
+        try:
+            result = run_scenario(loaded, name, plant=chosen)
+        except MissingDependency as exc:  # e.g. mbpb without DAQP: the others still run
+            skipped.append((name, exc))
+            continue
         if result.error:
             errors.append(f"{name}: {result.error}")
         if result.steps:  # a run that broke down at its first step has no row
             rows.append(metrics(result))
+    if skipped and not rows:
+        raise skipped[0][1]
+    for name, exc in skipped:
+        typer.echo(f"{name} skipped: {exc}", err=True)
     if as_json:
         typer.echo(json.dumps(rows))
         return

@@ -34,5 +34,9 @@ class ResultFormatError(UserInputError):
     """A saved result that is not a torquemin result, or written by another format version."""
 
 
+class MissingDependency(UserInputError):
+    """An optional dependency is not installed; the message names the extra to install."""
+
+
 class NumericalBreakdown(TorqueminError, ArithmeticError):
     """A step produced a singular system or a non-finite value."""

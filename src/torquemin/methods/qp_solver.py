@@ -28,7 +28,7 @@ INFEASIBLE_FLAG = -1
 
 
 def _daqp():
-    return require("daqp", "the bounded preview methods (mbpb, mbpbd)", "qp", "method")
+    return require("daqp", "each bounded preview method (mbpb, mbpbd, mbpbr)", "qp", "method")
 
 
 @dataclass(frozen=True, slots=True)
