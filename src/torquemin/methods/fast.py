@@ -106,14 +106,11 @@ def bounded_preview_step(method, problem, snap: Snapshot, t: float) -> Step | No
     sol = solve_qp(H, f, C, lower, upper, sense)
     if not sol.optimal:
         return None
-    box = sol.multipliers[2 * m:]
-    scale = max(float(np.abs(sol.multipliers).max()), 1.0)
-    active = bool(np.any(np.abs(box) > mbpb.ACTIVE_MULTIPLIER * scale))
     n = snap.q.size
     qdd = sol.z[:n]
     tau_future = Mp @ sol.z[n:2 * n] + Sp @ (snap.qd + horizon * qdd) + gp
     return Step(qdd=qdd, tau=snap.M @ qdd + snap.n,
-                status=Status.BOUND_ACTIVE if active else Status.OK,
+                status=mbpb.box_status(sol.multipliers, 2 * m),
                 tau_future=tau_future, task_slack=np.zeros(m))
 
 

@@ -231,6 +231,14 @@ class BoundedSolution:
     relaxed: bool
 
 
+def box_status(multipliers: np.ndarray, tasks: int) -> Status:
+    """``BOUND_ACTIVE`` when a box row's multiplier (rows after the ``tasks`` task rows)
+    exceeds ``ACTIVE_MULTIPLIER`` relative to the largest multiplier, else ``OK``."""
+    scale = max(float(np.abs(multipliers).max()), 1.0)
+    active = bool(np.any(np.abs(multipliers[tasks:]) > ACTIVE_MULTIPLIER * scale))
+    return Status.BOUND_ACTIVE if active else Status.OK
+
+
 def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     """Solve the bounded preview QP; relax the task rows when the box and the task
     cannot both hold. ``n`` is the number of joints."""
@@ -245,12 +253,9 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     # stage 1: the task exactly
     sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
     if sol.optimal:
-        box = sol.multipliers[tasks:]
-        scale = max(float(np.abs(sol.multipliers).max()), 1.0)
-        active = bool(np.any(np.abs(box) > ACTIVE_MULTIPLIER * scale))
         return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
-                               status=Status.BOUND_ACTIVE if active else Status.OK,
-                               qp=sol, relaxed=False)
+                               status=box_status(sol.multipliers, tasks), qp=sol,
+                               relaxed=False)
     # stage 2: a heavily penalised slack s on every task row, A z + s = b; the boxes
     # stay hard (always feasible: each sample's acceleration is then free)
     m = tasks // (size // n)
