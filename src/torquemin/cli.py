@@ -12,7 +12,8 @@ from typing import Any, List, Optional
 
 import typer
 
-from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
+from torquemin.errors import (MissingDependency, NumericalBreakdown, TorqueminError,
+                              UserInputError)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
                   help="Torque-optimal redundancy resolution for robot manipulators.")
@@ -44,7 +45,7 @@ def _check_out(out: Path) -> Path:
 
 
 PLANT_HELP = ("What advances the state: model (the report's eq. 9 on the method's own "
-              "model) or mujoco (MuJoCo applies the torque); default: the scenario's [plant].")
+              "model) or mujoco (MuJoCo applies the torque); default: the scenario's \\[plant] table.")
 
 
 @app.command()
@@ -73,6 +74,8 @@ def run(
     if out is not None:
         out = _check_out(out)
     result = run_scenario(loaded, method, params, plant=chosen)
+    if result.steps == 0:  # broke down at the first step: nothing to measure
+        raise NumericalBreakdown(result.error)
     values = metrics(result)
     if out is not None:
         from torquemin.plotting import save_torque_profile
@@ -110,10 +113,22 @@ def compare(
 
     loaded = load_scenario(scenario)
     chosen = scenario_plant(loaded, plant)
-    rows = []
+    rows, errors, skipped = [], [], []
     for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
                      disable=as_json or not sys.stderr.isatty(), leave=False):
-        rows.append(metrics(run_scenario(loaded, name, plant=chosen)))
+        try:
+            result = run_scenario(loaded, name, plant=chosen)
+        except MissingDependency as exc:  # e.g. mbpb without DAQP: the others still run
+            skipped.append((name, exc))
+            continue
+        if result.error:
+            errors.append(f"{name}: {result.error}")
+        if result.steps:  # a run that broke down at its first step has no row
+            rows.append(metrics(result))
+    if skipped and not rows:
+        raise skipped[0][1]
+    for name, exc in skipped:
+        typer.echo(f"{name} skipped: {exc}", err=True)
     if as_json:
         typer.echo(json.dumps(rows))
         return
@@ -125,9 +140,8 @@ def compare(
         typer.echo(render(["method", "max ||qdd_realised - qdd|| [rad/s^2]", "max err [m]"],
                           [[r["method"], r["max_acceleration_mismatch"],
                             r["max_tracking_error"]] for r in rows]))
-    for row in rows:
-        if row["error"]:
-            typer.echo(f"{row['method']}: {row['error']}", err=True)
+    for line in errors:
+        typer.echo(line, err=True)
 
 
 def _list_written(summary) -> None:
@@ -148,7 +162,7 @@ def reproduce(
     optimal: bool = typer.Option(
         False, "--optimal", help="Also run mbpb and mbpbd, solve the bounded (at-rest) "
         "whole-motion optima and add the comparison table and figures (needs "
-        "torquemin[optimal])."),
+        "torquemin\\[optimal])."),
 ) -> None:
     """Reproduce the report's study: every run, figure, video, table and report.html."""
     from torquemin.reproduce import reproduce as run_study

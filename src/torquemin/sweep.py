@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from torquemin import __version__
-from torquemin.errors import TorqueminError, UserInputError
+from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 from torquemin.files import atomic_output, write_atomic
 from torquemin.optional import require
 from torquemin.study import Motion, Run, Study, build_robot, canonical_hash
@@ -109,6 +109,8 @@ def execute_run(task: dict) -> dict:
     result = None
     try:
         result = simulate_motion(motion, task["method"], task["params"])
+        if result.steps == 0:  # broke down at the first step: no metrics, say why
+            raise NumericalBreakdown(result.error)
         values = metrics(result)
         row["outcome"] = "breakdown" if result.error else "ok"
         row.update(metric_columns(values))
@@ -183,7 +185,7 @@ class ResultsFolder:
             return json.loads(info_path.read_text())
         except (OSError, ValueError):
             raise SweepFolderError(f"{self.path} is not a sweep results folder (no readable "
-                                   "study.json)", field="DIR") from None
+                                   "study.json)", field="FOLDER") from None
 
     def parts(self) -> list[Path]:
         return sorted(self.runs.glob("part-*.parquet")) if self.runs.is_dir() else []
@@ -211,7 +213,7 @@ class ResultsFolder:
         pq = require_extra("pyarrow.parquet")
         parts = self.parts()
         if not parts:
-            raise SweepFolderError(f"{self.path} has no finished runs yet", field="DIR")
+            raise SweepFolderError(f"{self.path} has no finished runs yet", field="FOLDER")
         table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
         ids = table.column("run_id").to_pylist()
         first: dict[str, int] = {}
