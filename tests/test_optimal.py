@@ -200,3 +200,7 @@ def test_cli_optimal(tmp_path, capsys):
     code = main(["optimal", "-s", str(scenario), "--objective", "fastest"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "objective" in err
+    code = main(["optimal", "-s", str(scenario), "--exact", "--tube", "0.001"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--exact or --tube" in err
+    assert saved.meta["params"]["tube"] == optimal.DEFAULT_TUBE  # the default, not exact

@@ -250,7 +250,8 @@ def optimal(
                                  help="Shipped scenario name or a TOML path (planar arm)."),
     bounds: bool = typer.Option(False, "--bounds", help="Keep every torque in its limits."),
     rest: bool = typer.Option(False, "--rest", help="End at rest (qd = 0 at the last sample)."),
-    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width, in m."),
+    tube: Optional[float] = typer.Option(None, "--tube",
+                                         help="Task tube half-width, in m [default: 2e-3]."),
     exact: bool = typer.Option(False, "--exact",
                                help="Exact task f(q_k) = x_d(t_k) instead of the tube."),
     objective: str = typer.Option("energy", "--objective",
@@ -265,10 +266,14 @@ def optimal(
     from torquemin.optimal import solve_optimal
     from torquemin.table import metrics_table
 
+    from torquemin.optimal import DEFAULT_TUBE
+
+    if exact and tube is not None:
+        raise UserInputError("give either --exact or --tube, not both", field="--tube")
     if out is not None:
         out = _check_out(out)
     result = solve_optimal(scenario, bounds=bounds, rest=rest, objective=objective,
-                           tube=None if exact else tube)
+                           tube=None if exact else (DEFAULT_TUBE if tube is None else tube))
     values = metrics(result)
     summary = {key: result.meta[key] for key in (
         "label", "ipopt_status", "optimal", "objective", "constraint_violation",
@@ -304,16 +309,19 @@ def optimal(
 def optimal_table(
     scenario: List[str] = typer.Option(["short", "long"], "--scenario", "-s",
                                        help="Scenarios (repeatable)."),
-    tube: float = typer.Option(2e-3, "--tube", help="Task tube half-width of the optima, in m."),
+    tube: Optional[float] = typer.Option(None, "--tube",
+                                         help="Task tube half-width of the optima, in m "
+                                              "[default: 2e-3]."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
     study: Optional[Path] = typer.Option(
         None, "--study", help="A `reproduce` folder: solve its scenarios' optima into its "
         "runs/ and add the table to its results.md and report.html (ignores --scenario)."),
 ) -> None:
     """Every method against the bounded whole-motion optima: a markdown table."""
-    from torquemin.optimal import (add_optima_to_study, comparison, comparison_markdown,
-                                   study_comparison_rows)
+    from torquemin.optimal import (DEFAULT_TUBE, add_optima_to_study, comparison,
+                                   comparison_markdown, study_comparison_rows)
 
+    tube = DEFAULT_TUBE if tube is None else tube
     if study is not None:
         from torquemin.reproduce import StudyFolder
 
