@@ -39,8 +39,10 @@ START_WINDOW, ROUGH = 0.2, 0.05
 #: "The same with or without damping": largest difference at most this share of the
 #: largest |tau| of the undamped method.
 SAME = 0.15
-#: "Comes to rest": final ||qd|| at most this share of its peak.
-AT_REST = 0.05
+#: "Comes to rest", relative to the motion (the report judges its figures by eye): final
+#: ||qd|| at most this share of its peak. Issue 5's goal and the sweep summaries use the
+#: absolute `stability.FINAL_SPEED` [rad/s] instead.
+REST_FRACTION = 0.05
 #: "Order of 1e-4 m": max tracking error below this [m].
 TRACKING_ORDER = 1e-3
 #: A jump in an estimated-torque curve: a one-step change of at least this share of
@@ -299,13 +301,13 @@ def conclusion(get: Get, methods: tuple[str, ...]) -> Claim:
     for m in methods:
         values = metrics(get(m))
         bounded = max(values["over_limit_fraction"]) == 0
-        rest = values["final_joint_speed_norm"] <= AT_REST * values["max_joint_speed_norm"]
+        rest = values["final_joint_speed_norm"] <= REST_FRACTION * values["max_joint_speed_norm"]
         parts.append(f"{m.upper()} {'bounded' if bounded else 'over'}, final ||qd|| "
                      f"{values['final_joint_speed_norm']:.2f} rad/s")
         if bounded and rest:
             both.append(m)
     return Claim("No method is stable and within the bounds at the same time (long motion).",
-                 not both, "; ".join(parts) + f" (stable: final ||qd|| <= {_pct(AT_REST)} of "
+                 not both, "; ".join(parts) + f" (stable: final ||qd|| <= {_pct(REST_FRACTION)} of "
                  "its peak, i.e. the arm comes to rest)"
                  + (f"; both: {', '.join(b.upper() for b in both)}." if both else "."))
 
