@@ -2,7 +2,7 @@
 local worker processes, and the cost of the sweep machinery per run against calling the
 simulation directly in a loop.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sweep_throughput.py [--count 200]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sweep_throughput.py [--count 200] [--method mtn]
 
 Prints wall times measured in this one run (a benchmark, not a test: it never fails on a
 timing). On a shared or loaded machine the 2-worker speed-up is below 2x.
@@ -27,14 +27,14 @@ ROBOT = {"kind": "planar", "name": "report 3R arm", "link_lengths": [1.0, 1.0, 1
          "torque_limits": [54.0, 24.0, 6.0], "q0_deg": [-45.0, 135.0, -135.0]}
 
 
-def short_study(count: int):
+def short_study(count: int, method: str = "mtn"):
     return study_from_dict({
         "name": "throughput", "seed": 11, "robot": ROBOT,
         "motions": {"count": count, "length": [0.05, 0.15], "acceleration": [2.0, 3.0],
                     "joint_range_deg": [-170, 170], "min_singular_value": 0.2,
                     "workspace_margin": 0.05},
         "control": {"dt": 0.001, "kp": 10.0, "kd": 1.0},
-        "methods": [{"name": "mtn"}],
+        "methods": [{"name": method}],
     }, name="throughput")
 
 
@@ -58,8 +58,11 @@ def timed_sweep(study, workers: int) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=200, help="number of motions")
+    parser.add_argument("--method", default="mtn",
+                        help="the method every run uses (a slower one, e.g. mbpbr, shows "
+                             "the scaling without the fixed cost of starting workers)")
     args = parser.parse_args()
-    study = short_study(args.count)
+    study = short_study(args.count, args.method)
     runs = study.runs()
     steps = sum(round((r.motion.duration + r.motion.hold) / r.motion.dt) + 1 for r in runs)
     print(f"{len(runs)} runs ({runs[0].method}), {steps} control steps in all, "
