@@ -204,3 +204,4 @@ def test_cli_optimal(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "--exact or --tube" in err
     assert saved.meta["params"]["tube"] == optimal.DEFAULT_TUBE  # the default, not exact
+    assert values["step_time_us_median"] is None  # one NLP solve: nothing was timed

@@ -47,7 +47,8 @@ def metrics(result: Result) -> dict[str, Any]:
     torque_norm_sq_integral : sum of ||tau||^2 dt [N^2 m^2 s].
     max_joint_speed_norm, final_joint_speed_norm : max and last ||qd|| [rad/s].
     max_tracking_error : max task-error norm [m].
-    step_time_us_median : median wall time of a method step [us].
+    step_time_us_median : median wall time of a method step [us]; ``None`` for a result
+        without per-step timing (``meta["step_times_measured"]`` false: the optimum).
     status_counts : steps per status label.
     max_task_slack : largest norm of a relaxed task row [m/s^2], or ``None`` for
         methods that never relax the task.
@@ -76,7 +77,8 @@ def metrics(result: Result) -> dict[str, Any]:
         "max_joint_speed_norm": float(speed.max()),
         "final_joint_speed_norm": float(speed[-1]),
         "max_tracking_error": float(result.tracking_error.max()),
-        "step_time_us_median": float(np.median(result.step_time_ns) / 1e3),
+        "step_time_us_median": (float(np.median(result.step_time_ns) / 1e3)
+                                if result.meta.get("step_times_measured", True) else None),
         "status_counts": {s.label: int(counts[s]) for s in Status if counts[s]},
         "max_task_slack": (None if result.task_slack is None else
                            float(np.linalg.norm(result.task_slack, axis=1).max())),

@@ -607,6 +607,7 @@ class OptimalSolver:
             "error": None,
             "status_labels": {int(s): s.label for s in Status},
             "optimal": sol.success,
+            "step_times_measured": False,  # one NLP solve, no control steps to time
             "ipopt_status": sol.status,
             "ipopt_iterations": int(sum(s.iterations for s in stages)),
             "objective": sol.objective,
@@ -618,7 +619,7 @@ class OptimalSolver:
             "stages": [s.as_dict() for s in stages],
         }
         meta.update(extra or {})
-        step_ns = np.zeros(N, dtype=np.int64)
+        step_ns = np.zeros(N, dtype=np.int64)  # not measured (meta "step_times_measured")
         return Result(t=t, q=q, qd=qd, qdd=qdd, tau=tau, x=x, x_desired=x_desired,
                       tracking_error=tracking, status=status, step_time_ns=step_ns,
                       torque_lower=np.asarray(robot.torque_lower, float),
