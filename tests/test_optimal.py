@@ -133,7 +133,7 @@ def check_margin(solver, tolerance):
     assert margin.feasible - margin.infeasible <= tolerance
     result = margin.result
     assert result.meta["ipopt_status"] == "Solve_Succeeded"
-    assert result.meta["peak_normalised_torque"] <= margin.feasible + 1e-8
+    assert result.meta["limit_scaling_used"] <= margin.feasible + 1e-8
     return margin
 
 

@@ -613,7 +613,8 @@ class OptimalSolver:
             "objective": sol.objective,
             "constraint_violation": sol.constraint_violation,
             "integration_residual": residual,
-            "peak_normalised_torque": float(np.abs(tau_hat).max()),
+            # the smallest s with |tau - mid| <= s (tau+ - tau-)/2 (the box of the NLP)
+            "limit_scaling_used": float(np.abs(tau_hat).max()),
             "solve_seconds": solve_seconds,
             "build_seconds": self.build_seconds,
             "stages": [s.as_dict() for s in stages],
