@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from torquemin.metrics import over_limit
+from torquemin.metrics import metrics, over_limit
 from torquemin.problem import Problem
 from torquemin.result import Result
 
@@ -70,14 +70,15 @@ def goal(result: Result, problem: Problem) -> dict[str, Any]:
     """The goal's numbers for one run and whether each holds (``*_ok``) and all hold
     (``ok``)."""
     step, at = max_torque_step(result, problem)
-    speed = float(np.linalg.norm(result.qd[-1]))
+    values = metrics(result)
+    speed = values["final_joint_speed_norm"]
     report = {
         "steps_over_limit": int(over_limit(result).any(axis=1).sum()),
         "final_joint_speed_norm": speed,
-        "max_tracking_error": float(result.tracking_error.max()),
+        "max_tracking_error": values["max_tracking_error"],
         "max_torque_step": step,
         "max_torque_step_time": at,
-        "torque_norm_sq_integral": float(np.sum(result.tau**2) * result.dt),
+        "torque_norm_sq_integral": values["torque_norm_sq_integral"],
     }
     report["bounded_ok"] = report["steps_over_limit"] == 0
     report["rest_ok"] = speed < FINAL_SPEED
