@@ -20,7 +20,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import torquemin as tm  # noqa: E402
-from torquemin.stability import goal  # noqa: E402
+from torquemin.core.stability import goal  # noqa: E402
 
 VARIANTS = (
     ("mbp (unbounded, reference)", "mbp", {}),

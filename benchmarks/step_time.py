@@ -30,7 +30,6 @@ import numpy as np  # noqa: E402
 
 import torquemin as tm  # noqa: E402
 from torquemin import kernels  # noqa: E402
-from torquemin.methods.fast import context  # noqa: E402
 
 #: (label, scenario) pairs always benchmarked; the states are the scenario's closed loop.
 BENCH_SCENARIOS: list[tuple[str, str]] = [("report 3R arm", "long")]
@@ -98,8 +97,8 @@ def bench_method(name: str, problem, steps: int | None, generic_states: int) -> 
     method_cls = tm.METHODS[name]
     # a compiled step of its own (else the default path differs only in the snapshots
     # and shared kernels the method calls)
-    compiled = (kernels.enabled() and getattr(method_cls, "compiled_step", False)
-                and context(paths["default"], problem) is not None)
+    compiled = (kernels.enabled() and method_cls.has_compiled_step()
+                and paths["default"].compiled_step(problem) is not None)
     samples = {key: [] for key in paths}
     every = max(1, len(states) // max(generic_states, 1))
     warm = states[:min(WARMUP_STEPS, len(states))]

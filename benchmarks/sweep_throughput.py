@@ -18,9 +18,9 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from torquemin.metrics import metrics  # noqa: E402
-from torquemin.study import study_from_dict  # noqa: E402
-from torquemin.sweep import run_sweep, simulate_motion  # noqa: E402
+from torquemin.core.metrics import metrics  # noqa: E402
+from torquemin.sweeps.study import study_from_dict  # noqa: E402
+from torquemin.sweeps.sweep import run_sweep, simulate_motion  # noqa: E402
 
 ROBOT = {"kind": "planar", "name": "report 3R arm", "link_lengths": [1.0, 1.0, 1.0],
          "link_masses": [10.0, 10.0, 10.0], "gravity": [0.0, 0.0],

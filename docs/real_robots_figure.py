@@ -18,11 +18,10 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 import torquemin as tm  # noqa: E402
-from torquemin.plotting import method_color, method_label, save_figure  # noqa: E402
-from torquemin.runner import run_scenario  # noqa: E402
+from torquemin.viz.plotting import method_color, method_label, save_figure  # noqa: E402
+from torquemin.scenarios.run import run_scenario  # noqa: E402
 
 #: The y range of a panel ends at this multiple of the joint's limit.
 CLIP = 3.0

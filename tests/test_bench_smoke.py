@@ -24,7 +24,7 @@ def test_step_time_benchmark_smoke(tmp_path, capsys):
             assert res["default"]["samples"] == 3 and res["reference"]["samples"] == 3
             assert res["default"]["median_us"] > 0 and res["speedup_vs_reference"] > 0
             if res["compiled_step"]:  # only where a method has one (planar arms)
-                assert kernels.AVAILABLE and tm.METHODS[name].compiled_step
+                assert kernels.AVAILABLE and tm.METHODS[name].has_compiled_step()
             assert f"| {robot} | {name} |" in printed
         assert "generic" in methods["ptr"] and methods["ptr"]["speedup_vs_generic"] > 0
     assert data["machine"]["cpus"] >= 1

@@ -8,15 +8,14 @@ import torquemin as tm
 from torquemin import kernels
 from torquemin.methods import Status
 from torquemin.methods import ptr_exact
-from torquemin.methods.fast import context
+from torquemin.methods.fast import planar_line_context, preview_problem_builder
 from torquemin.robots.planar import PlanarArm
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE,
                                 reason="no compiled kernels (numba missing or TORQUEMIN_NO_NUMBA)")
 
-#: The methods with a compiled step of their own; the others only use shared kernels.
-FAST_METHODS = tuple(name for name, cls in tm.METHODS.items()
-                     if getattr(cls, "compiled_step", False))
+#: The methods that declare a compiled step (read from the registry, not kept by hand).
+FAST_METHODS = tuple(name for name, cls in tm.METHODS.items() if cls.has_compiled_step())
 
 
 def arms():
@@ -27,14 +26,16 @@ def arms():
                     q0=[0.1, 0.4, -0.3, 0.2])
 
 
-def test_fast_methods_are_the_report_six_and_the_bounded_preview():
-    assert set(FAST_METHODS) == {"mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd", "mbpb",
-                                 "mbpbd"}
+def test_fast_methods_include_the_report_six_and_the_bounded_preview():
+    """Every method with a kernel declares it (mbpbr's compiled path builds MBP's two
+    samples in the kernel and the rest in numpy)."""
+    assert set(FAST_METHODS) >= {"mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd", "mbpb",
+                                 "mbpbd", "mbpbr"}
 
 
 def test_line_scalars_reproduce_sample(rng):
-    from torquemin.kernels import line_scalars
-    from torquemin.trajectories import BangBangLine, QuinticLine
+    from torquemin.methods.fast import line_scalars
+    from torquemin.core.trajectories import BangBangLine, QuinticLine
 
     for traj in (BangBangLine.from_acceleration([1.0, -0.5], [0.3, -0.2], [1.5, 1.0]),
                  QuinticLine([1.0, -0.5], [0.3, -0.2], 0.8)):
@@ -65,7 +66,7 @@ def test_fast_step_matches_reference_at_random_states(name, rng):
     problem = tm.load_scenario("long").problem()
     robot = problem.robot
     method = tm.make_method(name)
-    assert context(method, problem) is not None
+    assert method.compiled_step(problem) is not None
     statuses = set()
     states = [(robot.q0 + rng.normal(scale=0.4, size=3), rng.normal(scale=s, size=3),
                rng.uniform(0, 2.0)) for s in (0.05, 0.5, 3.0) for _ in range(3)]
@@ -95,14 +96,15 @@ def test_fast_step_matches_reference_at_random_states(name, rng):
 def test_preview_qp_kernel_matches_reference(rng):
     """The MBP problem (also the base of the bounded preview methods) built by the
     kernel equals the numpy construction."""
-    from torquemin.methods.mbp import preview_qp
+    from torquemin.methods.preview import preview_qp
 
     problem = tm.load_scenario("long").problem()
     robot = problem.robot
     for _ in range(5):
         q, qd = robot.q0 + rng.normal(scale=0.4, size=3), rng.normal(size=3)
         t, steps, damping = rng.uniform(0, 2.0), int(rng.integers(1, 400)), rng.uniform(0, 10)
-        fast = preview_qp(problem, robot.snapshot(q, qd), t, steps, 1.5, 0.7, damping)
+        build = preview_problem_builder(planar_line_context(problem))
+        fast = build(problem, robot.snapshot(q, qd), t, steps, 1.5, 0.7, damping)
         with kernels.reference_path():
             ref = preview_qp(problem, robot.snapshot(q, qd), t, steps, 1.5, 0.7, damping)
         for name in ("F", "e", "A", "b"):
@@ -152,7 +154,7 @@ def test_compiled_scalar_solvers_match_reference(rng):
 
 def test_reference_path_applies_outside_planar_lines():
     """The switch, and a trajectory that overrides ``sample``: no fast path."""
-    from torquemin.trajectories import BangBangLine
+    from torquemin.core.trajectories import BangBangLine
 
     class Shifted(BangBangLine):
         def sample(self, t):
@@ -161,12 +163,12 @@ def test_reference_path_applies_outside_planar_lines():
     problem = tm.load_scenario("short").problem()
     method = tm.make_method("mtn")
     with kernels.reference_path():
-        assert not kernels.enabled() and context(method, problem) is None
-    assert kernels.enabled() and context(method, problem) is not None
+        assert not kernels.enabled() and planar_line_context(problem) is None
+    assert kernels.enabled() and planar_line_context(problem) is not None
     traj = problem.trajectory
     other = tm.Problem(robot=problem.robot, dt=problem.dt, kp=problem.kp, kd=problem.kd,
                        trajectory=Shifted(traj.start, traj.displacement, traj.duration))
-    assert context(method, other) is None
+    assert planar_line_context(other) is None
     snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
     assert np.all(np.isfinite(method.step(other, snap, 0.1).qdd))
 
@@ -197,7 +199,7 @@ def test_robot_agnostic_paths_match_reference():
                          dt=base.dt, kp=base.kp, kd=base.kd)
     for name in FAST_METHODS:
         method = tm.make_method(name)
-        assert context(method, problem) is None
+        assert planar_line_context(problem) is None
         fast = tm.simulate(problem, method)
         with kernels.reference_path():
             ref = tm.simulate(problem, tm.make_method(name))

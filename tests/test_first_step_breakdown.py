@@ -40,8 +40,8 @@ def test_compare_keeps_the_other_methods(monkeypatch, capsys):
 
 def test_sweep_row_keeps_the_breakdown_message(tmp_path, monkeypatch):
     pytest.importorskip("pyarrow")
-    from torquemin.study import study_from_dict
-    from torquemin.sweep import load_table, run_sweep
+    from torquemin.sweeps.study import study_from_dict
+    from torquemin.sweeps.sweep import load_table, run_sweep
 
     robot = {"kind": "planar", "link_lengths": [1.0, 1.0, 1.0],
              "link_masses": [10.0, 10.0, 10.0], "gravity": [0.0, 0.0],

@@ -10,10 +10,10 @@ import pytest
 
 import torquemin as tm
 from torquemin.methods import Status
-from torquemin.methods.mbp import preview_qp
+from torquemin.methods.preview import preview_qp
 from torquemin.methods.mbpb import bounded_preview_qp
-from torquemin.result import Result
-from torquemin.stability import CHATTER_STEP, FINAL_SPEED, TRACKING, goal
+from torquemin.core.result import Result
+from torquemin.core.stability import CHATTER_STEP, FINAL_SPEED, TRACKING, goal
 
 pytest.importorskip("daqp")
 
@@ -98,7 +98,7 @@ def test_kkt_conditions_where_bounds_are_active(params, problem, rng):
     H z + f + C^T lam = 0, the task rows, the box, the multipliers' signs and
     complementarity hold (for a convex QP they certify the optimum); the method's step
     is that solution."""
-    from torquemin.methods.qp_solver import EQUALITY, solve_qp
+    from torquemin.methods.qp import EQUALITY, solve_qp
 
     problem = with_limits(problem, 0.5, kp=0 * problem.kp, kd=0 * problem.kd)
     method = tm.make_method("mbpb", **params)
@@ -242,8 +242,8 @@ def test_the_report_conclusion_no_longer_holds(best_runs):
 def test_reference_jumps_are_the_bang_bang_switches():
     """The chatter check leaves out the start, the switch at T_f/2 and the stop at T_f,
     found from the reference itself; a quintic line has none."""
-    from torquemin.stability import reference_jumps
-    from torquemin.trajectories import QuinticLine
+    from torquemin.core.stability import reference_jumps
+    from torquemin.core.trajectories import QuinticLine
 
     problem = tm.load_scenario("short").problem()
     duration, dt = problem.trajectory.duration, problem.dt

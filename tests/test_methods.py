@@ -6,9 +6,9 @@ import pytest
 
 import torquemin as tm
 from torquemin.methods import Status
-from torquemin.methods.mbp import preview_qp
+from torquemin.methods.preview import preview_qp
 from torquemin.methods.ptr import PTR, ptr_problem, segment
-from torquemin.problem import Problem
+from torquemin.core.problem import Problem
 
 
 @pytest.fixture
@@ -168,7 +168,7 @@ def test_unknown_parameters_and_bad_values_are_refused():
 def test_singular_task_is_damped_not_silent():
     """At a stretched arm the task Jacobian loses rank: the step says so."""
     arm = tm.robots.report_arm()
-    from torquemin.trajectories import BangBangLine
+    from torquemin.core.trajectories import BangBangLine
 
     traj = BangBangLine.from_acceleration(np.array([3.0, 0.0]), [-0.1, 0.0], 1.0)
     problem = Problem(robot=arm, trajectory=traj, dt=1e-3, kp=10 * np.eye(2), kd=np.eye(2))

@@ -111,7 +111,7 @@ def test_rk4_difference_is_first_order_in_the_step():
 
 
 def test_realised_acceleration_survives_save_and_load(tmp_path):
-    from torquemin.runner import run_scenario
+    from torquemin.scenarios.run import run_scenario
 
     result = run_scenario("short", "mtn", plant="mujoco")
     assert result.meta["plant"] == "mujoco" and result.meta["plant_integrator"] == "rk4"

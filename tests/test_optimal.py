@@ -16,6 +16,7 @@ from torquemin.robots.planar import PlanarArm, report_arm
 casadi = pytest.importorskip("casadi")
 
 from torquemin import optimal  # noqa: E402
+from torquemin.report import comparison  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -143,12 +144,12 @@ def check_save_and_table(solver, bounded, at_rest, tmp_path):
     assert loaded.meta["method"] == "optimal"
     np.testing.assert_array_equal(loaded.tau, bounded.tau)
     runs = {(name, "mtnd"): tm.simulate(solver.scenario.problem(), tm.make_method("mtnd"))}
-    rows = optimal.comparison_rows(runs, {name: {"bounded": bounded, "bounded_rest": at_rest}})
+    rows = comparison.comparison_rows(runs, {name: {"bounded": bounded, "bounded_rest": at_rest}})
     by_method = {row["method"]: row for row in rows}
     assert by_method["optimal (bounded)"]["ratio_bounded"] == pytest.approx(1.0)
     assert by_method["optimal (bounded, at rest)"]["ratio_bounded_rest"] == pytest.approx(1.0)
     assert by_method["mtnd"]["in_bounds"] is False  # MTND exceeds joint 3 on both
-    text = optimal.comparison_markdown(rows)
+    text = comparison.comparison_markdown(rows)
     assert text.count("\n") == len(rows) + 1 and f"| {name} | mtnd |" in text
 
 
@@ -168,7 +169,7 @@ def test_whole_motion_optimum(scenario, tmp_path):
     check_save_and_table(solver, bounded, at_rest, tmp_path)
     if scenario == "short":
         # A bounded PTR run as the warm start (no coarse stage) reaches the same optimum.
-        from torquemin.runner import run_scenario
+        from torquemin.scenarios.run import run_scenario
 
         again = solver.solve(bounds=True, rest=True, warm_start=run_scenario(scenario, "ptr"))
         assert again.meta["ipopt_status"] == "Solve_Succeeded"

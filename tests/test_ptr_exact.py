@@ -11,9 +11,9 @@ from torquemin.methods.ptr import PTR, least_violation, ptr_problem
 from torquemin.plants.base import EulerPlant
 from torquemin.methods.ptr_exact import (least_violation_on_line, minimise_on_interval,
                                          ptr_quartic)
-from torquemin.problem import Problem
+from torquemin.core.problem import Problem
 from torquemin.robots.planar import PlanarArm
-from torquemin.trajectories import BangBangLine
+from torquemin.core.trajectories import BangBangLine
 
 
 @pytest.fixture(scope="module")

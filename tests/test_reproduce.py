@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import torquemin as tm
-from torquemin import findings, reproduce
-from torquemin.reproduce import BEYOND_METHODS
+from torquemin.report import findings
+from torquemin.report import folder, reproduce
+from torquemin.report.folder import BEYOND_METHODS
 from torquemin.cli import main
-from torquemin.files import write_atomic
+from torquemin._files import write_atomic
 
 METHODS = ["mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd"]
 
@@ -59,9 +60,9 @@ def check_reproduce_writes_every_file(study):
         assert (study / "runs" / f"{name}.toml").is_file()
         for method in METHODS:
             assert tm.Result.load(study / "runs" / f"{name}_{method}.npz").steps > 600
-        for p in reproduce.PREVIEW_SWEEP_STEPS:
-            assert reproduce.StudyFolder.open(study).run_path(reproduce.mbp_run(name, p)).is_file()
-        for kind in reproduce.FIGURE_KINDS:
+        for p in folder.PREVIEW_SWEEP_STEPS:
+            assert folder.ReportFolder.open(study).run_path(folder.mbp_run(name, p)).is_file()
+        for kind in folder.FIGURE_KINDS:
             png = study / "figures" / f"{name}_{kind}.png"
             assert png.read_bytes()[:4] == b"\x89PNG", png
     for name in ("results.csv", "results.md", "preview_sweep.csv", "report.html",
@@ -89,7 +90,7 @@ def check_results_csv_has_a_row_per_scenario_and_method(study):
     row = rows[METHODS.index("mbp") + 6]
     assert float(row["peak_abs_torque_2"]) == pytest.approx(saved["peak_abs_torque"][1], rel=1e-5)
     sweep = list(csv.DictReader((study / "preview_sweep.csv").open()))
-    assert [int(r["preview_steps"]) for r in sweep] == list(reproduce.PREVIEW_SWEEP_STEPS) * 2
+    assert [int(r["preview_steps"]) for r in sweep] == list(folder.PREVIEW_SWEEP_STEPS) * 2
 
 
 def check_report_html_parses_and_embeds_every_figure(study):
@@ -98,7 +99,7 @@ def check_report_html_parses_and_embeds_every_figure(study):
     parser.close()
     assert "table" in parser.tags and "figcaption" in parser.tags
     files = {img.get("data-file") for img in parser.images}
-    expected = {f"figures/{s}_{k}.png" for s in ("short", "long") for k in reproduce.FIGURE_KINDS}
+    expected = {f"figures/{s}_{k}.png" for s in ("short", "long") for k in folder.FIGURE_KINDS}
     assert expected <= files
     import base64
 
@@ -115,7 +116,7 @@ def check_plot_redraws_from_saved_results_without_simulating(study, monkeypatch,
     def no_simulation(*args, **kwargs):
         raise AssertionError("plot must not simulate")
 
-    monkeypatch.setattr("torquemin.runner.run_scenario", no_simulation)
+    monkeypatch.setattr("torquemin.scenarios.run.run_scenario", no_simulation)
     monkeypatch.setattr(reproduce, "_simulate_job", no_simulation)
     figure = study / "figures" / "long_norms.png"
     figure.unlink()
@@ -186,7 +187,7 @@ def short_runs():
 
 @pytest.mark.parametrize("encoder", ["mp4", "gif"])
 def test_short_video_has_the_expected_frames(encoder, short_runs, tmp_path):
-    from torquemin.animation import ffmpeg_exe, frame_times, render_video
+    from torquemin.viz.animation import ffmpeg_exe, frame_times, render_video
 
     if encoder == "mp4" and ffmpeg_exe() is None:
         pytest.skip("imageio-ffmpeg not installed")
@@ -249,7 +250,8 @@ def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tm
     computed caption; then `plot` redraws it from the saved results."""
     pytest.importorskip("casadi")
     pytest.importorskip("daqp")
-    from torquemin.optimal import COMPARISON_COLUMNS, STUDY_VARIANTS
+    from torquemin.report.comparison import COMPARISON_COLUMNS
+    from torquemin.report.folder import STUDY_VARIANTS
 
     study = tmp_path / "opt"
     code, out, err = run_cli(["reproduce", "--optimal", "--no-video", "-s", "short",
@@ -281,7 +283,7 @@ def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tm
     text = (study / "report.html").read_text()
     parser.feed(text)
     files = {img.get("data-file") for img in parser.images}
-    kinds = reproduce.FIGURE_KINDS + reproduce.OPTIMAL_FIGURE_KINDS
+    kinds = folder.FIGURE_KINDS + folder.OPTIMAL_FIGURE_KINDS
     assert {f"figures/short_{k}.png" for k in kinds} <= files
     assert "issue 5 goal" in text and "times the bounded at-rest optimum" in text
     beyond = study / "figures" / "short_beyond.png"

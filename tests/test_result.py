@@ -8,7 +8,8 @@ import pytest
 
 import torquemin as tm
 from torquemin.errors import ResultFormatError
-from torquemin.methods.base import Method, Step
+from torquemin.methods.base import Method
+from torquemin.core.step import Step
 
 
 def test_save_load_round_trip(tmp_path):
@@ -46,7 +47,7 @@ class Breaks(Method):
         super().__init__()
         self.calls = 0
 
-    def step(self, problem, snap, t):
+    def reference_step(self, problem, snap, t):
         self.calls += 1
         inner = tm.make_method("mtn").step(problem, snap, t)
         if self.calls == 5:

@@ -12,10 +12,10 @@ import pytest
 from torquemin.errors import UserInputError
 from torquemin.methods import registry
 from torquemin.methods.mtn import MTND
-from torquemin.result import Result
-from torquemin.study import (QUINTIC_PEAK_ACCELERATION, StudyError, build_robot,
-                             study_from_dict)
-from torquemin.sweep import (SchedulerError, SweepFolderError, load_table, run_sweep)
+from torquemin.core.result import Result
+from torquemin.sweeps.study import (QUINTIC_PEAK_ACCELERATION, StudyError, build_robot,
+                                    study_from_dict)
+from torquemin.sweeps.sweep import SchedulerError, SweepFolderError, load_table, run_sweep
 
 pytest.importorskip("pyarrow")
 
@@ -273,7 +273,7 @@ def test_ctrl_c_keeps_finished_runs_and_the_rerun_completes(tmp_path, monkeypatc
 def test_keep_series_saves_each_result(tmp_path):
     study = small(motions__count=2, methods=[{"name": "mtn"}])
     run_sweep(study, tmp_path / "out", workers=0, keep_series=True, progress=False)
-    from torquemin.metrics import metrics
+    from torquemin.core.metrics import metrics
 
     for rid, row in rows_by_id(tmp_path / "out").items():
         result = Result.load(tmp_path / "out" / row["series_file"])
@@ -284,7 +284,7 @@ def test_keep_series_saves_each_result(tmp_path):
 
 # ---------------------------------------------------------------- summary
 def test_summary_groups_and_statistics(tmp_path, monkeypatch):
-    from torquemin.summarize import REST_SPEED, summarize
+    from torquemin.sweeps.summarize import REST_SPEED, summarize
 
     monkeypatch.setitem(registry.METHODS, "mtnd", Failing)
     study = small()

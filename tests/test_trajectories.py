@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from torquemin.errors import UserInputError
-from torquemin.trajectories import BangBangLine, QuinticLine
+from torquemin.core.trajectories import BangBangLine, QuinticLine
 
 
 @pytest.mark.parametrize("make", [

@@ -7,8 +7,6 @@
 True
 """
 
-__version__ = "0.1.0"
-
 import os as _os
 
 # Every matrix here is tiny (n <= 7 or so): BLAS threads only add overhead, and two
@@ -17,12 +15,39 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-from torquemin.methods import METHODS, make_method  # noqa: E402
-from torquemin.metrics import metrics  # noqa: E402
-from torquemin.problem import Problem  # noqa: E402
-from torquemin.result import Result  # noqa: E402
-from torquemin.scenarios import load_scenario  # noqa: E402
+from torquemin import methods, plants, robots  # noqa: E402
+from torquemin._version import __version__  # noqa: E402
+from torquemin.core.metrics import metrics  # noqa: E402
+from torquemin.core.model import Robot, Snapshot  # noqa: E402
+from torquemin.core.problem import Problem  # noqa: E402
+from torquemin.core.result import Result  # noqa: E402
+from torquemin.core.stability import goal  # noqa: E402
+from torquemin.core.step import Status, Step  # noqa: E402
+from torquemin.core.trajectories import (BangBangLine, ConstantOrientationLine,  # noqa: E402
+                                         Line, QuinticLine)
+from torquemin.errors import (MethodError, MissingDependency, NumericalBreakdown,  # noqa: E402
+                              ResultFormatError, ScenarioError, TorqueminError,
+                              UserInputError)
+from torquemin.methods import METHODS, Method, make_method  # noqa: E402
+from torquemin.plants import Plant, make_plant  # noqa: E402
+from torquemin.scenarios import list_scenarios, load_scenario  # noqa: E402
+from torquemin.scenarios.run import run_scenario  # noqa: E402
 from torquemin.simulate import simulate  # noqa: E402
 
-__all__ = ["METHODS", "make_method", "metrics", "Problem", "Result", "load_scenario",
-           "simulate", "__version__"]
+__all__ = [
+    "__version__",
+    # running
+    "simulate", "run_scenario", "load_scenario", "list_scenarios",
+    # the vocabulary
+    "Problem", "Result", "Step", "Status", "Snapshot", "Robot",
+    "Line", "BangBangLine", "QuinticLine", "ConstantOrientationLine",
+    # methods and plants
+    "Method", "METHODS", "make_method", "Plant", "make_plant",
+    # judging a run
+    "metrics", "goal",
+    # errors
+    "TorqueminError", "UserInputError", "ScenarioError", "MethodError",
+    "ResultFormatError", "MissingDependency", "NumericalBreakdown",
+    # subpackages
+    "methods", "plants", "robots",
+]

@@ -39,7 +39,7 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 
 def _check_out(out: Path) -> Path:
     """Create ``out`` (if needed) and check it is writable, before any work is done."""
-    from torquemin.files import check_writable
+    from torquemin._files import check_writable
 
     return check_writable(out, field_name="--out")
 
@@ -62,10 +62,10 @@ def run(
 ) -> None:
     """Run one simulation and print its metrics."""
     from torquemin.methods import make_method
-    from torquemin.metrics import metrics
-    from torquemin.runner import run_scenario, scenario_plant
+    from torquemin.core.metrics import metrics
+    from torquemin.scenarios.run import run_scenario, scenario_plant
     from torquemin.scenarios import load_scenario
-    from torquemin.table import metrics_table
+    from torquemin.viz.table import metrics_table
 
     params = parse_params(param)
     loaded = load_scenario(scenario)
@@ -78,7 +78,7 @@ def run(
         raise NumericalBreakdown(result.error)
     values = metrics(result)
     if out is not None:
-        from torquemin.plotting import save_torque_profile
+        from torquemin.viz.plotting import save_torque_profile
 
         stem = f"{values['scenario']}_{result.method}"
         result.save(out / f"{stem}.npz")
@@ -106,10 +106,10 @@ def compare(
     from tqdm import tqdm
 
     from torquemin.methods import METHODS
-    from torquemin.metrics import metrics
+    from torquemin.core.metrics import metrics
     from torquemin.scenarios import load_scenario
-    from torquemin.runner import run_scenario, scenario_plant
-    from torquemin.table import compare_table, render
+    from torquemin.scenarios.run import run_scenario, scenario_plant
+    from torquemin.viz.table import compare_table, render
 
     loaded = load_scenario(scenario)
     chosen = scenario_plant(loaded, plant)
@@ -165,7 +165,7 @@ def reproduce(
         "torquemin\\[optimal])."),
 ) -> None:
     """Reproduce the report's study: every run, figure, video, table and report.html."""
-    from torquemin.reproduce import reproduce as run_study
+    from torquemin.report.reproduce import reproduce as run_study
 
     summary = run_study(out, scenario, video=not no_video, optimal=optimal, workers=jobs,
                         progress=sys.stderr.isatty())
@@ -180,7 +180,7 @@ def plot(
                                        help="Worker processes (default: up to 2 cores)."),
 ) -> None:
     """Redraw every figure and table of a `reproduce` folder from its saved results."""
-    from torquemin.reproduce import plot as replot
+    from torquemin.report.reproduce import plot as replot
 
     _list_written(replot(result_dir, video=video, workers=jobs, progress=sys.stderr.isatty()))
 
@@ -222,7 +222,7 @@ def sweep(
                                            help="Stop after this many new runs."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
-    from torquemin.sweep import sweep_file
+    from torquemin.sweeps.sweep import sweep_file
 
     report = sweep_file(study, out, workers=workers, scheduler=scheduler,
                         keep_series=keep_series, max_runs=max_runs,
@@ -237,7 +237,7 @@ def summarize(
     folder: Path = typer.Argument(..., help="A results folder written by `sweep`."),
 ) -> None:
     """Summarise a sweep: a table per method and parameters, and figures, into FOLDER."""
-    from torquemin.summarize import summarize as summarize_folder
+    from torquemin.sweeps.summarize import summarize as summarize_folder
 
     summary = summarize_folder(folder)
     typer.echo(summary.text())
@@ -262,9 +262,9 @@ def optimal(
                                        help="Save result.npz and a torque figure here."),
 ) -> None:
     """The whole-motion optimum (CasADi + IPOPT): print its metrics and IPOPT's status."""
-    from torquemin.metrics import metrics
+    from torquemin.core.metrics import metrics
     from torquemin.optimal import solve_optimal
-    from torquemin.table import metrics_table
+    from torquemin.viz.table import metrics_table
 
     from torquemin.optimal import DEFAULT_TUBE
 
@@ -281,7 +281,7 @@ def optimal(
     if "margin" in result.meta:
         summary["margin"] = result.meta["margin"]
     if out is not None:
-        from torquemin.plotting import save_torque_profile
+        from torquemin.viz.plotting import save_torque_profile
 
         stem = f"{values['scenario']}_optimal"
         result.save(out / f"{stem}.npz")
@@ -318,15 +318,17 @@ def optimal_table(
         "runs/ and add the table to its results.md and report.html (ignores --scenario)."),
 ) -> None:
     """Every method against the bounded whole-motion optima: a markdown table."""
-    from torquemin.optimal import (DEFAULT_TUBE, add_optima_to_study, comparison,
-                                   comparison_markdown, study_comparison_rows)
+    from torquemin.optimal import DEFAULT_TUBE
+    from torquemin.report.reproduce import add_optima_to_study
+    from torquemin.report.comparison import (comparison, comparison_markdown,
+                                             study_comparison_rows)
 
     tube = DEFAULT_TUBE if tube is None else tube
     if study is not None:
-        from torquemin.reproduce import StudyFolder
+        from torquemin.report.folder import ReportFolder
 
         written = add_optima_to_study(study, tube=tube)
-        rows = study_comparison_rows(StudyFolder.open(study))
+        rows = study_comparison_rows(ReportFolder.open(study))
         typer.echo(json.dumps(rows) if as_json else comparison_markdown(rows))
         if not as_json:
             typer.echo("wrote " + ", ".join(str(p) for p in written))

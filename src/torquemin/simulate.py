@@ -7,12 +7,13 @@ import time
 
 import numpy as np
 
-from torquemin import __version__
+from torquemin._version import __version__
 from torquemin.errors import NumericalBreakdown
-from torquemin.methods.base import Method, Status
+from torquemin.methods.base import Method
+from torquemin.core.step import Status
 from torquemin.plants.base import EulerPlant, Plant
-from torquemin.problem import Problem
-from torquemin.result import Result
+from torquemin.core.problem import Problem
+from torquemin.core.result import Result
 
 
 def sample_count(duration: float, dt: float) -> int:

@@ -1,60 +1,59 @@
-"""What every method is and returns."""
+"""What every method is: the contract, its parameters, and the one dispatch between the
+compiled and the reference step."""
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
-import numpy as np
-
+from torquemin import kernels
+from torquemin.core.model import Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.step import Step
 from torquemin.errors import MethodError
-from torquemin.problem import Problem
-from torquemin.robots.base import Snapshot
 
 
-class Status(enum.IntEnum):
-    """Outcome of one step; stored per step in every result."""
-
-    OK = 0
-    BOUND_ACTIVE = 1  # a torque bound is active at the solution
-    INFEASIBLE_RELAXED = 2  # the task and the bounds cannot both hold; relaxed
-    SINGULAR_DAMPED = 3  # a singular task matrix was regularised (task not exact)
-    SOLVER_INEXACT = 4  # an iterative solver stopped before its tolerance
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
-
-
-@dataclass(frozen=True, slots=True)
-class Step:
-    """What a method returns for one step. SI units.
-
-    qdd : (n,) joint acceleration to apply [rad/s^2].
-    tau : (n,) commanded torque ``M qdd + n`` [N m].
-    tau_future : (n,) the method's estimate of the torque at its preview instant
-        [N m], or ``None`` for methods that have none (``Method.has_future_torque``).
-    status : the outcome.
-    task_slack : (m,) for methods that relax the task when it cannot hold within the
-        torque box (``Method.has_task_slack``): the slack ``b - J qdd - h`` of the
-        task acceleration row [m/s^2 for a position task], zero when the task held;
-        ``None`` for the others.
-    """
-
-    qdd: np.ndarray
-    tau: np.ndarray
-    status: Status = Status.OK
-    tau_future: np.ndarray | None = None
-    task_slack: np.ndarray | None = None
+#: A step function bound to one problem: ``(problem, snapshot, t [s]) -> Step``.
+StepFunction = Callable[[Problem, Snapshot, float], Step]
 
 
 class Method(ABC):
-    """A redundancy-resolution method. Subclasses set ``name``, ``description``,
-    ``Params`` (a frozen dataclass whose defaults are the report's) and ``step``."""
+    """A redundancy-resolution method: at every control step, from the model at the
+    current state, the joint acceleration and torque to apply.
+
+    The contract a subclass meets (the contract test runs every registered method
+    through it):
+
+    * class attributes ``name`` (the registry key, lower case) and ``description``
+      (one line); ``has_future_torque`` when its steps carry ``Step.tau_future`` (the
+      estimated torque at its preview instant [N m]), ``has_task_slack`` when they
+      carry ``Step.task_slack`` (the task-row slack when the task was relaxed);
+    * ``Params``: a frozen dataclass whose every field has a default (the report's
+      value, or the documented one for methods beyond the report), typed ``float``,
+      ``int``, ``bool`` or ``str``; values are coerced and checked by ``__init__``, and
+      :meth:`validate` refuses out-of-range ones with a
+      :class:`~torquemin.errors.MethodError` naming the parameter;
+    * :meth:`reference_step`: the plain numpy step, the one the tests trust. It returns
+      a :class:`~torquemin.core.step.Step`: ``qdd`` (n,) [rad/s^2] and ``tau`` (n,)
+      [N m] finite, ``tau == M qdd + S qd + g`` of the snapshot, and a
+      :class:`~torquemin.core.step.Status`: ``OK``; ``BOUND_ACTIVE`` when a torque bound
+      is active at the solution; ``INFEASIBLE_RELAXED`` when the task and the bounds
+      cannot both hold and the task was relaxed (the bounds kept);
+      ``SINGULAR_DAMPED`` when a singular task matrix was regularised;
+      ``SOLVER_INEXACT`` when an iterative solver stopped before its tolerance. A
+      numerical breakdown raises (``numpy.linalg.LinAlgError`` or
+      :class:`~torquemin.errors.NumericalBreakdown`); the simulation then ends the run
+      and says where;
+    * optionally :meth:`compiled_step`: for one problem, a compiled step function
+      computing the same step (to 1e-9), or ``None`` where it has none.
+
+    :meth:`step` is the one dispatch: the first time it sees a problem (and whenever
+    the kernel switch :mod:`torquemin.kernels` changes) it asks :meth:`compiled_step`
+    once, then calls the chosen path at every step.
+    """
 
     name: ClassVar[str]
     description: ClassVar[str]
@@ -66,7 +65,7 @@ class Method(ABC):
     class Params:
         pass
 
-    def __init__(self, **params: Any):
+    def __init__(self, **params: Any) -> None:
         fields = {f.name: f for f in dataclasses.fields(self.Params)}
         for key, value in params.items():
             if key not in fields:
@@ -76,16 +75,44 @@ class Method(ABC):
             params[key] = _coerce(self.name, key, value, fields[key].type)
         self.params = self.Params(**params)
         self.validate()
+        self._dispatch: tuple[Problem, bool, StepFunction] | None = None
 
     def validate(self) -> None:
         """Raise :class:`MethodError` for parameter values out of range."""
 
-    @abstractmethod
     def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
-        """One control step at time ``t`` [s] from the state in ``snap``."""
+        """One control step at time ``t`` [s] from the state in ``snap``: the compiled
+        path where :meth:`compiled_step` has one for ``problem``, else
+        :meth:`reference_step` (chosen once per problem)."""
+        dispatch = self._dispatch
+        enabled = kernels.enabled()
+        if dispatch is None or dispatch[0] is not problem or dispatch[1] != enabled:
+            compiled = self.compiled_step(problem) if enabled else None
+            dispatch = self._dispatch = (problem, enabled, compiled or self.reference_step)
+        return dispatch[2](problem, snap, t)
+
+    @abstractmethod
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        """The numpy step at time ``t`` [s] from the state in ``snap`` (the contract in
+        the class docstring)."""
+
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """The compiled step function for ``problem``, or ``None`` (the reference runs).
+        Called once per problem, only while the kernels are enabled."""
+        return None
+
+    @classmethod
+    def has_compiled_step(cls) -> bool:
+        """Whether the method declares a compiled path (overrides :meth:`compiled_step`)."""
+        return cls.compiled_step is not Method.compiled_step
 
     def describe_params(self) -> dict[str, Any]:
         return dataclasses.asdict(self.params)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_dispatch"] = None  # bound to a problem and to compiled code
+        return state
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.describe_params().items())

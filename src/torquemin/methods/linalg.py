@@ -18,12 +18,9 @@ import numpy as np
 import scipy.linalg as sla
 
 from torquemin import kernels
-from torquemin.methods.base import Status
+from torquemin.kernels.constants import SINGULAR_DAMPING, SINGULAR_RCOND
+from torquemin.core.step import Status
 
-#: Below this reciprocal condition number of ``G G^T`` the task is treated as singular.
-SINGULAR_RCOND = 1e-12
-#: Damping of the singular case, relative to the largest eigenvalue of ``G G^T``.
-SINGULAR_DAMPING = 1e-8
 
 
 def min_norm_residual(F: np.ndarray, e: np.ndarray, A: np.ndarray,

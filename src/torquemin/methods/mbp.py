@@ -1,6 +1,6 @@
 """MBP (Al Khudir, Halvorsen, Lanari and De Luca, RA-L 2019) and the damped MBPD.
 
-Two samples, the current one and a preview ``T = preview_steps * dt`` ahead, with the
+The problem is built by :func:`torquemin.methods.preview.preview_qp`: two samples, the current one and a preview ``T = preview_steps * dt`` ahead, with the
 LQ approximations of the spec: the previewed model at ``q_+ = q_k + qd_k T`` with the
 current velocity. The problem ``min 0.5 (w_k ||tau_k||^2 + w_+ ||tau_+||^2)`` s.t. the
 two task rows is written as ``min 0.5 ||F z + e||^2 s.t. A z = b`` over
@@ -17,64 +17,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 
 from torquemin import kernels
+from torquemin.core.model import Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, Step, require
+from torquemin.methods.base import Method, StepFunction, require
 from torquemin.methods.linalg import min_norm_residual
-from torquemin.problem import Problem
-from torquemin.robots.base import Snapshot
-
-
-@dataclass(frozen=True)
-class PreviewQP:
-    """The MBP problem at one state, in the ``(F, e, A, b)`` form above."""
-
-    F: np.ndarray
-    e: np.ndarray
-    A: np.ndarray
-    b: np.ndarray
-    preview: Snapshot  # the model at (q_+, qd_k)
-    horizon: float  # T [s]
-
-    @property
-    def Q(self) -> np.ndarray:
-        return self.F.T @ self.F
-
-    @property
-    def r(self) -> np.ndarray:
-        return self.F.T @ self.e
-
-
-def preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps: int,
-               weight_current: float, weight_future: float, damping: float) -> PreviewQP:
-    """Build the MBP/MBPD problem of the spec at state ``snap`` and time ``t`` [s]
-    (one compiled kernel call on the fast path, :mod:`torquemin.kernels`)."""
-    ctx = fast.context(preview_qp, problem)
-    if ctx is not None:
-        return fast.preview_problem(ctx, snap, t, preview_steps, weight_current,
-                                    weight_future, damping)
-    n = snap.q.size
-    T = preview_steps * problem.dt
-    plus = problem.robot.snapshot(snap.q + snap.qd * T, snap.qd)
-    S_plus = plus.S + damping * plus.M
-    n_k = snap.n + damping * (snap.M @ snap.qd)
-    wk, wp = np.sqrt(weight_current), np.sqrt(weight_future)
-    F = np.zeros((2 * n, 2 * n))
-    F[:n, :n] = wk * snap.M
-    F[n:, :n] = (wp * T) * S_plus
-    F[n:, n:] = wp * plus.M
-    e = np.concatenate([wk * n_k, wp * (S_plus @ snap.qd + plus.g)])
-    m = snap.J.shape[0]
-    A = np.zeros((2 * m, 2 * n))
-    A[:m, :n] = snap.J
-    A[m:, :n] = plus.J - snap.J
-    A[m:, n:] = plus.J
-    h_plus = (plus.J - snap.J) @ snap.qd / T
-    _, _, xdd_preview = problem.reference(t + T)
-    b = np.concatenate([problem.task_acceleration(snap, t) - snap.h, xdd_preview - h_plus])
-    return PreviewQP(F=F, e=e, A=A, b=b, preview=plus, horizon=T)
+from torquemin.methods.preview import preview_qp
 
 
 class MBP(Method):
@@ -82,7 +33,6 @@ class MBP(Method):
 
     name = "mbp"
     description = "Model-Based Preview (Al Khudir et al.): ||tau_k||^2 + ||tau_k+T||^2"
-    compiled_step = True  # a numba fast path (torquemin.methods.fast)
     has_future_torque = True
 
     @dataclass(frozen=True)
@@ -101,16 +51,21 @@ class MBP(Method):
     def _damping(self) -> float:
         return 0.0
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """The planar kernel with the previewed model inside it on a planar line; on any
+        other robot the kernel solve with the model from ``robot.snapshot``."""
         p = self.params
-        ctx = fast.context(self, problem)
+        ctx = fast.planar_line_context(problem)
         if ctx is not None:
-            return fast.preview_step(ctx, snap, t, p.preview_steps, p.weight_current,
+            return fast.preview_step(ctx, p.preview_steps, p.weight_current,
                                      p.weight_future, self._damping)
         if kernels.enabled():
-            return fast.preview_step_any_robot(problem, snap, t, p.preview_steps,
-                                               p.weight_current, p.weight_future,
-                                               self._damping)
+            return fast.preview_step_any_robot(p.preview_steps, p.weight_current,
+                                               p.weight_future, self._damping)
+        return None
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        p = self.params
         qp = preview_qp(problem, snap, t, p.preview_steps, p.weight_current,
                         p.weight_future, self._damping)
         z, _, status = min_norm_residual(qp.F, qp.e, qp.A, qp.b)

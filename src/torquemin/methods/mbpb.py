@@ -12,7 +12,7 @@ velocity, its velocity ``v_j = qd_k + T (qdd_0 + ... + qdd_{j-1})`` and
     task row 0:  J_k qdd_0 = xdd_k - h_k                                      (feedback).
 
 With one preview sample this is exactly MBP (the problem is built by
-:func:`torquemin.methods.mbp.preview_qp` and extended sample by sample). The objective is
+:func:`torquemin.methods.preview.preview_qp` and extended sample by sample). The objective is
 ``0.5 (w_k ||tau_0 - tau_D,0||^2 + sum_j (w_+ / N) ||tau_j - tau_D,j||^2)`` with the
 momentum-damping target ``tau_D,j = -d M_j v_j`` (``d = 0`` for ``mbpb``; MBPD's
 substitution ``S -> S + d M``, report eq. 28). ``null_space_damping`` ``d_N`` [1/s]
@@ -45,24 +45,24 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
+from torquemin.core.model import Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
-from torquemin.methods.base import Method, Status, Step, require
-from torquemin.methods.mbp import preview_qp
-from torquemin.methods.qp_solver import EQUALITY, QPSolution, solve_qp
-from torquemin.problem import Problem
-from torquemin.robots.base import Snapshot
+from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.preview import PreviewQP, preview_qp
+from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
 
 #: Penalty on the current task row's slack, relative to the mean diagonal of the torque
 #: Hessian (units: see the module docstring); the previewed rows' slack costs
 #: ``PREVIEW_SLACK_WEIGHT`` times that.
 TASK_SLACK_WEIGHT = 1e6
 PREVIEW_SLACK_WEIGHT = 1e-3
-#: A multiplier above this (relative to the largest) marks a box row as active.
-ACTIVE_MULTIPLIER = 1e-9
 
 
 @dataclass(frozen=True)
@@ -101,12 +101,15 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
                        preview_samples: int, weight_current: float, weight_future: float,
                        damping: float, bound_preview: bool,
                        null_space_damping: float = 0.0,
-                       terminal_rest_weight: float = 0.0) -> BoundedPreviewQP:
-    """Build the problem of the module docstring at ``snap``, time ``t`` [s]."""
+                       terminal_rest_weight: float = 0.0,
+                       build_preview: Callable[..., PreviewQP] = preview_qp) -> BoundedPreviewQP:
+    """Build the problem of the module docstring at ``snap``, time ``t`` [s].
+    ``build_preview`` builds its first two samples, MBP's problem (the numpy
+    :func:`~torquemin.methods.preview.preview_qp`, or its compiled twin)."""
     n, m = snap.q.size, snap.J.shape[0]
     N = preview_samples
     wf = weight_future / N
-    base = preview_qp(problem, snap, t, preview_steps, weight_current, wf, damping)
+    base = build_preview(problem, snap, t, preview_steps, weight_current, wf, damping)
     T = base.horizon
     previews = [base.preview]
     size = n * (N + 1)
@@ -231,14 +234,6 @@ class BoundedSolution:
     relaxed: bool
 
 
-def box_status(multipliers: np.ndarray, tasks: int) -> Status:
-    """``BOUND_ACTIVE`` when a box row's multiplier (rows after the ``tasks`` task rows)
-    exceeds ``ACTIVE_MULTIPLIER`` relative to the largest multiplier, else ``OK``."""
-    scale = max(float(np.abs(multipliers).max()), 1.0)
-    active = bool(np.any(np.abs(multipliers[tasks:]) > ACTIVE_MULTIPLIER * scale))
-    return Status.BOUND_ACTIVE if active else Status.OK
-
-
 def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     """Solve the bounded preview QP; relax the task rows when the box and the task
     cannot both hold. ``n`` is the number of joints."""
@@ -287,7 +282,6 @@ class MBPB(Method):
                    "a QP (DAQP) per step")
     has_future_torque = True
     has_task_slack = True
-    compiled_step = True  # with one preview sample (torquemin.methods.fast)
 
     @dataclass(frozen=True)
     class Params:
@@ -313,19 +307,37 @@ class MBPB(Method):
         require(p.damping >= 0 and p.null_space_damping >= 0, self.name,
                 "damping and null_space_damping must be >= 0 [1/s]")
 
-    def build(self, problem: Problem, snap: Snapshot, t: float) -> BoundedPreviewQP:
+    def build(self, problem: Problem, snap: Snapshot, t: float,
+              build_preview: Callable[..., PreviewQP] = preview_qp) -> BoundedPreviewQP:
         """The QP of this step (for tests and inspection)."""
         p = self.params
         return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
                                   p.weight_current, p.weight_future, p.damping,
                                   p.bound_preview, p.null_space_damping,
-                                  p.terminal_rest_weight)
+                                  p.terminal_rest_weight, build_preview)
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
-        done = fast.bounded_preview_step(self, problem, snap, t)  # compiled set-up
-        if done is not None:
-            return done
-        bqp = self.build(problem, snap, t)
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """On a planar line: with one previewed sample, no null-space damping and no
+        rest penalty the whole QP set-up in one kernel; otherwise MBP's two samples
+        built by the kernel and the rest in numpy."""
+        ctx = fast.planar_line_context(problem)
+        if ctx is None:
+            return None
+        builder = fast.preview_problem_builder(ctx)
+
+        def general(problem: Problem, snap: Snapshot, t: float) -> Step:
+            return self._solve(self.build(problem, snap, t, builder), snap)
+
+        p = self.params
+        if p.preview_samples != 1 or p.null_space_damping or p.terminal_rest_weight:
+            return general
+        return fast.bounded_preview_step(ctx, p, fallback=general)
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        return self._solve(self.build(problem, snap, t), snap)
+
+    @staticmethod
+    def _solve(bqp: BoundedPreviewQP, snap: Snapshot) -> Step:
         n = snap.q.size
         sol = solve_bounded_preview(bqp, n)
         z = sol.z
@@ -358,7 +370,6 @@ class MBPBR(MBPB):
     name = "mbpbr"
     description = ("Bounded MBP brought to rest: self-motion damping and a rest penalty "
                    "past the end of the motion")
-    compiled_step = False  # null-space damping and the rest rows have no kernel
 
     @dataclass(frozen=True)
     class Params(MBPB.Params):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torquemin.core.model import Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, Step, require
+from torquemin.methods.base import Method, StepFunction, require
 from torquemin.methods.linalg import min_torque_deviation
-from torquemin.problem import Problem
-from torquemin.robots.base import Snapshot
 
 
 class MTN(Method):
@@ -17,12 +18,12 @@ class MTN(Method):
 
     name = "mtn"
     description = "Minimum Torque Norm (Hollerbach & Suh): instantaneous min ||tau||"
-    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
-        ctx = fast.context(self, problem)
-        if ctx is not None:
-            return fast.one_sample_step(ctx, snap, t, bounded=False, damping=0.0)
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_step(ctx, bounded=False, damping=0.0)
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b)
         return Step(qdd=qdd, tau=tau, status=status)
@@ -34,7 +35,6 @@ class MTND(Method):
 
     name = "mtnd"
     description = "MTN with null-space momentum damping: min ||tau + d M qd||"
-    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
     @dataclass(frozen=True)
     class Params:
@@ -43,11 +43,12 @@ class MTND(Method):
     def validate(self) -> None:
         require(self.params.damping >= 0, self.name, "damping must be >= 0 [1/s]")
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
-        ctx = fast.context(self, problem)
-        if ctx is not None:
-            return fast.one_sample_step(ctx, snap, t, bounded=False,
-                                        damping=self.params.damping)
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_step(ctx, bounded=False,
+                                                             damping=self.params.damping)
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h
         tau_damp = -self.params.damping * (snap.M @ snap.qd)
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b, tau_ref=tau_damp)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from torquemin.core.model import Robot, Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, Step
+from torquemin.methods.base import Method, StepFunction
 from torquemin.methods.linalg import min_torque_deviation
-from torquemin.problem import Problem
-from torquemin.robots.base import Robot, Snapshot
 
 
 def limit_weighting(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -25,12 +26,12 @@ class MTNB(Method):
 
     name = "mtnb"
     description = "Minimum Torque Norm with Bounds: torque weighted by the limits, centred"
-    compiled_step = True  # a numba fast path (torquemin.methods.fast)
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
-        ctx = fast.context(self, problem)
-        if ctx is not None:
-            return fast.one_sample_step(ctx, snap, t, bounded=True, damping=0.0)
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_step(ctx, bounded=True, damping=0.0)
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         mid, weight_sqrt = limit_weighting(problem.robot)
         b = problem.task_acceleration(snap, t) - snap.h
         qdd, tau, status = min_torque_deviation(snap.M, snap.n, snap.J, b,

@@ -32,23 +32,23 @@ import scipy.linalg as sla
 import scipy.optimize as so
 
 from torquemin import kernels
+from torquemin.kernels.constants import ACTIVE_TOL
 from torquemin.errors import UserInputError
 from torquemin.methods import fast
-from torquemin.methods.base import Method, Status, Step, require
+from torquemin.methods.base import Method, StepFunction, require
+from torquemin.core.step import Status, Step
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
-from torquemin.methods.qp_solver import OPTIMAL_FLAGS, PRIMAL_TOL
-from torquemin.methods.qp_solver import _daqp as require_daqp
+from torquemin.methods.qp import OPTIMAL_FLAGS, PRIMAL_TOL
+from torquemin.methods.qp import require_daqp
 from torquemin.methods.ptr_exact import (cholesky_factor, cholesky_solve,
                                          least_violation_on_line, minimise_on_interval,
                                          minimise_on_polytope, ptr_quartic)
-from torquemin.problem import Problem
-from torquemin.robots.base import Snapshot
+from torquemin.core.problem import Problem
+from torquemin.core.model import Snapshot
 
 #: The PTR solvers: the exact polynomial one and the generic scipy reference.
 SOLVERS = ("exact", "generic")
-#: Relative tolerance on the torque box when deciding whether a bound is active.
-ACTIVE_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -234,7 +234,6 @@ class PTR(Method):
 
     name = "ptr"
     description = "Peak Torque Reduction (Li et al.): bounded tau_k minimising tau_k+1"
-    compiled_step = True  # a numba fast path (torquemin.methods.fast)
     has_future_torque = True
 
     @dataclass(frozen=True)
@@ -250,13 +249,19 @@ class PTR(Method):
         super().__init__(**params)
         self._warm: tuple[float, np.ndarray] | None = None  # (t, tau) of the last step
 
-    def step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """The whole exact step in one kernel on a 3-joint planar arm with a 2-D task."""
+        robot = problem.robot
+        if self.params.solver != "exact" or robot.n_joints - robot.task_dim != 1:
+            return None
+        ctx = fast.planar_line_context(problem)
+        if ctx is None or ctx.n_joints != 3:
+            return None
+        return fast.ptr_step(ctx, self.params.velocity_feedback)
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         robot = problem.robot
         lower, upper = robot.torque_lower, robot.torque_upper
-        if self.params.solver == "exact" and robot.n_joints - robot.task_dim == 1:
-            ctx = fast.context(self, problem)
-            if ctx is not None and ctx.n_joints == 3:
-                return fast.ptr_step(ctx, snap, t, self.params.velocity_feedback)
         ptr = ptr_problem(problem, snap, t, self.params.velocity_feedback)
         if self.params.solver == "generic":
             tau, status = self._solve_generic(ptr, lower, upper)

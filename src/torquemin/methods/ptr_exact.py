@@ -44,8 +44,8 @@ import numpy as np
 from scipy.linalg import lapack
 
 from torquemin import kernels
-from torquemin.methods import ptr_scalar
-from torquemin.methods.linalg import SINGULAR_DAMPING, SINGULAR_RCOND
+from torquemin.kernels import scalar as ptr_scalar
+from torquemin.kernels.constants import SINGULAR_DAMPING, SINGULAR_RCOND
 from torquemin.methods.mtnb import limit_weighting
 
 

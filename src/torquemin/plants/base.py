@@ -6,13 +6,19 @@ from typing import Protocol
 
 import numpy as np
 
-from torquemin.methods.base import Step
+from torquemin.core.step import Step
 
 
 class Plant(Protocol):
-    """Advances the robot's state by one step ``dt`` under a method's command."""
+    """Advances the robot's state by one step ``dt`` under a method's command.
+
+    ``independent`` is true for a plant with its own model of the robot (it applies the
+    commanded torque, e.g. MuJoCo), false for one that integrates the commanded
+    acceleration on the method's own model.
+    """
 
     name: str
+    independent: bool
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Start from ``(q, qd)`` [rad, rad/s]."""
@@ -29,9 +35,11 @@ class EulerPlant:
     """
 
     name = "euler"
+    independent = False
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
         pass
 
-    def advance(self, q, qd, step, dt):
+    def advance(self, q: np.ndarray, qd: np.ndarray, step: Step,
+                dt: float) -> tuple[np.ndarray, np.ndarray]:
         return q + qd * dt + 0.5 * step.qdd * dt * dt, qd + step.qdd * dt

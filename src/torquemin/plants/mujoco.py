@@ -34,11 +34,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from torquemin.errors import UserInputError
-from torquemin.optional import require
-from torquemin.plants.factory import MUJOCO_INTEGRATORS
+from torquemin._optional import require
 
 #: Integrators of :class:`MujocoPlant` (the first is the default).
-INTEGRATORS = MUJOCO_INTEGRATORS
+INTEGRATORS = ("rk4", "euler", "implicitfast", "eq9")
 
 #: Inertia given to the axes a planar link never turns about [kg m^2] (MuJoCo needs
 #: positive principal inertias; these axes are not excited by hinges about z).

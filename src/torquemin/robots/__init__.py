@@ -1,6 +1,6 @@
 """Robot models: what the arm is, its kinematics and dynamics at one state."""
 
-from torquemin.robots.base import Robot, Snapshot
+from torquemin.core.model import Robot, Snapshot
 from torquemin.robots.planar import PlanarArm, report_arm
 
 __all__ = ["Robot", "Snapshot", "PlanarArm", "report_arm"]

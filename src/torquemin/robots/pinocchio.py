@@ -3,7 +3,6 @@
 A :class:`PinocchioRobot` implements the same :class:`~torquemin.robots.base.Robot`
 interface as the analytic planar arm, so every method runs on it unchanged. At a state
 ``(q, qd)`` it returns (SI units, radians)::
-
     M = crba(q) (symmetrised)                 joint-space inertia [kg m^2]
     S = computeCoriolisMatrix(q, qd)          Christoffel factorisation, c = S qd
     g = computeGeneralizedGravity(q)          gravity torque [N m]
@@ -39,9 +38,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from torquemin._optional import require
+from torquemin.core.model import Snapshot, check_redundant
+from torquemin.core.trajectories import ConstantOrientationLine
 from torquemin.errors import UserInputError
-from torquemin.optional import require
-from torquemin.robots.base import Snapshot, check_redundant
 
 #: Task kinds and their dimension m.
 TASKS = {"planar": 2, "position": 3, "pose": 6}
@@ -69,7 +69,6 @@ def import_pinocchio():
 @dataclass(frozen=True)
 class InstalledRobot:
     """A robot shipped by ``example-robot-data`` and torquemin's defaults for it."""
-
     urdf: str  # path below the package's ``robots`` folder
     frame: str  # default end-effector frame
     q0_deg: tuple[float, ...]  # default start configuration [deg], away from singularities
@@ -218,7 +217,6 @@ class PinocchioRobot:
     >>> robot.snapshot(robot.q0, 0 * robot.q0).x  # doctest: +SKIP
     array([ 0.3069, -0.    ,  0.4869])
     """
-
     def __init__(self, urdf_xml: str, *, frame: str | None = None, task: str = "position",
                  gravity: Sequence[float] = DEFAULT_GRAVITY,
                  torque_limits: Sequence[float] | None = None,
@@ -421,7 +419,6 @@ class PinocchioRobot:
         the line with the start orientation held constant."""
         if self.task != "pose":
             return line
-        from torquemin.trajectories_pose import ConstantOrientationLine
 
         rotation = self.task_value(self.q0)[3:].reshape(3, 3)
         return ConstantOrientationLine(position=line, rotation=rotation)

@@ -23,7 +23,7 @@ import numpy as np
 
 from torquemin import kernels
 from torquemin.errors import UserInputError
-from torquemin.robots.base import Snapshot, check_redundant
+from torquemin.core.model import Snapshot, check_redundant
 
 
 @dataclass(frozen=True)
@@ -151,12 +151,25 @@ class PlanarArm:
         if kernels.enabled():
             coef = self._c.get("kernel")
             if coef is None:
-                coef = self._c["kernel"] = kernels.planar_coefficients(self)
+                coef = self._c["kernel"] = self.kernel_coefficients()
             q = np.array(q, dtype=float)  # own, writable copies: one kernel signature
             qd = np.array(qd, dtype=float)
             M, S, g, J, h, x = kernels.compiled().planar_model(q, qd, *coef)
             return Snapshot(q=q, qd=qd, M=M, S=S, g=g, J=J, h=h, x=x)
         return self.snapshot_reference(q, qd)
+
+    def kernel_coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                           float, float]:
+        """``(K, inertia, lengths, mu, gx, gy)``: the arm's constants as the compiled
+        kernels take them (contiguous float64 copies; ``K`` [kg m^2] the coupling
+        coefficients, ``inertia`` [kg m^2], ``lengths`` [m], ``mu`` [kg m], gravity
+        [m/s^2])."""
+        def f(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a, dtype=np.float64).copy()
+
+        c = self._c
+        return (f(c["K"]), f(self.link_inertia), f(self.link_lengths), f(c["mu"]),
+                float(self.gravity[0]), float(self.gravity[1]))
 
     def snapshot_reference(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """The numpy reference of :meth:`snapshot`."""

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from torquemin._optional import import_casadi
 from torquemin.robots.planar import PlanarArm
 
 #: The numpy namespace.
@@ -33,8 +34,6 @@ NUMPY = SimpleNamespace(cos=np.cos, sin=np.sin)
 
 def casadi_ops() -> SimpleNamespace:
     """The CasADi namespace (``casadi.cos``, ``casadi.sin``); needs the ``optimal`` extra."""
-    from torquemin.optimal import import_casadi
-
     ca = import_casadi()
     return SimpleNamespace(cos=ca.cos, sin=ca.sin)
 

@@ -1,7 +1,6 @@
 """Scenario files: TOML, validated on load into a :class:`Scenario`.
 
 Layout (units in brackets)::
-
     name = "short"                 # optional; default: the file's stem
     description = "..."            # optional
     [robot]
@@ -25,7 +24,6 @@ Layout (units in brackets)::
     kd = 1                         # [1/s]:   K_D = kd I, or a list
 
 A URDF robot (Pinocchio) instead of the planar arm::
-
     [robot]
     kind = "urdf"
     robot = "panda"                # a robot of example-robot-data by name, or
@@ -40,7 +38,6 @@ A URDF robot (Pinocchio) instead of the planar arm::
 The trajectory's ``displacement`` is then 3-D (2-D for a planar task); a pose task
 keeps the start orientation. An optional ``[plant]`` section chooses what advances
 the state::
-
     [plant]
     kind = "mujoco"                # default "model": the report's eq. 9
     integrator = "rk4"             # mujoco only: rk4, euler, implicitfast or eq9
@@ -56,10 +53,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from torquemin.core.problem import Problem
+from torquemin.core.trajectories import BangBangLine, Line, QuinticLine
 from torquemin.errors import ScenarioError, UserInputError
-from torquemin.problem import Problem
+from torquemin.plants import PLANTS
+from torquemin.robots.pinocchio import DEFAULT_GRAVITY, TASKS, installed_robot, load_urdf
 from torquemin.robots.planar import PlanarArm
-from torquemin.trajectories import BangBangLine, Line, QuinticLine
 
 #: Smallest singular value of J(q0) below which the start is called singular.
 SINGULAR_START = 1e-6
@@ -68,7 +67,6 @@ SINGULAR_START = 1e-6
 @dataclass(frozen=True)
 class Scenario:
     """A validated scenario: the robot, the desired motion and the control settings."""
-
     name: str
     description: str
     robot: Any
@@ -88,7 +86,7 @@ class Scenario:
 
 
 # ---------------------------------------------------------------- field readers
-def _table(data: dict, key: str, allowed: set[str], required: bool = True) -> dict:
+def section(data: dict, key: str, allowed: set[str], required: bool = True) -> dict:
     value = data.get(key)
     if value is None:
         if required:
@@ -181,8 +179,6 @@ def build_planar(table: dict) -> PlanarArm:
 
 def build_urdf(table: dict) -> Any:
     """A :class:`~torquemin.robots.pinocchio.PinocchioRobot` from the [robot] table."""
-    from torquemin.robots.pinocchio import DEFAULT_GRAVITY, TASKS, installed_robot, load_urdf
-
     where = "robot"
     if ("robot" in table) == ("urdf" in table):
         raise ScenarioError("give exactly one of robot = NAME (an installed robot) or "
@@ -221,9 +217,6 @@ ROBOT_KINDS: dict[str, tuple[Callable[[dict], Any], set[str]]] = {
     "urdf": (build_urdf, {"kind", "name", "robot", "urdf", "frame", "task", "gravity",
                           "torque_limits", "q0_deg", "locked_joints"}),
 }
-
-#: Plant kinds of the [plant] section.
-PLANT_KINDS = ("model", "mujoco")
 
 TRAJECTORY_KEYS = {"kind", "displacement", "acceleration", "duration", "hold"}
 
@@ -276,7 +269,7 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
         raise ScenarioError("missing section", field="[robot]")
     kind = string(robot_table, "kind", "robot", sorted(ROBOT_KINDS))
     builder, keys = ROBOT_KINDS[kind]
-    robot_table = _table(data, "robot", keys)
+    robot_table = section(data, "robot", keys)
     try:
         robot = builder(robot_table)
     except ScenarioError:
@@ -284,7 +277,7 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
     except UserInputError as exc:
         raise ScenarioError(str(exc)) from None
     check_start(robot)
-    traj_table = _table(data, "trajectory", TRAJECTORY_KEYS)
+    traj_table = section(data, "trajectory", TRAJECTORY_KEYS)
     # a robot whose task is not a point (a pose) says where its position line starts
     # and how the line becomes its task trajectory
     if hasattr(robot, "line_start"):
@@ -299,23 +292,23 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
             robot.check_reachable(trajectory.path_points())
         except UserInputError as exc:
             raise ScenarioError(str(exc)) from None
-    control = _table(data, "control", {"dt", "kp", "kd"})
+    control = section(data, "control", {"dt", "kp", "kd"})
     dt = number(control, "dt", "control", positive=True)
     if dt > 0.1 * trajectory.duration:
         raise ScenarioError(f"dt = {dt} s is too coarse for a {trajectory.duration:.3f} s "
                             "motion; need dt <= duration / 10", field="control.dt")
     m = robot.task_dim
-    plant_table = _table(data, "plant", {"kind", "integrator"}, required=False)
-    plant = string(plant_table, "kind", "plant", list(PLANT_KINDS), default="model")
+    plant_table = section(data, "plant", {"kind", "integrator"}, required=False)
+    plant = string(plant_table, "kind", "plant", list(PLANTS), default="model")
     plant_options = {}
     if "integrator" in plant_table:
-        from torquemin.plants.factory import MUJOCO_INTEGRATORS
-
-        if plant != "mujoco":
-            raise ScenarioError("only the mujoco plant takes an integrator",
+        integrators = PLANTS[plant].integrators
+        if not integrators:
+            takers = [name for name, kind in PLANTS.items() if kind.integrators]
+            raise ScenarioError(f"only the {' and '.join(takers)} plant takes an integrator",
                                 field="plant.integrator")
         plant_options["integrator"] = string(plant_table, "integrator", "plant",
-                                             list(MUJOCO_INTEGRATORS))
+                                             list(integrators))
     return Scenario(
         name=str(data.get("name", name)),
         description=str(data.get("description", "")),

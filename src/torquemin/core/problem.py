@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torquemin.robots.base import Robot, Snapshot
-from torquemin.trajectories import Line
+from torquemin.core.model import Robot, Snapshot
+from torquemin.core.trajectories import Line
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from torquemin.errors import ResultFormatError
-from torquemin.files import atomic_output
+from torquemin._files import atomic_output
 
 #: Bumped whenever the saved layout changes; :meth:`Result.load` refuses others.
 FORMAT_VERSION = 1

@@ -1,5 +1,6 @@
 """Compiled (numba) kernels of the per-step work. Imported through
-:func:`torquemin.kernels.compiled` only; every kernel computes the same quantities as
+:func:`torquemin.kernels.compiled` only (its tolerances and status codes come
+from :mod:`torquemin.kernels.constants`); every kernel computes the same quantities as
 the numpy reference code named in its docstring (the tests compare them).
 
 Small dense linear algebra is written out as loops (the matrices are at most a few
@@ -11,18 +12,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from torquemin.methods import ptr_scalar
-
-#: Same thresholds as :mod:`torquemin.methods.linalg`.
-SINGULAR_RCOND = 1e-12
-SINGULAR_DAMPING = 1e-8
-#: Same as :data:`torquemin.methods.ptr.ACTIVE_TOL`.
-ACTIVE_TOL = 1e-9
-
-STATUS_OK = 0
-STATUS_BOUND_ACTIVE = 1
-STATUS_INFEASIBLE_RELAXED = 2
-STATUS_SINGULAR_DAMPED = 3
+from torquemin.kernels import scalar as ptr_scalar
+from torquemin.kernels.constants import (ACTIVE_TOL, SINGULAR_DAMPING, SINGULAR_RCOND,
+                                         STATUS_BOUND_ACTIVE, STATUS_INFEASIBLE_RELAXED,
+                                         STATUS_OK, STATUS_SINGULAR_DAMPED)
 
 
 # ------------------------------------------------------------------ linear algebra

@@ -13,10 +13,12 @@ from dataclasses import dataclass
 from pathlib import Path
 import numpy as np
 
-from torquemin.files import write_atomic
-from torquemin.stability import FINAL_SPEED
-from torquemin.sweep import ResultsFolder, load_table
-from torquemin.table import render
+from torquemin._files import write_atomic
+from torquemin.core.stability import FINAL_SPEED
+from torquemin.methods.registry import METHODS
+from torquemin.sweeps.sweep import ResultsFolder, load_table
+from torquemin.viz.plotting import method_color, plt, save_figure
+from torquemin.viz.table import render
 
 #: A run "ends at rest" when its final joint speed norm is below this [rad/s]: the
 #: bounded-and-stable goal's own threshold (:data:`torquemin.stability.FINAL_SPEED`).
@@ -136,8 +138,6 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
 def describe_params(method: str, params_json: str, shown: set[str] = frozenset()) -> str:
     """The parameters of a run in ``shown`` or different from the method's defaults
     ("defaults" if none, "-" for a method without parameters)."""
-    from torquemin.methods.registry import METHODS
-
     params = json.loads(params_json)
     if not params:
         return "-"
@@ -157,8 +157,6 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
     preview length, one line per method that has ``preview_steps``) and
     ``peak_torque_distribution.png`` (peak normalised torque per method and parameter
     set)."""
-    from torquemin.plotting import method_color, plt, save_figure
-
     paths = []
     preview = {}
     for row in rows:

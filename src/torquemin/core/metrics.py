@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from torquemin.methods.base import Status
-from torquemin.result import Result
+from torquemin.core.step import Status
+from torquemin.core.result import Result
 
 #: Torque above a limit by more than this counts as over the limit [N m].
 LIMIT_TOL = 1e-6

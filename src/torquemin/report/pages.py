@@ -12,15 +12,21 @@ import csv
 import html
 import io
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
-from torquemin import __version__, findings
-from torquemin.findings import Claim
-from torquemin.metrics import metrics
-from torquemin.plotting import method_label
-
-if TYPE_CHECKING:  # pragma: no cover
-    from torquemin.reproduce import StudyFolder
+from torquemin._files import write_atomic
+from torquemin._version import __version__
+from torquemin.core import stability
+from torquemin.core.metrics import LIMIT_TOL, metrics
+from torquemin.methods.registry import REPORT_METHODS
+from torquemin.report import findings
+from torquemin.report.comparison import (comparison_columns, comparison_markdown,
+                                         format_cell, study_comparison_rows)
+from torquemin.report.figures import beyond_results, sweep_rows
+from torquemin.report.findings import Claim
+from torquemin.report.folder import (FIGURE_KINDS, ReportFolder, RunSpec, STUDY_METHODS,
+                                     mbp_run)
+from torquemin.viz.plotting import method_label, result_label
 
 #: Scalar metric columns of results.csv, after scenario, method and the per-joint ones.
 SCALAR_COLUMNS = ("steps", "dt", "peak_normalised_torque", "max_torque_norm",
@@ -58,10 +64,8 @@ REPORT_FIGURES = {
 
 
 # ------------------------------------------------------------------ data
-def study_rows(folder: "StudyFolder") -> list[dict[str, Any]]:
+def study_rows(folder: ReportFolder) -> list[dict[str, Any]]:
     """The metrics of every scenario and study method, in order."""
-    from torquemin.reproduce import STUDY_METHODS, RunSpec
-
     return [metrics(folder.result(RunSpec(s, m))) for s in folder.scenarios for m in STUDY_METHODS]
 
 
@@ -88,9 +92,7 @@ def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
     return buffer.getvalue()
 
 
-def sweep_table_rows(folder: "StudyFolder") -> list[dict[str, Any]]:
-    from torquemin.reproduce import sweep_rows
-
+def sweep_table_rows(folder: ReportFolder) -> list[dict[str, Any]]:
     out = []
     for s in folder.scenarios:
         for values in sweep_rows(folder, s):
@@ -105,10 +107,8 @@ def sweep_table_rows(folder: "StudyFolder") -> list[dict[str, Any]]:
     return out
 
 
-def claims_for(folder: "StudyFolder", scenario: str, kind: str) -> list[Claim]:
+def claims_for(folder: ReportFolder, scenario: str, kind: str) -> list[Claim]:
     """The report's findings about figure ``kind`` of ``scenario``, checked on this run."""
-    from torquemin.reproduce import RunSpec, mbp_run, sweep_rows
-
     if kind == "preview_sweep":
         return findings.preview_sweep(sweep_rows(folder, scenario)) \
             if scenario in REPORT_FIGURES else []
@@ -119,10 +119,8 @@ def claims_for(folder: "StudyFolder", scenario: str, kind: str) -> list[Claim]:
                    lambda p: folder.result(mbp_run(scenario, p)))
 
 
-def study_claims(folder: "StudyFolder", rows: Sequence[dict]) -> list[Claim]:
+def study_claims(folder: ReportFolder, rows: Sequence[dict]) -> list[Claim]:
     """Findings about the whole study: tracking error, and the report's conclusion."""
-    from torquemin.reproduce import STUDY_METHODS, RunSpec
-
     out = [findings.tracking(list(rows))]
     if "long" in folder.scenarios:
         out.append(findings.conclusion(lambda m: folder.result(RunSpec("long", m)),
@@ -166,7 +164,7 @@ def _verdict(claim: Claim) -> str:
     return "agrees" if claim.agrees else "does NOT agree"
 
 
-def markdown(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
+def markdown(folder: ReportFolder, rows: Sequence[dict], sweep: Sequence[dict],
              claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
              optimum: Sequence[dict] | None = None) -> str:
     out = [f"# Results (torquemin {__version__})", "",
@@ -193,8 +191,6 @@ def markdown(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
             out.append(f"- **{_verdict(claim)}** ({scenario}, {kind.replace('_', ' ')}): "
                        f"{claim.text} {claim.evidence}")
     if optimum:
-        from torquemin.optimal import comparison_markdown
-
         out += ["", "## Against the whole-motion optimum", "", optimum_note(optimum), "",
                 comparison_markdown(optimum)]
         for scenario in folder.scenarios:
@@ -214,7 +210,6 @@ figure{margin:2em 0}img{max-width:100%}figcaption{font-size:14px;margin-top:.4em
 .yes{color:#176b2c}.no{color:#b00020}li{margin:.3em 0}
 """
 
-
 def _html_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
@@ -233,7 +228,7 @@ def _claims_html(items: Sequence[Claim]) -> str:
     return "<ul>" + "".join(lis) + "</ul>"
 
 
-def _settings(folder: "StudyFolder") -> str:
+def _settings(folder: ReportFolder) -> str:
     """The control settings of each scenario, as run."""
     import numpy as np
 
@@ -256,9 +251,6 @@ OPTIMUM_NOTE = ("Each method's integral of ||tau||^2 over that of the bounded an
 
 def goal_note() -> str:
     """What the goal column means, with the thresholds of :mod:`torquemin.stability`."""
-    from torquemin import stability
-    from torquemin.metrics import LIMIT_TOL
-
     return (f"Issue 5 goal (`torquemin.stability.goal`, on the run as saved, without the "
             f"0.5 s hold): no torque over a limit by more than {LIMIT_TOL:g} N m, final "
             f"||qd|| < {stability.FINAL_SPEED:g} rad/s, max tracking error < "
@@ -277,13 +269,9 @@ def _names(labels: Sequence[str]) -> str:
     return labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
 
 
-def beyond_caption(folder: "StudyFolder", scenario: str, optimum: Sequence[dict]) -> str:
+def beyond_caption(folder: ReportFolder, scenario: str, optimum: Sequence[dict]) -> str:
     """The ``beyond`` figure's caption: what it shows, then this run's numbers for its
     bold curves (from the comparison rows)."""
-    from torquemin.methods.registry import REPORT_METHODS
-    from torquemin.plotting import result_label
-    from torquemin.reproduce import beyond_results
-
     old, new = beyond_results(folder, scenario)
     text = DESCRIPTIONS["beyond"].format(new=_names([result_label(r) for r in new]),
                                          old=_names([method_label(m) for m in REPORT_METHODS]))
@@ -307,7 +295,7 @@ def beyond_caption(folder: "StudyFolder", scenario: str, optimum: Sequence[dict]
     return text + (" On this run: " + "; ".join(facts) + "." if facts else "")
 
 
-def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
+def page(folder: ReportFolder, rows: Sequence[dict], sweep: Sequence[dict],
          claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
          optimum: Sequence[dict] | None = None) -> str:
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
@@ -321,13 +309,11 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
                                                          for m in rows]),
              _claims_html(general)]
     if optimum:
-        from torquemin.optimal import _cell, comparison_columns
-
         columns = comparison_columns(optimum)
         parts += ["<h2>Against the whole-motion optimum</h2>",
                   f"<p>{html.escape(optimum_note(optimum))}</p>",
                   _html_table([h for _, h in columns],
-                              [[_cell(r[k]) for k, _ in columns] for r in optimum])]
+                              [[format_cell(r[k]) for k, _ in columns] for r in optimum])]
     joints = len(rows[0]["peak_abs_torque"])
     for scenario in folder.scenarios:
         parts.append(f"<h2>The {html.escape(scenario)} motion</h2>")
@@ -373,18 +359,14 @@ def page(folder: "StudyFolder", rows: Sequence[dict], sweep: Sequence[dict],
     return "\n".join(parts)
 
 
-def write_reports(folder: "StudyFolder") -> list[Path]:
+def write_reports(folder: ReportFolder) -> list[Path]:
     """Write results.csv, results.md, preview_sweep.csv and report.html into the folder
     (atomically); return their paths."""
-    from torquemin.files import write_atomic
-    from torquemin.reproduce import FIGURE_KINDS
-
     rows = study_rows(folder)
     sweep = sweep_table_rows(folder)
     claims = {(s, k): claims_for(folder, s, k) for s in folder.scenarios for k in FIGURE_KINDS}
     claims = {key: items for key, items in claims.items() if items}
     general = study_claims(folder, rows)
-    from torquemin.optimal import study_comparison_rows
 
     optimum = study_comparison_rows(folder)  # None unless the optima are in the folder
     root = folder.root

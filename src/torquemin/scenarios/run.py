@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from torquemin.methods.registry import make_method
-from torquemin.plants.factory import make_plant
-from torquemin.result import Result
+from torquemin.plants import make_plant
+from torquemin.core.result import Result
 from torquemin.scenarios import Scenario, load_scenario
 from torquemin.simulate import simulate
 

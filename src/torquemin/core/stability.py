@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from torquemin.metrics import metrics, over_limit
-from torquemin.problem import Problem
-from torquemin.result import Result
+from torquemin.core.metrics import metrics, over_limit
+from torquemin.core.problem import Problem
+from torquemin.core.result import Result
 
 FINAL_SPEED = 0.05  # [rad/s]
 TRACKING = 2e-3  # [m]

@@ -14,8 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from torquemin.metrics import metrics
-from torquemin.result import Result
+from torquemin.core.metrics import metrics
+from torquemin.core.result import Result
 
 #: "Almost fully used": peak |tau| at least this share of the limit.
 ALMOST_FULL = 0.9

@@ -57,9 +57,9 @@ import numpy as np
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
 from torquemin.scenarios import load_scenario
-from torquemin.scenarios.schema import (ROBOT_KINDS, _table, gains, number, numbers,
+from torquemin.scenarios.schema import (ROBOT_KINDS, section, gains, number, numbers,
                                         read_toml, string)
-from torquemin.trajectories import BangBangLine, Line, QuinticLine
+from torquemin.core.trajectories import BangBangLine, Line, QuinticLine
 
 
 class StudyError(UserInputError):
@@ -378,7 +378,7 @@ def _same_robot(a: dict, b: dict) -> bool:
 
 
 def _control(data: dict, m: int) -> dict:
-    table = _table(data, "control", {"dt", "kp", "kd"}, required=False)
+    table = section(data, "control", {"dt", "kp", "kd"}, required=False)
     try:
         return {"dt": number(table, "dt", "control", default=0.001, positive=True),
                 "kp": gains(dict({"kp": 10.0}, **table), "kp", m).tolist(),
@@ -406,7 +406,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"must be an integer >= 0, got {seed!r}", field="seed")
     try:
-        motions_table = _table(data, "motions", MOTION_KEYS)
+        motions_table = section(data, "motions", MOTION_KEYS)
     except ScenarioError as exc:
         raise StudyError(str(exc)) from None
     count = motions_table.get("count", 0)

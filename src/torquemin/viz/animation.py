@@ -20,10 +20,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from torquemin.errors import UserInputError  # noqa: E402
-from torquemin.files import atomic_output  # noqa: E402
-from torquemin.metrics import over_limit  # noqa: E402
-from torquemin.plotting import method_color, method_label  # noqa: E402
-from torquemin.result import Result  # noqa: E402
+from torquemin._files import atomic_output  # noqa: E402
+from torquemin.core.metrics import over_limit  # noqa: E402
+from torquemin.viz.plotting import method_color, method_label  # noqa: E402
+from torquemin.core.result import Result  # noqa: E402
 
 #: Pixels of one method's panel; multiples of 16 so that H.264 needs no resizing.
 PANEL_PIXELS = (400, 432)

@@ -2,7 +2,6 @@
 processes or a Dask cluster, into one Parquet table that survives interruption.
 
 Folder layout under ``out``::
-
     study.json          which study wrote the folder (its fingerprint); others are refused
     runs/part-*.parquet one row per finished run; each part written to a hidden temporary
                         file and renamed, so a part is complete or absent
@@ -32,11 +31,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-from torquemin import __version__
+from torquemin._files import atomic_output, write_atomic
+from torquemin._optional import require
+from torquemin._version import __version__
+from torquemin.core.metrics import metrics
+from torquemin.core.problem import Problem
+from torquemin.core.step import Status
 from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
-from torquemin.files import atomic_output, write_atomic
-from torquemin.optional import require
-from torquemin.study import Motion, Run, Study, build_robot, canonical_hash
+from torquemin.methods.registry import make_method
+from torquemin.simulate import simulate
+from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
+                                    load_study)
 
 #: Seconds to wait for a Dask scheduler to answer (and for it to have a worker).
 CONNECT_TIMEOUT_S = 5.0
@@ -51,15 +56,12 @@ FOLDER_FORMAT = 1
 class SweepFolderError(UserInputError):
     """A results folder that belongs to another study, or is not a sweep folder."""
 
-
 class SchedulerError(UserInputError):
     """A Dask scheduler that cannot be reached or has no workers."""
-
 
 class SweepAborted(TorqueminError, RuntimeError):
     """The execution machinery failed (a worker process died, the cluster went away);
     the runs finished before are saved and a rerun resumes."""
-
 
 def require_extra(module: str):
     """Import an optional dependency of the sweeps, or say which extra installs it."""
@@ -87,10 +89,6 @@ def task_of(run: Run, study: Study, keep_series: bool) -> dict:
 
 def simulate_motion(motion: Motion, method: str, params: dict):
     """Simulate ``method`` with ``params`` on ``motion``; returns a Result."""
-    from torquemin.methods.registry import make_method
-    from torquemin.problem import Problem
-    from torquemin.simulate import simulate
-
     robot = _robot(motion.robot)
     problem = Problem(robot=robot, trajectory=motion.trajectory(), dt=motion.dt,
                       kp=np.array(motion.kp), kd=np.array(motion.kd))
@@ -101,8 +99,6 @@ def simulate_motion(motion: Motion, method: str, params: dict):
 def execute_run(task: dict) -> dict:
     """Run one task; never raises for a failing run: returns ``{"row", "result"}`` where
     ``row`` holds the metrics (or the error) and ``result`` the Result if kept."""
-    from torquemin.metrics import metrics
-
     motion = Motion(**task["motion"])
     row = {"run_id": task["run_id"], "host": socket.gethostname(), "version": __version__}
     start = time.perf_counter()
@@ -126,8 +122,6 @@ def metric_columns(values: dict) -> dict:
     """The metrics of :func:`torquemin.metrics.metrics` as table columns: per-joint
     lists stay list columns, ``status_counts`` becomes one ``status_<label>`` count per
     :class:`~torquemin.methods.Status`."""
-    from torquemin.methods.base import Status
-
     out = {k: v for k, v in values.items()
            if k not in ("scenario", "method", "status_counts")}
     counts = values.get("status_counts", {})
@@ -148,7 +142,6 @@ def motion_columns(motion: Motion, index: int) -> dict:
 # ---------------------------------------------------------------- the results folder
 class ResultsFolder:
     """``study.json``, ``runs/`` parts and ``series/`` under one folder."""
-
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.runs = self.path / "runs"
@@ -245,7 +238,6 @@ def load_table(out: str | os.PathLike):
 # ---------------------------------------------------------------- executors
 class InlineBackend:
     """Runs each task in this process when it is submitted (``workers = 0``)."""
-
     window = 1
 
     def submit(self, task: dict) -> cf.Future:
@@ -267,7 +259,6 @@ def _init_worker() -> None:
 
 class ProcessBackend:
     """``workers`` local processes (spawned, one BLAS thread each)."""
-
     def __init__(self, workers: int):
         self._saved = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                                        "MKL_NUM_THREADS")}
@@ -302,7 +293,6 @@ class ProcessBackend:
 
 class DaskBackend:
     """Tasks on an existing Dask ``distributed`` cluster at ``address``."""
-
     def __init__(self, address: str):
         distributed = require_extra("distributed")
         self._distributed = distributed
@@ -355,7 +345,6 @@ class DaskBackend:
 @dataclass
 class SweepReport:
     """What a call of :func:`run_sweep` did."""
-
     total: int  # combinations in the study
     skipped: int  # already in the folder
     computed: int  # finished in this call
@@ -506,7 +495,5 @@ def _progress_bar(total: int, initial: int, name: str, enabled: bool):
 
 def sweep_file(study_path: str | os.PathLike, out: str | os.PathLike, **options) -> SweepReport:
     """Load the study at ``study_path`` and run it into ``out`` (see :func:`run_sweep`)."""
-    from torquemin.study import load_study
-
     return run_sweep(load_study(study_path), out, **options)
 

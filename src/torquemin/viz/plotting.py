@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from torquemin.files import atomic_output  # noqa: E402
-from torquemin.result import Result  # noqa: E402
+from torquemin._files import atomic_output  # noqa: E402
+from torquemin.core.result import Result  # noqa: E402
 
 #: One colour per method, the same in every figure.
 METHOD_COLORS = {

@@ -16,6 +16,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from torquemin.errors import UserInputError
+
 
 @dataclass(frozen=True, slots=True)
 class Snapshot:
@@ -32,7 +34,6 @@ class Snapshot:
     h : (m,) ``Jdot qd`` [m/s^2 for a position task].
     x : (m,) task value ``f(q)`` [m for a position task].
     """
-
     q: np.ndarray
     qd: np.ndarray
     M: np.ndarray
@@ -61,7 +62,6 @@ class Snapshot:
 @runtime_checkable
 class Robot(Protocol):
     """What a robot backend provides. See :class:`torquemin.robots.PlanarArm`."""
-
     name: str
     n_joints: int
     task_dim: int
@@ -71,18 +71,13 @@ class Robot(Protocol):
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """The model at ``(q, qd)``."""
-
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """The task variable ``x = f(q)``."""
-
     def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The (m,) task error ``x_desired - x`` (a log map for orientations)."""
 
-
 def check_redundant(n_joints: int, task_dim: int) -> None:
     """Refuse a task that leaves nothing to resolve (``m >= n``)."""
-    from torquemin.errors import UserInputError
-
     if task_dim >= n_joints:
         raise UserInputError(
             f"a task of dimension {task_dim} on {n_joints} joints has no redundancy to "

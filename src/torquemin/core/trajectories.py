@@ -4,6 +4,11 @@ Every trajectory is a rest-to-rest straight line ``x_d(t) = x_start + d s(t)`` w
 scalar timing law ``s`` going from 0 to 1 over ``[0, duration]``; before 0 it is at the
 start, after ``duration`` at the end, both at rest (the preview of MBP looks past the
 end of the motion).
+
+A pose task (:class:`ConstantOrientationLine`) holds a constant orientation along a
+position line: its value is 12 numbers, the frame's origin [m] and its rotation matrix
+row by row; its velocity and acceleration are 6 numbers, linear then angular, in world
+axes (see :mod:`torquemin.robots.pinocchio`).
 """
 
 from __future__ import annotations
@@ -114,3 +119,44 @@ class QuinticLine(Line):
         ds = 30 * tau**2 * (1 - tau) ** 2
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau)
         return s, ds, dds
+
+
+@dataclass(frozen=True)
+class ConstantOrientationLine:
+    """``position`` (a 3-D :class:`~torquemin.trajectories.Line`) with the orientation
+    held at ``rotation`` (3, 3) throughout."""
+
+    position: Line
+    rotation: np.ndarray
+
+    def __post_init__(self) -> None:
+        R = np.array(self.rotation, dtype=float).reshape(3, 3)
+        R.setflags(write=False)
+        object.__setattr__(self, "rotation", R)
+
+    @property
+    def duration(self) -> float:
+        """Length of the motion [s]."""
+        return self.position.duration
+
+    @property
+    def start(self) -> np.ndarray:
+        """(12,) start pose: origin [m], then the rotation row by row."""
+        return np.concatenate([self.position.start, self.rotation.reshape(-1)])
+
+    @property
+    def end(self) -> np.ndarray:
+        """(12,) end pose."""
+        return np.concatenate([self.position.end, self.rotation.reshape(-1)])
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_d, xd_d, xdd_d)`` at ``t`` [s]: the (12,) pose, and the (6,) velocity
+        [m/s, rad/s] and acceleration [m/s^2, rad/s^2] (angular parts zero)."""
+        p, v, a = self.position.sample(t)
+        zero = np.zeros(3)
+        return (np.concatenate([p, self.rotation.reshape(-1)]), np.concatenate([v, zero]),
+                np.concatenate([a, zero]))
+
+    def path_points(self, count: int = 201) -> np.ndarray:
+        """(count, 3) positions along the line [m]."""
+        return self.position.path_points(count)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from torquemin.core.metrics import UNITS
+
 
 def _fmt(value: Any, digits: int = 3) -> str:
     if isinstance(value, list):
@@ -40,8 +42,6 @@ COMPARE_COLUMNS = (
 
 def metrics_table(metrics: dict[str, Any]) -> str:
     """One run's metrics, a row per metric."""
-    from torquemin.metrics import UNITS
-
     rows = []
     for key, value in metrics.items():
         unit = UNITS.get(key, "")

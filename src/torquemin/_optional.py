@@ -1,11 +1,13 @@
-"""Imports of the heavy optional dependencies, with the fix in the error message."""
+"""Every "needs extra X" import in one place: the heavy optional dependencies (CasADi,
+MuJoCo, DAQP, Pinocchio, Dask, ...) are imported where they are used, through
+:func:`require`, so that a missing one is a one-line error naming the extra."""
 
 from __future__ import annotations
 
 import importlib
 from types import ModuleType
 
-from torquemin.errors import MissingDependency
+from torquemin.errors import MissingDependency, UserInputError
 
 
 def require(module: str, needed_by: str, extra: str, field: str) -> ModuleType:
@@ -18,3 +20,13 @@ def require(module: str, needed_by: str, extra: str, field: str) -> ModuleType:
         raise MissingDependency(f"{needed_by} needs {module}, which is not installed; "
                                 f"install it with `pip install torquemin[{extra}]`",
                                 field=field) from None
+
+
+def import_casadi() -> ModuleType:
+    """CasADi, or a :class:`UserInputError` that names the extra to install."""
+    try:
+        import casadi
+    except ImportError:
+        raise UserInputError("the whole-motion optimum needs CasADi; install it with "
+                             "`pip install torquemin[optimal]`", field="optimal") from None
+    return casadi

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torquemin.optional import require
+from torquemin._optional import require
+from torquemin.core.step import Status
 
 #: DAQP's ``sense`` code of an equality row.
 EQUALITY = 5
@@ -25,9 +26,13 @@ OPTIMAL_FLAGS = (1, 2, 4)
 PRIMAL_TOL = 1e-10
 #: DAQP's exit flag of an empty feasible set.
 INFEASIBLE_FLAG = -1
+#: A multiplier above this (relative to the largest) marks a box row as active.
+ACTIVE_MULTIPLIER = 1e-9
 
 
-def _daqp():
+def require_daqp():
+    """The ``daqp`` module, or a :class:`~torquemin.errors.MissingDependency` naming the
+    extra (``qp``)."""
     return require("daqp", "each bounded preview method (mbpb, mbpbd, mbpbr)", "qp", "method")
 
 
@@ -54,8 +59,16 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
              upper: np.ndarray, sense: np.ndarray) -> QPSolution:
     """Solve the dense QP above with DAQP. ``sense`` is an int array, ``EQUALITY`` for
     equality rows and 0 for two-sided inequalities. ``H`` must be positive definite."""
-    daqp = _daqp()
+    daqp = require_daqp()
     z, _, exitflag, info = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(C),
                                       upper, lower, sense, primal_tol=PRIMAL_TOL)
     return QPSolution(z=np.asarray(z), multipliers=np.asarray(info["lam"]),
                       exitflag=int(exitflag), iterations=int(info["iterations"]))
+
+
+def box_status(multipliers: np.ndarray, tasks: int) -> Status:
+    """``BOUND_ACTIVE`` when a box row's multiplier (rows after the ``tasks`` task rows)
+    exceeds ``ACTIVE_MULTIPLIER`` relative to the largest multiplier, else ``OK``."""
+    scale = max(float(np.abs(multipliers).max()), 1.0)
+    active = bool(np.any(np.abs(multipliers[tasks:]) > ACTIVE_MULTIPLIER * scale))
+    return Status.BOUND_ACTIVE if active else Status.OK

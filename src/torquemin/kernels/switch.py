@@ -1,0 +1,71 @@
+"""The switch between the compiled per-step kernels and the plain numpy reference.
+
+The compiled path of every method (and of :meth:`PlanarArm.snapshot`) runs numba
+kernels (:mod:`torquemin.kernels._numba`, extra ``fast``: ``pip install
+torquemin[fast]``). Which problems a method's compiled path covers is the method's own
+business (:meth:`torquemin.methods.Method.compiled_step`); this switch only says whether
+compiled code may run at all. Everything else runs the numpy reference code, which is
+also what the tests compare every compiled path with. Without numba, or with the
+environment variable ``TORQUEMIN_NO_NUMBA=1``, or inside :func:`reference_path`,
+only the reference runs.
+
+>>> from torquemin import kernels
+>>> with kernels.reference_path():
+...     kernels.enabled()
+False
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import os
+from typing import Iterator
+
+#: Whether numba can be imported (checked without importing it).
+AVAILABLE = (importlib.util.find_spec("numba") is not None
+             and os.environ.get("TORQUEMIN_NO_NUMBA", "") in ("", "0"))
+
+_state = {"enabled": AVAILABLE, "module": None,
+          "reference": os.environ.get("TORQUEMIN_NO_NUMBA", "") not in ("", "0")}
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are in use."""
+    return _state["enabled"]
+
+
+def fast_paths() -> bool:
+    """True unless the plain reference was asked for (:func:`reference_path`,
+    ``set_enabled(False)`` or ``TORQUEMIN_NO_NUMBA=1``): the numpy fast paths that need
+    no numba (the exact PTR's model terms and its phase 1 on Pinocchio robots) run then,
+    with or without numba installed."""
+    return not _state["reference"]
+
+
+def set_enabled(flag: bool) -> None:
+    """Use the compiled kernels (``True``, only if numba is installed) or the numpy
+    reference (``False``) from now on."""
+    _state["enabled"] = bool(flag) and AVAILABLE
+    _state["reference"] = not flag
+
+
+@contextlib.contextmanager
+def reference_path() -> Iterator[None]:
+    """Run the plain numpy reference inside the ``with`` block."""
+    before = _state["enabled"], _state["reference"]
+    _state["enabled"], _state["reference"] = False, True
+    try:
+        yield
+    finally:
+        _state["enabled"], _state["reference"] = before
+
+
+def compiled():
+    """The numba kernel module (imported, and its kernels compiled or loaded from the
+    on-disk cache, on first use)."""
+    if _state["module"] is None:
+        from torquemin.kernels import _numba
+
+        _state["module"] = _numba
+    return _state["module"]

@@ -1,0 +1,386 @@
+"""The whole-motion optimum: direct transcription with CasADi and IPOPT.
+
+The yardstick for the local methods. On the *same* time grid as
+:func:`torquemin.simulate.simulate` (``t_k = k Ts``, ``k = 0 .. N-1``) and with the *same*
+Euler integration (report eq. 9)::
+    qd_{k+1} = qd_k + qdd_k Ts,      q_{k+1} = q_k + qd_k Ts + qdd_k Ts^2 / 2,
+
+it finds the joint motion that starts at rest at ``q0`` and minimises
+
+    energy    sum_k ||tau_k||^2 Ts                                  [N^2 m^2 s]
+    weighted  sum_k (tau_k - mid)^T W (tau_k - mid) Ts,  W = diag(1 / (tau+ - tau-)^2)
+              (the weighting of MTNB)
+    peak      the largest normalised torque max_k,i |tau_k,i| / tau_max,i, by bisection
+              (see :func:`feasibility_margin`)
+
+subject to the task, either exactly (``f(q_k) = x_d(t_k)`` at every sample) or inside a
+tube ``||f(q_k) - x_d(t_k)|| <= tube`` [m], optionally the torque box
+``tau- <= tau_k <= tau+`` (scaled by ``limit_scale``), and optionally rest at the end
+(``qd = 0`` at the last sample and after it).
+
+Transcription (why it is written this way: the naive one, with ``q, qd, tau`` as
+variables and the dynamics as equality constraints, fails in IPOPT's restoration phase
+on ``short``):
+
+- *inverse dynamics*: the variables are ``q_k`` and ``qd_k`` only; eliminating ``qdd``
+  from eq. 9 leaves the linear, sparse relation ``(q_{k+1} - q_k) / Ts = (qd_k +
+  qd_{k+1}) / 2``; then ``qdd_k = (qd_{k+1} - qd_k) / Ts`` and ``tau_k = M(q_k) qdd_k +
+  c(q_k, qd_k) + g(q_k)`` are explicit expressions, so the only nonlinear constraints
+  are the task and the box. (Keeping ``qd_k`` as variables, rather than expressing it
+  through the recursion in ``q`` alone, keeps every constraint local in time and the
+  Hessian banded.)
+- *normalised torques*: the box is written on ``(tau - mid) / half_range`` in
+  ``[-s, s]``; the objective is divided by a constant of its own size.
+- *continuation*: the problem (box included) is first solved on a coarse grid
+  (``coarse_factor`` Ts) from a run of a cheap local method (MTND), then its solution,
+  interpolated, warm-starts the fine grid. Should the fine solve not succeed, it is
+  retried from its last iterate, and with the box the box is then tightened in stages
+  from the unbounded solution (``box_stages``), each stage warm-started from the last.
+  A user-given warm start (a :class:`~torquemin.result.Result`, e.g. a bounded run of
+  PTR) replaces the coarse stage.
+
+Only a run whose last IPOPT call returns ``Solve_Succeeded`` is called an optimum
+(``meta["optimal"]``); anything else is reported with IPOPT's own status.
+
+Scope: the planar arm (:class:`~torquemin.robots.planar.PlanarArm`), whose dynamics
+:mod:`torquemin.robots.planar_expr` writes once for numpy and CasADi. URDF robots are
+out of scope: the Pinocchio PyPI wheel has no ``pinocchio.casadi``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from torquemin._optional import import_casadi
+from torquemin.core.result import Result
+from torquemin.errors import UserInputError
+from torquemin.robots import planar_expr as expr
+from torquemin.robots.planar import PlanarArm
+from torquemin.simulate import sample_count
+
+#: IPOPT's return status of a converged solve: the only one called an optimum.
+SUCCESS = "Solve_Succeeded"
+#: Default half-width of the task tube [m]: the tracking level the local methods reach.
+DEFAULT_TUBE = 2e-3
+OBJECTIVES = ("energy", "weighted", "peak")
+#: Normalised torque within this of the (scaled) limit counts as a bound being active.
+ACTIVE_TOL = 1e-6
+
+
+def check_robot(robot: Any) -> None:
+    """Refuse robots whose dynamics are not available as CasADi expressions."""
+    if not isinstance(robot, PlanarArm):
+        raise UserInputError(
+            f"the whole-motion optimum supports the planar arm only, not "
+            f"{getattr(robot, 'name', type(robot).__name__)!r} (URDF robots would need "
+            "pinocchio.casadi, which the Pinocchio PyPI wheel does not ship)",
+            field="robot.kind")
+
+
+@dataclass(frozen=True)
+class OptimalOptions:
+    """What to optimise.
+
+    bounds : keep every torque in the box ``limit_scale * [tau-, tau+]`` (centred on
+        ``mid``) [N m].
+    rest : the arm at rest at the last sample (``qd_{N-1} = qd_N = 0``).
+    tube : ``None`` for the exact task, else the tube half-width [m].
+    objective : ``"energy"``, ``"weighted"`` or ``"peak"`` (see the module docstring).
+    limit_scale : uniform scaling ``s`` of the torque box (1 = the robot's limits).
+    hold : seconds at rest at the final point after the motion [s]; ``None``: the
+        scenario's ``hold``.
+    """
+    bounds: bool = False
+    rest: bool = False
+    tube: float | None = None
+    objective: str = "energy"
+    limit_scale: float = 1.0
+    hold: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise UserInputError(f"unknown objective {self.objective!r}; allowed: "
+                                 f"{', '.join(OBJECTIVES)}", field="--objective")
+        if self.tube is not None and not (self.tube > 0 and math.isfinite(self.tube)):
+            raise UserInputError(f"the tube must be > 0 [m], got {self.tube}", field="--tube")
+        if not (self.limit_scale > 0 and math.isfinite(self.limit_scale)):
+            raise UserInputError(f"must be > 0, got {self.limit_scale}", field="limit_scale")
+        if self.hold is not None and not self.hold >= 0:
+            raise UserInputError(f"must be >= 0 [s], got {self.hold}", field="hold")
+
+    def label(self) -> str:
+        parts = [self.objective]
+        if self.bounds:
+            parts.append("bounds" if self.limit_scale == 1 else f"bounds x{self.limit_scale:g}")
+        if self.rest:
+            parts.append("rest")
+        parts.append("exact task" if self.tube is None else f"tube {self.tube:g} m")
+        return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """IPOPT and continuation settings.
+
+    tol : IPOPT's ``tol`` (scaled NLP error).
+    constr_viol_tol : IPOPT's ``constr_viol_tol`` (absolute, on the scaled constraints).
+    max_iter : iterations per IPOPT call.
+    coarse_factor : the coarse grid's step is this many Ts (0 or 1: no coarse stage).
+    box_stages : the fallback's box half-widths before the final one, as multiples of
+        the final ``limit_scale`` (empty: 2, 1.3, 1.1).
+    print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
+    """
+    tol: float = 1e-10
+    constr_viol_tol: float = 1e-10
+    max_iter: int = 500
+    coarse_factor: int = 10
+    box_stages: tuple[float, ...] = ()
+    print_level: int = 0
+
+
+@dataclass
+class Grid:
+    """The time grid of one transcription: ``steps`` controls of ``dt`` [s]."""
+    dt: float
+    steps: int  # N: torques tau_0 .. tau_{N-1}, states q_0 .. q_N
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.steps + 1) * self.dt
+
+
+def simulation_grid(scenario, hold: float) -> Grid:
+    """The grid :func:`torquemin.simulate.simulate` uses for ``scenario``."""
+    return Grid(dt=scenario.dt, steps=sample_count(scenario.trajectory.duration + hold,
+                                                   scenario.dt))
+
+
+def limit_normalisation(robot) -> tuple[np.ndarray, np.ndarray]:
+    """``(mid, half_range)`` of the torque limits [N m]: the box is ``|tau - mid| <=
+    half_range``."""
+    upper = np.asarray(robot.torque_upper, float)
+    lower = np.asarray(robot.torque_lower, float)
+    return 0.5 * (upper + lower), 0.5 * (upper - lower)
+
+
+@dataclass
+class Solution:
+    """The raw outcome of one IPOPT call on one grid."""
+    grid: Grid
+    q: np.ndarray  # (N + 1, n) [rad]
+    qd: np.ndarray  # (N + 1, n) [rad/s]
+    status: str
+    iterations: int
+    objective: float  # in the objective's own units
+    solve_time: float  # [s]
+    constraint_violation: float  # max violation of the scaled constraints
+    multipliers: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == SUCCESS
+
+
+class Transcription:
+    """The NLP on one grid, built once; :meth:`solve` may be called with different box
+    scalings and warm starts (the bisection does)."""
+    def __init__(self, scenario, grid: Grid, options: OptimalOptions,
+                 settings: SolverSettings = SolverSettings()):
+        ca = import_casadi()
+
+        robot = scenario.robot
+        check_robot(robot)
+        self.scenario, self.grid, self.options, self.settings = scenario, grid, options, settings
+        n, N, dt = robot.n_joints, grid.steps, grid.dt
+        self.n = n
+        ops = expr.casadi_ops()
+        mid, half = limit_normalisation(robot)
+        self.mid, self.half = mid, half
+
+        # Per-sample functions, mapped over the grid.
+        qk, qdk, qdn = (ca.SX.sym(name, n) for name in ("q", "qd", "qd_next"))
+        qdd = (qdn - qdk) / dt
+        tau = ca.vertcat(*expr.inverse_dynamics(robot, qk, qdk, qdd, ops))
+        torque = ca.Function("torque", [qk, qdk, qdn], [tau])
+        position = ca.Function("position", [qk], [ca.vertcat(*expr.task_position(robot, qk, ops))])
+
+        # Variables: w = [q_1, qd_1, ..., q_N, qd_N]; q_0 = q0 and qd_0 = 0 are fixed.
+        W = ca.MX.sym("w", 2 * n, N)  # MX over mapped SX functions: fast to build
+        Q = ca.horzcat(ca.DM(np.asarray(robot.q0, float)), W[:n, :])
+        QD = ca.horzcat(ca.DM.zeros(n, 1), W[n:, :])
+        self.w = ca.vec(W)
+        TAU = torque.map(N)(Q[:, :N], QD[:, :N], QD[:, 1:])  # (n, N)
+        tau_hat = (TAU - ca.DM(mid)) / ca.DM(half)
+
+        # Objective, divided by a constant of its size (the limits held all along).
+        horizon = N * dt
+        if options.objective == "weighted":
+            weight = 1.0 / (2.0 * half) ** 2  # W = diag(1 / (tau+ - tau-)^2)
+            dev = TAU - ca.DM(mid)
+            cost = ca.sum2(ca.sum1(ca.DM(weight) * dev**2)) * dt
+            self.cost_scale = float(np.sum(weight * half**2)) * horizon
+        else:
+            cost = ca.sum2(ca.sum1(TAU**2)) * dt
+            self.cost_scale = float(np.sum(half**2)) * horizon
+        self.cost_scale = max(self.cost_scale * 1e-2, 1e-12)
+        self.cost = ca.Function("cost", [self.w], [cost])
+
+        # Constraints, in blocks: integration, task, box.
+        blocks, lower, upper = [], [], []
+        # Eq. 9 without qdd: (q_{k+1} - q_k) / dt - (qd_k + qd_{k+1}) / 2 = 0 [rad/s].
+        integ = (Q[:, 1:] - Q[:, :N]) / dt - 0.5 * (QD[:, :N] + QD[:, 1:])
+        blocks.append(ca.vec(integ))
+        lower.append(np.zeros(n * N))
+        upper.append(np.zeros(n * N))
+        # Task at t_1 .. t_{N-1} (t_0 holds by the start). Not at t_N: the simulation
+        # records no sample there (and with rest q_N = q_{N-1}, a dependent constraint).
+        task_samples = N
+        times = grid.times[1:task_samples]
+        x_desired = np.array([scenario.trajectory.sample(t)[0] for t in times]).T  # (m, K)
+        X = position.map(times.size)(Q[:, 1:task_samples])
+        err = X - ca.DM(x_desired)
+        if options.tube is None:
+            blocks.append(ca.vec(err))
+            lower.append(np.zeros(err.numel()))
+            upper.append(np.zeros(err.numel()))
+        else:
+            blocks.append(ca.sum1((err / options.tube) ** 2).T)  # ||e / tube||^2 <= 1
+            lower.append(np.full(times.size, -np.inf))
+            upper.append(np.ones(times.size))
+        # The box block is always there; without bounds its limits are infinite (IPOPT
+        # drops such rows), so one transcription serves every bounds/rest combination.
+        start = sum(b.numel() for b in blocks)
+        blocks.append(ca.vec(tau_hat))
+        lower.append(-np.ones(n * N))
+        upper.append(np.ones(n * N))
+        self.box_slice = slice(start, start + n * N)
+        g = ca.vertcat(*blocks)
+        self.lbg, self.ubg = np.concatenate(lower), np.concatenate(upper)
+
+        nlp = {"x": self.w, "f": cost / self.cost_scale, "g": g}
+        opts = {
+            "ipopt.tol": settings.tol,
+            "ipopt.constr_viol_tol": settings.constr_viol_tol,
+            "ipopt.max_iter": settings.max_iter,
+            "ipopt.print_level": settings.print_level,
+            "ipopt.mu_strategy": "adaptive",
+            "ipopt.linear_solver": "mumps",
+            "ipopt.sb": "yes",  # no banner
+            "print_time": False,
+        }
+        self._ipopt_opts = opts
+        self._nlp = nlp
+        self._solvers: dict = {}
+        self.setup_seconds = 0.0  # creating IPOPT instances (CasADi derives the Hessian)
+        self.torque_fn = ca.Function("torques", [self.w], [TAU])
+        self.g_fn = ca.Function("g", [self.w], [g])
+
+    # ------------------------------------------------------------------ helpers
+    def _solver(self, warm: bool, max_iter: int | None):
+        """The IPOPT instance for a cold or a warm (multipliers given) start."""
+        key = (warm, max_iter)
+        if key not in self._solvers:
+            ca = import_casadi()
+            opts = dict(self._ipopt_opts)
+            if max_iter is not None:
+                opts["ipopt.max_iter"] = max_iter
+            if warm:
+                opts.update({"ipopt.warm_start_init_point": "yes",
+                             "ipopt.warm_start_bound_push": 1e-9,
+                             "ipopt.warm_start_mult_bound_push": 1e-9,
+                             "ipopt.mu_init": 1e-6})
+            start = time.perf_counter()
+            self._solvers[key] = ca.nlpsol("optimal", "ipopt", self._nlp, opts)
+            self.setup_seconds += time.perf_counter() - start
+        return self._solvers[key]
+
+    def pack(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``(N + 1, n)`` states to the variable vector (drops the fixed first sample)."""
+        return np.hstack([q[1:], qd[1:]]).ravel()
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        W = np.asarray(w, float).reshape(self.grid.steps, 2 * n)
+        q = np.vstack([np.asarray(self.scenario.robot.q0, float), W[:, :n]])
+        qd = np.vstack([np.zeros(n), W[:, n:]])
+        return q, qd
+
+    def bounds_for(self, bounds: bool, rest: bool, limit_scale: float):
+        """``(lbx, ubx, lbg, ubg)`` of one variant: the box ``[-s, s]`` on the normalised
+        torques (or none), rest fixing ``qd_{N-1} = qd_N = 0`` (or not)."""
+        lbg, ubg = self.lbg.copy(), self.ubg.copy()
+        lbg[self.box_slice] = -limit_scale if bounds else -np.inf
+        ubg[self.box_slice] = limit_scale if bounds else np.inf
+        n, N = self.n, self.grid.steps
+        lbx = np.full((N, 2 * n), -np.inf)
+        ubx = np.full((N, 2 * n), np.inf)
+        if rest:  # rows N-2, N-1 hold samples N-1, N; columns n: are the velocities
+            lbx[N - 2:, n:] = 0.0
+            ubx[N - 2:, n:] = 0.0
+        return lbx.ravel(), ubx.ravel(), lbg, ubg
+
+    def violation(self, w: np.ndarray, bounds: bool, rest: bool, limit_scale: float) -> float:
+        """Largest violation of the (scaled) constraints and variable bounds at ``w``."""
+        lbx, ubx, lbg, ubg = self.bounds_for(bounds, rest, limit_scale)
+        g = np.asarray(self.g_fn(w)).ravel()
+        over = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        wv = np.maximum(np.maximum(lbx - w, w - ubx), 0.0)
+        return float(max(over.max(initial=0.0), wv.max(initial=0.0)))
+
+    def solve(self, q: np.ndarray, qd: np.ndarray, *, bounds: bool, rest: bool,
+              limit_scale: float = 1.0, multipliers: dict | None = None,
+              max_iter: int | None = None) -> Solution:
+        """One IPOPT call from the guess ``(q, qd)`` (``(N + 1, n)``, first row
+        ignored); with ``multipliers`` (from a previous :class:`Solution`) IPOPT's
+        warm-start options are used."""
+        lbx, ubx, lbg, ubg = self.bounds_for(bounds, rest, limit_scale)
+        args = dict(x0=self.pack(q, qd), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        solver = self._solver(bool(multipliers), max_iter)
+        if multipliers:
+            args.update(lam_x0=multipliers["lam_x"], lam_g0=multipliers["lam_g"])
+        start = time.perf_counter()
+        out = solver(**args)
+        elapsed = time.perf_counter() - start
+        stats = solver.stats()
+        w = np.asarray(out["x"]).ravel()
+        q_opt, qd_opt = self.unpack(w)
+        return Solution(
+            grid=self.grid, q=q_opt, qd=qd_opt, status=str(stats["return_status"]),
+            iterations=int(stats.get("iter_count", -1)),
+            objective=float(self.cost(w)), solve_time=elapsed,
+            constraint_violation=self.violation(w, bounds, rest, limit_scale),
+            multipliers={"lam_x": np.asarray(out["lam_x"]).ravel(),
+                         "lam_g": np.asarray(out["lam_g"]).ravel()})
+
+    def torques(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``(N, n)`` torques of the states ``(q, qd)`` [N m]."""
+        return np.asarray(self.torque_fn(self.pack(q, qd))).T
+
+
+# ---------------------------------------------------------------------- warm starts
+def states_of(result: Result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, q, qd)`` of a run including the state after its last step (eq. 9),
+    ``(N + 1,)``, ``(N + 1, n)``, ``(N + 1, n)`` [s, rad, rad/s]."""
+    dt = result.dt
+    q_end = result.q[-1] + result.qd[-1] * dt + 0.5 * result.qdd[-1] * dt * dt
+    qd_end = result.qd[-1] + result.qdd[-1] * dt
+    t = np.append(result.t, result.t[-1] + dt)
+    return t, np.vstack([result.q, q_end]), np.vstack([result.qd, qd_end])
+
+
+def resample(times: np.ndarray, q: np.ndarray, qd: np.ndarray,
+             new_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of a state series onto ``new_times`` [s] (held constant
+    past its ends)."""
+    def interp(series):
+        return np.column_stack([np.interp(new_times, times, series[:, i])
+                                for i in range(series.shape[1])])
+
+    return interp(q), interp(qd)
+
+
