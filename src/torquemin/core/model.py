@@ -34,6 +34,7 @@ class Snapshot:
     h : (m,) ``Jdot qd`` [m/s^2 for a position task].
     x : (m,) task value ``f(q)`` [m for a position task].
     """
+
     q: np.ndarray
     qd: np.ndarray
     M: np.ndarray
@@ -62,6 +63,7 @@ class Snapshot:
 @runtime_checkable
 class Robot(Protocol):
     """What a robot backend provides. See :class:`torquemin.robots.PlanarArm`."""
+
     name: str
     n_joints: int
     task_dim: int
@@ -71,8 +73,10 @@ class Robot(Protocol):
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """The model at ``(q, qd)``."""
+
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """The task variable ``x = f(q)``."""
+
     def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The (m,) task error ``x_desired - x`` (a log map for orientations)."""
 

@@ -65,6 +65,9 @@ class Method(ABC):
     class Params:
         pass
 
+    #: The method's parameters: an instance of its own ``Params`` class.
+    params: Any
+
     def __init__(self, **params: Any) -> None:
         fields = {f.name: f for f in dataclasses.fields(self.Params)}
         for key, value in params.items():

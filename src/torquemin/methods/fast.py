@@ -34,13 +34,16 @@ def _status(code: int) -> Status:
     return _STATUS[code]
 
 
-def line_scalars(trajectory: Any, t: float) -> tuple[float, float, float] | None:
-    """For a straight :class:`~torquemin.core.trajectories.Line` whose ``sample`` is the
-    base one: ``(s, ds/dt, d2s/dt2)`` at ``t`` [s], so that ``x_d = start + d s``,
-    ``xd_d = d ds/dt``, ``xdd_d = d d2s/dt2`` (the same arithmetic as ``sample``).
-    ``None`` for any other trajectory."""
-    if not isinstance(trajectory, Line) or type(trajectory).sample is not Line.sample:
-        return None
+def is_plain_line(trajectory: Any) -> bool:
+    """Whether ``trajectory`` is a straight :class:`~torquemin.core.trajectories.Line`
+    whose ``sample`` is the base one (the kernels' reference arithmetic)."""
+    return isinstance(trajectory, Line) and type(trajectory).sample is Line.sample
+
+
+def line_scalars(trajectory: Line, t: float) -> tuple[float, float, float]:
+    """For a plain line (:func:`is_plain_line`): ``(s, ds/dt, d2s/dt2)`` at ``t`` [s],
+    so that ``x_d = start + d s``, ``xd_d = d ds/dt``, ``xdd_d = d d2s/dt2`` (the same
+    arithmetic as ``sample``)."""
     T = trajectory.duration
     if t < 0.0:  # the same branches as Line.sample (tests compare the two)
         return 0.0, 0.0, 0.0
@@ -64,6 +67,7 @@ class FastContext:
 
     def __init__(self, problem: Problem) -> None:
         robot = problem.robot
+        assert isinstance(robot, PlanarArm) and is_plain_line(problem.trajectory)
         self.problem = problem
         self.arm = robot.kernel_coefficients()
         self.start = _contiguous(problem.trajectory.start)
@@ -87,7 +91,7 @@ def planar_line_context(problem: Problem) -> FastContext | None:
     enabled, a planar arm, a plain line), else ``None``."""
     if not kernels.enabled():
         return None
-    if isinstance(problem.robot, PlanarArm) and line_scalars(problem.trajectory, 0.0) is not None:
+    if isinstance(problem.robot, PlanarArm) and is_plain_line(problem.trajectory):
         return FastContext(problem)
     return None
 

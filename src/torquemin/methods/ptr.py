@@ -269,6 +269,7 @@ class PTR(Method):
         else:
             tau, status, tau_future = self._solve_exact(ptr, lower, upper, t)
         self._warm = (t, tau)
+        assert ptr.M_factor is not None  # ptr_problem always factors M_k
         qdd = cholesky_solve(ptr.M_factor, tau - snap.n)
         return Step(qdd=qdd, tau=tau, status=status, tau_future=tau_future)
 

@@ -40,6 +40,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from typing import Any
+
 import numpy as np
 from scipy.linalg import lapack
 
@@ -235,7 +237,7 @@ def minimise_on_polytope(quartic: PTRQuartic, C: np.ndarray, d: np.ndarray,
     n, k = quartic.E1.shape
     args = [np.ascontiguousarray(a, dtype=float) for a in
             (quartic.e0, quartic.E1, quartic.E2.reshape(n * k, k), C, d)]
-    solve = (kernels.compiled().active_set_newton if kernels.enabled()
-             else ptr_scalar.active_set_newton)
+    solve: Any = (kernels.compiled().active_set_newton if kernels.enabled()
+                  else ptr_scalar.active_set_newton)
     u, converged = solve(*args, u, float(f_floor), int(max_iterations))
     return np.asarray(u), bool(converged)

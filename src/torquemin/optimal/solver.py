@@ -30,6 +30,7 @@ from torquemin.simulate import simulate
 @dataclass
 class Stage:
     """One IPOPT call of a solve, for the record."""
+
     name: str
     status: str
     iterations: int
@@ -56,6 +57,7 @@ class OptimalSolver:
     warm_method : the local method whose run is the first guess (simulated on the
         scenario; ``mtnd``: cheap and without the whip at the end of ``long``).
     """
+
     def __init__(self, scenario, *, tube: float | None = DEFAULT_TUBE,
                  objective: str = "energy", hold: float | None = None,
                  settings: SolverSettings = SolverSettings(), warm_method: str = "mtnd"):
@@ -287,6 +289,7 @@ class Margin:
     which IPOPT found the motion feasible, the largest ``infeasible`` at which it did
     not (``infeasible < s* <= feasible`` as far as a local solver can tell), the
     ``(s, IPOPT status)`` trials, and the feasible run at ``feasible``."""
+
     feasible: float
     infeasible: float
     trials: list

@@ -3,6 +3,7 @@
 The yardstick for the local methods. On the *same* time grid as
 :func:`torquemin.simulate.simulate` (``t_k = k Ts``, ``k = 0 .. N-1``) and with the *same*
 Euler integration (report eq. 9)::
+
     qd_{k+1} = qd_k + qdd_k Ts,      q_{k+1} = q_k + qd_k Ts + qdd_k Ts^2 / 2,
 
 it finds the joint motion that starts at rest at ``q0`` and minimises
@@ -95,6 +96,7 @@ class OptimalOptions:
     hold : seconds at rest at the final point after the motion [s]; ``None``: the
         scenario's ``hold``.
     """
+
     bounds: bool = False
     rest: bool = False
     tube: float | None = None
@@ -135,6 +137,7 @@ class SolverSettings:
         the final ``limit_scale`` (empty: 2, 1.3, 1.1).
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
     """
+
     tol: float = 1e-10
     constr_viol_tol: float = 1e-10
     max_iter: int = 500
@@ -146,6 +149,7 @@ class SolverSettings:
 @dataclass
 class Grid:
     """The time grid of one transcription: ``steps`` controls of ``dt`` [s]."""
+
     dt: float
     steps: int  # N: torques tau_0 .. tau_{N-1}, states q_0 .. q_N
 
@@ -171,6 +175,7 @@ def limit_normalisation(robot) -> tuple[np.ndarray, np.ndarray]:
 @dataclass
 class Solution:
     """The raw outcome of one IPOPT call on one grid."""
+
     grid: Grid
     q: np.ndarray  # (N + 1, n) [rad]
     qd: np.ndarray  # (N + 1, n) [rad/s]
@@ -189,6 +194,7 @@ class Solution:
 class Transcription:
     """The NLP on one grid, built once; :meth:`solve` may be called with different box
     scalings and warm starts (the bisection does)."""
+
     def __init__(self, scenario, grid: Grid, options: OptimalOptions,
                  settings: SolverSettings = SolverSettings()):
         ca = import_casadi()

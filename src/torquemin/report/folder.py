@@ -3,6 +3,7 @@ the saved results.
 
 Layout of the folder (every file written atomically: a temporary name, then a
 rename, so an interrupted run leaves no half-written file under a final name)::
+
     DIR/
       manifest.json                        what was run: scenarios, runs, versions
       runs/<scenario>.toml                 the scenario file as it was run
@@ -65,6 +66,7 @@ OPTIMAL_FIGURE_KINDS = ("beyond",)
 class RunSpec:
     """One simulation of the study: a method (with a preview length for the sweep) on
     a scenario."""
+
     scenario: str
     method: str
     preview_steps: int | None = None
@@ -103,6 +105,7 @@ def study_runs(scenarios: Iterable[str], beyond: bool = False) -> list[RunSpec]:
 @dataclass
 class ReportFolder:
     """An output folder of :func:`reproduce`: paths, the manifest and cached results."""
+
     root: Path
     manifest: dict[str, Any] = field(default_factory=dict)
     _results: dict[str, Result] = field(default_factory=dict, repr=False)

@@ -62,6 +62,7 @@ def _init_worker() -> None:
 
 class _Runner:
     """Runs jobs in a process pool (or inline for one worker) under one progress bar."""
+
     def __init__(self, workers: int, progress: bool, total: int):
         self.pool = None
         if workers > 1:
@@ -120,6 +121,7 @@ def _cost(run: RunSpec, steps: dict[str, int]) -> float:
 @dataclass
 class Summary:
     """What a :func:`reproduce` or :func:`plot` call wrote, and how long it took [s]."""
+
     root: Path
     files: list[Path]
     seconds: float

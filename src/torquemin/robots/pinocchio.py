@@ -3,6 +3,7 @@
 A :class:`PinocchioRobot` implements the same :class:`~torquemin.robots.base.Robot`
 interface as the analytic planar arm, so every method runs on it unchanged. At a state
 ``(q, qd)`` it returns (SI units, radians)::
+
     M = crba(q) (symmetrised)                 joint-space inertia [kg m^2]
     S = computeCoriolisMatrix(q, qd)          Christoffel factorisation, c = S qd
     g = computeGeneralizedGravity(q)          gravity torque [N m]
@@ -69,6 +70,7 @@ def import_pinocchio():
 @dataclass(frozen=True)
 class InstalledRobot:
     """A robot shipped by ``example-robot-data`` and torquemin's defaults for it."""
+
     urdf: str  # path below the package's ``robots`` folder
     frame: str  # default end-effector frame
     q0_deg: tuple[float, ...]  # default start configuration [deg], away from singularities
@@ -217,6 +219,7 @@ class PinocchioRobot:
     >>> robot.snapshot(robot.q0, 0 * robot.q0).x  # doctest: +SKIP
     array([ 0.3069, -0.    ,  0.4869])
     """
+
     def __init__(self, urdf_xml: str, *, frame: str | None = None, task: str = "position",
                  gravity: Sequence[float] = DEFAULT_GRAVITY,
                  torque_limits: Sequence[float] | None = None,

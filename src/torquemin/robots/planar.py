@@ -18,6 +18,7 @@ plane (m = 2).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -57,10 +58,12 @@ class PlanarArm:
     link_masses: np.ndarray
     torque_limits: np.ndarray
     q0: np.ndarray
-    link_com: np.ndarray | None = None
-    link_inertia: np.ndarray | None = None
+    link_com: np.ndarray = None  # type: ignore[assignment]  # None: mid-link
+    link_inertia: np.ndarray = None  # type: ignore[assignment]  # None: a uniform rod
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(2))
     name: str = "planar arm"
+    if TYPE_CHECKING:  # set in __post_init__ (not a dataclass field at run time)
+        _c: dict[str, Any] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         def arr(value, what):
@@ -157,6 +160,13 @@ class PlanarArm:
             M, S, g, J, h, x = kernels.compiled().planar_model(q, qd, *coef)
             return Snapshot(q=q, qd=qd, M=M, S=S, g=g, J=J, h=h, x=x)
         return self.snapshot_reference(q, qd)
+
+    @property
+    def dynamics_coefficients(self) -> dict[str, np.ndarray]:
+        """The constant coefficients of the closed-form dynamics (read-only arrays):
+        ``K`` (n, n) [kg m^2], ``T`` (n, n) the relative-to-absolute angle map, ``mu``
+        (n,) the first mass moment per absolute angle [kg m] (module docstring)."""
+        return {key: self._c[key] for key in ("K", "T", "mu")}
 
     def kernel_coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                            float, float]:

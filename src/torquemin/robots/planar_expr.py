@@ -73,7 +73,8 @@ def inverse_dynamics(arm: PlanarArm, q: Any, qd: Any, qdd: Any, ops=NUMPY, *,
     g_y cos theta_j)`` and ``tau = T^T tau_abs`` (``tau_i = sum_{j >= i} tau_abs_j``).
     """
     n = arm.n_joints
-    K, mu = arm._c["K"], arm._c["mu"]
+    coefficients = arm.dynamics_coefficients
+    K, mu = coefficients["K"], coefficients["mu"]
     inertia = arm.link_inertia
     gx, gy = (float(v) for v in arm.gravity) if gravity else (0.0, 0.0)
     theta = _absolute(components(q, n))

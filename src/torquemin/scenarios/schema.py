@@ -1,6 +1,7 @@
 """Scenario files: TOML, validated on load into a :class:`Scenario`.
 
 Layout (units in brackets)::
+
     name = "short"                 # optional; default: the file's stem
     description = "..."            # optional
     [robot]
@@ -24,6 +25,7 @@ Layout (units in brackets)::
     kd = 1                         # [1/s]:   K_D = kd I, or a list
 
 A URDF robot (Pinocchio) instead of the planar arm::
+
     [robot]
     kind = "urdf"
     robot = "panda"                # a robot of example-robot-data by name, or
@@ -38,6 +40,7 @@ A URDF robot (Pinocchio) instead of the planar arm::
 The trajectory's ``displacement`` is then 3-D (2-D for a planar task); a pose task
 keeps the start orientation. An optional ``[plant]`` section chooses what advances
 the state::
+
     [plant]
     kind = "mujoco"                # default "model": the report's eq. 9
     integrator = "rk4"             # mujoco only: rk4, euler, implicitfast or eq9
@@ -67,6 +70,7 @@ SINGULAR_START = 1e-6
 @dataclass(frozen=True)
 class Scenario:
     """A validated scenario: the robot, the desired motion and the control settings."""
+
     name: str
     description: str
     robot: Any

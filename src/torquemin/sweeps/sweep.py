@@ -2,6 +2,7 @@
 processes or a Dask cluster, into one Parquet table that survives interruption.
 
 Folder layout under ``out``::
+
     study.json          which study wrote the folder (its fingerprint); others are refused
     runs/part-*.parquet one row per finished run; each part written to a hidden temporary
                         file and renamed, so a part is complete or absent
@@ -142,6 +143,7 @@ def motion_columns(motion: Motion, index: int) -> dict:
 # ---------------------------------------------------------------- the results folder
 class ResultsFolder:
     """``study.json``, ``runs/`` parts and ``series/`` under one folder."""
+
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.runs = self.path / "runs"
@@ -238,6 +240,7 @@ def load_table(out: str | os.PathLike):
 # ---------------------------------------------------------------- executors
 class InlineBackend:
     """Runs each task in this process when it is submitted (``workers = 0``)."""
+
     window = 1
 
     def submit(self, task: dict) -> cf.Future:
@@ -259,6 +262,7 @@ def _init_worker() -> None:
 
 class ProcessBackend:
     """``workers`` local processes (spawned, one BLAS thread each)."""
+
     def __init__(self, workers: int):
         self._saved = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                                        "MKL_NUM_THREADS")}
@@ -293,6 +297,7 @@ class ProcessBackend:
 
 class DaskBackend:
     """Tasks on an existing Dask ``distributed`` cluster at ``address``."""
+
     def __init__(self, address: str):
         distributed = require_extra("distributed")
         self._distributed = distributed
@@ -345,6 +350,7 @@ class DaskBackend:
 @dataclass
 class SweepReport:
     """What a call of :func:`run_sweep` did."""
+
     total: int  # combinations in the study
     skipped: int  # already in the folder
     computed: int  # finished in this call
