@@ -67,3 +67,23 @@ def test_hold_extends_the_run_at_rest():
     r = tm.simulate(s.problem(), tm.make_method("mtnd"), hold=0.2)
     assert r.steps == 634 + 200
     assert np.allclose(r.x_desired[-1], s.trajectory.end)
+
+
+def test_control_step_timing_covers_snapshot_and_method():
+    """``control_step_us_median`` (snapshot plus method, the same steps) is at least the
+    method's own ``step_time_us_median``; both survive save and load."""
+    result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"))
+    values = tm.metrics(result)
+    assert values["model_time_us_median"] > 0
+    assert values["control_step_us_median"] >= values["step_time_us_median"]
+    assert result.model_time_ns.shape == result.step_time_ns.shape
+    assert np.all(result.model_time_ns > 0)
+
+
+def test_result_without_model_timing_has_none(tmp_path):
+    result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"))
+    result.model_time_ns = None
+    loaded = tm.Result.load(result.save(tmp_path / "old.npz"))
+    assert loaded.model_time_ns is None
+    values = tm.metrics(loaded)
+    assert values["model_time_us_median"] is None and values["control_step_us_median"] is None

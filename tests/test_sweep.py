@@ -34,7 +34,8 @@ SMALL = {
                 {"name": "mbp", "preview_steps": [1, 10]}],
 }
 #: Columns that depend on the machine or the moment, not on the computation.
-VOLATILE = {"session", "finished_at", "wall_time_s", "step_time_us_median", "host"}
+VOLATILE = {"session", "finished_at", "wall_time_s", "step_time_us_median", "model_time_us_median",
+            "control_step_us_median", "host"}
 
 
 def small(**changes):

@@ -54,16 +54,19 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     tracking = np.zeros(N)
     status = np.zeros(N, dtype=np.int8)
     step_ns = np.zeros(N, dtype=np.int64)
+    model_ns = np.zeros(N, dtype=np.int64)
     error = None
     done = 0
     clock = time.perf_counter_ns
     for k in range(N):
         t = k * dt
         try:
-            snap = robot.snapshot(q, qd)
             start = clock()
+            snap = robot.snapshot(q, qd)
+            middle = clock()
             step = method.step(problem, snap, t)
-            step_ns[k] = clock() - start
+            step_ns[k] = clock() - middle
+            model_ns[k] = middle - start
             if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
                 raise NumericalBreakdown("non-finite joint acceleration or torque")
         except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError) as exc:
@@ -103,7 +106,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         tau_future=None if tau_future is None else tau_future[cut],
         qdd_realised=None if qdd_realised is None else qdd_realised[cut],
         x=x_series[cut], x_desired=xd_series[cut], tracking_error=tracking[cut],
-        status=status[cut], step_time_ns=step_ns[cut],
+        status=status[cut], step_time_ns=step_ns[cut], model_time_ns=model_ns[cut],
         torque_lower=np.asarray(robot.torque_lower, float),
         torque_upper=np.asarray(robot.torque_upper, float),
         meta=info,

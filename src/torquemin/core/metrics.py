@@ -22,6 +22,8 @@ UNITS = {
     "final_joint_speed_norm": "rad/s",
     "max_tracking_error": "m",
     "step_time_us_median": "us",
+    "model_time_us_median": "us",
+    "control_step_us_median": "us",
     "max_acceleration_mismatch": "rad/s^2",
 }
 
@@ -49,6 +51,11 @@ def metrics(result: Result) -> dict[str, Any]:
     max_tracking_error : max task-error norm [m].
     step_time_us_median : median wall time of a method step [us]; ``None`` for a result
         without per-step timing (``meta["step_times_measured"]`` false: the optimum).
+    model_time_us_median : median wall time of the model snapshot of a step (M, S, g,
+        J, h, x at the state) [us]; ``None`` where it was not measured.
+    control_step_us_median : median wall time of the whole control step, snapshot plus
+        method, over the same steps [us] (at least ``step_time_us_median``); ``None``
+        where the snapshot was not measured.
     status_counts : steps per status label.
     max_task_slack : largest norm of a relaxed task row [m/s^2], or ``None`` for
         methods that never relax the task.
@@ -63,6 +70,8 @@ def metrics(result: Result) -> dict[str, Any]:
     speed = np.linalg.norm(result.qd, axis=1)
     torque_norm = np.linalg.norm(tau, axis=1)
     counts = np.bincount(result.status.astype(int), minlength=len(Status))
+    timed = result.meta.get("step_times_measured", True)
+    model_ns = result.model_time_ns if timed else None
     return {
         "scenario": result.meta.get("scenario", "?"),
         "method": result.method,
@@ -78,7 +87,11 @@ def metrics(result: Result) -> dict[str, Any]:
         "final_joint_speed_norm": float(speed[-1]),
         "max_tracking_error": float(result.tracking_error.max()),
         "step_time_us_median": (float(np.median(result.step_time_ns) / 1e3)
-                                if result.meta.get("step_times_measured", True) else None),
+                                if timed else None),
+        "model_time_us_median": (None if model_ns is None
+                                 else float(np.median(model_ns) / 1e3)),
+        "control_step_us_median": (None if model_ns is None else
+                                   float(np.median(model_ns + result.step_time_ns) / 1e3)),
         "status_counts": {s.label: int(counts[s]) for s in Status if counts[s]},
         "max_task_slack": (None if result.task_slack is None else
                            float(np.linalg.norm(result.task_slack, axis=1).max())),

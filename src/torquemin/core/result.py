@@ -21,7 +21,7 @@ from torquemin._files import atomic_output
 FORMAT_VERSION = 1
 
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
-          "status", "step_time_ns", "task_slack", "qdd_realised")
+          "status", "step_time_ns", "task_slack", "qdd_realised", "model_time_ns")
 
 
 @dataclass
@@ -41,6 +41,8 @@ class Result:
     tracking_error : (N,) norm of the task error [m for positions].
     status : (N,) :class:`torquemin.methods.Status` codes.
     step_time_ns : (N,) wall time of each method step [ns].
+    model_time_ns : (N,) wall time of each step's model snapshot (M, S, g, J, h, x at
+        the state) [ns], or ``None`` (results saved before it was measured).
     torque_lower, torque_upper : (n,) torque limits [N m].
     task_slack : (N, m) the slack of the task row where a bounded method relaxed the
         task [m/s^2 for positions] (zero where the task held), or ``None`` for methods
@@ -65,6 +67,7 @@ class Result:
     meta: dict[str, Any] = field(default_factory=dict)
     task_slack: np.ndarray | None = None
     qdd_realised: np.ndarray | None = None
+    model_time_ns: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -113,4 +116,5 @@ class Result:
             raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
                                     field="result") from None
         return cls(meta=meta, tau_future=arrays.pop("tau_future", None),
-                   qdd_realised=arrays.pop("qdd_realised", None), **arrays)
+                   qdd_realised=arrays.pop("qdd_realised", None),
+                   model_time_ns=arrays.pop("model_time_ns", None), **arrays)
