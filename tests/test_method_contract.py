@@ -22,6 +22,7 @@ from torquemin.errors import MethodError
 
 NAMES = list(tm.METHODS)
 COMPILED = [name for name, cls in tm.METHODS.items() if cls.has_compiled_step()]
+FUSED = [name for name, cls in tm.METHODS.items() if cls.has_compiled_control()]
 TYPES = (float, int, bool, str)
 
 
@@ -145,3 +146,50 @@ def test_step_dispatches_once_per_problem(monkeypatch):
     other = tm.load_scenario("long").problem()
     method.step(other, other.robot.snapshot(other.robot.q0, np.zeros(3)), 0.0)
     assert len(calls) == (2 if kernels.enabled() else 0)
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="no compiled kernels (numba missing or "
+                    "TORQUEMIN_NO_NUMBA)")
+@pytest.mark.parametrize("name", FUSED)
+def test_whole_control_step_equals_snapshot_then_step(name):
+    """Every method with a whole-control-step kernel: the closed loop with the model
+    inside the kernel is the closed loop of snapshot-then-compiled-step, bit for bit
+    (the same kernels), and both report their timings."""
+    prob = problem()
+    fused = tm.simulate(prob, tm.make_method(name))
+    assert fused.meta["model_in_step"] is True
+    separate_method = tm.make_method(name)
+    separate_method.compiled_control = lambda p: None  # type: ignore[method-assign]
+    separate = tm.simulate(prob, separate_method)
+    assert separate.meta["model_in_step"] is False
+    for series in ("q", "qd", "qdd", "tau", "x", "tracking_error", "status", "tau_future"):
+        a, b = getattr(fused, series), getattr(separate, series)
+        assert (a is None) == (b is None), series
+        if a is not None:
+            assert np.array_equal(a, b), series
+    values = tm.metrics(fused)
+    assert values["model_time_us_median"] is None  # inside the step's own call
+    assert values["control_step_us_median"] == values["step_time_us_median"] > 0
+    assert tm.metrics(separate)["control_step_us_median"] >= \
+        tm.metrics(separate)["step_time_us_median"]
+
+
+def test_a_subclass_that_changes_the_step_loses_the_inherited_kernels():
+    """Subclassing a method with kernels and overriding ``reference_step`` (or ``step``)
+    runs the new step: the parent's compiled paths no longer apply."""
+    from torquemin.methods.mtn import MTN
+
+    class Halved(MTN):
+        def reference_step(self, problem, snap, t):
+            step = super().reference_step(problem, snap, t)
+            return tm.Step(qdd=step.qdd, tau=step.tau, status=tm.Status.SOLVER_INEXACT)
+
+    class Stepped(MTN):
+        def step(self, problem, snap, t):
+            return Halved().reference_step(problem, snap, t)
+
+    assert MTN.has_compiled_step() and MTN.has_compiled_control()
+    for cls in (Halved, Stepped):
+        assert not cls.has_compiled_step() and not cls.has_compiled_control()
+        result = tm.simulate(problem(), cls())
+        assert np.all(result.status == int(tm.Status.SOLVER_INEXACT)), cls.__name__

@@ -71,8 +71,13 @@ def test_hold_extends_the_run_at_rest():
 
 def test_control_step_timing_covers_snapshot_and_method():
     """``control_step_us_median`` (snapshot plus method, the same steps) is at least the
-    method's own ``step_time_us_median``; both survive save and load."""
-    result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"))
+    method's own ``step_time_us_median`` (the snapshot timed on its own: the numpy
+    path, where no kernel evaluates the model inside the step)."""
+    from torquemin import kernels
+
+    with kernels.reference_path():
+        result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"))
+    assert result.meta["model_in_step"] is False
     values = tm.metrics(result)
     assert values["model_time_us_median"] > 0
     assert values["control_step_us_median"] >= values["step_time_us_median"]
@@ -83,6 +88,7 @@ def test_control_step_timing_covers_snapshot_and_method():
 def test_result_without_model_timing_has_none(tmp_path):
     result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"))
     result.model_time_ns = None
+    result.meta.pop("model_in_step")  # as saved before either was recorded
     loaded = tm.Result.load(result.save(tmp_path / "old.npz"))
     assert loaded.model_time_ns is None
     values = tm.metrics(loaded)

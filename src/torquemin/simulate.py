@@ -58,15 +58,24 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     error = None
     done = 0
     clock = time.perf_counter_ns
+    # The model and the step in one compiled call where the method has one for this
+    # problem (the same step; the snapshot's time is then inside the step's).
+    control = method.control_function(problem)
     for k in range(N):
         t = k * dt
         try:
-            start = clock()
-            snap = robot.snapshot(q, qd)
-            middle = clock()
-            step = method.step(problem, snap, t)
-            step_ns[k] = clock() - middle
-            model_ns[k] = middle - start
+            if control is not None:
+                start = clock()
+                step, x = control(q, qd, t)
+                step_ns[k] = clock() - start
+            else:
+                start = clock()
+                snap = robot.snapshot(q, qd)
+                middle = clock()
+                step = method.step(problem, snap, t)
+                step_ns[k] = clock() - middle
+                model_ns[k] = middle - start
+                x = snap.x
             if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
                 raise NumericalBreakdown("non-finite joint acceleration or torque")
         except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError) as exc:
@@ -78,8 +87,8 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
             tau_future[k] = step.tau_future
         if task_slack is not None and step.task_slack is not None:
             task_slack[k] = step.task_slack
-        x_series[k], xd_series[k] = snap.x, x_d
-        tracking[k] = np.linalg.norm(robot.task_error(x_d, snap.x))
+        x_series[k], xd_series[k] = x, x_d
+        tracking[k] = np.linalg.norm(robot.task_error(x_d, x))
         status[k] = int(step.status)
         done = k + 1
         q_next, qd_next = plant.advance(q, qd, step, dt)
@@ -97,6 +106,9 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         "version": __version__,
         "error": error,
         "status_labels": {int(s): s.label for s in Status},
+        # the model evaluated inside the step's compiled call: step_time_ns is the
+        # whole control step, the snapshot's own time is not separable
+        "model_in_step": control is not None,
     }
     info.update(meta or {})
     cut = slice(0, done)
@@ -106,7 +118,8 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         tau_future=None if tau_future is None else tau_future[cut],
         qdd_realised=None if qdd_realised is None else qdd_realised[cut],
         x=x_series[cut], x_desired=xd_series[cut], tracking_error=tracking[cut],
-        status=status[cut], step_time_ns=step_ns[cut], model_time_ns=model_ns[cut],
+        status=status[cut], step_time_ns=step_ns[cut],
+        model_time_ns=None if control is not None else model_ns[cut],
         torque_lower=np.asarray(robot.torque_lower, float),
         torque_upper=np.asarray(robot.torque_upper, float),
         meta=info,

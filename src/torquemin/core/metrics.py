@@ -51,11 +51,14 @@ def metrics(result: Result) -> dict[str, Any]:
     max_tracking_error : max task-error norm [m].
     step_time_us_median : median wall time of a method step [us]; ``None`` for a result
         without per-step timing (``meta["step_times_measured"]`` false: the optimum).
+        Where the method evaluated the model inside its own compiled call
+        (``meta["model_in_step"]``, the planar arm's whole-step kernels) it is the
+        whole control step.
     model_time_us_median : median wall time of the model snapshot of a step (M, S, g,
-        J, h, x at the state) [us]; ``None`` where it was not measured.
+        J, h, x at the state) [us]; ``None`` where it was not measured separately.
     control_step_us_median : median wall time of the whole control step, snapshot plus
         method, over the same steps [us] (at least ``step_time_us_median``); ``None``
-        where the snapshot was not measured.
+        where neither was measured.
     status_counts : steps per status label.
     max_task_slack : largest norm of a relaxed task row [m/s^2], or ``None`` for
         methods that never relax the task.
@@ -72,6 +75,8 @@ def metrics(result: Result) -> dict[str, Any]:
     counts = np.bincount(result.status.astype(int), minlength=len(Status))
     timed = result.meta.get("step_times_measured", True)
     model_ns = result.model_time_ns if timed else None
+    if timed and model_ns is None and result.meta.get("model_in_step"):
+        model_ns = np.zeros_like(result.step_time_ns)  # inside the step's own time
     return {
         "scenario": result.meta.get("scenario", "?"),
         "method": result.method,
@@ -88,7 +93,7 @@ def metrics(result: Result) -> dict[str, Any]:
         "max_tracking_error": float(result.tracking_error.max()),
         "step_time_us_median": (float(np.median(result.step_time_ns) / 1e3)
                                 if timed else None),
-        "model_time_us_median": (None if model_ns is None
+        "model_time_us_median": (None if model_ns is None or result.meta.get("model_in_step")
                                  else float(np.median(model_ns) / 1e3)),
         "control_step_us_median": (None if model_ns is None else
                                    float(np.median(model_ns + result.step_time_ns) / 1e3)),

@@ -511,3 +511,82 @@ def _suffix1_rows(A):
     for i in range(A.shape[0] - 2, -1, -1):
         B[i] += B[i + 1]
     return B
+
+
+# ------------------------------------------------------------------ whole control steps
+# One call per control step on the planar arm: the model at the state and the method
+# together (the same kernels as above, called inside numba, so the arithmetic and the
+# results are those of the two separate calls, bit for bit). The constants come packed
+# in two float64 arrays (see torquemin.methods.fast.FastContext.packed): ``arm`` =
+# (K (n*n), inertia, lengths, mu (n each), gx, gy) and ``line`` = (start (2), disp (2),
+# kp (4), kd (4), mid, weight_sqrt, lower, upper (n each)); the step is written into
+# ``out`` = (qdd, tau, tau_future (n each), x (2), status): one array in, no tuple of
+# arrays out, so the call from Python costs little.
+@njit(cache=True)
+def _unpack(arm, line, n):
+    nn = n * n
+    K = arm[:nn].reshape((n, n))
+    inertia = arm[nn:nn + n]
+    lengths = arm[nn + n:nn + 2 * n]
+    mu = arm[nn + 2 * n:nn + 3 * n]
+    gx = arm[nn + 3 * n]
+    gy = arm[nn + 3 * n + 1]
+    start = line[0:2]
+    disp = line[2:4]
+    kp = line[4:8].reshape((2, 2))
+    kd = line[8:12].reshape((2, 2))
+    mid = line[12:12 + n]
+    weight_sqrt = line[12 + n:12 + 2 * n]
+    lower = line[12 + 2 * n:12 + 3 * n]
+    upper = line[12 + 3 * n:12 + 4 * n]
+    return K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower, upper
+
+
+@njit(cache=True)
+def _write(out, n, qdd, tau, tau_future, x, status):
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:3 * n] = tau_future
+    out[3 * n:3 * n + 2] = x
+    out[3 * n + 2] = status
+
+
+@njit(cache=True)
+def control_one_sample(q, qd, arm, line, out, s, v, a, bounded, damping):
+    """:func:`planar_model` then :func:`one_sample` (MTN, MTND, MTNB)."""
+    n = q.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    if not bounded:
+        mid = np.zeros(n)
+        weight_sqrt = np.ones(n)
+    qdd, tau, status = one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
+                                  weight_sqrt, damping)
+    _write(out, n, qdd, tau, tau, x, status)
+
+
+@njit(cache=True)
+def control_preview(q, qd, arm, line, out, s, v, a, a_preview, horizon, wk, wp, damping):
+    """:func:`planar_model` then :func:`planar_preview` (MBP, MBPD)."""
+    n = q.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    qdd, tau, tau_future, status = planar_preview(
+        q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp, s, v, a,
+        a_preview, kp, kd, horizon, wk, wp, damping)
+    _write(out, n, qdd, tau, tau_future, x, status)
+
+
+@njit(cache=True)
+def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
+    """:func:`planar_model` then :func:`planar_ptr` (exact PTR, 3 joints)."""
+    n = q.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    qdd, tau, tau_future, status = planar_ptr(
+        q, qd, M, S, g, K, inertia, lengths, mu, gx, gy, dt, start, disp, s1, v1, a1, kp,
+        velocity_feedback, lower, upper)
+    _write(out, n, qdd, tau, tau_future, x, status)

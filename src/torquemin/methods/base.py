@@ -9,6 +9,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
+import numpy as np
+
 from torquemin import kernels
 from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
@@ -18,6 +20,9 @@ from torquemin.errors import MethodError
 
 #: A step function bound to one problem: ``(problem, snapshot, t [s]) -> Step``.
 StepFunction = Callable[[Problem, Snapshot, float], Step]
+#: A whole control step bound to one problem, the model evaluated inside it:
+#: ``(q [rad], qd [rad/s], t [s]) -> (Step, x)`` with ``x`` the task value at ``q``.
+ControlFunction = Callable[[np.ndarray, np.ndarray, float], tuple[Step, np.ndarray]]
 
 
 class Method(ABC):
@@ -48,7 +53,9 @@ class Method(ABC):
       :class:`~torquemin.errors.NumericalBreakdown`); the simulation then ends the run
       and says where;
     * optionally :meth:`compiled_step`: for one problem, a compiled step function
-      computing the same step (to 1e-9), or ``None`` where it has none.
+      computing the same step (to 1e-9), or ``None`` where it has none; and
+      :meth:`compiled_control`: for one problem, the model and the step in one compiled
+      call (what :func:`torquemin.simulate` runs when there is one), the same step again.
 
     :meth:`step` is the one dispatch: the first time it sees a problem (and whenever
     the kernel switch :mod:`torquemin.kernels` changes) it asks :meth:`compiled_step`
@@ -90,9 +97,34 @@ class Method(ABC):
         dispatch = self._dispatch
         enabled = kernels.enabled()
         if dispatch is None or dispatch[0] is not problem or dispatch[1] != enabled:
-            compiled = self.compiled_step(problem) if enabled else None
+            compiled = (self.compiled_step(problem)
+                        if enabled and self._compiled("compiled_step") else None)
             dispatch = self._dispatch = (problem, enabled, compiled or self.reference_step)
         return dispatch[2](problem, snap, t)
+
+    def control_function(self, problem: Problem) -> ControlFunction | None:
+        """The whole-control-step kernel of :meth:`compiled_control` for ``problem``
+        when the kernels are enabled and it applies, else ``None`` (then the caller
+        takes the snapshot and calls :meth:`step`)."""
+        if not (kernels.enabled() and self._compiled("compiled_control")):
+            return None
+        return self.compiled_control(problem)
+
+    @classmethod
+    def _compiled(cls, attribute: str) -> bool:
+        """Whether the compiled path ``attribute`` still computes this class's step: a
+        subclass that overrides ``step`` or ``reference_step`` (or, for the whole-step
+        kernel, ``compiled_step``) below the class that defined the compiled path has
+        changed the step, so the inherited kernel no longer applies."""
+        changes = {"step", "reference_step"}
+        if attribute == "compiled_control":
+            changes.add("compiled_step")
+        for klass in cls.__mro__:
+            if attribute in vars(klass):
+                return klass is not Method
+            if changes & set(vars(klass)):
+                return False
+        return False
 
     @abstractmethod
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -104,10 +136,21 @@ class Method(ABC):
         Called once per problem, only while the kernels are enabled."""
         return None
 
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        """The whole control step (the model at the state and the step) as one compiled
+        call for ``problem``, or ``None``. Asked once per run by the simulation, only
+        while the kernels are enabled."""
+        return None
+
     @classmethod
     def has_compiled_step(cls) -> bool:
-        """Whether the method declares a compiled path (overrides :meth:`compiled_step`)."""
-        return cls.compiled_step is not Method.compiled_step
+        """Whether the method has a compiled path of its own (:meth:`compiled_step`)."""
+        return cls._compiled("compiled_step")
+
+    @classmethod
+    def has_compiled_control(cls) -> bool:
+        """Whether the method has a whole-control-step kernel (:meth:`compiled_control`)."""
+        return cls._compiled("compiled_control")
 
     def describe_params(self) -> dict[str, Any]:
         return dataclasses.asdict(self.params)

@@ -20,7 +20,7 @@ from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
 from torquemin.core.trajectories import Line
-from torquemin.methods.base import StepFunction
+from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
 from torquemin.methods.qp import EQUALITY, box_status, solve_qp
 from torquemin.robots.planar import PlanarArm
@@ -63,7 +63,8 @@ class FastContext:
     torque limits [N m]."""
 
     __slots__ = ("problem", "arm", "start", "displacement", "kp", "kd", "lower", "upper",
-                 "mid", "weight_sqrt", "zeros", "ones", "n_joints")
+                 "mid", "weight_sqrt", "zeros", "ones", "n_joints", "packed_arm",
+                 "packed_line")
 
     def __init__(self, problem: Problem) -> None:
         robot = problem.robot
@@ -78,6 +79,12 @@ class FastContext:
         self.weight_sqrt = 1.0 / (self.upper - self.lower)
         self.n_joints = robot.n_joints
         self.zeros, self.ones = np.zeros(self.n_joints), np.ones(self.n_joints)
+        # the same constants packed for the whole-control-step kernels (kernels._numba)
+        K, inertia, lengths, mu, gx, gy = self.arm
+        self.packed_arm = np.concatenate([K.ravel(), inertia, lengths, mu, [gx, gy]])
+        self.packed_line = np.concatenate([self.start, self.displacement, self.kp.ravel(),
+                                           self.kd.ravel(), self.mid, self.weight_sqrt,
+                                           self.lower, self.upper])
 
     def scalars(self, t: float, horizon: float) -> tuple[float, float, float, float]:
         """``(s, ds/dt, d2s/dt2)`` at ``t`` and ``d2s/dt2`` at ``t + horizon`` [s]."""
@@ -224,3 +231,62 @@ def ptr_step(ctx: FastContext, velocity_feedback: bool) -> StepFunction:
         return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
 
     return step
+
+
+# ------------------------------------------------------------------ whole control steps
+def _control(ctx: FastContext, future: bool,
+             call: Callable[[np.ndarray, np.ndarray, np.ndarray, float], None]) -> ControlFunction:
+    """A :data:`ControlFunction` around one whole-control-step kernel ``call(q, qd, out,
+    t)`` that writes ``(qdd, tau, tau_future, x, status)`` into ``out``."""
+    n = ctx.n_joints
+    size = 3 * n + 3
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        out = np.empty(size)
+        call(np.ascontiguousarray(q, dtype=np.float64),
+             np.ascontiguousarray(qd, dtype=np.float64), out, t)
+        step = Step(qdd=out[:n], tau=out[n:2 * n], status=_status(int(out[-1])),
+                    tau_future=out[2 * n:3 * n] if future else None)
+        return step, out[3 * n:3 * n + 2]
+
+    return control
+
+
+def one_sample_control(ctx: FastContext, bounded: bool, damping: float) -> ControlFunction:
+    """MTN, MTND, MTNB with the planar model in the same kernel call."""
+    kernel = kernels.compiled().control_one_sample
+    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
+
+    def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
+        s, v, a = line_scalars(trajectory, t)
+        kernel(q, qd, arm, line, out, s, v, a, bounded, damping)
+
+    return _control(ctx, False, call)
+
+
+def preview_control(ctx: FastContext, preview_steps: int, weight_current: float,
+                    weight_future: float, damping: float) -> ControlFunction:
+    """MBP and MBPD with the planar model in the same kernel call."""
+    kernel = kernels.compiled().control_preview
+    horizon = preview_steps * ctx.problem.dt
+    wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
+    arm, line = ctx.packed_arm, ctx.packed_line
+
+    def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
+        s, v, a, a_preview = ctx.scalars(t, horizon)
+        kernel(q, qd, arm, line, out, s, v, a, a_preview, horizon, wk, wp, damping)
+
+    return _control(ctx, True, call)
+
+
+def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
+    """Exact PTR (3 joints) with the planar model in the same kernel call."""
+    kernel = kernels.compiled().control_ptr
+    dt = ctx.problem.dt
+    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
+
+    def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
+        s, v, a = line_scalars(trajectory, t + dt)
+        kernel(q, qd, arm, line, out, dt, s, v, a, velocity_feedback)
+
+    return _control(ctx, True, call)

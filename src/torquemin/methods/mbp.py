@@ -23,7 +23,7 @@ from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.methods.linalg import min_norm_residual
 from torquemin.methods.preview import preview_qp
 
@@ -63,6 +63,12 @@ class MBP(Method):
             return fast.preview_step_any_robot(p.preview_steps, p.weight_current,
                                                p.weight_future, self._damping)
         return None
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        p = self.params
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.preview_control(
+            ctx, p.preview_steps, p.weight_current, p.weight_future, self._damping)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         p = self.params

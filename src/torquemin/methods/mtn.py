@@ -8,7 +8,7 @@ from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.methods.linalg import min_torque_deviation
 
 
@@ -22,6 +22,10 @@ class MTN(Method):
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
         return None if ctx is None else fast.one_sample_step(ctx, bounded=False, damping=0.0)
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_control(ctx, False, 0.0)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h
@@ -47,6 +51,11 @@ class MTND(Method):
         ctx = fast.planar_line_context(problem)
         return None if ctx is None else fast.one_sample_step(ctx, bounded=False,
                                                              damping=self.params.damping)
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_control(ctx, False,
+                                                                self.params.damping)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h

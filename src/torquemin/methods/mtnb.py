@@ -8,7 +8,7 @@ from torquemin.core.model import Robot, Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction
+from torquemin.methods.base import ControlFunction, Method, StepFunction
 from torquemin.methods.linalg import min_torque_deviation
 
 
@@ -30,6 +30,10 @@ class MTNB(Method):
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
         return None if ctx is None else fast.one_sample_step(ctx, bounded=True, damping=0.0)
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        ctx = fast.planar_line_context(problem)
+        return None if ctx is None else fast.one_sample_control(ctx, True, 0.0)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         mid, weight_sqrt = limit_weighting(problem.robot)

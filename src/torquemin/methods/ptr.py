@@ -35,7 +35,7 @@ from torquemin import kernels
 from torquemin.kernels.constants import ACTIVE_TOL
 from torquemin.errors import UserInputError
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.core.step import Status, Step
 from torquemin.methods.linalg import min_torque_deviation
 from torquemin.methods.mtnb import limit_weighting
@@ -258,6 +258,15 @@ class PTR(Method):
         if ctx is None or ctx.n_joints != 3:
             return None
         return fast.ptr_step(ctx, self.params.velocity_feedback)
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        """The model and the exact step in one kernel, where :meth:`compiled_step` has
+        its kernel."""
+        if self.compiled_step(problem) is None:
+            return None
+        ctx = fast.planar_line_context(problem)
+        assert ctx is not None
+        return fast.ptr_control(ctx, self.params.velocity_feedback)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         robot = problem.robot
