@@ -14,8 +14,12 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): $(BIN)/python pyproject.toml
+# three.js (npm package `three`, pinned in package-lock.json) is inlined into the 3-D
+# pages; without npm they are skipped with a message naming `npm install three`.
+$(STAMP): $(BIN)/python pyproject.toml package.json package-lock.json
 	$(BIN)/python -m pip install --quiet -e ".[all]"
+	if command -v npm >/dev/null 2>&1; then npm ci --no-audit --no-fund; \
+	else echo "npm not found: the 3-D pages need three.js (npm install three)"; fi
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -30,4 +34,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/step_time.py
 
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results node_modules

@@ -210,6 +210,8 @@ class PinocchioRobot:
         default: joints whose name contains "finger" or "gripper".
     name : a label for tables and plots.
     source : where the URDF came from (a path or a robot name), for messages.
+    urdf_path : the URDF file, when there is one (its meshes are drawn by the 3-D page,
+        :mod:`torquemin.viz.page3d`); ``None`` for URDF text from elsewhere.
 
     Examples
     --------
@@ -222,11 +224,13 @@ class PinocchioRobot:
                  torque_limits: Sequence[float] | None = None,
                  q0: Sequence[float] | None = None,
                  locked_joints: Sequence[str] | None = None,
-                 name: str = "urdf robot", source: str = "URDF"):
+                 name: str = "urdf robot", source: str = "URDF",
+                 urdf_path: str | Path | None = None):
         pin = import_pinocchio()
         self._args = dict(urdf_xml=urdf_xml, frame=frame, task=task, gravity=gravity,
                           torque_limits=torque_limits, q0=q0, locked_joints=locked_joints,
-                          name=name, source=source)
+                          name=name, source=source, urdf_path=urdf_path)
+        self.urdf_path = None if urdf_path is None else Path(urdf_path)
         if task not in TASKS:
             raise UserInputError(f"got {task!r}; allowed: {', '.join(TASKS)}", field="robot.task")
         self.task = task
@@ -465,7 +469,7 @@ def load_urdf(path: str | Path, **options: Any) -> PinocchioRobot:
         raise UserInputError(f"cannot read {path}: {getattr(exc, 'strerror', None) or exc}",
                              field="robot.urdf") from None
     options.setdefault("name", path.stem)
-    return PinocchioRobot(text, source=str(path), **options)
+    return PinocchioRobot(text, source=str(path), urdf_path=path, **options)
 
 
 def installed_robot(name: str, **options: Any) -> PinocchioRobot:
@@ -479,7 +483,8 @@ def installed_robot(name: str, **options: Any) -> PinocchioRobot:
     if options.get("q0") is None:
         options["q0"] = np.deg2rad(spec.q0_deg)
     options.setdefault("name", name.lower())
-    return PinocchioRobot(path.read_text(), source=f"robot {name!r}", **options)
+    return PinocchioRobot(path.read_text(), source=f"robot {name!r}", urdf_path=path,
+                          **options)
 
 
 def from_planar_arm(arm, **options: Any) -> PinocchioRobot:
