@@ -57,7 +57,8 @@ def run(
                                     help="Method parameter KEY=VALUE; repeatable."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
     out: Optional[Path] = typer.Option(None, "--out", "-o",
-                                       help="Save result.npz and a torque figure here."),
+                                       help="Save result.npz, a torque figure and (URDF "
+                                            "robots) a 3-D page here."),
     plant: Optional[str] = typer.Option(None, "--plant", help=PLANT_HELP),
 ) -> None:
     """Run one simulation and print its metrics."""
@@ -83,6 +84,8 @@ def run(
         stem = f"{values['scenario']}_{result.method}"
         result.save(out / f"{stem}.npz")
         save_torque_profile(result, out / f"{stem}_torque.png")
+        page = _write_page3d(out, values["scenario"], [result], loaded.robot,
+                             method=result.method)
     if as_json:
         typer.echo(json.dumps(values))
     else:
@@ -90,9 +93,22 @@ def run(
         typer.echo(metrics_table({k: v for k, v in values.items()
                                   if k not in ("scenario", "method")}))
         if out is not None:
-            typer.echo(f"saved {out / (stem + '.npz')} and {out / (stem + '_torque.png')}")
+            typer.echo(f"saved {out / (stem + '.npz')} and {out / (stem + '_torque.png')}"
+                       + (f" and the 3-D page {page}" if page else ""))
     if result.error:
         raise NumericalBreakdown(result.error)
+
+
+def _write_page3d(out: Path, scenario: str, results: list, robot, **options) -> Path | None:
+    """The 3-D page of URDF runs (none for a robot without meshes); without three.js a
+    warning, since the run's other outputs are written."""
+    from torquemin.viz.page3d import ThreeNotFoundError, write_scenario_page
+
+    try:
+        return write_scenario_page(out, scenario, results, robot, **options)
+    except ThreeNotFoundError as exc:
+        typer.echo(f"3-D page skipped: {exc}", err=True)
+        return None
 
 
 @app.command()
@@ -101,6 +117,9 @@ def compare(
                                  help="Shipped scenario name or a TOML path."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON list of metrics."),
     plant: Optional[str] = typer.Option(None, "--plant", help=PLANT_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Write the 3-D page of every method here "
+                                            "(URDF robots with meshes)."),
 ) -> None:
     """Run every method on one scenario and print one table."""
     from tqdm import tqdm
@@ -113,7 +132,9 @@ def compare(
 
     loaded = load_scenario(scenario)
     chosen = scenario_plant(loaded, plant)
-    rows, errors, skipped = [], [], []
+    if out is not None:
+        out = _check_out(out)
+    rows, errors, skipped, results = [], [], [], []
     for name in tqdm(METHODS, desc=f"compare {loaded.name}", unit="method",
                      disable=as_json or not sys.stderr.isatty(), leave=False):
         try:
@@ -125,10 +146,12 @@ def compare(
             errors.append(f"{name}: {result.error}")
         if result.steps:  # a run that broke down at its first step has no row
             rows.append(metrics(result))
+            results.append(result)
     if skipped and not rows:
         raise skipped[0][1]
     for name, exc in skipped:
         typer.echo(f"{name} skipped: {exc}", err=True)
+    page = _write_page3d(out, loaded.name, results, loaded.robot) if out is not None else None
     if as_json:
         typer.echo(json.dumps(rows))
         return
@@ -140,6 +163,8 @@ def compare(
         typer.echo(render(["method", "max ||qdd_realised - qdd|| [rad/s^2]", "max err [m]"],
                           [[r["method"], r["max_acceleration_mismatch"],
                             r["max_tracking_error"]] for r in rows]))
+    if page is not None:
+        typer.echo(f"\nwrote the 3-D page {page}")
     for line in errors:
         typer.echo(line, err=True)
 

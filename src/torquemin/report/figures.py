@@ -13,7 +13,7 @@ from torquemin.report.folder import (BEYOND_METHODS, FIGURE_KINDS, FUTURE_TORQUE
                                      STUDY_VARIANTS, mbp_run)
 from torquemin.viz import plotting
 from torquemin.viz.animation import render_video
-from torquemin.viz.plotting import method_color
+from torquemin.viz.plotting import method_color, method_label
 
 
 # ------------------------------------------------------------------ the study's figures
@@ -96,11 +96,50 @@ def make_figure(folder: ReportFolder, scenario: str, kind: str) -> Path | None:
     return plotting.save_figure(fig, folder.figure_path(scenario, kind))
 
 
-def make_video(folder: ReportFolder, scenario: str, fps: float = 30.0) -> Path | None:
-    """The four methods side by side on ``scenario``, in real time; ``None`` for a robot
-    without ``joint_positions``."""
+#: The methods of each video kind (:meth:`ReportFolder.video_kinds`).
+VIDEO_METHODS = {"methods": REPORT_METHODS, "bounded": BEYOND_METHODS}
+
+
+def make_video(folder: ReportFolder, scenario: str, fps: float = 30.0,
+               kind: str = "methods") -> Path | None:
+    """The methods of video ``kind`` (:data:`VIDEO_METHODS`: the report's four, or the
+    bounded preview methods) side by side on ``scenario``, in real time; ``None`` for a
+    robot without ``joint_positions``."""
     robot = folder.scenario(scenario).robot
     if not hasattr(robot, "joint_positions"):
         return None
-    return render_video(folder.method_results(scenario, REPORT_METHODS), robot,
-                        folder.video_stem(scenario), fps=fps, title=scenario)
+    title = scenario if kind == "methods" else f"{scenario}, bounded preview methods"
+    return render_video(folder.method_results(scenario, VIDEO_METHODS[kind]), robot,
+                        folder.video_stem(scenario, kind), fps=fps, title=title)
+
+
+def page3d_path(folder: ReportFolder, scenario: str) -> Path:
+    """Where the 3-D page of ``scenario`` goes: ``<scenario>_compare_3d.html`` beside
+    report.html."""
+    from torquemin.viz.page3d import page_path
+
+    return page_path(folder.root, scenario)
+
+
+def page3d_runs(folder: ReportFolder, scenario: str) -> list[Result]:
+    """The runs the 3-D page switches between: the report's six methods, then the
+    bounded preview methods the folder ran."""
+    return [folder.result(run) for _, run in folder.comparison_runs(scenario)]
+
+
+def make_page3d(folder: ReportFolder, scenario: str) -> Path | None:
+    """The 3-D page of every compared method on ``scenario`` (a URDF robot with
+    meshes); ``None`` for other robots or when three.js is not installed (the report
+    page then says why)."""
+    from torquemin.viz.page3d import ThreeNotFoundError, mesh_source, write_scenario_page
+
+    robot = folder.scenario(scenario).robot
+    if mesh_source(robot) is None:
+        return None
+    results = page3d_runs(folder, scenario)
+    try:
+        return write_scenario_page(folder.root, scenario, results, robot,
+                                   names=[method_label(r.method) for r in results])
+    except ThreeNotFoundError:
+        page3d_path(folder, scenario).unlink(missing_ok=True)  # not a stale one
+        return None

@@ -14,6 +14,8 @@ rename, so an interrupted run leaves no half-written file under a final name)::
       figures/<scenario>_<kind>.png        kinds: see FIGURE_KINDS (and OPTIMAL_FIGURE_KINDS
                                            with --optimal)
       videos/<scenario>_methods.mp4        (.gif when no MP4 encoder is available)
+      videos/<scenario>_bounded.mp4        with --optimal: the bounded preview methods
+      <scenario>_compare_3d.html           URDF robots with meshes: every method in 3-D
       results.csv, results.md              one row per scenario and method
       preview_sweep.csv                    one row per scenario and preview length
       report.html                          every table and figure, self-contained
@@ -56,6 +58,8 @@ FIGURE_KINDS = ("torque_profiles", "arm_motions", "damped", "norms", "future_tor
 #: Methods beyond the report (issue 5), run with ``--optimal`` (``runs/`` and the
 #: comparison with the optimum, not results.csv, which holds the report's six).
 BEYOND_METHODS = ("mbpb", "mbpbd", "mbpbr")
+#: Videos: the report's four methods; the bounded preview methods (with --optimal).
+VIDEO_KINDS = ("methods", "bounded")
 #: Figures drawn when the folder holds the optima: the bounded preview methods and the
 #: optima beside the report's methods.
 OPTIMAL_FIGURE_KINDS = ("beyond",)
@@ -125,8 +129,17 @@ class ReportFolder:
     def figure_path(self, scenario: str, kind: str) -> Path:
         return self.root / "figures" / f"{scenario}_{kind}.png"
 
-    def video_stem(self, scenario: str) -> Path:
-        return self.root / "videos" / f"{scenario}_methods"
+    def video_stem(self, scenario: str, kind: str = "methods") -> Path:
+        """Path without suffix of a video: ``methods`` (the report's four) or
+        ``bounded`` (:data:`BEYOND_METHODS`, with ``--optimal``)."""
+        return self.root / "videos" / f"{scenario}_{kind}"
+
+    def video_kinds(self, scenario: str) -> tuple[str, ...]:
+        """The videos of ``scenario``: ``methods``, and ``bounded`` when the folder ran
+        the bounded preview methods."""
+        ran = {run for run in self.runs if run.scenario == scenario}
+        bounded = all(RunSpec(scenario, m) in ran for m in BEYOND_METHODS)
+        return VIDEO_KINDS if bounded else VIDEO_KINDS[:1]
 
     def result(self, run: RunSpec) -> Result:
         """The saved result of ``run`` (loaded once); refuses files of other versions."""

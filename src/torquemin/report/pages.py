@@ -295,6 +295,58 @@ def beyond_caption(folder: ReportFolder, scenario: str, optimum: Sequence[dict])
     return text + (" On this run: " + "; ".join(facts) + "." if facts else "")
 
 
+#: What each video shows.
+VIDEO_CAPTIONS = {"methods": "the report's four methods (MTN, MTNB, PTR, MBP)",
+                  "bounded": "the bounded preview methods (MBPB, MBPBD, MBPBR)"}
+
+
+def _video_html(folder: ReportFolder, scenario: str, kind: str, video: Path) -> str:
+    """A video, embedded (base64) so that the page stays one file; its caption names
+    the file it was read from."""
+    rel = video.relative_to(folder.root).as_posix()
+    mime = "video/mp4" if video.suffix == ".mp4" else "image/gif"
+    data = f"data:{mime};base64,{base64.b64encode(video.read_bytes()).decode()}"
+    tag = (f"<video controls loop src='{data}' style='max-width:100%'></video>"
+           if video.suffix == ".mp4" else f"<img src='{data}' alt='{scenario} {kind} video'>")
+    return (f"<figure id='{scenario}_{kind}_video' data-file='{rel}'>{tag}<figcaption>Video "
+            f"(also the file {html.escape(rel)}): {VIDEO_CAPTIONS[kind]} side by side in real "
+            "time; a red ring marks a joint whose torque is over its limit.</figcaption>"
+            "</figure>")
+
+
+PAGE3D_DESCRIPTION = (
+    "The robot's meshes moving in 3-D for every method (switch with the buttons or keys "
+    "1-9; play, pause and a time slider), links coloured by |tau_i|/limit_i of the joint "
+    "that drives them (red over the limit), a ring on each joint over its speed limit "
+    "where the robot has one, the end-effector path and the desired line. One offline "
+    "file ({size}), next to this page.")
+
+
+def _page3d_html(folder: ReportFolder, scenario: str, claims: Sequence[Claim]) -> str:
+    """The link to the scenario's 3-D page (URDF robots with meshes), with the torque
+    figure's verdicts; for such a robot without the page, why it is missing."""
+    from torquemin.report.figures import page3d_path
+    from torquemin.viz.page3d import ThreeNotFoundError, find_three, mesh_source
+
+    if mesh_source(folder.scenario(scenario).robot) is None:
+        return ""
+    path = page3d_path(folder, scenario)
+    if not path.is_file():
+        try:
+            find_three()
+            why = "it was not written (run `torquemin plot` on this folder)"
+        except ThreeNotFoundError as exc:
+            why = str(exc)
+        return (f"<figure id='{scenario}_3d'><figcaption>No 3-D page for {html.escape(scenario)}"
+                f": {html.escape(why)}</figcaption></figure>")
+    rel = path.relative_to(folder.root).as_posix()
+    size = f"{path.stat().st_size / 1e6:.1f} MB"
+    return (f"<figure id='{scenario}_3d'><p><a href='{rel}'><b>Open the 3-D view of "
+            f"{html.escape(scenario)}</b></a> ({html.escape(rel)})</p><figcaption>"
+            f"{html.escape(PAGE3D_DESCRIPTION.format(size=size))}{_claims_html(claims)}"
+            "</figcaption></figure>")
+
+
 def page(folder: ReportFolder, rows: Sequence[dict], sweep: Sequence[dict],
          claims: dict[tuple[str, str], list[Claim]], general: Sequence[Claim],
          optimum: Sequence[dict] | None = None) -> str:
@@ -335,6 +387,8 @@ def page(folder: ReportFolder, rows: Sequence[dict], sweep: Sequence[dict],
                 f"<figure id='{scenario}_{kind}'><img src='data:image/png;base64,{data}' "
                 f"alt='{scenario} {kind}' data-file='{path.relative_to(folder.root).as_posix()}'>"
                 f"<figcaption>{html.escape(text)}{_claims_html(items)}</figcaption></figure>")
+            if kind == "torque_profiles":
+                parts.append(_page3d_html(folder, scenario, items))
             if kind == "preview_sweep":
                 mine = [r for r in sweep if r["scenario"] == scenario]
                 parts.append(_html_table(
@@ -345,16 +399,11 @@ def page(folder: ReportFolder, rows: Sequence[dict], sweep: Sequence[dict],
                      + [f"{r[f'peak_abs_torque_{j + 1}']:.3g}" for j in range(joints)]
                      + [f"{r['final_joint_speed_norm']:.3g}", f"{r['max_tracking_error']:.2e}"]
                      for r in mine]))
-        for suffix in (".mp4", ".gif"):
-            video = Path(f"{folder.video_stem(scenario)}{suffix}")
-            if video.is_file():
-                rel = video.relative_to(folder.root).as_posix()
-                tag = (f"<video controls loop src='{rel}' style='max-width:100%'></video>"
-                       if suffix == ".mp4" else f"<img src='{rel}' alt='{scenario} video'>")
-                parts.append(f"<figure>{tag}<figcaption>Video (file {html.escape(rel)}, next "
-                             "to this page): the four methods side by side in real time; a "
-                             "red ring marks a joint whose torque is over its limit."
-                             "</figcaption></figure>")
+        for kind in folder.video_kinds(scenario):
+            for suffix in (".mp4", ".gif"):
+                video = Path(f"{folder.video_stem(scenario, kind)}{suffix}")
+                if video.is_file():
+                    parts.append(_video_html(folder, scenario, kind, video))
     parts.append("</body></html>")
     return "\n".join(parts)
 

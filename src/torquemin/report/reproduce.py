@@ -25,10 +25,11 @@ from torquemin.errors import UserInputError
 from torquemin.optimal import DEFAULT_TUBE, check_robot
 from torquemin.report import pages
 from torquemin.report.comparison import solve_study_optima
-from torquemin.report.figures import make_figure, make_video
+from torquemin.report.figures import make_figure, make_page3d, make_video
 from torquemin.report.folder import (BEYOND_METHODS, FIGURE_KINDS, LAYOUT_VERSION, OPTIMAL_FIGURE_KINDS,
                                      REPORT_SCENARIOS, ReportFolder, RunSpec,
-                                     STUDY_VARIANTS, study_optimum_path, study_runs)
+                                     STUDY_VARIANTS, VIDEO_KINDS, study_optimum_path,
+                                     study_runs)
 from torquemin.report.pages import write_reports
 from torquemin.scenarios import load_scenario
 from torquemin.scenarios.run import run_scenario
@@ -48,8 +49,13 @@ def _optimum_job(root: str, scenario_file: str) -> list[str]:
     return [str(p) for p in solve_study_optima(root, scenario_file)]
 
 
-def _video_job(root: str, scenario: str, fps: float) -> str | None:
-    path = make_video(ReportFolder.open(root), scenario, fps=fps)
+def _video_job(root: str, scenario: str, fps: float, kind: str = "methods") -> str | None:
+    path = make_video(ReportFolder.open(root), scenario, fps=fps, kind=kind)
+    return None if path is None else str(path)
+
+
+def _page3d_job(root: str, scenario: str) -> str | None:
+    path = make_page3d(ReportFolder.open(root), scenario)
     return None if path is None else str(path)
 
 
@@ -144,6 +150,8 @@ def _remove_stale_optimal(folder: "ReportFolder", names: Sequence[str]) -> None:
         stale = [study_optimum_path(folder, name, v) for v in STUDY_VARIANTS]
         stale += [folder.run_path(RunSpec(name, m)) for m in BEYOND_METHODS]
         stale += [folder.figure_path(name, kind) for kind in OPTIMAL_FIGURE_KINDS]
+        stale += [Path(f"{folder.video_stem(name, 'bounded')}{suffix}")
+                  for suffix in (".mp4", ".gif")]
         for path in stale:
             path.unlink(missing_ok=True)
 
@@ -181,7 +189,8 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
     if not video:  # a video of an earlier run would no longer match these results
         for name in names:
             for suffix in (".mp4", ".gif"):
-                Path(f"{folder.video_stem(name)}{suffix}").unlink(missing_ok=True)
+                for kind in VIDEO_KINDS:
+                    Path(f"{folder.video_stem(name, kind)}{suffix}").unlink(missing_ok=True)
     if not optimal:
         _remove_stale_optimal(folder, names)
     written: list[Path] = []
@@ -206,7 +215,8 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
         jobs = [(f"{name} optimum", _optimum_job, (str(root), str(folder.scenario_path(name))))
                 for name in sorted(names, key=lambda n: -steps[n])] + jobs
     kinds = FIGURE_KINDS + (OPTIMAL_FIGURE_KINDS if optimal else ())
-    n_render = len(names) * (len(kinds) + (1 if video else 0)) + 1
+    n_render = len(names) * (len(kinds) + (2 if video and optimal else 1 if video else 0)
+                             + 1) + 1
     runner = _Runner(workers or default_workers(), progress, len(jobs) + n_render)
     ok = False
     try:
@@ -232,7 +242,8 @@ def plot(result_dir: str | os.PathLike, *, video: bool = False, workers: int | N
     for run in folder.runs:  # refuse missing or foreign files before drawing anything
         folder.result(run)
     kinds = folder.figure_kinds()
-    n_render = len(folder.scenarios) * (len(kinds) + (1 if video else 0)) + 1
+    n_render = sum(len(kinds) + (len(folder.video_kinds(s)) if video else 0) + 1
+                   for s in folder.scenarios) + 1
     runner = _Runner(workers or default_workers(), progress, n_render)
     ok = False
     try:
@@ -248,9 +259,11 @@ def _render(folder: ReportFolder, runner: _Runner, *, video: bool, fps: float,
     root = str(folder.root)
     tasks = []
     if video:  # first: the longest jobs
-        tasks += [(f"{s} video", _video_job, (root, s, fps)) for s in folder.scenarios]
+        tasks += [(f"{s} {kind} video", _video_job, (root, s, fps, kind))
+                  for s in folder.scenarios for kind in folder.video_kinds(s)]
     tasks += [(f"{s} {kind}", _figure_job, (root, s, kind))
               for s in folder.scenarios for kind in kinds]
+    tasks += [(f"{s} 3-D page", _page3d_job, (root, s)) for s in folder.scenarios]
     written = [Path(p) for p in runner.run(tasks) if p]
     written += pages.write_reports(folder)
     runner.bar.update()

@@ -47,7 +47,8 @@ from torquemin.errors import MissingDependency
 
 __all__ = ["Run3D", "write_robot_page", "write_results_page", "run_from_result",
            "torque_ratio", "speed_over", "mesh_source", "find_three", "three_script",
-           "ThreeNotFoundError", "NoMeshes", "REPO_ROOT"]
+           "ThreeNotFoundError", "NoMeshes", "REPO_ROOT", "page_path",
+           "write_scenario_page"]
 
 #: The root of the source checkout this module lies in (``src/torquemin/viz/``), where
 #: ``npm ci`` installs ``node_modules/three``.
@@ -55,7 +56,7 @@ REPO_ROOT = Path(__file__).resolve().parents[3]
 
 #: Distinct colours of the runs' end-effector paths and selector buttons.
 RUN_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f",
-               "#bcbd22")
+               "#bcbd22", "#393b79", "#637939", "#843c39", "#5254a3")
 
 #: Colour scale of |tau|/limit: (value, colour) stops; above 1 the page uses OVER_COLOUR.
 TORQUE_STOPS = ((0.0, "#b0bec5"), (0.5, "#ffd54f"), (1.0, "#fb8c00"))
@@ -611,6 +612,31 @@ def write_results_page(path: str | os.PathLike, results: Sequence, robot, *,
                                 title=title, **options)
     except NoMeshes:
         return None
+
+
+def page_path(out: str | os.PathLike, scenario: str, method: str | None = None) -> Path:
+    """Where a 3-D page goes in the folder ``out``: ``<scenario>_<method>_3d.html`` for
+    one run, ``<scenario>_compare_3d.html`` for several methods."""
+    return Path(out) / (f"{scenario}_{method}_3d.html" if method else
+                        f"{scenario}_compare_3d.html")
+
+
+def write_scenario_page(out: str | os.PathLike, scenario: str, results: Sequence, robot, *,
+                        method: str | None = None, names: Sequence[str] | None = None,
+                        captions: Sequence[str] | None = None,
+                        description: str = "") -> Path | None:
+    """The 3-D page of ``results`` (runs of one scenario on ``robot``) in the folder
+    ``out`` under :func:`page_path`; ``method`` names the single run of a ``run``
+    page (else the page is the comparison of all of them). Returns the path, or ``None``
+    for a robot without meshes. Raises :class:`ThreeNotFoundError` without three.js."""
+    if mesh_source(robot) is None:
+        return None
+    what = method if method else f"{len(results)} methods"
+    title = f"{getattr(robot, 'name', 'robot')}, scenario {scenario}: {what}"
+    if description:
+        title += f" ({description})"
+    return write_results_page(page_path(out, scenario, method), results, robot, title=title,
+                              names=names, captions=captions)
 
 
 _TEMPLATE = """<!DOCTYPE html>
