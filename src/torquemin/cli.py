@@ -270,6 +270,42 @@ def summarize(
 
 
 @app.command()
+def rerun(
+    folder: Path = typer.Argument(..., help="A results folder written by `sweep`."),
+    run_id: str = typer.Argument(..., help="The run's id (column run_id; see summary.html)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Save result.npz, a torque figure and (URDF "
+                                            "robots) a 3-D page here."),
+) -> None:
+    """Simulate one run of a sweep folder again, alone, and print its metrics."""
+    from torquemin.core.metrics import metrics
+    from torquemin.sweeps.rerun import rerun as rerun_one
+    from torquemin.viz.table import metrics_table
+
+    if out is not None:
+        out = _check_out(out)
+    run, result, robot = rerun_one(folder, run_id)
+    if result.steps == 0:
+        raise NumericalBreakdown(result.error)
+    values = metrics(result)
+    if out is not None:
+        from torquemin.viz.plotting import save_torque_profile
+
+        result.save(out / f"{run_id}.npz")
+        save_torque_profile(result, out / f"{run_id}_torque.png")
+        _write_page3d(out, run.motion.motion_id, [result], robot, method=run.method)
+    if as_json:
+        typer.echo(json.dumps(dict(values, run_id=run_id, params=run.params)))
+    else:
+        typer.echo(f"{run_id}: motion {run.motion.motion_id} / {run.method} {run.params or ''}")
+        typer.echo(metrics_table({k: v for k, v in values.items()
+                                  if k not in ("scenario", "method")}))
+    if result.error:
+        raise NumericalBreakdown(result.error)
+
+
+@app.command()
 def optimal(
     scenario: str = typer.Option(..., "--scenario", "-s",
                                  help="Shipped scenario name or a TOML path (planar arm)."),

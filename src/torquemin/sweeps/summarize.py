@@ -17,6 +17,7 @@ from torquemin._files import write_atomic
 from torquemin.core.stability import FINAL_SPEED
 from torquemin.methods.registry import METHODS
 from torquemin.sweeps.sweep import ResultsFolder, load_table
+from torquemin.sweeps.page import write_summary_page
 from torquemin.viz.plotting import method_color, plt, save_figure
 from torquemin.viz.table import render
 
@@ -112,8 +113,9 @@ def group_rows(table) -> list[dict]:
 
 
 def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
-    """Summarise the sweep folder ``out``: write ``summary.csv``, ``summary.txt`` and the
-    figures into it and return them (see :func:`group_rows` for the columns)."""
+    """Summarise the sweep folder ``out``: write ``summary.csv``, ``summary.txt``, the
+    figures and ``summary.html`` (:mod:`torquemin.sweeps.page`) into it and return
+    them (see :func:`group_rows` for the columns)."""
     folder = ResultsFolder(out)
     folder.info()  # refuse a folder that is not a sweep folder
     table = load_table(out)
@@ -131,6 +133,8 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
     summary.files += [csv_path, txt_path]
     if figures:
         summary.figures = save_figures(table, rows, folder.path)
+    summary.files.append(write_summary_page(folder.path, rows, COLUMNS, table.to_pydict(),
+                                            summary.figures, folder.info()))
     return summary
 
 
