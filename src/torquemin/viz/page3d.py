@@ -25,7 +25,8 @@ converts torquemin :class:`~torquemin.core.result.Result` objects of one URDF ro
 ``joint_names``, optionally ``velocity_limits``) and finds its meshes.
 
 The page reads an optional URL fragment: ``#t=0.5&run=2&paused`` starts at t = 0.5 s on
-the third run, paused (used by the headless screenshot test).
+the third run, paused (used by the headless screenshot test); ``&lite`` turns off
+antialiasing and shadows (faster in software GL).
 """
 
 from __future__ import annotations
@@ -741,16 +742,17 @@ $('grad').style.background = 'linear-gradient(to right,' +
 $('overbox').style.background = D.over_colour;
 if (!D.has_speed) $('ring').style.display = 'none';
 
-// ---- renderer, scene, camera
+// ---- renderer, scene, camera (#lite: no antialiasing nor shadows, for software GL)
+const lite = new URLSearchParams(location.hash.slice(1)).has('lite');
 let renderer;
 try {
-  renderer = new THREE.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
+  renderer = new THREE.WebGLRenderer({antialias: !lite, preserveDrawingBuffer: true});
 } catch (e) {
   $('nogl').style.display = 'block'; document.body.dataset.status = 'no-webgl'; return;
 }
-renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+renderer.setPixelRatio(lite ? 1 : Math.min(window.devicePixelRatio || 1, 2));
 renderer.setSize(window.innerWidth, window.innerHeight);
-renderer.shadowMap.enabled = true;
+renderer.shadowMap.enabled = !lite;
 $('view').appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color('#eef1f4');

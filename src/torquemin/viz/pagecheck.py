@@ -20,7 +20,13 @@ from dataclasses import dataclass, field
 from html.parser import HTMLParser
 from pathlib import Path
 
-__all__ = ["external_resources", "find_chromium", "render", "Rendered", "CHROMIUM_FLAGS"]
+__all__ = ["external_resources", "find_chromium", "render", "Rendered", "CHROMIUM_FLAGS",
+           "canvas_content", "problems"]
+
+#: The part of a 1200 x 800 screenshot of a 3-D page between its overlay panels
+#: (left, top, right, bottom) [px], and the page's background colour (RGB).
+CANVAS_BOX = (250, 150, 900, 700)
+BACKGROUND = (0xee, 0xf1, 0xf4)
 
 #: Flags that give WebGL through SwiftShader in headless Chromium, keep the browser's own
 #: background traffic down and resolve no host at all.
@@ -211,3 +217,41 @@ def render(page: str | os.PathLike, *, fragment: str = "", screenshot: str | os.
                         screenshot=Path(screenshot) if screenshot else None, stderr=out.stderr)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def canvas_content(screenshot: str | os.PathLike, box: tuple[int, int, int, int] = CANVAS_BOX,
+                   background: tuple[int, int, int] = BACKGROUND) -> tuple[int, float]:
+    """``(distinct colours, share of pixels away from the background)`` in ``box`` of a
+    screenshot: a blank canvas has a handful of colours and a share near 0."""
+    import numpy as np
+    from PIL import Image  # pillow: a dependency of matplotlib
+
+    image = np.asarray(Image.open(screenshot).convert("RGB"))
+    left, top, right, bottom = box
+    pixels = image[top:bottom, left:right].reshape(-1, 3).astype(int)
+    away = np.abs(pixels - np.array(background)).sum(axis=1) > 40
+    return int(len(np.unique(pixels, axis=0))), float(away.mean())
+
+
+def problems(seen: Rendered, *, webgl: bool = False, screenshot: str | os.PathLike | None = None,
+             min_colours: int = 200, min_share: float = 0.03) -> list[str]:
+    """What is wrong with a rendered page: no DOM, console errors, requests, and for
+    a 3-D page (``webgl``) a status other than ``rendered``, errors the page caught,
+    or a canvas with at most ``min_colours`` colours or ``min_share`` of non-background
+    pixels in ``screenshot``. Empty when the page is fine."""
+    out = []
+    if not seen.body:
+        out.append("no DOM dumped: " + seen.stderr[-500:])
+    out += [f"console: {line}" for line in seen.console]
+    out += [f"request: {url}" for url in seen.requests]
+    if webgl:
+        if seen.status != "rendered":
+            out.append(f"status {seen.status!r}, not 'rendered'")
+        if seen.page_errors:
+            out.append(f"page errors: {seen.page_errors}")
+        if screenshot is not None:
+            colours, share = canvas_content(screenshot)
+            if colours <= min_colours or share <= min_share:
+                out.append(f"canvas nearly blank: {colours} colours, {100 * share:.1f} % "
+                           "of pixels away from the background")
+    return out
