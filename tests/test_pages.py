@@ -97,6 +97,7 @@ def pages(tmp_path_factory) -> dict[str, Path]:
     scenario.write_text(TINY_PANDA)
     cli(["reproduce", "--no-video", "-s", scenario, "-o", tmp / "study", "-j", "1"])
     cli(["run", "-s", scenario, "-m", "mtn", "-o", tmp / "run"])
+    cli(["compare", "-s", scenario, "-o", tmp / "compare"])
     study = tmp / "tiny.toml"
     study.write_text(TINY_STUDY)
     cli(["sweep", study, "-o", tmp / "sweep", "-w", "0"])
@@ -104,6 +105,7 @@ def pages(tmp_path_factory) -> dict[str, Path]:
     return {"report": tmp / "study" / "report.html",
             "reproduce_3d": tmp / "study" / "panda_tiny_compare_3d.html",
             "run_3d": tmp / "run" / "panda_tiny_mtn_3d.html",
+            "compare_3d": tmp / "compare" / "panda_tiny_compare_3d.html",
             "summary": tmp / "sweep" / "summary.html"}
 
 
@@ -131,6 +133,47 @@ def test_every_page_is_written_and_self_contained(pages):
     report = pages["report"].read_text(encoding="utf-8")
     assert "href='panda_tiny_compare_3d.html'" in report  # the report links its 3-D page
     assert "torquemin rerun" in pages["summary"].read_text(encoding="utf-8")
+
+
+def page_runs(path: Path) -> list[str]:
+    import json
+
+    text = path.read_text(encoding="utf-8")
+    data = json.loads(re.search(r'<script type="application/json" id="page-data">(.*?)'
+                                r"</script>", text, re.S).group(1).replace("<\\/", "</"))
+    return [r["name"] for r in data["runs"]]
+
+
+def test_3d_pages_hold_their_runs(pages):
+    """run: its one method; compare: every method that ran; reproduce: the six of the
+    study (by their labels)."""
+    from torquemin.methods import METHODS
+    from torquemin.report.folder import STUDY_METHODS
+
+    assert page_runs(pages["run_3d"]) == ["mtn"]
+    compared = page_runs(pages["compare_3d"])
+    assert set(compared) <= set(METHODS) and set(STUDY_METHODS) <= set(compared)
+    assert len(page_runs(pages["reproduce_3d"])) == len(STUDY_METHODS)
+
+
+def test_without_three_the_run_says_how_to_install_it(tmp_path, monkeypatch, capsys):
+    """A missing three.js skips the 3-D page with one line naming `npm install three`;
+    the run's other files are written."""
+    scenario = tmp_path / "panda_tiny.toml"
+    scenario.write_text(TINY_PANDA)
+    monkeypatch.setenv("TORQUEMIN_THREE_DIR", str(tmp_path / "nothing"))
+    assert main(["run", "-s", str(scenario), "-m", "mtn", "-o", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "3-D page skipped" in err and "npm install three" in err
+    assert (tmp_path / "out" / "panda_tiny_mtn.npz").is_file()
+    assert not (tmp_path / "out" / "panda_tiny_mtn_3d.html").exists()
+
+
+def test_rerun_of_an_unknown_id_is_one_line(pages, capsys):
+    capsys.readouterr()
+    assert main(["rerun", str(pages["summary"].parent), "0123456789abcdef"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: RUN_ID:") and "\n" not in err
 
 
 def test_the_rerun_command_of_the_summary_repeats_the_run(pages, capsys):
