@@ -64,10 +64,16 @@ def discover_scenarios() -> list[tuple[str, str]]:
     return chosen
 
 
+#: With ``--steps`` (a quick run), the states come from this cheap method's closed loop
+#: instead of each method's own (whose whole run can take seconds, e.g. mpc's).
+QUICK_STATES_METHOD = "mtnd"
+
+
 def states_of(problem, name: str, steps: int | None):
     """The states of the method's own closed loop on the scenario as ``(t, q, qd)``;
-    ``steps`` of them, spread over the motion, when given."""
-    run = tm.simulate(problem, tm.make_method(name))
+    with ``steps``, that many states spread over the motion of
+    :data:`QUICK_STATES_METHOD`'s closed loop."""
+    run = tm.simulate(problem, tm.make_method(name if steps is None else QUICK_STATES_METHOD))
     idx = np.arange(run.steps)
     if steps is not None and steps < run.steps:
         idx = np.linspace(0, run.steps - 1, steps).round().astype(int)

@@ -19,12 +19,13 @@ from torquemin.core.result import Result  # noqa: E402
 METHOD_COLORS = {
     "mtn": "tab:blue", "mtnb": "tab:orange", "ptr": "tab:green", "mbp": "tab:red",
     "mtnd": "tab:purple", "mbpd": "tab:brown",
-    "mbpb": "tab:cyan", "mbpbd": "tab:olive", "mbpbr": "tab:pink", "optimal": "black",
+    "mbpb": "tab:cyan", "mbpbd": "tab:olive", "mbpbr": "tab:pink", "mpc": "tab:gray",
+    "optimal": "black",
 }
 #: The report's names, and ours for the methods beyond it.
 METHOD_LABELS = {"mtn": "MTN", "mtnb": "MTNB", "ptr": "PTR", "mbp": "MBP",
                  "mtnd": "MTND", "mbpd": "MBPD", "mbpb": "MBPB", "mbpbd": "MBPBD",
-                 "mbpbr": "MBPBR", "optimal": "optimum"}
+                 "mbpbr": "MBPBR", "mpc": "MPC", "optimal": "optimum"}
 
 
 #: Line style per method: the damped variants dashed, so they stay apart from the

@@ -1,0 +1,499 @@
+"""MPC: a receding-horizon QP over the rest of the motion, the torque box hard at every
+knot, the task a tube, rest past the end (issue "a method that solves it").
+
+Every control step at ``t`` [s] solves one QP (real-time iteration) over the rest of the
+motion, on a coarse grid of knots ``tau_0 = t < tau_1 = t + Ts < tau_2 < ... < tau_K``
+(:func:`knot_times`): the first interval is the control step ``Ts``, then knots every
+``knot_spacing`` after it, sliding with ``t``, so that the current step always sees the
+same grid around it and its torque changes continuously from step to step (a grid fixed
+in time was tried first: each time a knot left the horizon the current torque jumped,
+by up to 0.9 of a limit per step on ``short``). Fixed knots sit where the reference's
+acceleration jumps (:func:`reference_breakpoints`, a bang-bang line's switch), at the end
+of the motion ``T_f`` and ``rest_knots`` spacings after it; a sliding knot within half a
+control step of a fixed one gives way to it. Once the motion is over the horizon keeps
+``rest_knots`` spacings, and always at least ``min_intervals`` intervals.
+
+The variables are the joint accelerations ``a_i`` [rad/s^2], constant over interval
+``i`` (length ``D_i``). With them the knot states are linear (condensed, exact for
+constant accelerations, so also the report's eq. 9 for the first interval)::
+
+    qd_j = qd_k + sum_{i<j} D_i a_i,
+    q_j  = q_k + qd_k (tau_j - t) + sum_{i<j} D_i (tau_j - tau_i - D_i / 2) a_i.
+
+The model is linearised about the previous step's solution shifted to the new knots
+(its accelerations averaged over each new interval, rolled out from the measured state),
+``(qbar_j, qdbar_j)``:
+
+* torque of interval ``i``: ``tau_i = M(qbar_i) a_i + S(qbar_i, qdbar_i) qd_i +
+  g(qbar_i)`` [N m]; the first one is exact, ``tau_0 = M_k a_0 + n_k``;
+* task at knot ``j``: ``f(q_j) ~ f(qbar_j) + J(qbar_j) (q_j - qbar_j)``.
+
+The QP::
+
+    min   sum_i D_i ||tau_i||^2                                  [N^2 m^2 s]
+    s.t.  tau- <= tau_i <= tau+                 every interval i (hard)
+          f(q_j) - x_d(tau_j) inside the tube   every knot j >= 1 (linearised)
+          qd_j = 0                              every knot j >= 2 at or past T_f
+
+The tube ``||f(q) - x_d|| <= tube`` (a 2-norm, as in the optimum) is replaced by a polygon
+inside it, so the problem stays a QP: for a planar task (m = 2) the regular polygon with
+``tube_sides`` sides inscribed in the circle (apothem ``tube cos(pi / tube_sides)``), for
+other task dimensions the box of half-width ``tube / sqrt(m)``. At the knots after the
+first, where the plan can still act, the polygon is shrunk, by ``1 - tube_margin`` from
+one knot spacing after the first knot on, linearly in time before (so that a knot coming
+close to the first one does not meet a narrower tube than it), and not at all at the
+knots at rest past the end (where nothing moves between the knots): the
+real motion between the knots and the model error of the linearisation then stay
+inside the full polygon at the next step's first knot, whose position the current step
+can hardly change any more.
+
+At the first step of a run (no previous solution) the QP is solved ``cold_iterations``
+times, each re-linearised about the last solution (a few SQP iterations, from the arm at
+rest at its start); afterwards ``iterations`` times per step (default 1: real-time
+iteration).
+
+When the box, the tube and rest cannot all hold, a second QP adds a slack ``s_j``
+[m] to every knot's task error and a slack to every rest row [rad/s], penalised far
+above the torque cost (the rest slack far above the task slack: :data:`TASK_SLACK_WEIGHT`,
+:data:`REST_SLACK_WEIGHT`), keeps the box hard (always feasible: every torque row has its
+own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
+largest knot slack [m] (a position, not an acceleration, for this method).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from torquemin.errors import NumericalBreakdown
+from torquemin.methods.base import Method, require
+from torquemin.core.step import Status, Step
+from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
+from torquemin.core.problem import Problem
+from torquemin.core.model import Snapshot
+
+#: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
+#: ``0.5 w sigma^2`` with ``w`` this times the mean diagonal of the torque Hessian
+#: (1e6 here and 1e8 for rest were tried: DAQP then reports the relaxed QP infeasible).
+TASK_SLACK_WEIGHT = 1e4
+#: Stage-2 penalty on the rest slack ``(tube / knot_spacing) sigma`` [rad/s], in the
+#: same units: rest is kept before the task.
+REST_SLACK_WEIGHT = 1e6
+#: Scalings of both slack weights tried in turn when DAQP fails on the relaxed QP.
+SLACK_WEIGHT_FALLBACK = (1.0, 1e-2, 1e-4)
+#: A box multiplier above this (relative to the largest multiplier) marks it active.
+ACTIVE_MULTIPLIER = 1e-9
+#: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
+KNOT_GROWTH = 2.0
+#: Tolerance on knot times [s].
+TIME_EPS = 1e-9
+
+
+def sliding_offsets(span: float, first_spacing: float, spacing: float,
+                    min_count: int) -> np.ndarray:
+    """Offsets [s] of the sliding knots after ``tau_1``: spacings ``first_spacing``,
+    doubling (``KNOT_GROWTH``) up to ``spacing``, then ``spacing``, until past
+    ``span`` [s], at least ``min_count`` of them."""
+    steps = []
+    total, step = 0.0, min(first_spacing, spacing)
+    while total < span - TIME_EPS or len(steps) < min_count:
+        steps.append(step)
+        total += step
+        step = min(step * KNOT_GROWTH, spacing)
+    return np.cumsum(steps)
+
+
+def knot_times(t: float, dt: float, duration: float, spacing: float, rest_knots: int,
+               min_intervals: int, breakpoints: Sequence[float] = (),
+               first_spacing: float | None = None) -> np.ndarray:
+    """The knots ``(tau_0 = t, tau_1 = t + dt, sliding...)`` [s] of the step at ``t``
+    (module docstring; sliding knots at :func:`sliding_offsets` after ``tau_1``), with
+    fixed knots at the reference's ``breakpoints`` [s], at the end of the motion
+    ``duration`` and ``rest_knots`` spacings after it (``tau_1 + rest_knots spacing``
+    once the motion is over); a sliding knot within ``dt / 2`` of a fixed one gives way
+    to it; at least ``min_intervals`` intervals in all."""
+    first = t + dt
+    end = max(duration, first) + rest_knots * spacing
+    sliding = first + sliding_offsets(end - first, first_spacing or spacing, spacing,
+                                      min_intervals - 1)
+    sliding = sliding[sliding <= end + TIME_EPS] if sliding.size >= min_intervals else sliding
+    fixed = np.array([b for b in (*breakpoints, duration, duration + rest_knots * spacing)
+                      if b > first + 0.5 * dt])
+    if fixed.size:
+        near = np.abs(sliding[:, None] - fixed[None, :]).min(axis=1) < 0.5 * dt
+        sliding = sliding[~near]
+    grid = np.union1d(sliding, fixed)
+    return np.concatenate([[t, first], grid])
+
+
+def reference_breakpoints(problem: Problem) -> tuple[float, ...]:
+    """Times [s] inside the motion where the reference acceleration jumps (a bang-bang
+    line's switch), found on the control grid as in
+    :func:`torquemin.core.stability.reference_jumps` (a change larger than a tenth of the
+    largest acceleration) and refined by bisection to ``TIME_EPS``. Knots there keep
+    the plan's piecewise-constant accelerations from cutting the reference's corner."""
+    dt, duration = problem.dt, problem.trajectory.duration
+    times = np.arange(0.0, duration + dt, dt)
+    acc = np.array([problem.reference(tk)[2] for tk in times])
+    change = np.linalg.norm(np.diff(acc, axis=0), axis=1)
+    scale = float(np.linalg.norm(acc, axis=1).max())
+    out = []
+    for k in np.flatnonzero(change > 0.1 * scale):
+        lo, hi = times[k], times[k + 1]
+        left = acc[k]
+        while hi - lo > TIME_EPS:
+            mid = 0.5 * (lo + hi)
+            if np.linalg.norm(problem.reference(mid)[2] - left) > 0.5 * change[k]:
+                hi = mid
+            else:
+                lo = mid
+        if TIME_EPS < hi < duration - TIME_EPS:
+            out.append(float(hi))
+    return tuple(out)
+
+
+def tube_directions(m: int, sides: int) -> tuple[np.ndarray, float]:
+    """``(D, c)``: the rows ``|D e| <= c tube`` describe the polygon inside the tube
+    ``||e|| <= tube`` (module docstring); ``D`` is ``(p, m)``, ``c`` dimensionless."""
+    if m == 2:
+        angles = 2.0 * np.pi * np.arange(sides // 2) / sides
+        return np.column_stack([np.cos(angles), np.sin(angles)]), math.cos(math.pi / sides)
+    return np.eye(m), 1.0 / math.sqrt(m)
+
+
+@dataclass(frozen=True)
+class HorizonQP:
+    """The QP of one step: ``min 0.5 z^T H z + f^T z``, ``lower <= C z <= upper``
+    (``sense``: equality rows), ``z`` the stacked accelerations ``(K n,)`` [rad/s^2].
+
+    ``times`` (K + 1,) knots [s]; ``G, w``: torques ``tau = G z + w`` (K n,) [N m];
+    row blocks of ``C``: ``rest`` rows, then the ``box`` rows, then the ``tube`` rows;
+    ``tube_D`` the polygon's directions, ``tube_E`` the task-error rows ``e = E z +
+    e0`` (K m,) [m] of knots 1..K, ``rest_knots`` the knot indices at rest.
+    """
+
+    times: np.ndarray
+    H: np.ndarray
+    f: np.ndarray
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    sense: np.ndarray
+    G: np.ndarray
+    w: np.ndarray
+    block_rows: int
+    rest_rows: int
+    box_rows: int
+    tube_D: np.ndarray
+    tube_E: np.ndarray
+    tube_e0: np.ndarray
+    tube_radius: np.ndarray
+
+    def torques(self, z: np.ndarray) -> np.ndarray:
+        """``(K, n)`` the linearised torques of ``z`` [N m] (row 0 exact)."""
+        n = self.w.size // (self.times.size - 1)
+        return (self.G @ z + self.w).reshape(-1, n)
+
+
+def condensed_maps(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Bv, Bp)`` (K + 1, K): ``qd_j = qd_k + sum_i Bv[j, i] a_i``, ``q_j = q_k + qd_k
+    (tau_j - tau_0) + sum_i Bp[j, i] a_i`` (module docstring)."""
+    D = np.diff(times)
+    below = np.tri(times.size, D.size, -1)
+    Bv = below * D
+    Bp = Bv * (times[:, None] - times[None, :-1] - 0.5 * D)
+    return Bv, Bp
+
+
+def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
+               tube: float, tube_sides: int, tube_margin: float,
+               spacing: float, block_first: bool = False, torque_rate: float = 0.0,
+               previous_torque: np.ndarray | None = None,
+               jumps: Sequence[float] = ()) -> HorizonQP:
+    """The QP of the module docstring at ``snap``, knots ``times`` [s], linearised about
+    the accelerations ``nominal`` (K, n) [rad/s^2] rolled out from ``snap``;
+    ``torque_rate`` [1/s] (0: none) the rate limit, ``previous_torque`` (n,) [N m] the
+    torque applied at the step before (``None``: none, the first step), ``jumps`` [s]
+    the times where the reference acceleration jumps (its breakpoints and the end of
+    the motion), across which the rate is free."""
+    robot = problem.robot
+    n, m = snap.q.size, snap.J.shape[0]
+    D = np.diff(times)
+    K = D.size
+    size = K * n
+    Bv, Bp = condensed_maps(times)
+    elapsed = times - times[0]
+    qd_bar = snap.qd + Bv @ nominal
+    q_bar = snap.q + np.outer(elapsed, snap.qd) + Bp @ nominal
+    snaps = [snap] + [robot.snapshot(q_bar[j], qd_bar[j]) for j in range(1, K + 1)]
+    M = np.stack([s.M for s in snaps[:K]])
+    S = np.stack([s.S for s in snaps[:K]])
+    g = np.stack([s.g for s in snaps[:K]])
+    # torques tau_i = M_i a_i + S_i (qd_k + sum_{l<i} D_l a_l) + g_i
+    G4 = S[:, :, None, :] * Bv[:K, None, :, None]
+    index = np.arange(K)
+    G4[index, :, index, :] += M
+    G = G_all = G4.reshape(size, size)
+    w = (np.einsum("irc,c->ir", S, snap.qd) + g).ravel()
+    weight = np.repeat(D, n)
+    GW = G.T * weight
+    H = GW @ G
+    H = 0.5 * (H + H.T)
+    f = GW @ w
+    lo = np.tile(np.asarray(robot.torque_lower, float), K) - w
+    hi = np.tile(np.asarray(robot.torque_upper, float), K) - w
+    # task errors e_j = e_bar_j + J_j (q_j - q_bar_j), j = 1..K
+    J = np.stack([s.J for s in snaps[1:]])
+    e_bar = np.array([-robot.task_error(problem.reference(tj)[0], s.x)
+                      for tj, s in zip(times[1:], snaps[1:])])
+    E = (J[:, :, None, :] * Bp[1:, None, :, None]).reshape(K * m, size)
+    e0 = e_bar.ravel() - E @ nominal.ravel()
+    Dt, apothem = tube_directions(m, tube_sides)
+    # the tube at knots 2..K (knot 1's position is fixed by the state already)
+    duration = problem.trajectory.duration
+    ramp = np.minimum(1.0, (times[2:] - times[1]) / spacing)
+    ramp[times[2:] >= duration - TIME_EPS] = 0.0  # at rest past the end: no margin
+    radius = apothem * tube * (1.0 - tube_margin * ramp)
+    p = Dt.shape[0]
+    T = np.einsum("pm,jmc->jpc", Dt, E.reshape(K, m, size)[1:]).reshape((K - 1) * p, size)
+    Te0 = (e0.reshape(K, m)[1:] @ Dt.T).ravel()
+    r = np.repeat(radius, p)
+    # rest at the knots j >= 2 at or past the end of the motion
+    rest = [j for j in range(2, K + 1) if times[j] >= duration - TIME_EPS]
+    R = np.kron(Bv[rest], np.eye(n)) if rest else np.zeros((0, size))
+    rv = -np.tile(snap.qd, len(rest))
+    if block_first:
+        # a_0 = a_1: the current acceleration held over the next interval; the box of
+        # interval 1 then goes (its torque differs from the exact tau_0 only by the
+        # state's change over one step, and a second box on one acceleration could
+        # be disjoint from the first)
+        B = np.hstack([np.eye(n), -np.eye(n), np.zeros((n, size - 2 * n))])
+        keep = np.r_[0:n, 2 * n:size]
+        G, lo, hi = G[keep], lo[keep], hi[keep]
+    else:
+        B = np.zeros((0, size))
+    if torque_rate > 0:
+        # |tau_i - tau_{i-1}| <= rate half D_{i-1} (tau_i is the torque at knot i), and
+        # |tau_0 - tau_prev| <= rate half Ts: hard, like the box (box and rate together
+        # always leave a torque: each interval's own acceleration can reach any point
+        # of its window)
+        half = 0.5 * (np.asarray(robot.torque_upper, float)
+                      - np.asarray(robot.torque_lower, float))
+        width = torque_rate * np.outer(D[:-1], half).ravel()
+        rate = G_all[n:] - G_all[:-n]
+        offset = w[n:] - w[:-n]
+        rate_lo, rate_hi = -width - offset, width - offset
+        # none across a jump of the reference: between knots i-1 and i when a jump lies
+        # in (tau_{i-1}, tau_i] (and between the previous step and this one likewise)
+        def crossing(a: float, b: float) -> bool:
+            return any(a + TIME_EPS < j <= b + TIME_EPS for j in jumps)
+
+        free = np.array([crossing(a, b) for a, b in zip(times[:-2], times[1:-1])])
+        keep = ~np.repeat(free, n)
+        rate, rate_lo, rate_hi = rate[keep], rate_lo[keep], rate_hi[keep]
+        if previous_torque is not None and not crossing(times[0] - D[0], times[0]):
+            step = torque_rate * half * D[0]
+            rate = np.vstack([G_all[:n], rate])
+            rate_lo = np.concatenate([previous_torque - step - w[:n], rate_lo])
+            rate_hi = np.concatenate([previous_torque + step - w[:n], rate_hi])
+        G = np.vstack([G, rate])
+        lo, hi = np.concatenate([lo, rate_lo]), np.concatenate([hi, rate_hi])
+    C = np.vstack([B, R, G, T])
+    lower = np.concatenate([np.zeros(B.shape[0]), rv, lo, -r - Te0])
+    upper = np.concatenate([np.zeros(B.shape[0]), rv, hi, r - Te0])
+    sense = np.zeros(C.shape[0], dtype=np.intc)
+    sense[:B.shape[0] + R.shape[0]] = EQUALITY
+    return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
+                     G=G_all, w=w, block_rows=B.shape[0], rest_rows=R.shape[0],
+                     box_rows=G.shape[0],
+                     tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
+
+
+@dataclass(frozen=True)
+class HorizonSolution:
+    """``z`` the accelerations (K n,), ``task_slack`` (K, m) [m] and ``rest_slack``
+    [rad/s] (zero unless relaxed), the status and the QP solution."""
+
+    z: np.ndarray
+    task_slack: np.ndarray
+    rest_slack: np.ndarray
+    status: Status
+    qp: QPSolution
+
+
+def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> HorizonSolution:
+    """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
+    tube and rest cannot all hold."""
+    size = hqp.H.shape[0]
+    K = size // n
+    m = hqp.tube_E.shape[0] // K
+    nb, nr = hqp.block_rows, hqp.rest_rows
+    first_box = slice(nb + nr, nb + nr + n)
+    sol = solve_qp(hqp.H, hqp.f, hqp.C, hqp.lower, hqp.upper, hqp.sense)
+    if sol.optimal:
+        scale = max(float(np.abs(sol.multipliers).max()), 1.0)
+        active = bool(np.any(np.abs(sol.multipliers[first_box]) > ACTIVE_MULTIPLIER * scale))
+        return HorizonSolution(z=sol.z, task_slack=np.zeros((K - 1, m)),
+                               rest_slack=np.zeros(nr),
+                               status=Status.BOUND_ACTIVE if active else Status.OK, qp=sol)
+    # stage 2: a slack tube * sigma_j on the task error of every tubed knot (e = E z + e0
+    # - tube sigma_j inside the polygon) and (tube / spacing) sigma_v on every rest row;
+    # the box stays hard. The dimensionless slacks are penalised relative to the mean
+    # curvature of the torque cost, so the QP stays well scaled.
+    curvature = float(np.trace(hqp.H)) / size
+    Dt = hqp.tube_D
+    p = Dt.shape[0]
+    ns = (K - 1) * m
+    total = size + ns + nr
+    f2 = np.concatenate([hqp.f, np.zeros(ns + nr)])
+    C2 = np.zeros((hqp.C.shape[0], total))
+    C2[:, :size] = hqp.C
+    C2[nb:nb + nr, size + ns:] = (tube / spacing) * np.eye(nr)
+    C2[nb + nr + hqp.box_rows:, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
+    for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
+        H2 = np.zeros((total, total))
+        H2[:size, :size] = hqp.H
+        H2[size:size + ns, size:size + ns] = (scale * TASK_SLACK_WEIGHT * curvature
+                                              * np.eye(ns))
+        H2[size + ns:, size + ns:] = scale * REST_SLACK_WEIGHT * curvature * np.eye(nr)
+        sol2 = solve_qp(H2, f2, C2, hqp.lower, hqp.upper, hqp.sense)
+        if sol2.optimal:
+            break
+    if not sol2.optimal:
+        raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
+                                 f"{sol.exitflag}, relaxed {sol2.exitflag})")
+    return HorizonSolution(z=sol2.z[:size],
+                           task_slack=tube * sol2.z[size:size + ns].reshape(K - 1, m),
+                           rest_slack=(tube / spacing) * sol2.z[size + ns:],
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2)
+
+
+def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
+                    plan_accelerations: np.ndarray) -> np.ndarray:
+    """The previous plan's piecewise-constant accelerations (knots ``plan_times``)
+    averaged over each interval of ``times`` [s]; zero past the plan's end (rest)."""
+    n = plan_accelerations.shape[1]
+    # integral of the plan's acceleration from plan_times[0], piecewise linear in time
+    area = np.vstack([np.zeros(n), np.cumsum(plan_accelerations * np.diff(plan_times)[:, None],
+                                             axis=0)])
+    at = np.column_stack([np.interp(times, plan_times, area[:, i]) for i in range(n)])
+    return np.diff(at, axis=0) / np.diff(times)[:, None]
+
+
+@dataclass
+class _Memory:
+    """The previous step's plan (per run): the problem it belongs to, its time [s], its
+    knots [s] and accelerations (K, n) [rad/s^2]."""
+
+    problem: Problem | None = None
+    breakpoints: tuple[float, ...] = ()
+    t: float = -math.inf
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    accelerations: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    torque: np.ndarray = field(default_factory=lambda: np.zeros(0))  # applied [N m]
+
+
+class MPC(Method):
+    """Receding-horizon torque-optimal control over the rest of the motion: one QP per
+    step (real-time iteration), the torque box hard at every knot, the task a tube
+    [m] around the reference, rest past the end (module docstring)."""
+
+    name = "mpc"
+    description = ("Receding-horizon QP over the rest of the motion: torque box at every "
+                   "knot, task tube, rest past the end (real-time iteration, DAQP)")
+    has_future_torque = True
+    has_task_slack = True
+
+    @dataclass(frozen=True)
+    class Params:
+        # [m]: half-width of the task tube ||f(q) - x_d|| <= tube (the optimum's default)
+        tube: float = 2e-3
+        knot_spacing: float = 0.025  # [s]: spacing of the knots far ahead
+        first_spacing: float = 0.005  # [s]: of the first sliding knots, doubling to the above
+        rest_knots: int = 1  # knot spacings past the end of the motion, at rest
+        min_intervals: int = 3  # intervals of the horizon, at least (near the end)
+        tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
+        tube_margin: float = 0.05  # shrink of the polygon after the first knot (0..1)
+        iterations: int = 1  # QP solves per step (1: real-time iteration)
+        cold_iterations: int = 10  # QP solves at a run's first step
+        block_first: bool = True  # the current acceleration held over the next interval
+        # [1/s]: |dtau_i/dt| <= torque_rate * half range_i, at the current step (exact)
+        # and between the planned intervals (linearised); 0: none. 40/s is 0.04 of a
+        # limit per 1 ms step, 80 % of stability.CHATTER_STEP (module docstring)
+        torque_rate: float = 40.0
+
+    def __init__(self, **params):
+        super().__init__(**params)
+        self._memory = _Memory()
+
+    def validate(self) -> None:
+        p = self.params
+        require(p.tube > 0, self.name, "tube must be > 0 [m]")
+        require(p.knot_spacing > 0 and p.first_spacing > 0, self.name,
+                "knot_spacing and first_spacing must be > 0 [s]")
+        require(p.rest_knots >= 1, self.name, "rest_knots must be >= 1")
+        require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
+        require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
+                "tube_sides must be an even number >= 4")
+        require(0 <= p.tube_margin < 1, self.name, "tube_margin must be in [0, 1)")
+        require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
+                "iterations and cold_iterations must be >= 1")
+
+    def knots(self, problem: Problem, t: float) -> np.ndarray:
+        """The knot times [s] of the step at ``t`` [s]."""
+        p = self.params
+        mem = self._memory
+        if mem.problem is not problem:
+            mem.problem, mem.t = problem, -math.inf
+            mem.breakpoints = reference_breakpoints(problem)
+        return knot_times(t, problem.dt, problem.trajectory.duration, p.knot_spacing,
+                          p.rest_knots, p.min_intervals, mem.breakpoints, p.first_spacing)
+
+    def build(self, problem: Problem, snap: Snapshot, t: float,
+              nominal: np.ndarray | None = None) -> HorizonQP:
+        """The QP of the step at ``t`` linearised about ``nominal`` (K, n) [rad/s^2]
+        (default: the shifted previous solution, or rest)."""
+        times = self.knots(problem, t)
+        if nominal is None:
+            nominal = self._nominal(problem, times, t)
+        p = self.params
+        return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
+                          p.tube_margin, p.knot_spacing, p.block_first)
+
+    def _nominal(self, problem: Problem, times: np.ndarray, t: float) -> np.ndarray | None:
+        mem = self._memory
+        if mem.problem is problem and abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+            return shifted_nominal(times, mem.times, mem.accelerations)
+        return None
+
+    def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
+        """One step: the horizon QP (module docstring), numpy and DAQP."""
+        p = self.params
+        n = snap.q.size
+        times = self.knots(problem, t)
+        nominal = self._nominal(problem, times, t)
+        mem = self._memory
+        previous = None
+        iterations = p.iterations
+        if nominal is None:
+            nominal = np.zeros((times.size - 1, n))
+            iterations = p.cold_iterations
+        else:
+            previous = mem.torque
+        for _ in range(iterations):
+            hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
+                             p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
+                             previous, (*mem.breakpoints, problem.trajectory.duration))
+            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+            nominal = sol.z.reshape(-1, n)
+        qdd = nominal[0].copy()
+        tau = snap.M @ qdd + snap.n
+        mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
+        mem.torque = tau
+        torques = hqp.torques(sol.z)
+        slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
+                    task_slack=slack)

@@ -1,0 +1,137 @@
+"""mpc: the receding-horizon QP. Identities of its pieces, then the goal on the report's
+motions and the relaxation on a motion the box cannot follow."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("daqp")
+
+from torquemin.core.step import Status  # noqa: E402
+from torquemin.methods.mpc import (MPC, condensed_maps, horizon_qp, knot_times,  # noqa: E402
+                                   reference_breakpoints, shifted_nominal, tube_directions)
+from torquemin.methods.registry import make_method  # noqa: E402
+from torquemin.core.metrics import metrics, over_limit  # noqa: E402
+from torquemin.scenarios import load_scenario  # noqa: E402
+from torquemin.simulate import simulate  # noqa: E402
+from torquemin.core.stability import goal  # noqa: E402
+
+
+def test_registered():
+    assert isinstance(make_method("mpc"), MPC)
+    assert make_method("mpc").params.tube == 2e-3
+
+
+@pytest.mark.parametrize("t", [0.0, 0.2, 0.3155, 0.62, 0.632, 0.9])
+def test_knots(t):
+    duration, dt, spacing = 0.6325, 1e-3, 0.025
+    times = knot_times(t, dt, duration, spacing, 1, 3, (duration / 2,), 0.005)
+    assert times[0] == t and times[1] == pytest.approx(t + dt)
+    assert np.all(np.diff(times) > 0.5 * dt - 1e-12)
+    assert times.size - 1 >= 3
+    if t < duration:
+        assert times[-1] >= duration + spacing - 1e-9
+    for fixed in (duration / 2, duration, duration + spacing):
+        if fixed > t + 1.5 * dt:
+            assert np.isclose(times, fixed).any()
+
+
+def test_condensed_maps_are_constant_acceleration_integration():
+    rng = np.random.default_rng(3)
+    times = np.array([0.0, 1e-3, 6e-3, 16e-3, 41e-3])
+    a = rng.standard_normal((4, 3))
+    q0, qd0 = rng.standard_normal(3), rng.standard_normal(3)
+    Bv, Bp = condensed_maps(times)
+    q, qd = q0.copy(), qd0.copy()
+    for j, D in enumerate(np.diff(times)):  # eq. 9, exact for constant acceleration
+        q, qd = q + qd * D + 0.5 * a[j] * D * D, qd + a[j] * D
+        np.testing.assert_allclose(qd0 + Bv[j + 1] @ a, qd, atol=1e-12)
+        np.testing.assert_allclose(q0 + qd0 * times[j + 1] + Bp[j + 1] @ a, q, atol=1e-12)
+
+
+def test_polygon_inside_the_tube():
+    for m, sides in ((2, 8), (2, 16), (3, 8)):
+        D, c = tube_directions(m, sides)
+        # the vertices of |D e| <= c are on or inside the unit sphere
+        rng = np.random.default_rng(m)
+        e = rng.standard_normal((2000, m))
+        e /= np.linalg.norm(e, axis=1)[:, None]
+        inside = np.abs(e @ D.T).max(axis=1) <= c + 1e-12
+        assert not inside.any()  # the unit sphere is (weakly) outside the polygon
+        assert c >= (np.cos(np.pi / sides) if m == 2 else 1 / np.sqrt(m)) - 1e-12
+
+
+def test_first_torque_exact_and_linearisation_at_the_nominal():
+    scenario = load_scenario("short")
+    problem = scenario.problem()
+    rng = np.random.default_rng(5)
+    q, qd = scenario.robot.q0 + 0.1 * rng.standard_normal(3), rng.standard_normal(3)
+    snap = scenario.robot.snapshot(q, qd)
+    t = 0.1
+    times = knot_times(t, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
+    nominal = rng.standard_normal((times.size - 1, 3))
+    hqp = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025)
+    z = rng.standard_normal(nominal.size)
+    tau = hqp.torques(z)
+    np.testing.assert_allclose(tau[0], snap.M @ z[:3] + snap.n, atol=1e-10)
+    # at the nominal, the linearised task error is the model's own
+    Bv, Bp = condensed_maps(times)
+    q_bar = q + np.outer(times - t, qd) + Bp @ nominal
+    e = (hqp.tube_E @ nominal.ravel() + hqp.tube_e0).reshape(-1, 2)
+    for j in range(1, times.size):
+        x_d = problem.reference(times[j])[0]
+        np.testing.assert_allclose(e[j - 1], scenario.robot.task_value(q_bar[j]) - x_d,
+                                   atol=1e-12)
+
+
+def test_shift_of_an_unchanged_grid_is_the_plan():
+    times = np.array([0.0, 1e-3, 6e-3, 16e-3, 41e-3])
+    plan = np.arange(12.0).reshape(4, 3)
+    np.testing.assert_allclose(shifted_nominal(times, times, plan), plan)
+    later = shifted_nominal(np.array([1e-3, 2e-3, 6e-3, 16e-3]), times, plan)
+    np.testing.assert_allclose(later[0], plan[1])
+    np.testing.assert_allclose(later[2], plan[2])
+
+
+def test_breakpoint_of_the_bang_bang_line():
+    problem = load_scenario("short").problem()
+    (switch,) = reference_breakpoints(problem)
+    assert switch == pytest.approx(problem.trajectory.duration / 2, abs=1e-8)
+
+
+@pytest.mark.parametrize("name, hold", [("short", 0.0), ("short", 0.5), ("long", 0.0)])
+def test_goal_on_the_report_motions(name, hold):
+    scenario = load_scenario(name)
+    problem = scenario.problem()
+    result = simulate(problem, make_method("mpc"), hold=hold)
+    assert result.error is None
+    assert not over_limit(result).any()  # the box at every step
+    report = goal(result, problem)
+    assert report["ok"], report
+    # mostly solved with the tube held: relaxed at most at the reference's jumps
+    assert np.sum(result.status == Status.INFEASIBLE_RELAXED) <= 10
+
+
+def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
+    scenario = load_scenario("short")
+    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
+    problem = dataclasses.replace(scenario, robot=robot).problem()
+    result = simulate(problem, make_method("mpc"), hold=1.0)
+    assert result.error is None
+    assert np.any(result.status == Status.INFEASIBLE_RELAXED)
+    assert not over_limit(result).any()
+    values = metrics(result)
+    assert values["final_joint_speed_norm"] < 0.05
+    assert values["max_task_slack"] > 0
+
+
+def test_params_validated():
+    from torquemin.errors import MethodError
+
+    for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
+                {"knot_spacing": -1.0}, {"min_intervals": 1}):
+        with pytest.raises(MethodError):
+            make_method("mpc", **bad)
