@@ -1,6 +1,7 @@
-"""Regenerate the README's "Real robots" table and docs/panda_line_torque.png.
+"""Regenerate the "Real robots" page's table and docs/img/panda_line_torque.png.
 
     python docs/real_robots_figure.py            # every method on panda_line (PTR ~30 s)
+    python docs/make_figures.py --robots         # the same, with the other figures
 
 Prints the metrics as a Markdown table and writes the torque profiles of every method,
 one panel per joint, the limits dashed.
@@ -80,13 +81,17 @@ def markdown(rows) -> str:
     return "\n".join(lines)
 
 
-def main(scenario: str = "panda_line") -> None:
+def main(scenario: str = "panda_line", out: Path | None = None) -> Path:
+    """Run every method on ``scenario``, print the table, write the figure into ``out``
+    (default docs/img/) and return its path."""
     loaded = tm.load_scenario(scenario)
     results = [run_scenario(loaded, name) for name in tm.METHODS]
     print(markdown([tm.metrics(r) for r in results]))
-    out = Path(__file__).with_name(f"{scenario}_torque.png")
-    save_figure(torque_grid(results, f"{scenario}: {loaded.description}"), out, dpi=110)
-    print(f"wrote {out}")
+    folder = Path(out) if out is not None else Path(__file__).resolve().parent / "img"
+    path = save_figure(torque_grid(results, f"{scenario}: {loaded.description}"),
+                       folder / f"{scenario}_torque.png", dpi=110)
+    print(f"wrote {path}")
+    return path
 
 
 if __name__ == "__main__":

@@ -1,0 +1,88 @@
+"""Make the figures of the README and the documentation site with torquemin's own code.
+
+    python docs/make_figures.py            # docs/img/why.png and the report figures (s)
+    python docs/make_figures.py --robots   # ... and docs/img/panda_line_torque.png (~30 s,
+                                           #     needs the pinocchio extra)
+
+Every figure is simulated here and drawn by :mod:`torquemin.viz.plotting` (the functions
+``torquemin reproduce`` uses), so the pictures in the docs are what the project computes
+today, never pasted. ``make docs`` runs this script before ``mkdocs build``.
+
+- ``why.png``: the report's long motion, MTN (the classic minimum torque norm) beside
+  MBPBR (the bounded preview method brought to rest): torque per joint with its limits
+  [N m], ``||tau||`` [N m] and ``||qd||`` [rad/s] over time [s]. MTN whips out of its
+  limits at the end and is still moving fast; MBPBR stays inside and comes to rest.
+- ``short_torque_profiles.png``, ``long_torque_profiles.png``: the report's six methods,
+  torque per joint (report figures 1-2, top).
+- ``panda_line_torque.png`` (``--robots``): every method on the Panda, from
+  ``docs/real_robots_figure.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import torquemin as tm  # noqa: E402
+from torquemin.viz import plotting  # noqa: E402
+
+#: Where the figures go (beside this script, in img/).
+OUT = Path(__file__).resolve().parent / "img"
+#: The report's six methods, in its order.
+REPORT_METHODS = ("mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd")
+
+
+def why(out: Path) -> Path:
+    """MTN against MBPBR on the report's long motion: torque per joint [N m] and the
+    norms ``||tau||`` [N m], ``||qd||`` [rad/s] over time [s], both drawn bold."""
+    scenario = tm.load_scenario("long")
+    results = [tm.run_scenario(scenario, name) for name in ("mtn", "mbpbr")]
+    for r in results:
+        m = tm.metrics(r)
+        over = max(m["over_limit_fraction"])
+        print(f"long {r.method}: peak |tau| {[round(v, 1) for v in m['peak_abs_torque']]} N m, "
+              f"steps over a limit {over:.1%}, final ||qd|| "
+              f"{m['final_joint_speed_norm']:.3f} rad/s")
+    fig = plotting.beyond([], results, clip=1.6, norm_clip=3.0,
+                          title="The report's long motion: MTN whips out of its limits, "
+                                "MBPBR stays inside and comes to rest")
+    return plotting.save_figure(fig, out / "why.png", dpi=100)
+
+
+def report_profiles(out: Path, scenario_name: str) -> Path:
+    """The report's six methods on one of its motions: torque per joint [N m vs s]."""
+    scenario = tm.load_scenario(scenario_name)
+    results = [tm.run_scenario(scenario, name) for name in REPORT_METHODS]
+    fig = plotting.torque_profiles(results, title=f"{scenario_name}: the report's methods")
+    return plotting.save_figure(fig, out / f"{scenario_name}_torque_profiles.png", dpi=90)
+
+
+def robots(out: Path) -> Path:
+    """Every method on the Panda (``docs/real_robots_figure.py``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import real_robots_figure
+
+    return real_robots_figure.main("panda_line", out=out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robots", action="store_true",
+                        help="also the Panda figure (needs the pinocchio extra, ~30 s)")
+    parser.add_argument("--out", type=Path, default=OUT, help="output folder")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    written = [why(args.out), report_profiles(args.out, "short"),
+               report_profiles(args.out, "long")]
+    if args.robots:
+        written.append(robots(args.out))
+    for path in written:
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
