@@ -1,0 +1,100 @@
+"""MkDocs hooks: the reference pages that are generated from the code at build time.
+
+A page asks for generated content with a marker line; the hook replaces it before the
+Markdown is rendered, so the site always shows what the installed code says:
+
+- ``<!-- torquemin:toml scenario -->`` / ``<!-- torquemin:toml study -->``: the TOML
+  reference, from :mod:`torquemin.scenarios.keys` and :mod:`torquemin.sweeps.keys`
+  (tests/test_keys.py holds those equal to the schema).
+- ``<!-- torquemin:methods -->``: the table of registered methods with their parameters
+  and defaults, from ``torquemin.METHODS``.
+- ``<!-- torquemin:api PACKAGE -->``: one mkdocstrings block per public module of
+  ``torquemin.PACKAGE`` (a new module appears by itself).
+
+It also makes the CLI's click command importable for mkdocs-click as
+``torquemin_cli_click:command`` (typer builds it from ``torquemin.cli.app``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import sys
+import types
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parent.parent / "src"
+MARKER = re.compile(r"^<!-- torquemin:(\w+) ?([\w.]*) -->$", re.MULTILINE)
+
+
+def on_config(config, **kwargs):
+    if str(SRC) not in sys.path:
+        sys.path.insert(0, str(SRC))
+    import typer
+
+    from torquemin.cli import app
+
+    module = types.ModuleType("torquemin_cli_click")
+    module.command = typer.main.get_command(app)
+    sys.modules[module.__name__] = module
+    return config
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def toml_reference(which: str) -> str:
+    if which == "scenario":
+        from torquemin.scenarios.keys import SCENARIO_TABLES as tables
+    elif which == "study":
+        from torquemin.sweeps.keys import STUDY_TABLES as tables
+    else:
+        raise ValueError(f"unknown TOML reference {which!r}")
+    parts = []
+    for table in tables:
+        parts += [f"### {which.capitalize()}: {table.title}", "", table.description, "",
+                  "| key | unit | default | allowed | meaning |",
+                  "| --- | --- | --- | --- | --- |"]
+        for k in table.keys:
+            default = "**required**" if k.default is None else k.default
+            parts.append(f"| `{k.name}` | {k.unit or '-'} | {_cell(default)} | "
+                         f"{_cell(k.allowed)} | {_cell(k.description)} |")
+        parts.append("")
+    return "\n".join(parts)
+
+
+def methods_table() -> str:
+    from torquemin.methods import METHODS
+
+    lines = ["| name | method | parameters (defaults) |", "| --- | --- | --- |"]
+    for name, cls in METHODS.items():
+        params = ", ".join(f"`{f.name}={f.default}`" for f in dataclasses.fields(cls.Params))
+        lines.append(f"| `{name}` | {_cell(cls.description)} | {params or '-'} |")
+    return "\n".join(lines)
+
+
+def api_modules(package: str) -> str:
+    folder = SRC / "torquemin" / package.replace(".", "/")
+    # the package itself: its docstring only (its names are the modules' below)
+    blocks = [f"::: torquemin.{package}", "    options:", "      members: false", ""]
+    for path in sorted(folder.glob("*.py")):
+        if not path.stem.startswith("_"):
+            blocks += [f"::: torquemin.{package}.{path.stem}", "    options:",
+                       "      show_submodules: false", "      heading_level: 2", ""]
+    return "\n".join(blocks)
+
+
+def _expand(match: re.Match) -> str:
+    kind, arg = match.groups()
+    if kind == "toml":
+        return toml_reference(arg)
+    if kind == "methods":
+        return methods_table()
+    if kind == "api":
+        return api_modules(arg)
+    raise ValueError(f"unknown torquemin marker {match.group(0)!r}")
+
+
+def on_page_markdown(markdown, page, config, files, **kwargs):
+    return MARKER.sub(_expand, markdown)
