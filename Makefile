@@ -26,6 +26,13 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
 
+# The documentation site, offline, into site/: the figures first (made by the project's
+# own plotting), then the strict build (a broken link or a vanished API name fails it).
+.PHONY: docs
+docs: $(STAMP)
+	$(BIN)/python docs/make_figures.py --robots
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/step_time.py
 

@@ -55,6 +55,7 @@ plugins:
             members_order: source
             heading_level: 2
             filters: ["!^_"]
+            show_if_no_docstring: true
 
 markdown_extensions:
   - admonition

@@ -24,6 +24,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Callable
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -36,7 +37,7 @@ OUT = Path(__file__).resolve().parent / "img"
 REPORT_METHODS = ("mtn", "mtnb", "ptr", "mbp", "mtnd", "mbpd")
 
 
-def why(out: Path) -> Path:
+def why(path: Path) -> Path:
     """MTN against MBPBR on the report's long motion: torque per joint [N m] and the
     norms ``||tau||`` [N m], ``||qd||`` [rad/s] over time [s], both drawn bold."""
     scenario = tm.load_scenario("long")
@@ -50,23 +51,35 @@ def why(out: Path) -> Path:
     fig = plotting.beyond([], results, clip=1.6, norm_clip=3.0,
                           title="The report's long motion: MTN whips out of its limits, "
                                 "MBPBR stays inside and comes to rest")
-    return plotting.save_figure(fig, out / "why.png", dpi=100)
+    return plotting.save_figure(fig, path, dpi=100)
 
 
-def report_profiles(out: Path, scenario_name: str) -> Path:
+def report_profiles(scenario_name: str) -> Callable[[Path], Path]:
     """The report's six methods on one of its motions: torque per joint [N m vs s]."""
-    scenario = tm.load_scenario(scenario_name)
-    results = [tm.run_scenario(scenario, name) for name in REPORT_METHODS]
-    fig = plotting.torque_profiles(results, title=f"{scenario_name}: the report's methods")
-    return plotting.save_figure(fig, out / f"{scenario_name}_torque_profiles.png", dpi=90)
+    def draw(path: Path) -> Path:
+        scenario = tm.load_scenario(scenario_name)
+        results = [tm.run_scenario(scenario, name) for name in REPORT_METHODS]
+        fig = plotting.torque_profiles(results, title=f"{scenario_name}: the report's methods")
+        return plotting.save_figure(fig, path, dpi=90)
+    return draw
 
 
-def robots(out: Path) -> Path:
+def panda(path: Path) -> Path:
     """Every method on the Panda (``docs/real_robots_figure.py``)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import real_robots_figure
 
-    return real_robots_figure.main("panda_line", out=out)
+    return real_robots_figure.main("panda_line", out=path.parent)
+
+
+#: Every figure of the README and the pages: file name in img/ -> what draws it.
+FIGURES: dict[str, Callable[[Path], Path]] = {
+    "why.png": why,
+    "short_torque_profiles.png": report_profiles("short"),
+    "long_torque_profiles.png": report_profiles("long"),
+}
+#: The figures that need the pinocchio extra (``--robots``).
+ROBOT_FIGURES: dict[str, Callable[[Path], Path]] = {"panda_line_torque.png": panda}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -76,12 +89,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=OUT, help="output folder")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    written = [why(args.out), report_profiles(args.out, "short"),
-               report_profiles(args.out, "long")]
-    if args.robots:
-        written.append(robots(args.out))
-    for path in written:
-        print(f"wrote {path}")
+    todo = dict(FIGURES, **(ROBOT_FIGURES if args.robots else {}))
+    for name, draw in todo.items():
+        print(f"wrote {draw(args.out / name)}")
 
 
 if __name__ == "__main__":
