@@ -1,6 +1,7 @@
 # The documentation site: `make docs` builds it offline into site/ (`mkdocs build --strict`;
 # tests/test_docs.py runs the same build in the suite). No plugin here fetches anything:
 # Material's search runs in the browser, fonts are the system's (font: false).
+# docs/hooks.py renders the CLI, TOML and per-module API references from the code.
 site_name: torquemin
 site_description: Torque-optimal redundancy resolution for robot manipulators
 docs_dir: docs
@@ -70,7 +71,6 @@ markdown_extensions:
   - pymdownx.snippets:
       base_path: ["."]
       check_paths: true
-  - mkdocs-click
 
 nav:
   - Home: index.md

@@ -10,9 +10,10 @@ Markdown is rendered, so the site always shows what the installed code says:
   and defaults, from ``torquemin.METHODS``.
 - ``<!-- torquemin:api PACKAGE -->``: one mkdocstrings block per public module of
   ``torquemin.PACKAGE`` (a new module appears by itself).
-
-It also makes the CLI's click command importable for mkdocs-click as
-``torquemin_cli_click:command`` (typer builds it from ``torquemin.cli.app``).
+- ``<!-- torquemin:cli -->``: every command of ``torquemin.cli.app`` with its usage, help
+  and every argument and option, from the command objects typer builds (the same help
+  records ``torquemin COMMAND --help`` prints). typer >= 0.20 vendors its own click, so
+  click-based generators (mkdocs-click) no longer see typer's options.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import re
 import sys
-import types
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parent.parent / "src"
@@ -30,13 +30,6 @@ MARKER = re.compile(r"^<!-- torquemin:(\w+) ?([\w.]*) -->$", re.MULTILINE)
 def on_config(config, **kwargs):
     if str(SRC) not in sys.path:
         sys.path.insert(0, str(SRC))
-    import typer
-
-    from torquemin.cli import app
-
-    module = types.ModuleType("torquemin_cli_click")
-    module.command = typer.main.get_command(app)
-    sys.modules[module.__name__] = module
     return config
 
 
@@ -85,6 +78,45 @@ def api_modules(package: str) -> str:
     return "\n".join(blocks)
 
 
+def _help(text: str) -> tuple[str, str]:
+    """A help record's text without rich's escapes, and its trailing ``[...]`` notes
+    (default, range, required) apart."""
+    text = text.replace("\\[", "[")
+    notes = re.findall(r"\s\s\[([^\]]*)\]$", text)
+    if notes:
+        text = text[: text.rindex("  [")]
+    return text.strip(), notes[0] if notes else ""
+
+
+def cli_reference() -> str:
+    import typer
+
+    from torquemin.cli import app
+
+    group = typer.main.get_command(app)
+    root = group.context_class(group, info_name="torquemin")
+    parts = [(group.help or "").strip(), "", "Every command takes `--help`, which prints the "
+             "same as its section here.", ""]
+    for name in sorted(group.commands):
+        command = group.commands[name]
+        ctx = command.context_class(command, info_name=name, parent=root)
+        parts += [f"## torquemin {name}", "", (command.help or "").strip(), "",
+                  "```", command.get_usage(ctx).strip(), "```", ""]
+        for kind, title in (("argument", "Arguments"), ("option", "Options")):
+            rows = [(p, p.get_help_record(ctx)) for p in command.get_params(ctx)
+                    if p.param_type_name == kind]
+            rows = [(p, r) for p, r in rows if r]
+            if not rows:
+                continue
+            parts += [f"**{title}**", "", "| name | meaning | default, range |",
+                      "| --- | --- | --- |"]
+            for _, (names, help_text) in rows:
+                text, notes = _help(help_text)
+                parts.append(f"| `{_cell(names)}` | {_cell(text)} | {_cell(notes) or '-'} |")
+            parts.append("")
+    return "\n".join(parts)
+
+
 def _expand(match: re.Match) -> str:
     kind, arg = match.groups()
     if kind == "toml":
@@ -93,6 +125,8 @@ def _expand(match: re.Match) -> str:
         return methods_table()
     if kind == "api":
         return api_modules(arg)
+    if kind == "cli":
+        return cli_reference()
     raise ValueError(f"unknown torquemin marker {match.group(0)!r}")
 
 

@@ -22,7 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 needs_mkdocs = pytest.mark.skipif(
     any(importlib.util.find_spec(m) is None
-        for m in ("mkdocs", "material", "mkdocstrings_handlers", "mkdocs_click")),
+        for m in ("mkdocs", "material", "mkdocstrings_handlers")),
     reason="the docs extra is not installed (pip install -e '.[docs]')")
 
 
@@ -74,19 +74,23 @@ def test_every_module_of_the_documented_packages_has_a_section(site):
 
 @needs_mkdocs
 def test_every_command_and_option_is_on_the_cli_page(site):
-    import click
     import typer
 
     from torquemin.cli import app
 
     page = text(site / "cli.html")
     group = typer.main.get_command(app)
+    assert len(group.commands) >= 10
+    checked = 0
     for name, command in group.commands.items():
-        assert f"torquemin {name}" in page, name
+        section = page.split(f"torquemin {name}", 1)
+        assert len(section) == 2, name
         for param in command.params:
-            for opt in getattr(param, "opts", []):
-                if isinstance(param, click.Option):
-                    assert opt in page, (name, opt)
+            for opt in [*param.opts, *param.secondary_opts]:
+                if param.param_type_name == "option":
+                    assert re.search(rf"(^|[\s,]){re.escape(opt)}([\s,]|$)", page), (name, opt)
+                    checked += 1
+    assert checked >= 30
 
 
 @needs_mkdocs
