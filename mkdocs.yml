@@ -29,6 +29,7 @@ theme:
     - navigation.top
     - content.code.copy
     - search.highlight
+    - search.share
   palette:
     primary: indigo
 

@@ -50,7 +50,8 @@ def toml_reference(which: str) -> str:
                   "| key | unit | default | allowed | meaning |",
                   "| --- | --- | --- | --- | --- |"]
         for k in table.keys:
-            default = "**required**" if k.default is None else k.default
+            default = ("**required**" if k.default is None
+                       else f"`{k.default}`" if k.default_toml is not None else k.default)
             parts.append(f"| `{k.name}` | {k.unit or '-'} | {_cell(default)} | "
                          f"{_cell(k.allowed)} | {_cell(k.description)} |")
         parts.append("")
