@@ -125,3 +125,22 @@ def test_every_figure_the_pages_show_is_drawn_by_make_figures():
             assert path.exists(), (page, image)
             shown += 1
     assert shown >= len(make_figures.FIGURES)
+
+
+def test_the_tutorial_files_load(tmp_path, monkeypatch):
+    """The scenario and the study of the tutorial are valid files as written."""
+    import tomllib
+
+    from torquemin.scenarios import load_scenario
+    from torquemin.sweeps.study import study_from_dict
+
+    page = (ROOT / "docs" / "getting-started.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", page, re.S)
+    scenario = next(b for b in blocks if 'name = "my_reach"' in b)
+    study = next(b for b in blocks if 'name = "my_study"' in b)
+    (tmp_path / "my_reach.toml").write_text(scenario)
+    monkeypatch.chdir(tmp_path)
+    loaded = load_scenario("my_reach.toml")
+    assert loaded.robot.n_joints == 4 and loaded.hold > 0
+    runs = study_from_dict(tomllib.loads(study), "my_study").runs()
+    assert len(runs) == 33  # what the tutorial says: (10 random + 1 scenario) x 3 settings
