@@ -1,8 +1,14 @@
 """Per-step time of every method on every benchmark robot: the default path (compiled
 kernels where they apply), the plain numpy reference path and, for PTR, the generic NLP
-solve, measured in one run on the same states, alternating step by step, after a
-warm-up. Only ``method.step`` is timed (the model at the current state is evaluated
-before, as in :func:`torquemin.simulate`).
+solve, measured in one run on the same states, alternating block by block, after a
+warm-up. Three times per method and robot, as ``metrics()`` reports them:
+
+- ``model``: the snapshot at the state (M, S, g, J, h, x), :meth:`Robot.snapshot`;
+- ``step``: ``method.step`` after the snapshot (``step_time_us_median``);
+- ``control``: the whole control step as :func:`torquemin.simulate` runs it: one call
+  where the method has a whole-step kernel (``compiled_control``), else the snapshot
+  then the step (``control_step_us_median``); beside it the same on the plain numpy
+  path, the baseline of the ratio, and the target of the speed issue.
 
     python benchmarks/step_time.py                 # table
     python benchmarks/step_time.py --json out.json # the same as JSON
@@ -39,6 +45,20 @@ GENERIC_STATES = 150
 WARMUP_STEPS = 50
 #: The paths alternate in blocks of this many consecutive states.
 BLOCK = 25
+#: Targets for the median whole control step [us] (snapshot plus method), by robot
+#: (``"planar"``: the report's 3R arm, ``"panda"``) and method.
+TARGETS = {
+    "planar": {"mtn": 5, "mtnd": 5, "mtnb": 5, "mbp": 8, "mbpd": 8, "mbpb": 12, "mbpbd": 12,
+               "mbpbr": 12, "ptr": 10, "mpc": 100},
+    "panda": {"mtn": 8, "mtnd": 8, "mtnb": 8, "mbp": 15, "mbpd": 15, "mbpb": 25, "mbpbd": 25,
+              "mbpbr": 25, "ptr": 60, "mpc": 500},
+}
+
+
+def target_of(robot, name: str) -> float | None:
+    kind = "panda" if getattr(robot, "name", "") == "panda" else (
+        "planar" if type(robot).__name__ == "PlanarArm" and robot.n_joints == 3 else None)
+    return TARGETS.get(kind, {}).get(name)
 
 
 def robot_key(robot) -> str:
@@ -86,11 +106,28 @@ def time_step(method, problem, snap, t) -> float:
     return (time.perf_counter_ns() - start) / 1e3
 
 
+def time_control(method, control, problem, robot, q, qd, t) -> tuple[float, float]:
+    """``(model, control)`` [us] of one whole control step: the fused call where the
+    method has one (model 0: inside it), else the snapshot and the step."""
+    clock = time.perf_counter_ns
+    if control is not None:
+        start = clock()
+        control(q, qd, t)
+        return 0.0, (clock() - start) / 1e3
+    start = clock()
+    snap = robot.snapshot(q, qd)
+    middle = clock()
+    method.step(problem, snap, t)
+    end = clock()
+    return (middle - start) / 1e3, (end - start) / 1e3
+
+
 def summary(samples: list[float]) -> dict:
     a = np.asarray(samples)
     median = float(np.median(a))
     return {"median_us": median, "p5_us": float(np.percentile(a, 5)),
-            "p95_us": float(np.percentile(a, 95)), "steps_per_s": 1e6 / median,
+            "p95_us": float(np.percentile(a, 95)),
+            "steps_per_s": 1e6 / median if median > 0 else None,
             "samples": int(a.size)}
 
 
@@ -105,7 +142,9 @@ def bench_method(name: str, problem, steps: int | None, generic_states: int) -> 
     # and shared kernels the method calls)
     compiled = (kernels.enabled() and method_cls.has_compiled_step()
                 and paths["default"].compiled_step(problem) is not None)
-    samples = {key: [] for key in paths}
+    samples = {key: [] for key in (*paths, "model", "control", "reference_control")}
+    whole = {"control": tm.make_method(name), "reference_control": tm.make_method(name)}
+    fused = whole["control"].control_function(problem)
     every = max(1, len(states) // max(generic_states, 1))
     warm = states[:min(WARMUP_STEPS, len(states))]
     for phase, todo in (("warmup", warm), ("timed", states)):
@@ -124,7 +163,21 @@ def bench_method(name: str, problem, steps: int | None, generic_states: int) -> 
                         dt = time_step(method, problem, robot.snapshot(q, qd), t)
                     if phase == "timed":
                         samples[key].append(dt)
+            for i, (t, q, qd) in enumerate(block, start=first):
+                model, control = time_control(whole["control"], fused, problem, robot,
+                                              q, qd, t)
+                with kernels.reference_path():
+                    _, baseline = time_control(whole["reference_control"], None,
+                                               problem, robot, q, qd, t)
+                if phase == "timed":
+                    samples["model"].append(model)
+                    samples["control"].append(control)
+                    samples["reference_control"].append(baseline)
     out = {key: summary(v) for key, v in samples.items()}
+    out["fused"] = fused is not None
+    out["target_us"] = target_of(robot, name)
+    out["control_speedup_vs_numpy"] = (out["reference_control"]["median_us"]
+                                       / out["control"]["median_us"])
     out["compiled_step"] = bool(compiled)
     out["speedup_vs_reference"] = out["reference"]["median_us"] / out["default"]["median_us"]
     if "generic" in out:
@@ -155,6 +208,25 @@ def machine() -> dict:
     except OSError:
         pass
     return info
+
+
+def control_table(results: dict) -> str:
+    """The whole control step per robot and method, with the target beside it."""
+    lines = ["| robot | method | control step [us] | method step [us] | model [us] | "
+             "numpy control step [us] | numpy / control | target [us] | met |",
+             "|" + " --- |" * 9]
+    for robot, methods in results["robots"].items():
+        for name, res in methods.items():
+            target = res["target_us"]
+            control = res["control"]["median_us"]
+            model = "in the step's kernel" if res["fused"] else f"{res['model']['median_us']:.1f}"
+            step = "(one call)" if res["fused"] else f"{res['default']['median_us']:.1f}"
+            met = "" if target is None else ("yes" if control <= target else "no")
+            lines.append(f"| {robot} | {name} | {control:.1f} | {step} | {model} | "
+                         f"{res['reference_control']['median_us']:.1f} | "
+                         f"{res['control_speedup_vs_numpy']:.1f} | "
+                         f"{'' if target is None else target} | {met} |")
+    return "\n".join(lines)
 
 
 def table(results: dict) -> str:
@@ -197,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         results["robots"][label]["_scenario"] = scenario
     scen = {r: m.pop("_scenario") for r, m in results["robots"].items()}
     results["scenarios"] = scen
+    print(control_table(results))
+    print()
     print(table(results))
     m = results["machine"]
     print(f"\nmachine: {m.get('cpu', m['processor'])}, {m['cpus']} CPUs, {m['platform']}, "
