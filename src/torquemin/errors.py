@@ -19,7 +19,16 @@ class UserInputError(TorqueminError, ValueError):
 
     def __init__(self, message: str, field: str | None = None):
         self.field = field
+        self.reason = message
         super().__init__(f"{field}: {message}" if field else message)
+
+    @classmethod
+    def from_error(cls, exc: "UserInputError", field: str | None = None) -> "UserInputError":
+        """``exc`` as a ``cls``: the same message and field (``field`` where ``exc`` has
+        none), so a converted error still names what to fix."""
+        if exc.field is None and field is None:
+            return cls(str(exc))
+        return cls(exc.reason if exc.field else str(exc), field=exc.field or field)
 
 
 class ScenarioError(UserInputError):

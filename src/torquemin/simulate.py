@@ -8,12 +8,16 @@ import time
 import numpy as np
 
 from torquemin._version import __version__
-from torquemin.errors import NumericalBreakdown
+from torquemin.errors import NumericalBreakdown, UserInputError
 from torquemin.methods.base import Method
 from torquemin.core.step import Status
 from torquemin.plants.base import EulerPlant, Plant
 from torquemin.core.problem import Problem
 from torquemin.core.result import Result
+
+
+#: Most samples one simulation may have (its arrays are allocated up front).
+MAX_SAMPLES = 10**7
 
 
 def sample_count(duration: float, dt: float) -> int:
@@ -35,10 +39,25 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     A numerical breakdown (a singular system or a non-finite value) ends the run
     early; the steps so far are kept and ``result.error`` says where it happened.
     """
+    if not isinstance(problem, Problem):
+        raise UserInputError(f"must be a torquemin Problem, got {type(problem).__name__}",
+                             field="problem")
+    if not isinstance(method, Method):
+        raise UserInputError(f"must be a torquemin Method (see make_method), got "
+                             f"{type(method).__name__}", field="method")
+    if (isinstance(hold, bool) or not isinstance(hold, (int, float))
+            or not math.isfinite(hold) or hold < 0):
+        raise UserInputError(f"must be a number >= 0 [s], got {hold!r}", field="hold")
     robot = problem.robot
     plant = plant or EulerPlant()
     dt = problem.dt
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise UserInputError(f"must be a number > 0 [s], got {dt!r}", field="dt")
     N = sample_count(problem.trajectory.duration + hold, dt)
+    if N > MAX_SAMPLES:
+        raise UserInputError(f"the run would have {N:.3g} samples ((duration + hold) / dt); "
+                             f"at most {MAX_SAMPLES:.0e}: raise dt or shorten the motion",
+                             field="dt")
     n, m = robot.n_joints, robot.task_dim
     q = np.array(robot.q0 if q0 is None else q0, dtype=float)
     qd = np.zeros(n)
@@ -60,13 +79,18 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     for k in range(N):
         t = k * dt
         try:
-            snap = robot.snapshot(q, qd)
-            start = clock()
-            step = method.step(problem, snap, t)
-            step_ns[k] = clock() - start
-            if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
-                raise NumericalBreakdown("non-finite joint acceleration or torque")
-        except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError) as exc:
+            # numpy's warnings (overflow, invalid, division by zero) are errors inside a
+            # step: a breakdown with its one line, never printed (underflow stays silent,
+            # as numpy's default)
+            with np.errstate(all="raise", under="ignore"):
+                snap = robot.snapshot(q, qd)
+                start = clock()
+                step = method.step(problem, snap, t)
+                step_ns[k] = clock() - start
+                if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
+                    raise NumericalBreakdown("non-finite joint acceleration or torque")
+        except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError,
+                ZeroDivisionError, OverflowError) as exc:
             error = f"numerical breakdown at t = {t:.4f} s (step {k} of {N}): {exc}"
             break
         x_d = problem.reference(t)[0]
@@ -79,9 +103,15 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         tracking[k] = np.linalg.norm(robot.task_error(x_d, snap.x))
         status[k] = int(step.status)
         done = k + 1
-        q_next, qd_next = plant.advance(q, qd, step, dt)
-        if qdd_realised is not None:
-            qdd_realised[k] = (qd_next - qd) / dt
+        try:
+            with np.errstate(all="raise", under="ignore"):
+                q_next, qd_next = plant.advance(q, qd, step, dt)
+                if qdd_realised is not None:
+                    qdd_realised[k] = (qd_next - qd) / dt
+        except (FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+            error = (f"numerical breakdown at t = {t:.4f} s (step {k} of {N}) advancing the "
+                     f"state: {exc}")
+            break
         q, qd = q_next, qd_next
     info = {
         "method": method.name,

@@ -53,12 +53,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from torquemin._files import check_file_name, read_text
 from torquemin.core.problem import Problem
 from torquemin.core.trajectories import BangBangLine, Line, QuinticLine
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.plants import PLANTS
 from torquemin.robots.pinocchio import DEFAULT_GRAVITY, TASKS, installed_robot, load_urdf
 from torquemin.robots.planar import PlanarArm
+from torquemin.simulate import MAX_SAMPLES, sample_count
 
 #: Smallest singular value of J(q0) below which the start is called singular.
 SINGULAR_START = 1e-6
@@ -257,8 +259,17 @@ def check_start(robot: Any, field_name: str = "robot.q0_deg") -> None:
             field=field_name)
 
 
+def scenario_name(name: Any) -> str:
+    """The scenario's ``name`` if it is a plain file name (it becomes part of output
+    file names); else a one-line :class:`ScenarioError` naming ``name``."""
+    return check_file_name(name, field="name", error=ScenarioError)
+
+
 def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
     """Validate a parsed scenario file and build its objects."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"must be a table of sections, got {type(data).__name__}",
+                            field="scenario")
     unknown = set(data) - {"name", "description", "robot", "trajectory", "control", "plant"}
     if unknown:
         raise ScenarioError(f"unknown section or key {sorted(unknown)[0]!r}; allowed: name, "
@@ -275,7 +286,7 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
     except ScenarioError:
         raise
     except UserInputError as exc:
-        raise ScenarioError(str(exc)) from None
+        raise ScenarioError.from_error(exc) from None
     check_start(robot)
     traj_table = section(data, "trajectory", TRAJECTORY_KEYS)
     # a robot whose task is not a point (a pose) says where its position line starts
@@ -291,13 +302,14 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
         try:
             robot.check_reachable(trajectory.path_points())
         except UserInputError as exc:
-            raise ScenarioError(str(exc)) from None
+            raise ScenarioError.from_error(exc) from None
     control = section(data, "control", {"dt", "kp", "kd"})
     dt = number(control, "dt", "control", positive=True)
     if dt > 0.1 * trajectory.duration:
         raise ScenarioError(f"dt = {dt} s is too coarse for a {trajectory.duration:.3f} s "
                             "motion; need dt <= duration / 10", field="control.dt")
     m = robot.task_dim
+    hold = number(traj_table, "hold", "trajectory", default=0.0, nonnegative=True)
     plant_table = section(data, "plant", {"kind", "integrator"}, required=False)
     plant = string(plant_table, "kind", "plant", list(PLANTS), default="model")
     plant_options = {}
@@ -309,13 +321,17 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
                                 field="plant.integrator")
         plant_options["integrator"] = string(plant_table, "integrator", "plant",
                                              list(integrators))
+    samples = sample_count(trajectory.duration + hold, dt)
+    if samples > MAX_SAMPLES:
+        raise ScenarioError(f"the run would have {samples:.3g} samples ((duration + hold) "
+                            f"/ dt); at most {MAX_SAMPLES:.0e}: raise dt or shorten the "
+                            "motion", field="control.dt")
     return Scenario(
-        name=str(data.get("name", name)),
+        name=scenario_name(data.get("name", name)),
         description=str(data.get("description", "")),
         robot=robot, trajectory=trajectory, dt=dt,
         kp=gains(control, "kp", m), kd=gains(control, "kd", m),
-        hold=number(traj_table, "hold", "trajectory", default=0.0, nonnegative=True),
-        source=source, data=data, plant=plant, plant_options=plant_options,
+        hold=hold, source=source, data=data, plant=plant, plant_options=plant_options,
     )
 
 
@@ -323,10 +339,7 @@ def read_toml(path: Path, error: type[UserInputError] = ScenarioError,
               field_name: str = "scenario") -> dict:
     """The parsed TOML file at ``path``; an unreadable or malformed file raises ``error``
     naming ``field_name``."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise error(f"cannot read {path}: {exc.strerror}", field=field_name) from None
+    text = read_text(path, error, field_name)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

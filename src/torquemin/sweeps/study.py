@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from torquemin._files import check_file_name
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
 from torquemin.scenarios import load_scenario
@@ -184,7 +185,7 @@ def build_robot(table: dict, where: str = "robot"):
     try:
         return builder(table)
     except UserInputError as exc:
-        raise StudyError(f"{where}: {exc}") from None
+        raise StudyError.from_error(exc, field=where) from None
 
 
 def _robot_tables(data: dict) -> list[dict]:
@@ -359,7 +360,7 @@ def method_sets(entries: Any) -> list[tuple[str, dict]]:
             try:
                 method = make_method(name, **dict(zip(grid, combo)))
             except UserInputError as exc:
-                raise StudyError(str(exc), field=where) from None
+                raise StudyError.from_error(exc, field=where) from None
             params = method.describe_params()
             key = canonical_hash([name, params])
             if key in seen:
@@ -384,7 +385,7 @@ def _control(data: dict, m: int) -> dict:
                 "kp": gains(dict({"kp": 10.0}, **table), "kp", m).tolist(),
                 "kd": gains(dict({"kd": 1.0}, **table), "kd", m).tolist()}
     except ScenarioError as exc:
-        raise StudyError(str(exc)) from None
+        raise StudyError.from_error(exc) from None
 
 
 def study_from_dict(data: dict, name: str, source: str = "") -> Study:
@@ -394,10 +395,14 @@ def study_from_dict(data: dict, name: str, source: str = "") -> Study:
     except StudyError:
         raise
     except ScenarioError as exc:  # from the shared field readers
-        raise StudyError(str(exc)) from None
+        raise StudyError.from_error(exc) from None
 
 
 def _study_from_dict(data: dict, name: str, source: str) -> Study:
+    if not isinstance(data, dict):
+        raise StudyError(f"must be a table of sections, got {type(data).__name__}",
+                         field="study")
+    study_name = check_file_name(data.get("name", name), "name", StudyError)
     unknown = set(data) - TOP_KEYS
     if unknown:
         raise StudyError(f"unknown section or key {sorted(unknown)[0]!r}; allowed: "
@@ -408,7 +413,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
     try:
         motions_table = section(data, "motions", MOTION_KEYS)
     except ScenarioError as exc:
-        raise StudyError(str(exc)) from None
+        raise StudyError.from_error(exc) from None
     count = motions_table.get("count", 0)
     if isinstance(count, bool) or not isinstance(count, int) or count < 0:
         raise StudyError(f"must be an integer >= 0, got {count!r}", field="motions.count")
@@ -460,7 +465,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
         try:
             motion = scenario_motion(scenario)
         except UserInputError as exc:
-            raise StudyError(str(exc), field="motions.scenarios") from None
+            raise StudyError.from_error(exc, field="motions.scenarios") from None
         # A scenario on the same robot as the study's is labelled with the study's name.
         for label, table in robot_labels.items():
             if _same_robot(table, motion.robot):
@@ -479,7 +484,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
     # the scenario list): a larger count or grid continues the same study, anything else
     # is a different one.
     fingerprint = canonical_hash({"seed": seed, "robots": material})
-    return Study(name=str(data.get("name", name)), description=str(data.get("description", "")),
+    return Study(name=study_name, description=str(data.get("description", "")),
                  seed=seed, fingerprint=fingerprint, motions=motions, method_sets=methods,
                  definition=data, source=source)
 
