@@ -38,6 +38,7 @@ def normalised_torque(result: Result) -> np.ndarray:
     return np.where(tau >= 0, tau / result.torque_upper, tau / -result.torque_lower)
 
 
+@np.errstate(over="ignore")  # a finite torque of 1e300 has an infinite norm: say inf, silently
 def metrics(result: Result) -> dict[str, Any]:
     """The metrics of a run, JSON-ready (lists for per-joint values, SI units).
 

@@ -50,7 +50,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -147,8 +147,19 @@ class Study:
 
     def runs(self) -> list[Run]:
         """Every combination, motion-major, in a stable order."""
-        return [Run(run_id(m, name, params), m, name, params)
-                for m in self.motions for name, params in self.method_sets]
+        return [run for _, run in self.indexed_runs()]
+
+    def indexed_runs(self) -> Iterator[tuple[int, Run]]:
+        """``(motion index, run)`` of every combination in the order of :meth:`runs`,
+        drawn one motion at a time (a large study starts at once)."""
+        for index, m in enumerate(self.motions):
+            for name, params in self.method_sets:
+                yield index, Run(run_id(m, name, params), m, name, params)
+
+    @property
+    def run_count(self) -> int:
+        """How many runs :meth:`runs` has (without drawing the motions)."""
+        return len(self.motions) * len(self.method_sets)
 
     def param_names(self) -> dict[str, type]:
         """Every parameter name any method of the study has, with its Python type."""
@@ -360,7 +371,7 @@ def method_sets(entries: Any) -> list[tuple[str, dict]]:
             try:
                 method = make_method(name, **dict(zip(grid, combo)))
             except UserInputError as exc:
-                raise StudyError.from_error(exc, field=where) from None
+                raise StudyError(str(exc), field=where) from None
             params = method.describe_params()
             key = canonical_hash([name, params])
             if key in seen:

@@ -2,26 +2,41 @@
 processes or a Dask cluster, into one Parquet table that survives interruption.
 
 Folder layout under ``out``::
+    .lock               held (``flock``) by the one sweep working on the folder; it holds
+                        that sweep's process id. A second sweep is refused; the lock of a
+                        killed sweep is released by the kernel and taken over
     study.json          which study wrote the folder (its fingerprint); others are refused
     runs/part-*.parquet one row per finished run; each part written to a hidden temporary
                         file and renamed, so a part is complete or absent
     series/<run_id>.npz with --keep-series: each run's Result (compressed)
+    quarantine/         parts that could not be read, set aside (their runs are computed
+                        again)
 
 A run's id hashes its motion, method and full parameters; a rerun skips every id
 already in ``runs/`` and computes only the rest. A run that raises becomes a row with
 ``outcome = "raised"`` and its error; a numerical breakdown inside the simulation keeps
 its metrics over the steps done, with ``outcome = "breakdown"``.
+
+Worker processes die with their sweep: each asks the kernel for SIGKILL when its parent
+dies (``prctl(PR_SET_PDEATHSIG)`` on Linux; elsewhere a thread that watches the parent's
+process id), so a killed sweep leaves no process behind.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
+import ctypes.util
 import dataclasses
+import itertools
 import json
 import multiprocessing
 import os
+import shutil
 import signal
 import socket
+import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -31,7 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from torquemin._files import atomic_output, write_atomic
+from torquemin._files import atomic_output, read_text, write_atomic
 from torquemin._optional import require
 from torquemin._version import __version__
 from torquemin.core.metrics import metrics
@@ -51,6 +66,8 @@ PART_SECONDS = 1.0
 #: Seconds between checks for finished runs (bounds the delay of a time-based flush).
 POLL_SECONDS = 0.25
 FOLDER_FORMAT = 1
+#: A study with more runs than this is refused unless confirmed (``--yes``).
+MAX_RUNS = 10**6
 
 
 class SweepFolderError(UserInputError):
@@ -58,6 +75,9 @@ class SweepFolderError(UserInputError):
 
 class SchedulerError(UserInputError):
     """A Dask scheduler that cannot be reached or has no workers."""
+
+class SweepBusy(SweepFolderError):
+    """Another live sweep holds the folder's lock."""
 
 class SweepAborted(TorqueminError, RuntimeError):
     """The execution machinery failed (a worker process died, the cluster went away);
@@ -147,6 +167,17 @@ class ResultsFolder:
         self.runs = self.path / "runs"
         self.series = self.path / "series"
 
+    def lock(self) -> "FolderLock":
+        """Create the folder and take its lock (see :class:`FolderLock`)."""
+        if self.path.exists() and not self.path.is_dir():
+            raise SweepFolderError(f"{self.path} is a file, not a folder", field="--out")
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepFolderError(f"cannot create {self.path}: {exc.strerror or exc}",
+                                   field="--out") from None
+        return FolderLock(self.path / ".lock").acquire()
+
     def claim(self, study: Study) -> None:
         """Create the folder for ``study``, or check it already belongs to it."""
         info_path = self.path / "study.json"
@@ -158,7 +189,9 @@ class ResultsFolder:
                     f"{info.get('fingerprint')}), not of {study.name!r} ({study.fingerprint}): "
                     "refusing to mix; choose another --out", field="--out")
             return
-        if self.path.exists() and any(self.path.iterdir()):
+        if self.path.exists() and not self.path.is_dir():
+            raise SweepFolderError(f"{self.path} is a file, not a folder", field="--out")
+        if self.path.exists() and any(p.name != ".lock" for p in self.path.iterdir()):
             raise SweepFolderError(f"{self.path} is not empty and has no study.json; choose "
                                    "an empty or new folder", field="--out")
         try:
@@ -173,21 +206,58 @@ class ResultsFolder:
         write_atomic(info_path, json.dumps(info, indent=1, default=str), durable=True)
 
     def info(self) -> dict:
+        """The parsed ``study.json``; one line naming the file if it is missing, not
+        UTF-8, not JSON or not an object with a string ``fingerprint``."""
         info_path = self.path / "study.json"
+        if not info_path.is_file():
+            raise SweepFolderError(f"{self.path} is not a sweep results folder (no "
+                                   "study.json)", field="FOLDER")
+        text = read_text(info_path, SweepFolderError, "FOLDER")
         try:
-            return json.loads(info_path.read_text())
-        except (OSError, ValueError):
-            raise SweepFolderError(f"{self.path} is not a sweep results folder (no readable "
-                                   "study.json)", field="FOLDER") from None
+            info = json.loads(text)
+        except ValueError as exc:
+            raise SweepFolderError(f"{info_path} is not valid JSON ({exc})",
+                                   field="FOLDER") from None
+        if not isinstance(info, dict) or not isinstance(info.get("fingerprint"), str):
+            raise SweepFolderError(f"{info_path} is not a sweep folder's study.json (need an "
+                                   "object with a string fingerprint)", field="FOLDER")
+        return info
 
     def parts(self) -> list[Path]:
         return sorted(self.runs.glob("part-*.parquet")) if self.runs.is_dir() else []
 
-    def finished_ids(self) -> set[str]:
+    def read_part(self, part: Path):
+        """The table of one part; :class:`DamagedPart` if it cannot be read whole or
+        has no ``run_id`` column."""
         pq = require_extra("pyarrow.parquet")
+        try:
+            table = pq.read_table(part)
+        except Exception as exc:  # ArrowInvalid, OSError, ...: the bytes are not a table
+            raise DamagedPart(part, f"{type(exc).__name__}: {exc}") from None
+        if "run_id" not in table.column_names:
+            raise DamagedPart(part, "no run_id column")
+        return table
+
+    def quarantine(self, part: Path, reason: str) -> Path:
+        """Move an unreadable part to ``quarantine/`` (its runs are computed again)."""
+        target = self.path / "quarantine" / part.name
+        target.parent.mkdir(exist_ok=True)
+        shutil.move(str(part), str(target))
+        return target
+
+    def finished_ids(self, warn: Callable[[str], None] | None = None) -> set[str]:
+        """The run ids in ``runs/``. An unreadable part is moved to ``quarantine/``
+        with a one-line warning (``warn``, default stderr), so its runs are redone."""
         ids: set[str] = set()
         for part in self.parts():
-            ids.update(pq.read_table(part, columns=["run_id"]).column(0).to_pylist())
+            try:
+                table = self.read_part(part)
+            except DamagedPart as exc:
+                moved = self.quarantine(part, exc.reason)
+                (warn or _warn)(f"warning: {part} is damaged ({exc.reason}); moved to "
+                                f"{moved}, its runs are computed again")
+                continue
+            ids.update(table.column("run_id").to_pylist())
         return ids
 
     def write_part(self, rows: list[dict]) -> Path:
@@ -200,14 +270,32 @@ class ResultsFolder:
             pq.write_table(rows_to_table(rows, pa), tmp)
         return final
 
-    def table(self):
-        """Every finished run, one row per run id (the first written wins)."""
+    def table(self, damaged: list | None = None):
+        """Every finished run, one row per run id (the first written wins).
+
+        An unreadable part raises a one-line :class:`SweepFolderError` naming it; with a
+        list ``damaged``, it is skipped instead and ``(path, rows or None)`` appended
+        (``rows`` when the part's footer still says how many it held)."""
         pa = require_extra("pyarrow")
         pq = require_extra("pyarrow.parquet")
         parts = self.parts()
-        if not parts:
+        tables = []
+        for part in parts:
+            try:
+                tables.append(self.read_part(part))
+            except DamagedPart as exc:
+                if damaged is None:
+                    raise SweepFolderError(f"{part} is damaged ({exc.reason}); rerun the "
+                                           "sweep to set it aside and redo its runs",
+                                           field="FOLDER") from None
+                try:
+                    rows = pq.ParquetFile(part).metadata.num_rows
+                except Exception:
+                    rows = None
+                damaged.append((part, rows))
+        if not tables:
             raise SweepFolderError(f"{self.path} has no finished runs yet", field="FOLDER")
-        table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
+        table = pa.concat_tables(tables, promote_options="default")
         ids = table.column("run_id").to_pylist()
         first: dict[str, int] = {}
         for i, rid in enumerate(ids):
@@ -215,6 +303,61 @@ class ResultsFolder:
         if len(first) < len(ids):
             table = table.take(sorted(first.values()))
         return table
+
+
+class DamagedPart(Exception):
+    """A part of ``runs/`` that cannot be read (internal: turned into a warning or a
+    :class:`SweepFolderError`)."""
+    def __init__(self, part: Path, reason: str):
+        self.part, self.reason = part, reason
+        super().__init__(f"{part}: {reason}")
+
+
+class FolderLock:
+    """An advisory lock (``fcntl.flock``) on ``path``, held for a sweep's life; the file
+    holds the holder's process id. The kernel releases it when the holder dies, so a
+    killed sweep's lock is taken over by the next sweep."""
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._fd: int | None = None
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise SweepFolderError(f"cannot create {self.path}: {exc.strerror or exc}",
+                                   field="--out") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            finally:
+                os.close(fd)
+            raise SweepBusy(f"{self.path.parent} is being swept by process {holder}; wait "
+                            "for it to end or stop it, or choose another --out",
+                            field="--out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> "FolderLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _warn(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
 
 
 def rows_to_table(rows: list[dict], pa):
@@ -252,9 +395,41 @@ class InlineBackend:
         pass
 
 
-def _init_worker() -> None:
+#: ``prctl`` option: the signal a process gets when its parent dies (linux/prctl.h).
+PR_SET_PDEATHSIG = 1
+#: Seconds between checks of the parent's process id where ``prctl`` is missing.
+WATCH_PARENT_SECONDS = 0.5
+
+
+def die_with_parent(parent: int) -> None:
+    """End this process when process ``parent`` (its parent) ends: the kernel's
+    parent-death signal on Linux, else a daemon thread that polls ``os.getppid()``."""
+    libc_name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+    armed = False
+    if libc_name:
+        try:
+            libc = ctypes.CDLL(libc_name, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if armed:
+        return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_PARENT_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="torquemin-watch-parent", daemon=True).start()
+
+
+def _init_worker(parent: int | None = None) -> None:
     # Ctrl-C goes to the whole process group; only the parent handles it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent is not None:
+        die_with_parent(parent)
 
 
 class ProcessBackend:
@@ -265,6 +440,7 @@ class ProcessBackend:
         for var in self._saved:  # inherited by the spawned workers
             os.environ[var] = "1"
         self.pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                           initargs=(os.getpid(),),
                                            mp_context=multiprocessing.get_context("spawn"))
         self.window = 4 * workers
 
@@ -364,40 +540,47 @@ class SweepReport:
 def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = None,
               scheduler: str | None = None, keep_series: bool = False,
               max_runs: int | None = None, progress: bool = True,
-              backend_factory: Callable[[], Any] | None = None) -> SweepReport:
+              backend_factory: Callable[[], Any] | None = None,
+              max_total: int | None = MAX_RUNS, confirm: bool = False) -> SweepReport:
     """Run every combination of ``study`` not yet in ``out``.
 
     ``workers`` local processes (default: the CPUs available; 0 runs in this process),
     or the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``max_runs`` stops after
     that many new runs. Ctrl-C stops cleanly: finished runs are written, runs in flight
-    are dropped, and the report says ``interrupted``.
+    are dropped, and the report says ``interrupted``. A study of more than ``max_total``
+    runs is refused unless ``confirm``. The folder is locked for the sweep's life (a
+    second sweep on it is refused); a damaged part is moved to ``quarantine/`` and its
+    runs computed again. Runs are drawn as they are submitted, so work starts at once.
     """
     require_extra("pyarrow")
+    if not isinstance(study, Study):
+        raise UserInputError(f"must be a Study (see load_study), got {type(study).__name__}",
+                             field="study")
     if workers is not None and scheduler is not None:
         raise UserInputError("give either --workers or --scheduler, not both", field="--workers")
+    for name, value in (("--workers", workers), ("--max-runs", max_runs)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+            raise UserInputError(f"must be an integer, got {value!r}", field=name)
     if workers is not None and workers < 0:
         raise UserInputError(f"must be >= 0, got {workers}", field="--workers")
     if max_runs is not None and max_runs < 0:
         raise UserInputError(f"must be >= 0, got {max_runs}", field="--max-runs")
+    total = study.run_count
+    if max_total is not None and total > max_total and not confirm:
+        raise UserInputError(f"the study has {total} runs ({len(study.motions)} motions x "
+                             f"{len(study.method_sets)} method sets), more than {max_total}; "
+                             "give --yes to run them anyway", field="--yes")
     folder = ResultsFolder(out)
-    folder.claim(study)
-    runs = study.runs()
-    motion_index = {m.motion_id: i for i, m in enumerate(study.motions)}
-    done_ids = folder.finished_ids()
-    todo = [r for r in runs if r.run_id not in done_ids]
-    skipped = len(runs) - len(todo)
-    if max_runs is not None:
-        todo = todo[:max_runs]
-    by_id = {r.run_id: r for r in todo}
     session = uuid.uuid4().hex[:12]
     param_names = study.param_names()
     set_index = {canonical_hash([name, params]): i
                  for i, (name, params) in enumerate(study.method_sets)}
     started = time.perf_counter()
-    computed = failed = 0
+    computed = failed = skipped = 0
     interrupted = False
     buffer: list[dict] = []
     buffer_since = 0.0
+    by_id: dict[str, tuple[int, Run]] = {}
 
     def flush() -> None:
         nonlocal buffer
@@ -408,13 +591,13 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     def record(output: dict) -> None:
         nonlocal computed, failed, buffer_since
         row = output["row"]
-        run = by_id[row["run_id"]]
+        index, run = by_id.pop(row["run_id"])
         full = {"run_id": run.run_id, "study": study.name, "fingerprint": study.fingerprint,
                 "session": session, "method": run.method,
                 "method_set_index": set_index[canonical_hash([run.method, run.params])],
                 "params": json.dumps(run.params, sort_keys=True)}
         full.update({f"param_{k}": run.params.get(k) for k in param_names})
-        full.update(motion_columns(run.motion, motion_index[run.motion.motion_id]))
+        full.update(motion_columns(run.motion, index))
         full.update({k: v for k, v in row.items() if k != "run_id"})
         full.setdefault("error", None)
         if output["result"] is not None:
@@ -427,9 +610,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         computed += 1
         failed += full["outcome"] != "ok"
 
-    if not todo:
-        return SweepReport(len(runs), skipped, 0, 0, len(runs) - skipped, False, 0.0,
-                           folder.path)
+    # the backend first: a refused scheduler leaves nothing behind
     if backend_factory is not None:
         backend = backend_factory()
     elif scheduler is not None:
@@ -438,18 +619,32 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         backend = InlineBackend()
     else:
         backend = ProcessBackend(workers or _cpu_count())
-    bar = _progress_bar(len(runs), skipped, study.name, progress)
-    queue = iter(todo)
-    pending: set = set()
+    lock = bar = None
+    exhausted = walked_all = False
     try:
-        exhausted = False
+        lock = folder.lock()
+        folder.claim(study)
+        done_ids = folder.finished_ids()
+        bar = _progress_bar(total, min(len(done_ids), total), study.name, progress)
+        queue = study.indexed_runs()
+        submitted = 0
+        pending: set = set()
         while True:
             while not exhausted and len(pending) < backend.window:
-                run = next(queue, None)
-                if run is None:
+                if max_runs is not None and submitted >= max_runs:
                     exhausted = True
                     break
+                item = next(queue, None)
+                if item is None:
+                    exhausted = walked_all = True
+                    break
+                index, run = item
+                if run.run_id in done_ids or run.run_id in by_id:
+                    skipped += 1
+                    continue
+                by_id[run.run_id] = (index, run)
                 pending.add(backend.submit(task_of(run, study, keep_series)))
+                submitted += 1
             if not pending:
                 break
             done, pending = backend.wait(pending)
@@ -472,10 +667,18 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         try:
             flush()
         finally:
-            bar.close()
-            backend.close(interrupted)
-    remaining = len(runs) - skipped - computed
-    return SweepReport(len(runs), skipped, computed, failed, remaining, interrupted,
+            if bar is not None:
+                bar.close()
+            try:
+                backend.close(interrupted)
+            finally:
+                if lock is not None:
+                    lock.release()
+    if not walked_all:
+        # the walk stopped early: the finished runs not walked over are still present
+        skipped = max(skipped, min(len(done_ids), total - computed))
+    remaining = total - skipped - computed
+    return SweepReport(total, skipped, computed, failed, remaining, interrupted,
                        time.perf_counter() - started, folder.path)
 
 
