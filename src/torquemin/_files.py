@@ -128,10 +128,22 @@ def write_atomic(path: str | os.PathLike, data: str | bytes, durable: bool = Fal
     return Path(path)
 
 
-def check_writable(folder: str | os.PathLike, field_name: str = "--out") -> Path:
+def check_writable(folder: str | os.PathLike, field_name: str = "--out",
+                   create: bool = True) -> Path:
     """Create ``folder`` if needed and check a file can be written in it; a one-line
-    :class:`UserInputError` naming ``field_name`` if not."""
+    :class:`UserInputError` naming ``field_name`` if not. With ``create=False`` nothing
+    is created: a missing folder is checked by its nearest existing parent."""
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UserInputError(f"{folder} is a file, not a folder", field=field_name)
+    if not create and not folder.exists():
+        parent = folder.absolute().parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise UserInputError(f"cannot create {folder}: {parent} is not a writable "
+                                 "folder", field=field_name)
+        return folder
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=folder):

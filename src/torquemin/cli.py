@@ -33,15 +33,19 @@ def parse_params(items: list[str]) -> dict[str, Any]:
             value = tomllib.loads(f"v = {raw.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw.strip()
+        if key.strip() in params:
+            raise UserInputError(f"{key.strip()!r} is given twice; give each parameter once",
+                                 field="--param")
         params[key.strip()] = value
     return params
 
 
-def _check_out(out: Path) -> Path:
-    """Create ``out`` (if needed) and check it is writable, before any work is done."""
+def _check_out(out: Path, create: bool = True) -> Path:
+    """Create ``out`` (if needed; else only check it could be) and check it is
+    writable, before any work is done."""
     from torquemin._files import check_writable
 
-    return check_writable(out, field_name="--out")
+    return check_writable(out, field_name="--out", create=create)
 
 
 PLANT_HELP = ("What advances the state: model (the report's eq. 9 on the method's own "
@@ -220,13 +224,19 @@ def sweep(
                                      help="Also save each run's time series (.npz)."),
     max_runs: Optional[int] = typer.Option(None, "--max-runs",
                                            help="Stop after this many new runs."),
+    yes: bool = typer.Option(False, "--yes", help="Run a study larger than the cap of "
+                             "runs (see the error that names it)."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
-    from torquemin.sweeps.sweep import sweep_file
+    from torquemin.sweeps.study import load_study
+    from torquemin.sweeps.sweep import run_sweep
 
-    report = sweep_file(study, out, workers=workers, scheduler=scheduler,
-                        keep_series=keep_series, max_runs=max_runs,
-                        progress=sys.stderr.isatty())
+    loaded = load_study(study)
+    typer.echo(f"study {loaded.name}: {loaded.run_count} runs ({len(loaded.motions)} "
+               f"motions x {len(loaded.method_sets)} method sets)", err=True)
+    report = run_sweep(loaded, out, workers=workers, scheduler=scheduler,
+                       keep_series=keep_series, max_runs=max_runs,
+                       progress=sys.stderr.isatty(), confirm=yes)
     typer.echo(report.summary())
     if report.interrupted:
         raise typer.Exit(130)
@@ -240,6 +250,8 @@ def summarize(
     from torquemin.sweeps.summarize import summarize as summarize_folder
 
     summary = summarize_folder(folder)
+    for line in summary.warnings:
+        typer.echo(line, err=True)
     typer.echo(summary.text())
     typer.echo("wrote " + ", ".join(str(p) for p in summary.files + summary.figures))
 
@@ -270,8 +282,11 @@ def optimal(
 
     if exact and tube is not None:
         raise UserInputError("give either --exact or --tube, not both", field="--tube")
+    from torquemin.scenarios import load_scenario
+
+    load_scenario(scenario)  # refuse a bad scenario before anything is written
     if out is not None:
-        out = _check_out(out)
+        out = _check_out(out, create=False)  # created when the result is saved
     result = solve_optimal(scenario, bounds=bounds, rest=rest, objective=objective,
                            tube=None if exact else (DEFAULT_TUBE if tube is None else tube))
     values = metrics(result)
@@ -341,9 +356,21 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user errors into one line and exit status 2
     (usage errors are typer's own, also status 2)."""
     try:
-        app(args=argv, prog_name="torquemin")
+        code = app(args=argv, prog_name="torquemin", standalone_mode=False)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    except typer.TyperException as exc:  # click's usage errors (typer vendors click)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # the bare command: its help
+            typer.echo(exc.format_message())
+            return 0
+        message = " ".join(exc.format_message().split())
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+        typer.echo(f"error: {message}{hint}", err=True)
+        return int(getattr(exc, "exit_code", 2))
+    except typer.Abort:
+        typer.echo("interrupted", err=True)
+        return 130
     except UserInputError as exc:
         typer.echo(f"error: {exc}", err=True)
         return 2
@@ -356,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         return 130
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

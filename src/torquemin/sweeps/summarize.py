@@ -9,7 +9,7 @@ import io
 import itertools
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
 
@@ -47,6 +47,8 @@ class Summary:
     rows: list[dict]
     figures: list[Path]
     files: list[Path]
+    #: One line per damaged part read around (``runs/`` parts that could not be read).
+    warnings: list[str] = field(default_factory=list)
 
     def text(self) -> str:
         robots = {r["robot"] for r in self.rows}
@@ -116,9 +118,20 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
     figures into it and return them (see :func:`group_rows` for the columns)."""
     folder = ResultsFolder(out)
     folder.info()  # refuse a folder that is not a sweep folder
-    table = load_table(out)
+    damaged: list = []
+    table = folder.table(damaged=damaged)  # read around damaged parts, and say so
     rows = group_rows(table)
-    summary = Summary(rows=rows, figures=[], files=[])
+    summary = Summary(rows=rows, figures=[], files=[], warnings=[
+        f"warning: skipped the damaged part {part} ("
+        + ("rows unknown" if count is None else f"{count} rows") + "); rerun the sweep "
+        "to set it aside and redo its runs" for part, count in damaged])
+    if damaged:
+        known = sum(count or 0 for _, count in damaged)
+        unknown = sum(count is None for _, count in damaged)
+        summary.warnings.append(
+            f"warning: {len(damaged)} damaged parts skipped, {known} rows"
+            + (f" (and {unknown} parts whose row count is unreadable)" if unknown else "")
+            + f"; summarised {table.num_rows} rows")
     csv_path = folder.path / "summary.csv"
     keys = [k for k, _ in COLUMNS] + ["params_json"]
     buffer = io.StringIO()
