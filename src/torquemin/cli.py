@@ -84,9 +84,11 @@ def run(
     if out is not None:
         from torquemin.viz.plotting import save_torque_profile
 
+        from torquemin._files import path_under
+
         stem = f"{values['scenario']}_{result.method}"
-        result.save(out / f"{stem}.npz")
-        save_torque_profile(result, out / f"{stem}_torque.png")
+        result.save(path_under(out, f"{stem}.npz", field="name"))
+        save_torque_profile(result, path_under(out, f"{stem}_torque.png", field="name"))
     if as_json:
         typer.echo(json.dumps(values))
     else:
@@ -298,9 +300,11 @@ def optimal(
     if out is not None:
         from torquemin.viz.plotting import save_torque_profile
 
+        from torquemin._files import path_under
+
         stem = f"{values['scenario']}_optimal"
-        result.save(out / f"{stem}.npz")
-        save_torque_profile(result, out / f"{stem}_torque.png")
+        result.save(path_under(out, f"{stem}.npz", field="name"))
+        save_torque_profile(result, path_under(out, f"{stem}_torque.png", field="name"))
     if as_json:
         typer.echo(json.dumps(dict(values, optimal=summary)))
     else:

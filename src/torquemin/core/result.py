@@ -96,21 +96,50 @@ class Result:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Result":
-        """Read a result written by :meth:`save`; refuse other files and versions."""
+        """Read a result written by :meth:`save`; refuse other files and versions, and
+        damaged ones (truncated, bit-flipped, empty), in one line naming the file."""
+        if not isinstance(path, (str, os.PathLike)):
+            raise ResultFormatError(f"must be a path to a .npz file, got "
+                                    f"{type(path).__name__}", field="path")
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as data:
+                if not hasattr(data, "files") or "meta" not in data.files:
+                    raise ResultFormatError(f"{path} is not a torquemin result (no meta)",
+                                            field="result")
                 meta = json.loads(str(data["meta"]))
+                if not isinstance(meta, dict):
+                    raise ResultFormatError(f"{path} is not a torquemin result (its meta is "
+                                            "not an object)", field="result")
                 version = meta.get("format_version")
                 if version != FORMAT_VERSION:
                     raise ResultFormatError(
                         f"{path} has result format {version}, this torquemin reads "
                         f"{FORMAT_VERSION}; re-run the simulation", field="result")
                 arrays = {name: data[name] for name in data.files if name != "meta"}
+            unknown = set(arrays) - set(SERIES) - {"torque_lower", "torque_upper"}
+            if unknown:
+                raise ResultFormatError(f"{path} is not a torquemin result (unknown array "
+                                        f"{sorted(unknown)[0]!r})", field="result")
+            result = cls(meta=meta, tau_future=arrays.pop("tau_future", None),
+                         qdd_realised=arrays.pop("qdd_realised", None), **arrays)
+            result.check()
         except ResultFormatError:
             raise
-        except (OSError, ValueError, KeyError) as exc:
-            raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
-                                    field="result") from None
-        return cls(meta=meta, tau_future=arrays.pop("tau_future", None),
-                   qdd_realised=arrays.pop("qdd_realised", None), **arrays)
+        except Exception as exc:  # BadZipFile, EOFError, zlib.error, a missing array...
+            raise ResultFormatError(f"{path} is not a torquemin result or is damaged "
+                                    f"({type(exc).__name__}: {exc})", field="result") from None
+        return result
+
+    def check(self) -> None:
+        """Refuse series of inconsistent shapes (a tampered or foreign file)."""
+        n_steps = self.t.shape[0] if self.t.ndim == 1 else -1
+        if n_steps < 0:
+            raise ResultFormatError("t must be one-dimensional", field="result")
+        for name in SERIES:
+            value = getattr(self, name)
+            if value is not None and (value.ndim == 0 or value.shape[0] != n_steps):
+                raise ResultFormatError(f"{name} has shape {value.shape}, need {n_steps} "
+                                        "rows (one per sample)", field="result")
+        if not isinstance(self.meta.get("dt"), (int, float)):
+            raise ResultFormatError("meta.dt must be a number [s]", field="result")

@@ -31,6 +31,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from torquemin._files import check_file_name, path_under, read_text
 from torquemin._version import __version__
 from torquemin.core.result import FORMAT_VERSION, Result
 from torquemin.errors import ResultFormatError, UserInputError
@@ -117,16 +118,16 @@ class ReportFolder:
                 for r in self.manifest["runs"]]
 
     def run_path(self, run: RunSpec) -> Path:
-        return self.root / "runs" / f"{run.stem}.npz"
+        return path_under(self.root, "runs", f"{run.stem}.npz", field="scenario")
 
     def scenario_path(self, scenario: str) -> Path:
-        return self.root / "runs" / f"{scenario}.toml"
+        return path_under(self.root, "runs", f"{scenario}.toml", field="scenario")
 
     def figure_path(self, scenario: str, kind: str) -> Path:
-        return self.root / "figures" / f"{scenario}_{kind}.png"
+        return path_under(self.root, "figures", f"{scenario}_{kind}.png", field="scenario")
 
     def video_stem(self, scenario: str) -> Path:
-        return self.root / "videos" / f"{scenario}_methods"
+        return path_under(self.root, "videos", f"{scenario}_methods", field="scenario")
 
     def result(self, run: RunSpec) -> Result:
         """The saved result of ``run`` (loaded once); refuses files of other versions."""
@@ -169,7 +170,15 @@ class ReportFolder:
 
     @cached_property
     def _scenarios(self) -> dict[str, Any]:
-        return {name: load_scenario(self.scenario_path(name)) for name in self.scenarios}
+        out = {}
+        for name in self.scenarios:
+            path = self.scenario_path(name)
+            try:
+                out[name] = load_scenario(path)
+            except UserInputError as exc:  # a damaged copy: name the file
+                raise ResultFormatError(f"{path} is damaged ({exc}); run `torquemin "
+                                        "reproduce` again", field="RESULT_DIR") from None
+        return out
 
     def scenario(self, name: str):
         """The scenario as it was run (from the copy in ``runs/``)."""
@@ -185,16 +194,55 @@ class ReportFolder:
             raise UserInputError(f"{root} is not an output folder of `torquemin reproduce` "
                                  "(no manifest.json)", field="RESULT_DIR")
         try:
-            manifest = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
+            manifest = json.loads(read_text(path, ResultFormatError, "RESULT_DIR"))
+        except ValueError as exc:
+            if isinstance(exc, ResultFormatError):
+                raise
             raise ResultFormatError(f"{path} is unreadable ({exc})", field="RESULT_DIR") from None
+        if not isinstance(manifest, dict):
+            raise ResultFormatError(f"{path} is not a manifest (need a JSON object)",
+                                    field="RESULT_DIR")
         layout, fmt = manifest.get("layout_version"), manifest.get("result_format")
         if layout != LAYOUT_VERSION or fmt != FORMAT_VERSION:
             raise ResultFormatError(
                 f"{root} was written with layout {layout} and result format {fmt}; this "
                 f"torquemin {__version__} reads layout {LAYOUT_VERSION}, format "
                 f"{FORMAT_VERSION}; run `torquemin reproduce` again", field="RESULT_DIR")
+        _check_manifest(path, manifest)
         return cls(root=root, manifest=manifest)
+
+
+def _check_manifest(path: Path, manifest: dict) -> None:
+    """Refuse a tampered manifest (one line naming the file): ``scenarios`` a list of
+    plain file names, ``runs`` a list of objects with such a scenario, a method name
+    and an integer or absent ``preview_steps``."""
+    def refuse(what: str) -> None:
+        raise ResultFormatError(f"{path} is damaged: {what}; run `torquemin reproduce` "
+                                "again", field="RESULT_DIR")
+
+    scenarios = manifest.get("scenarios")
+    if not isinstance(scenarios, list) or not scenarios:
+        refuse("scenarios must be a non-empty list of names")
+    for name in scenarios:
+        try:
+            check_file_name(name, "scenarios")
+        except UserInputError as exc:
+            refuse(str(exc))
+    runs = manifest.get("runs")
+    if not isinstance(runs, list):
+        refuse("runs must be a list")
+    for run in runs:
+        if not isinstance(run, dict) or run.get("scenario") not in scenarios:
+            refuse("each run must be an object naming one of its scenarios")
+        if not isinstance(run.get("method"), str):
+            refuse("each run must name its method")
+        try:
+            check_file_name(run["method"], "method")
+        except UserInputError as exc:
+            refuse(str(exc))
+        preview = run.get("preview_steps")
+        if preview is not None and (isinstance(preview, bool) or not isinstance(preview, int)):
+            refuse("preview_steps must be an integer")
 
 
 # ---------------------------------------------------------------------- study folders
