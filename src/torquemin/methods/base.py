@@ -141,6 +141,12 @@ def _coerce(method: str, key: str, value: Any, annotation: Any) -> Any:
     return value
 
 
+#: Most previewed samples a preview method may hold (its QP grows with them).
+MAX_PREVIEW_SAMPLES = 1000
+#: Longest preview [control steps] (as a simulation's sample cap).
+MAX_PREVIEW_STEPS = 10**7
+
+
 def require(condition: bool, method: str, message: str) -> None:
     if not condition:
         raise MethodError(f"method {method!r}: {message}", field="param")

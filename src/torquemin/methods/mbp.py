@@ -23,7 +23,7 @@ from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import MAX_PREVIEW_STEPS, Method, StepFunction, require
 from torquemin.methods.linalg import min_norm_residual
 from torquemin.methods.preview import preview_qp
 
@@ -44,6 +44,8 @@ class MBP(Method):
     def validate(self) -> None:
         p = self.params
         require(p.preview_steps >= 1, self.name, "preview_steps must be >= 1")
+        require(p.preview_steps <= MAX_PREVIEW_STEPS, self.name,
+                f"preview_steps must be <= {MAX_PREVIEW_STEPS:.0e}")
         require(p.weight_current > 0 and p.weight_future > 0, self.name,
                 "weights must be > 0")
 

@@ -54,7 +54,8 @@ from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import (MAX_PREVIEW_SAMPLES, MAX_PREVIEW_STEPS, Method,
+                                    StepFunction, require)
 from torquemin.methods.preview import PreviewQP, preview_qp
 from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
 
@@ -300,6 +301,10 @@ class MBPB(Method):
         p = self.params
         require(p.preview_steps >= 1, self.name, "preview_steps must be >= 1")
         require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
+        require(p.preview_samples <= MAX_PREVIEW_SAMPLES, self.name,
+                f"preview_samples must be <= {MAX_PREVIEW_SAMPLES} (the QP grows with it)")
+        require(p.preview_steps <= MAX_PREVIEW_STEPS, self.name,
+                f"preview_steps must be <= {MAX_PREVIEW_STEPS:.0e}")
         require(p.weight_current > 0 and p.weight_future > 0, self.name,
                 "weights must be > 0")
         require(p.terminal_rest_weight >= 0, self.name,

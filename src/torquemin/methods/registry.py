@@ -21,6 +21,9 @@ REPORT_METHODS = ("mtn", "mtnb", "ptr", "mbp")
 
 def make_method(name: str, **params: Any) -> Method:
     """The method registered as ``name``, with ``params`` over its report defaults."""
+    if not isinstance(name, str):
+        raise MethodError(f"must be a method name (a string), got {type(name).__name__}; "
+                          f"allowed: {', '.join(METHODS)}", field="method")
     try:
         cls = METHODS[name.lower()]
     except KeyError:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from importlib import resources
 from pathlib import Path
 
@@ -28,6 +29,9 @@ def list_scenarios() -> dict[str, str]:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A shipped scenario by name (``short``, ``long``, ...) or a TOML file by path."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ScenarioError(f"must be a scenario name or a path, got "
+                            f"{type(name_or_path).__name__}", field="scenario")
     packaged = _packaged()
     key = str(name_or_path)
     if key in packaged:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from torquemin.errors import MethodError
 from torquemin.methods.registry import make_method
 from torquemin.plants import make_plant
 from torquemin.core.result import Result
@@ -30,6 +31,9 @@ def run_scenario(scenario: Scenario | str, method: str, params: dict[str, Any] |
     plant name (``"model"``, ``"mujoco"``), or ``None`` for the scenario's choice."""
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    if params is not None and not isinstance(params, dict):
+        raise MethodError(f"must be a dict of method parameters, got {type(params).__name__}",
+                          field="params")
     stepper = make_method(method, **(params or {}))
     plant = scenario_plant(scenario, plant)
     meta = {"scenario": scenario.name}
