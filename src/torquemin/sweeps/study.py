@@ -43,6 +43,7 @@ grid values extends a study, and a rerun into the same folder computes only what
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import inspect
 import itertools
@@ -50,7 +51,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -140,7 +141,7 @@ class Study:
     description: str
     seed: int
     fingerprint: str
-    motions: list[Motion]
+    motions: Sequence[Motion]  # a list, or :class:`Motions` drawn on demand
     method_sets: list[tuple[str, dict]]
     definition: dict = field(repr=False)
     source: str = ""
@@ -263,7 +264,16 @@ def _reachability_check(robot, margin: float):
 # ---------------------------------------------------------------- motion generator
 def random_motions(robot, robot_table: dict, label: str, robot_index: int,
                    settings: dict, control: dict, seed: int) -> list[Motion]:
-    """``settings["count"]`` random rest-to-rest lines for ``robot``.
+    """``settings["count"]`` random rest-to-rest lines for ``robot`` (see
+    :func:`random_motion`)."""
+    return [random_motion(robot, robot_table, label, robot_index, settings, control, seed,
+                          index) for index in range(settings["count"])]
+
+
+def random_motion(robot, robot_table: dict, label: str, robot_index: int,
+                  settings: dict, control: dict, seed: int, index: int) -> Motion:
+    """Random rest-to-rest line number ``index`` for ``robot``, from its own generator
+    ``default_rng([seed, robot_index, index])`` (so it does not depend on the others).
 
     Each start configuration is uniform in the joint ranges and kept only if the
     smallest singular value of J there is at least ``min_singular_value``; the direction
@@ -272,51 +282,81 @@ def random_motions(robot, robot_table: dict, label: str, robot_index: int,
     inside the workspace (the robot's ``check_reachable``, when it has one) and its
     duration is at least ten control steps.
     """
-    count = settings["count"]
     ranges = settings["joint_ranges"]
     check = _reachability_check(robot, settings["workspace_margin"])
     n = robot.n_joints
     dt = control["dt"]
-    out = []
-    for index in range(count):
-        rng = np.random.default_rng([seed, robot_index, index])
-        for _ in range(MAX_DRAWS):
-            q0 = rng.uniform(ranges[:, 0], ranges[:, 1])
-            snap = robot.snapshot(q0, np.zeros(n))
-            sigma_min = float(np.linalg.svd(snap.J, compute_uv=False).min())
-            direction = rng.standard_normal(snap.x.size)
-            length = rng.uniform(*settings["length"])
-            acceleration = rng.uniform(*settings["acceleration"])
-            if sigma_min < settings["min_singular_value"]:
-                continue
-            direction /= np.linalg.norm(direction)
-            displacement = length * direction
-            start = np.asarray(robot.task_value(q0), float)
-            if settings["profile"] == "bang_bang_line":
-                duration = 2.0 * math.sqrt(length / acceleration)  # a = 4 L / T^2
-            else:
-                duration = math.sqrt(QUINTIC_PEAK_ACCELERATION * length / acceleration)
-            if duration < 10 * dt:
-                continue
-            line = Line(start=start, displacement=displacement, duration=duration)
-            if check is not None:
-                try:
-                    check(line.path_points())
-                except UserInputError:
-                    continue
-            break
+    rng = np.random.default_rng([seed, robot_index, index])
+    for _ in range(MAX_DRAWS):
+        q0 = rng.uniform(ranges[:, 0], ranges[:, 1])
+        snap = robot.snapshot(q0, np.zeros(n))
+        sigma_min = float(np.linalg.svd(snap.J, compute_uv=False).min())
+        direction = rng.standard_normal(snap.x.size)
+        length = rng.uniform(*settings["length"])
+        acceleration = rng.uniform(*settings["acceleration"])
+        if sigma_min < settings["min_singular_value"]:
+            continue
+        direction /= np.linalg.norm(direction)
+        displacement = length * direction
+        start = np.asarray(robot.task_value(q0), float)
+        if settings["profile"] == "bang_bang_line":
+            duration = 2.0 * math.sqrt(length / acceleration)  # a = 4 L / T^2
         else:
-            raise StudyError(
-                f"no valid random motion for robot {label!r} after {MAX_DRAWS} draws; widen "
-                "motions.joint_range_deg, or lower motions.length, "
-                "motions.min_singular_value or motions.workspace_margin", field="motions")
-        out.append(Motion(
-            motion_id=f"{label}#{index:05d}", source="random", robot_label=label,
-            robot=robot_table, q0=q0.tolist(), start=start.tolist(),
-            displacement=displacement.tolist(), profile=settings["profile"],
-            duration=duration, acceleration=acceleration, hold=settings["hold"], dt=dt,
-            kp=control["kp"], kd=control["kd"], start_sigma_min=sigma_min))
-    return out
+            duration = math.sqrt(QUINTIC_PEAK_ACCELERATION * length / acceleration)
+        if duration < 10 * dt:
+            continue
+        line = Line(start=start, displacement=displacement, duration=duration)
+        if check is not None:
+            try:
+                check(line.path_points())
+            except UserInputError:
+                continue
+        break
+    else:
+        raise StudyError(
+            f"no valid random motion for robot {label!r} after {MAX_DRAWS} draws; widen "
+            "motions.joint_range_deg, or lower motions.length, "
+            "motions.min_singular_value or motions.workspace_margin", field="motions")
+    return Motion(
+        motion_id=f"{label}#{index:05d}", source="random", robot_label=label,
+        robot=robot_table, q0=q0.tolist(), start=start.tolist(),
+        displacement=displacement.tolist(), profile=settings["profile"],
+        duration=duration, acceleration=acceleration, hold=settings["hold"], dt=dt,
+        kp=control["kp"], kd=control["kd"], start_sigma_min=sigma_min)
+
+
+class Motions(Sequence):
+    """The motions of a study, drawn when they are read (a study of 10^10 motions
+    loads at once): groups of ``(count, draw)`` where ``draw(i)`` gives motion ``i`` of
+    the group, in order. Indexing and slicing draw only what they return."""
+
+    def __init__(self, groups: list[tuple[int, Callable[[int], Motion]]]):
+        self._groups = [(count, draw) for count, draw in groups if count]
+        self._length = sum(count for count, _ in self._groups)
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __iter__(self) -> Iterator[Motion]:
+        for count, draw in self._groups:
+            for i in range(count):
+                yield draw(i)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self._length))]
+        if index < 0:
+            index += self._length
+        if not 0 <= index < self._length:
+            raise IndexError("motion index out of range")
+        for count, draw in self._groups:
+            if index < count:
+                return draw(index)
+            index -= count
+        raise IndexError("motion index out of range")  # pragma: no cover
+
+    def __repr__(self) -> str:
+        return f"Motions({self._length} motions)"
 
 
 def scenario_motion(name: str) -> Motion:
@@ -435,7 +475,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                          field="motions.scenarios")
     methods = method_sets(data.get("methods"))
 
-    motions: list[Motion] = []
+    groups: list[tuple[int, Callable[[int], Motion]]] = []
     robot_tables = _robot_tables(data)
     if count and not robot_tables:
         raise StudyError("random motions need a robot; add a [robot] table",
@@ -468,10 +508,14 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                                        default=0.0, nonnegative=True),
             "hold": number(motions_table, "hold", "motions", default=0.0, nonnegative=True),
         }
-        motions += random_motions(robot, table, label, index, settings, control, seed)
+        draw = functools.partial(random_motion, robot, table, label, index, settings,
+                                 control, seed)
+        draw(0)  # the first now, so a generator that cannot draw is refused on load
+        groups.append((count, draw))
         material.append({"robot": table, "control": control, "generator": {
             k: (v.tolist() if isinstance(v, np.ndarray) else v)
             for k, v in settings.items() if k != "count"}})
+    scenario_motions: list[Motion] = []
     for scenario in scenario_names:
         try:
             motion = scenario_motion(scenario)
@@ -482,11 +526,13 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
             if _same_robot(table, motion.robot):
                 motion = dataclasses.replace(motion, robot_label=label)
                 break
-        motions.append(motion)
-    if not motions:
+        scenario_motions.append(motion)
+    groups.append((len(scenario_motions), scenario_motions.__getitem__))
+    motions = Motions(groups)
+    if not len(motions):
         raise StudyError("the study has no motions; set motions.count > 0 with a [robot], "
                          "or list motions.scenarios", field="motions")
-    ids = [m.motion_id for m in motions]
+    ids = [m.motion_id for m in scenario_motions]  # random ones are label#index: distinct
     if len(set(ids)) != len(ids):
         raise StudyError("a scenario is listed twice", field="motions.scenarios")
 
