@@ -226,6 +226,14 @@ class ResultsFolder:
     def parts(self) -> list[Path]:
         return sorted(self.runs.glob("part-*.parquet")) if self.runs.is_dir() else []
 
+    def remove_temporaries(self) -> int:
+        """Delete the hidden temporary parts a killed sweep left in ``runs/`` (call only
+        while holding the lock: no other sweep is writing); returns how many."""
+        stale = list(self.runs.glob(".part-*")) if self.runs.is_dir() else []
+        for path in stale:
+            path.unlink(missing_ok=True)
+        return len(stale)
+
     def read_part(self, part: Path):
         """The table of one part; :class:`DamagedPart` if it cannot be read whole or
         has no ``run_id`` column."""
@@ -624,6 +632,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     try:
         lock = folder.lock()
         folder.claim(study)
+        folder.remove_temporaries()
         done_ids = folder.finished_ids()
         bar = _progress_bar(total, min(len(done_ids), total), study.name, progress)
         queue = study.indexed_runs()
