@@ -493,3 +493,21 @@ def test_the_sweep_api_checks_its_arguments(tmp_path):
         run_sweep({"name": "x"}, tmp_path)
     with pytest.raises(UserInputError, match="no finished runs"):
         load_table(tmp_path)
+
+
+def test_plot_refuses_a_damaged_scenario_copy_before_drawing_anything(tmp_path):
+    from torquemin.core.result import FORMAT_VERSION
+    from torquemin.report.folder import LAYOUT_VERSION
+    from torquemin.report.reproduce import plot
+
+    (tmp_path / "manifest.json").write_text(json.dumps(
+        {"layout_version": LAYOUT_VERSION, "result_format": FORMAT_VERSION,
+         "scenarios": ["short"], "runs": [{"scenario": "short", "method": "mtn"}]}))
+    result = tm.simulate(tm.load_scenario("short").problem(), tm.make_method("mtn"),
+                         meta={"scenario": "short"})
+    result.save(tmp_path / "runs" / "short_mtn.npz")
+    (tmp_path / "runs" / "short.toml").write_bytes(b"[robot]\nkind = \xff\n")
+    with pytest.raises(ResultFormatError, match="short.toml") as info:
+        plot(tmp_path, progress=False, workers=1)
+    assert "\n" not in str(info.value)
+    assert not list(tmp_path.rglob("*.png")) and not list(tmp_path.rglob("*.html"))

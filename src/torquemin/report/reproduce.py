@@ -231,8 +231,11 @@ def plot(result_dir: str | os.PathLike, *, video: bool = False, workers: int | N
     check_writable(folder.root / "figures", field_name="RESULT_DIR")
     for run in folder.runs:  # refuse missing or foreign files before drawing anything
         folder.result(run)
-    for name in folder.scenarios:  # and a damaged scenario copy
+    for name in folder.scenarios:  # and a damaged scenario copy or optimum
         folder.scenario(name)
+        if folder.has_optima():
+            for variant in STUDY_VARIANTS:
+                folder.optimum(name, variant)
     kinds = folder.figure_kinds()
     n_render = len(folder.scenarios) * (len(kinds) + (1 if video else 0)) + 1
     runner = _Runner(workers or default_workers(), progress, n_render)

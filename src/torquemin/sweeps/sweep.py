@@ -629,6 +629,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         backend = ProcessBackend(workers or _cpu_count())
     lock = bar = None
     exhausted = walked_all = False
+    done_ids: set[str] = set()
     try:
         lock = folder.lock()
         folder.claim(study)
