@@ -233,7 +233,7 @@ def test_a_damaged_part_is_set_aside_by_sweep_and_read_around_by_summarize(tmp_p
     (out / "runs" / "part-zero.parquet").write_bytes(b"")
     summary = summarize(out, figures=False)
     assert sum(row["runs"] for row in summary.rows) == 9 - first_rows
-    assert any(f"2 damaged parts skipped" in w for w in summary.warnings)
+    assert any("2 damaged parts skipped" in w for w in summary.warnings)
     with pytest.raises(UserInputError, match="damaged"):
         load_table(out)
 

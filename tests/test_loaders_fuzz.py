@@ -36,7 +36,7 @@ SETTINGS = settings(max_examples=200, deadline=None, derandomize=True,
 #: Values a hostile or careless user may write where another value belongs.
 scalars = st.one_of(
     st.none(), st.booleans(), st.integers(min_value=-10**12, max_value=10**12),
-    st.sampled_from([0, -1, 10**10, 10**400 if False else 10**18]),
+    st.sampled_from([0, -1, 10**10, 10**18]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([1e-300, 1e300, -0.0, 1e-12, 1e7, math.nan, math.inf]),
     st.text(max_size=12), st.sampled_from(["../../evil", "/abs", "a\0b", ".x", "é" * 101,

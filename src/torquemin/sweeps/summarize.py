@@ -16,7 +16,7 @@ import numpy as np
 from torquemin._files import write_atomic
 from torquemin.core.stability import FINAL_SPEED
 from torquemin.methods.registry import METHODS
-from torquemin.sweeps.sweep import ResultsFolder, load_table
+from torquemin.sweeps.sweep import ResultsFolder
 from torquemin.viz.plotting import method_color, plt, save_figure
 from torquemin.viz.table import render
 

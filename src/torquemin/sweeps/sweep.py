@@ -28,7 +28,6 @@ import concurrent.futures as cf
 import ctypes
 import ctypes.util
 import dataclasses
-import itertools
 import json
 import multiprocessing
 import os
