@@ -181,7 +181,7 @@ class ResultsFolder:
         """Create the folder for ``study``, or check it already belongs to it."""
         info_path = self.path / "study.json"
         if info_path.is_file():
-            info = self.info()
+            info = self.info("--out")
             if info.get("fingerprint") != study.fingerprint:
                 raise SweepFolderError(
                     f"{self.path} holds results of study {info.get('study')!r} (fingerprint "
@@ -204,22 +204,22 @@ class ResultsFolder:
                 "created": _now()}
         write_atomic(info_path, json.dumps(info, indent=1, default=str), durable=True)
 
-    def info(self) -> dict:
+    def info(self, field: str = "FOLDER") -> dict:
         """The parsed ``study.json``; one line naming the file if it is missing, not
         UTF-8, not JSON or not an object with a string ``fingerprint``."""
         info_path = self.path / "study.json"
         if not info_path.is_file():
             raise SweepFolderError(f"{self.path} is not a sweep results folder (no "
-                                   "study.json)", field="FOLDER")
-        text = read_text(info_path, SweepFolderError, "FOLDER")
+                                   "study.json)", field=field)
+        text = read_text(info_path, SweepFolderError, field)
         try:
             info = json.loads(text)
         except ValueError as exc:
             raise SweepFolderError(f"{info_path} is not valid JSON ({exc})",
-                                   field="FOLDER") from None
+                                   field=field) from None
         if not isinstance(info, dict) or not isinstance(info.get("fingerprint"), str):
             raise SweepFolderError(f"{info_path} is not a sweep folder's study.json (need an "
-                                   "object with a string fingerprint)", field="FOLDER")
+                                   "object with a string fingerprint)", field=field)
         return info
 
     def parts(self) -> list[Path]:
