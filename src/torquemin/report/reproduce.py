@@ -53,11 +53,15 @@ def _video_job(root: str, scenario: str, fps: float) -> str | None:
     return None if path is None else str(path)
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int | None = None) -> None:
     # Tiny matrices: one BLAS thread per worker (threaded BLAS in two processes on two
     # cores is several times slower).
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+    if parent is not None:  # a killed reproduce leaves no worker behind
+        from torquemin.sweeps.sweep import die_with_parent
+
+        die_with_parent(parent)
 
 
 class _Runner:
@@ -71,6 +75,7 @@ class _Runner:
             # platform default.
             method = "fork" if "fork" in mp.get_all_start_methods() else None
             self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                            initargs=(os.getpid(),),
                                             mp_context=mp.get_context(method))
         from tqdm import tqdm
 
