@@ -345,7 +345,6 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> Horizo
     # curvature of the torque cost, so the QP stays well scaled.
     curvature = float(np.trace(hqp.H)) / size
     Dt = hqp.tube_D
-    p = Dt.shape[0]
     ns = (K - 1) * m
     total = size + ns + nr
     f2 = np.concatenate([hqp.f, np.zeros(ns + nr)])

@@ -59,11 +59,15 @@ def _page3d_job(root: str, scenario: str) -> str | None:
     return None if path is None else str(path)
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int | None = None) -> None:
     # Tiny matrices: one BLAS thread per worker (threaded BLAS in two processes on two
     # cores is several times slower).
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+    if parent is not None:  # a killed reproduce leaves no worker behind
+        from torquemin.sweeps.sweep import die_with_parent
+
+        die_with_parent(parent)
 
 
 class _Runner:
@@ -78,6 +82,7 @@ class _Runner:
             # platform default.
             method = "fork" if "fork" in mp.get_all_start_methods() else None
             self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                            initargs=(os.getpid(),),
                                             mp_context=mp.get_context(method))
         from tqdm import tqdm
 
@@ -243,6 +248,11 @@ def plot(result_dir: str | os.PathLike, *, video: bool = False, workers: int | N
     check_writable(folder.root / "figures", field_name="RESULT_DIR")
     for run in folder.runs:  # refuse missing or foreign files before drawing anything
         folder.result(run)
+    for name in folder.scenarios:  # and a damaged scenario copy or optimum
+        folder.scenario(name)
+        if folder.has_optima():
+            for variant in STUDY_VARIANTS:
+                folder.optimum(name, variant)
     kinds = folder.figure_kinds()
     n_render = sum(len(kinds) + (len(folder.video_kinds(s)) if video else 0) + 1
                    for s in folder.scenarios) + 1

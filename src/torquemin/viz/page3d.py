@@ -42,7 +42,7 @@ from typing import Sequence
 
 import numpy as np
 
-from torquemin._files import write_atomic
+from torquemin._files import path_under, write_atomic
 from torquemin._optional import require
 from torquemin.errors import MissingDependency
 
@@ -617,9 +617,10 @@ def write_results_page(path: str | os.PathLike, results: Sequence, robot, *,
 
 def page_path(out: str | os.PathLike, scenario: str, method: str | None = None) -> Path:
     """Where a 3-D page goes in the folder ``out``: ``<scenario>_<method>_3d.html`` for
-    one run, ``<scenario>_compare_3d.html`` for several methods."""
-    return Path(out) / (f"{scenario}_{method}_3d.html" if method else
-                        f"{scenario}_compare_3d.html")
+    one run, ``<scenario>_compare_3d.html`` for several methods (refused when the
+    names would lead outside ``out``)."""
+    return path_under(out, f"{scenario}_{method}_3d.html" if method else
+                      f"{scenario}_compare_3d.html", field="scenario")
 
 
 def write_scenario_page(out: str | os.PathLike, scenario: str, results: Sequence, robot, *,
