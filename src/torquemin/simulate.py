@@ -13,7 +13,8 @@ from torquemin.methods.base import Method
 from torquemin.core.step import Status
 from torquemin.plants.base import EulerPlant, Plant
 from torquemin.core.problem import Problem
-from torquemin.core.result import Result
+from torquemin.core.model import limits_of
+from torquemin.core.result import LIMITS, Result
 
 
 def sample_count(duration: float, dt: float) -> int:
@@ -108,4 +109,5 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
         torque_upper=np.asarray(robot.torque_upper, float),
         meta=info,
         task_slack=None if task_slack is None else task_slack[cut],
+        **dict(zip(LIMITS, limits_of(robot))),
     )

@@ -11,6 +11,10 @@ from torquemin.core.result import Result
 
 #: Torque above a limit by more than this counts as over the limit [N m].
 LIMIT_TOL = 1e-6
+#: A joint speed above its limit by more than this counts as over it [rad/s].
+VELOCITY_TOL = 1e-6
+#: A joint position beyond its limit by more than this counts as over it [rad].
+POSITION_TOL = 1e-6
 
 #: The metric keys, in table order, with units.
 UNITS = {
@@ -23,6 +27,9 @@ UNITS = {
     "max_tracking_error": "m",
     "step_time_us_median": "us",
     "max_acceleration_mismatch": "rad/s^2",
+    "peak_normalised_speed": "",
+    "position_limit_margin": "rad",
+    "steps_over_any_limit": "",
 }
 
 
@@ -36,6 +43,44 @@ def normalised_torque(result: Result) -> np.ndarray:
     """(N, n) torque over its limit on the same side, so 1 is at the limit."""
     tau = result.tau
     return np.where(tau >= 0, tau / result.torque_upper, tau / -result.torque_lower)
+
+
+def _limits(result: Result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The result's joint limits, infinite where it has none [rad, rad, rad/s]."""
+    n = result.q.shape[1]
+    def get(name, default):
+        value = getattr(result, name, None)
+        return np.full(n, default) if value is None else np.asarray(value, float)
+    return (get("position_lower", -np.inf), get("position_upper", np.inf),
+            get("velocity_limits", np.inf))
+
+
+def over_any_limit(result: Result) -> np.ndarray:
+    """(N,) mask of steps with a torque, a joint speed or a joint position outside its
+    limit (by more than ``LIMIT_TOL``, ``VELOCITY_TOL``, ``POSITION_TOL``)."""
+    lower, upper, velocity = _limits(result)
+    speed = np.abs(result.qd) > velocity + VELOCITY_TOL
+    position = (result.q < lower - POSITION_TOL) | (result.q > upper + POSITION_TOL)
+    return np.any(over_limit(result) | speed | position, axis=1)
+
+
+def normalised_speed(result: Result) -> np.ndarray | None:
+    """(N, k) ``|qd_i| / v_i`` of the k joints with a finite velocity limit, or
+    ``None`` where there are none."""
+    velocity = _limits(result)[2]
+    finite = np.isfinite(velocity)
+    if not finite.any():
+        return None
+    return np.abs(result.qd[:, finite]) / velocity[finite]
+
+
+def position_limit_margin(result: Result) -> float | None:
+    """The smallest distance of any joint to its position limit over the run [rad]
+    (negative when a limit was crossed), or ``None`` where no joint has one."""
+    lower, upper, _ = _limits(result)
+    if not (np.isfinite(lower).any() or np.isfinite(upper).any()):
+        return None
+    return float(min((result.q - lower).min(), (upper - result.q).min()))
 
 
 def metrics(result: Result) -> dict[str, Any]:
@@ -56,6 +101,11 @@ def metrics(result: Result) -> dict[str, Any]:
     max_acceleration_mismatch : max over the steps of ``||qdd_realised - qdd||``, the
         realised against the commanded joint acceleration [rad/s^2]; ``None`` for the
         model's own integration.
+    peak_normalised_speed : max over steps and joints of ``|qd_i| / v_i`` (1 at the
+        velocity limit); ``None`` for a robot without velocity limits.
+    position_limit_margin : the smallest distance to a position limit over the run
+        [rad], negative when one was crossed; ``None`` for a robot without them.
+    steps_over_any_limit : steps with a torque, velocity or position over its limit.
     """
     if result.steps == 0:
         raise ValueError("the result has no steps")
@@ -87,4 +137,8 @@ def metrics(result: Result) -> dict[str, Any]:
         "max_acceleration_mismatch": (
             None if result.qdd_realised is None
             else float(np.linalg.norm(result.qdd_realised - result.qdd, axis=1).max())),
+        "peak_normalised_speed": (None if (speed_ratio := normalised_speed(result)) is None
+                                  else float(speed_ratio.max())),
+        "position_limit_margin": position_limit_margin(result),
+        "steps_over_any_limit": int(over_any_limit(result).sum()),
     }

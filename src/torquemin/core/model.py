@@ -68,6 +68,9 @@ class Robot(Protocol):
     torque_lower: np.ndarray  # (n,) [N m]
     torque_upper: np.ndarray  # (n,) [N m]
     q0: np.ndarray  # (n,) start configuration [rad]
+    position_lower: np.ndarray  # (n,) [rad]; -inf where a joint has no position limit
+    position_upper: np.ndarray  # (n,) [rad]; +inf where a joint has no position limit
+    velocity_limits: np.ndarray  # (n,) symmetric |qd_i| <= v_i [rad/s]; inf: unlimited
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """The model at ``(q, qd)``."""
@@ -75,6 +78,78 @@ class Robot(Protocol):
         """The task variable ``x = f(q)``."""
     def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The (m,) task error ``x_desired - x`` (a log map for orientations)."""
+
+def joint_limits(n: int, position_limits=None, velocity_limits=None,
+                 q0: np.ndarray | None = None, *, names: tuple[str, ...] = (),
+                 position_field: str = "robot.position_limits_deg",
+                 velocity_field: str = "robot.velocity_limits",
+                 start_field: str = "robot.q0_deg",
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated joint limits of an ``n``-joint robot: ``(position_lower,
+    position_upper, velocity_limits)``, read-only (n,) arrays [rad], [rad], [rad/s].
+
+    ``position_limits`` is (n, 2) ``[[lower, upper], ...]`` [rad] (``None``: none, so
+    ``-inf, +inf``; an infinite entry leaves that side unlimited), ``velocity_limits``
+    (n,) [rad/s] (``None``: none, ``inf``). Refuses (one line naming the field) a wrong
+    length, a lower limit above its upper one, a velocity limit <= 0, and a start
+    configuration ``q0`` [rad] outside its position limits.
+    """
+    def label(i: int) -> str:
+        return f"joint {i + 1}" + (f" ({names[i]})" if i < len(names) else "")
+
+    if position_limits is None:
+        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+    else:
+        box = np.array(position_limits, dtype=float)
+        if box.ndim != 2 or box.shape != (n, 2):
+            raise UserInputError(f"need {n} pairs [lower, upper], one per joint; got shape "
+                                 f"{box.shape}", field=position_field)
+        if np.any(np.isnan(box)):
+            raise UserInputError("must be numbers (inf for no limit)", field=position_field)
+        lower, upper = box[:, 0].copy(), box[:, 1].copy()
+        bad = np.flatnonzero(~(lower < upper))
+        if bad.size:
+            i = bad[0]
+            raise UserInputError(f"{label(i)} has its lower limit {lower[i]:g} at or above its "
+                                 f"upper limit {upper[i]:g}", field=position_field)
+    if velocity_limits is None:
+        velocity = np.full(n, np.inf)
+    else:
+        velocity = np.array(velocity_limits, dtype=float).reshape(-1)
+        if velocity.size != n:
+            raise UserInputError(f"has {velocity.size} entries, need one per joint ({n})",
+                                 field=velocity_field)
+        bad = np.flatnonzero(~(velocity > 0))
+        if bad.size:
+            raise UserInputError(f"{label(bad[0])} has velocity limit {velocity[bad[0]]:g}; "
+                                 "need > 0 [rad/s] (inf for no limit)", field=velocity_field)
+    if q0 is not None:
+        q0 = np.asarray(q0, dtype=float)
+        bad = np.flatnonzero((q0 < lower) | (q0 > upper))
+        if bad.size:
+            i = bad[0]
+            raise UserInputError(
+                f"{label(i)} starts at {np.rad2deg(q0[i]):.3f} deg, outside its position "
+                f"limits [{np.rad2deg(lower[i]):.3f}, {np.rad2deg(upper[i]):.3f}] deg",
+                field=start_field)
+    for a in (lower, upper, velocity):
+        a.setflags(write=False)
+    return lower, upper, velocity
+
+
+def has_limits(robot) -> bool:
+    """Whether ``robot`` has any finite position or velocity limit."""
+    return any(bool(np.any(np.isfinite(a))) for a in limits_of(robot))
+
+
+def limits_of(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(position_lower, position_upper, velocity_limits)`` of any robot [rad, rad,
+    rad/s]; a backend without the attributes has none (infinite)."""
+    n = robot.n_joints
+    return (np.asarray(getattr(robot, "position_lower", np.full(n, -np.inf)), float),
+            np.asarray(getattr(robot, "position_upper", np.full(n, np.inf)), float),
+            np.asarray(getattr(robot, "velocity_limits", np.full(n, np.inf)), float))
+
 
 def check_redundant(n_joints: int, task_dim: int) -> None:
     """Refuse a task that leaves nothing to resolve (``m >= n``)."""

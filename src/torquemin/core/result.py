@@ -23,6 +23,9 @@ FORMAT_VERSION = 1
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
           "status", "step_time_ns", "task_slack", "qdd_realised")
 
+#: Optional joint-limit arrays (files written before them load as ``None``: no limits).
+LIMITS = ("position_lower", "position_upper", "velocity_limits")
+
 
 @dataclass
 class Result:
@@ -45,6 +48,10 @@ class Result:
     task_slack : (N, m) the slack of the task row where a bounded method relaxed the
         task [m/s^2 for positions] (zero where the task held), or ``None`` for methods
         that never relax (optional: results saved without it load with ``None``).
+    position_lower, position_upper : (n,) joint position limits [rad] (``-inf``/``inf``
+        where none), or ``None`` for a result without limits (old files load so).
+    velocity_limits : (n,) joint velocity limits [rad/s] (``inf`` where none), or
+        ``None``.
     meta : scenario, method, parameters, dt, robot, plant, version, and ``error`` (the
         message of a numerical breakdown that ended the run early, else ``None``).
     """
@@ -65,6 +72,9 @@ class Result:
     meta: dict[str, Any] = field(default_factory=dict)
     task_slack: np.ndarray | None = None
     qdd_realised: np.ndarray | None = None
+    position_lower: np.ndarray | None = None
+    position_upper: np.ndarray | None = None
+    velocity_limits: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -88,6 +98,9 @@ class Result:
         arrays = {name: getattr(self, name) for name in SERIES if getattr(self, name) is not None}
         arrays["torque_lower"] = self.torque_lower
         arrays["torque_upper"] = self.torque_upper
+        for name in LIMITS:
+            if getattr(self, name) is not None:
+                arrays[name] = np.asarray(getattr(self, name), float)
         meta = dict(self.meta, format_version=FORMAT_VERSION)
         arrays["meta"] = np.array(json.dumps(meta))
         with atomic_output(path) as tmp, open(tmp, "wb") as fh:
@@ -112,5 +125,6 @@ class Result:
         except (OSError, ValueError, KeyError) as exc:
             raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
                                     field="result") from None
-        return cls(meta=meta, tau_future=arrays.pop("tau_future", None),
-                   qdd_realised=arrays.pop("qdd_realised", None), **arrays)
+        optional = {name: arrays.pop(name, None)
+                    for name in ("tau_future", "qdd_realised", *LIMITS)}
+        return cls(meta=meta, **optional, **arrays)

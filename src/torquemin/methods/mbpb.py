@@ -55,6 +55,8 @@ from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
 from torquemin.methods.base import Method, StepFunction, require
+from torquemin.core.model import has_limits
+from torquemin.methods.limits import LimitRows, on_samples, robot_limit_rows
 from torquemin.methods.preview import PreviewQP, preview_qp
 from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
 
@@ -63,6 +65,9 @@ from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
 #: ``PREVIEW_SLACK_WEIGHT`` times that.
 TASK_SLACK_WEIGHT = 1e6
 PREVIEW_SLACK_WEIGHT = 1e-3
+#: Penalty on a joint-limit row's slack (only when the limits cannot hold: stage 3 of
+#: :func:`solve_bounded_preview`), relative to the current task row's.
+LIMIT_SLACK_WEIGHT = 1e3
 
 
 @dataclass(frozen=True)
@@ -71,7 +76,9 @@ class BoundedPreviewQP:
 
     ``F, e``: the objective ``0.5 ||F z + e||^2``; ``A z = b``: the task rows;
     ``C z`` in ``[lower, upper]``: the torque rows, ``C[:n]`` the current torque's;
-    ``previews``: the model at each previewed sample; ``horizon``: ``T`` [s].
+    ``previews``: the model at each previewed sample; ``horizon``: ``T`` [s];
+    ``limits``: the joint position and velocity rows on the current acceleration
+    (:mod:`torquemin.methods.limits`), or ``None``.
     """
 
     F: np.ndarray
@@ -83,6 +90,7 @@ class BoundedPreviewQP:
     upper: np.ndarray
     previews: tuple[Snapshot, ...]
     horizon: float
+    limits: LimitRows | None = None
 
     def torques(self, z: np.ndarray, snap: Snapshot) -> np.ndarray:
         """``(N + 1, n)`` torques ``tau_j = M_j qdd_j + S_j v_j + g_j`` [N m] of the
@@ -102,10 +110,15 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
                        damping: float, bound_preview: bool,
                        null_space_damping: float = 0.0,
                        terminal_rest_weight: float = 0.0,
-                       build_preview: Callable[..., PreviewQP] = preview_qp) -> BoundedPreviewQP:
+                       build_preview: Callable[..., PreviewQP] = preview_qp,
+                       limits: LimitRows | None = None,
+                       rest: tuple[float, float, float] | None = None) -> BoundedPreviewQP:
     """Build the problem of the module docstring at ``snap``, time ``t`` [s].
     ``build_preview`` builds its first two samples, MBP's problem (the numpy
-    :func:`~torquemin.methods.preview.preview_qp`, or its compiled twin)."""
+    :func:`~torquemin.methods.preview.preview_qp`, or its compiled twin). ``limits``:
+    the joint-limit rows on the current acceleration (kept hard); ``rest``:
+    ``(weight, damping [1/s], stiffness [1/s^2])`` of the null-space rest term past the
+    end of the motion (:func:`_add_rest_posture`)."""
     n, m = snap.q.size, snap.J.shape[0]
     N = preview_samples
     wf = weight_future / N
@@ -149,6 +162,9 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
     if terminal_rest_weight:
         F, e = _add_terminal_rest(problem, snap, t, T, F, e, previews,
                                   terminal_rest_weight * wf)
+    if rest is not None and rest[0] > 0:
+        F, e = _add_rest_posture(problem, snap, t, T, F, e, rest[0] * weight_current,
+                                 rest[1], rest[2])
     robot = problem.robot
     lo, hi = np.asarray(robot.torque_lower, float), np.asarray(robot.torque_upper, float)
     count = N + 1 if bound_preview else 1
@@ -165,8 +181,35 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
         C[rows, rows] = p.M
         offset = p.S @ snap.qd + p.g
         lower[rows], upper[rows] = lo - offset, hi - offset
+    if limits is not None and limits.count == 0:
+        limits = None
     return BoundedPreviewQP(F=F, e=e, A=A, b=b, C=C, lower=lower, upper=upper,
-                            previews=tuple(previews), horizon=T)
+                            previews=tuple(previews), horizon=T, limits=limits)
+
+
+def _add_rest_posture(problem: Problem, snap: Snapshot, t: float, T: float,
+                      F: np.ndarray, e: np.ndarray, weight: float, damping: float,
+                      stiffness: float):
+    """The null-space rest term past the end of the motion ``T_f``: the row
+    ``sqrt(weight r) M P (qdd_0 + d qd + k (q - q_0))`` [N m], penalised like a torque
+    (``P`` the inertia-weighted null-space projector, ``q_0`` the robot's start
+    configuration, the posture anchor; ``d`` [1/s], ``k`` [1/s^2]). It asks the
+    self-motion for the acceleration of a damped spring to the anchor, so that the
+    self-motion comes to rest at a fixed point instead of drifting where the torque cost
+    pulls it (gravity); the task rows keep the task part. ``r = min(1, (t - T_f) / T)``
+    ramps it in over one preview interval ``T`` [s]."""
+    duration = getattr(problem.trajectory, "duration", None)
+    if duration is None or t <= duration:
+        return F, e
+    ramp = min(1.0, (t - duration) / T)
+    n = snap.q.size
+    sw = np.sqrt(weight * ramp)
+    MP = null_space_inertia(snap)
+    row = np.zeros((n, F.shape[1]))
+    row[:, :n] = sw * MP
+    anchor = np.asarray(problem.robot.q0, float)
+    rhs = sw * (MP @ (damping * snap.qd + stiffness * (snap.q - anchor)))
+    return np.vstack([F, row]), np.concatenate([e, rhs])
 
 
 def null_space_inertia(snap: Snapshot) -> np.ndarray:
@@ -238,39 +281,73 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     """Solve the bounded preview QP; relax the task rows when the box and the task
     cannot both hold. ``n`` is the number of joints."""
     F, e, A, b, C = bqp.F, bqp.e, bqp.A, bqp.b, bqp.C
-    size, tasks, rows = F.shape[1], A.shape[0], C.shape[0]
+    size, tasks = F.shape[1], A.shape[0]
     H = F.T @ F
     f = F.T @ e
-    lower = np.concatenate([b, bqp.lower])
-    upper = np.concatenate([b, bqp.upper])
+    limits = bqp.limits
+    if limits is not None:  # the joint-limit rows after the torque rows
+        C = np.vstack([C, on_samples(limits, size)])
+        box_lower = np.concatenate([bqp.lower, limits.lower])
+        box_upper = np.concatenate([bqp.upper, limits.upper])
+    else:
+        box_lower, box_upper = bqp.lower, bqp.upper
+    rows = C.shape[0]
+    lower = np.concatenate([b, box_lower])
+    upper = np.concatenate([b, box_upper])
     sense = np.zeros(tasks + rows, dtype=np.intc)
     sense[:tasks] = EQUALITY
-    # stage 1: the task exactly
-    sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
-    if sol.optimal:
-        return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
-                               status=box_status(sol.multipliers, tasks), qp=sol,
-                               relaxed=False)
+    limits_hold = limits is None or limits.feasible
+    sol = None
+    if limits_hold:
+        # stage 1: the task exactly
+        sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
+        if sol.optimal:
+            return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
+                                   status=box_status(sol.multipliers, tasks), qp=sol,
+                                   relaxed=False)
     # stage 2: a heavily penalised slack s on every task row, A z + s = b; the boxes
-    # stay hard (always feasible: each sample's acceleration is then free)
+    # stay hard (always feasible without joint limits: each sample's acceleration is
+    # then free)
     m = tasks // (size // n)
     weight = TASK_SLACK_WEIGHT * float(np.trace(H)) / size
     slack_weights = np.full(tasks, weight * PREVIEW_SLACK_WEIGHT)
     slack_weights[:m] = weight
-    total = size + tasks
+    sol2 = None
+    if limits_hold:
+        sol2 = _solve_with_slack(H, f, A, C, lower, upper, sense, slack_weights, ())
+    if sol2 is None or not sol2.optimal:
+        # stage 3 (only with joint limits, which can conflict with the torque box or
+        # each other after a non-viable state): slack also on the limit rows, far
+        # costlier than the task's; the torque box stays hard
+        if limits is None:
+            raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
+                                     f"{sol.exitflag}, relaxed {sol2.exitflag})")
+        limit_rows = np.arange(rows - limits.count, rows) + tasks
+        limit_weights = np.full(limits.count, weight * LIMIT_SLACK_WEIGHT)
+        sol2 = _solve_with_slack(H, f, A, C, lower, upper, sense,
+                                 np.concatenate([slack_weights, limit_weights]), limit_rows)
+        if not sol2.optimal:
+            raise NumericalBreakdown(f"the bounded preview QP failed with relaxed joint "
+                                     f"limits (DAQP exit flag {sol2.exitflag})")
+    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size:size + tasks],
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
+
+
+def _solve_with_slack(H, f, A, C, lower, upper, sense, weights, slack_rows) -> QPSolution:
+    """The QP with a slack on every task row and on the constraint rows ``slack_rows``
+    (indices into the stacked ``[A; C]``), penalised ``0.5 sum w_i s_i^2``."""
+    size, tasks, rows = H.shape[0], A.shape[0], C.shape[0]
+    slack_rows = np.concatenate([np.arange(tasks), np.asarray(slack_rows, int)])
+    k = slack_rows.size
+    total = size + k
     H2 = np.zeros((total, total))
     H2[:size, :size] = H
-    H2[size:, size:] = np.diag(slack_weights)
+    H2[size:, size:] = np.diag(weights)
     C2 = np.zeros((tasks + rows, total))
     C2[:tasks, :size] = A
-    C2[:tasks, size:] = np.eye(tasks)
     C2[tasks:, :size] = C
-    sol2 = solve_qp(H2, np.concatenate([f, np.zeros(tasks)]), C2, lower, upper, sense)
-    if not sol2.optimal:
-        raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
-                                 f"{sol.exitflag}, relaxed {sol2.exitflag})")
-    return BoundedSolution(z=sol2.z[:size], task_slack=sol2.z[size:],
-                           status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
+    C2[slack_rows, size + np.arange(k)] = 1.0
+    return solve_qp(H2, np.concatenate([f, np.zeros(k)]), C2, lower, upper, sense)
 
 
 class MBPB(Method):
@@ -295,9 +372,26 @@ class MBPB(Method):
         # w_r (dimensionless, relative to w_+ / N): penalty on the previewed velocities
         # past the end of the motion, ||M_j v_j / T||^2 [N^2 m^2] (module docstring)
         terminal_rest_weight: float = 0.0
+        # the robot's joint position and velocity limits as hard constraints
+        # (torquemin.methods.limits); no effect on a robot without them
+        joint_limits: bool = True
+        max_deceleration: float = 5.0  # A [rad/s^2] of the braking (viability) bound
+        velocity_fraction: float = 0.95  # the velocity box used, of the limits
+        position_margin: float = 0.01  # [rad] the position box shrunk on each side
+        # null-space rest past the end of the motion: weight (dimensionless, relative
+        # to w_k) of || M P (qdd + d qd + k (q - q0)) ||^2 [N^2 m^2]
+        rest_weight: float = 0.0
+        rest_damping: float = 20.0  # d [1/s]
+        rest_stiffness: float = 0.0  # k [1/s^2], anchor: the start configuration
 
     def validate(self) -> None:
         p = self.params
+        require(p.max_deceleration > 0, self.name, "max_deceleration must be > 0 [rad/s^2]")
+        require(0 < p.velocity_fraction <= 1, self.name,
+                "velocity_fraction must be in (0, 1]")
+        require(p.position_margin >= 0, self.name, "position_margin must be >= 0 [rad]")
+        require(p.rest_weight >= 0 and p.rest_damping >= 0 and p.rest_stiffness >= 0,
+                self.name, "rest_weight, rest_damping and rest_stiffness must be >= 0")
         require(p.preview_steps >= 1, self.name, "preview_steps must be >= 1")
         require(p.preview_samples >= 1, self.name, "preview_samples must be >= 1")
         require(p.weight_current > 0 and p.weight_future > 0, self.name,
@@ -311,10 +405,15 @@ class MBPB(Method):
               build_preview: Callable[..., PreviewQP] = preview_qp) -> BoundedPreviewQP:
         """The QP of this step (for tests and inspection)."""
         p = self.params
+        limits = None
+        if p.joint_limits and has_limits(problem.robot):
+            limits = robot_limit_rows(problem.robot, snap, problem.dt, p.max_deceleration,
+                                      p.velocity_fraction, p.position_margin)
         return bounded_preview_qp(problem, snap, t, p.preview_steps, p.preview_samples,
                                   p.weight_current, p.weight_future, p.damping,
                                   p.bound_preview, p.null_space_damping,
-                                  p.terminal_rest_weight, build_preview)
+                                  p.terminal_rest_weight, build_preview, limits,
+                                  (p.rest_weight, p.rest_damping, p.rest_stiffness))
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         """On a planar line: with one previewed sample, no null-space damping and no
@@ -329,7 +428,8 @@ class MBPB(Method):
             return self._solve(self.build(problem, snap, t, builder), snap)
 
         p = self.params
-        if p.preview_samples != 1 or p.null_space_damping or p.terminal_rest_weight:
+        if (p.preview_samples != 1 or p.null_space_damping or p.terminal_rest_weight
+                or p.rest_weight or (p.joint_limits and has_limits(problem.robot))):
             return general
         return fast.bounded_preview_step(ctx, p, fallback=general)
 

@@ -13,7 +13,8 @@ import numpy as np
 
 from torquemin._optional import import_casadi
 from torquemin._version import __version__
-from torquemin.core.result import Result
+from torquemin.core.model import limits_of
+from torquemin.core.result import LIMITS, Result
 from torquemin.core.step import Status
 from torquemin.errors import UserInputError
 from torquemin.methods import make_method
@@ -238,7 +239,8 @@ class OptimalSolver:
         return Result(t=t, q=q, qd=qd, qdd=qdd, tau=tau, x=x, x_desired=x_desired,
                       tracking_error=tracking, status=status, step_time_ns=step_ns,
                       torque_lower=np.asarray(robot.torque_lower, float),
-                      torque_upper=np.asarray(robot.torque_upper, float), meta=meta)
+                      torque_upper=np.asarray(robot.torque_upper, float), meta=meta,
+                      **dict(zip(LIMITS, limits_of(robot))))
 
     # --------------------------------------------------------------- margin
     def margin(self, *, rest: bool = False, tolerance: float = 1e-2,

@@ -31,6 +31,7 @@ limits, so that ``q`` has one coordinate per joint.
 
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from torquemin._optional import require
-from torquemin.core.model import Snapshot, check_redundant
+from torquemin.core.model import Snapshot, check_redundant, joint_limits
 from torquemin.core.trajectories import ConstantOrientationLine
 from torquemin.errors import UserInputError
 
@@ -53,9 +54,12 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 #: substrings): gripper fingers are not part of the arm's redundancy.
 GRIPPER_WORDS = ("finger", "gripper")
 
-#: Position limits written for continuous joints [rad] (never reached in practice;
-#: the methods ignore position limits anyway).
+#: Position limits written for continuous joints [rad]; read back as no limit (inf).
 CONTINUOUS_RANGE = 1e4
+
+
+class LimitWarning(UserWarning):
+    """A URDF joint without a velocity limit (treated as unlimited)."""
 
 PIN_EXTRA = "pip install torquemin[pinocchio]"
 
@@ -208,6 +212,10 @@ class PinocchioRobot:
     q0 : (n,) start configuration [rad]; default: zero.
     locked_joints : names of joints held at zero (removed by a reduced model);
         default: joints whose name contains "finger" or "gripper".
+    position_limits : (n, 2) ``[[lower, upper], ...]`` [rad]; default: the URDF's
+        ``lower``/``upper`` (continuous joints: none, ``-inf, inf``).
+    velocity_limits : (n,) [rad/s]; default: the URDF's ``velocity``; a joint whose URDF
+        gives none (0 or missing) is unlimited (inf) and a warning says so once.
     name : a label for tables and plots.
     source : where the URDF came from (a path or a robot name), for messages.
 
@@ -222,11 +230,14 @@ class PinocchioRobot:
                  torque_limits: Sequence[float] | None = None,
                  q0: Sequence[float] | None = None,
                  locked_joints: Sequence[str] | None = None,
-                 name: str = "urdf robot", source: str = "URDF"):
+                 name: str = "urdf robot", source: str = "URDF",
+                 position_limits: Sequence[Sequence[float]] | None = None,
+                 velocity_limits: Sequence[float] | None = None):
         pin = import_pinocchio()
         self._args = dict(urdf_xml=urdf_xml, frame=frame, task=task, gravity=gravity,
                           torque_limits=torque_limits, q0=q0, locked_joints=locked_joints,
-                          name=name, source=source)
+                          name=name, source=source, position_limits=position_limits,
+                          velocity_limits=velocity_limits)
         if task not in TASKS:
             raise UserInputError(f"got {task!r}; allowed: {', '.join(TASKS)}", field="robot.task")
         self.task = task
@@ -293,6 +304,8 @@ class PinocchioRobot:
             raise UserInputError(f"has {q0.size} entries, need one per joint ({n}: "
                                  f"{', '.join(self.joint_names)})", field="robot.q0_deg")
         self.q0 = q0
+        self.position_lower, self.position_upper, self.velocity_limits = self._joint_limits(
+            model, position_limits, velocity_limits)
 
         frames = [f.name for f in model.frames][1:]
         if frame is None:
@@ -310,8 +323,32 @@ class PinocchioRobot:
         self._pin = pin
         self._zeros = np.zeros(n)
         self._below_diagonal = np.tril_indices(n, -1)
-        for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0):
+        for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
+                  self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
+
+    def _joint_limits(self, model, position_limits, velocity_limits):
+        """The validated joint limits (:func:`~torquemin.core.model.joint_limits`):
+        the overrides, else the URDF's (module docstring)."""
+        names = self.joint_names
+        if position_limits is None:
+            lower = np.array(model.lowerPositionLimit, dtype=float)
+            upper = np.array(model.upperPositionLimit, dtype=float)
+            continuous = (lower <= -CONTINUOUS_RANGE) & (upper >= CONTINUOUS_RANGE)
+            lower[continuous], upper[continuous] = -np.inf, np.inf
+            position_limits = np.column_stack([lower, upper])
+        if velocity_limits is None:
+            velocity_limits = np.array(model.velocityLimit, dtype=float)
+            missing = ~(velocity_limits > 0) | ~np.isfinite(velocity_limits)
+            if np.any(missing):
+                joints = ", ".join(names[i] for i in np.flatnonzero(missing))
+                warnings.warn(f"{self.source} gives no velocity limit for joint(s) {joints}; "
+                              "treating them as unlimited in velocity (set "
+                              "robot.velocity_limits to bound them)", LimitWarning,
+                              stacklevel=3)
+                velocity_limits = np.where(missing, np.inf, velocity_limits)
+        return joint_limits(int(model.nv), position_limits, velocity_limits, self.q0,
+                            names=names)
 
     @staticmethod
     def _default_frame(model, pin) -> str:
@@ -491,10 +528,13 @@ def from_planar_arm(arm, **options: Any) -> PinocchioRobot:
     options.setdefault("torque_limits", arm.torque_limits)
     options.setdefault("q0", arm.q0)
     options.setdefault("locked_joints", ())
+    options.setdefault("position_limits", np.column_stack([arm.position_lower,
+                                                           arm.position_upper]))
+    options.setdefault("velocity_limits", arm.velocity_limits)
     options.setdefault("name", f"{arm.name} (pinocchio)")
     return PinocchioRobot(planar_arm_urdf(arm), source="generated planar arm URDF", **options)
 
 
-__all__ = ["PinocchioRobot", "TASKS", "INSTALLED", "load_urdf", "installed_robot",
+__all__ = ["PinocchioRobot", "LimitWarning", "TASKS", "INSTALLED", "load_urdf", "installed_robot",
            "from_planar_arm", "planar_arm_urdf", "prepare_urdf", "robots_folder",
            "installed_urdf", "import_pinocchio"]

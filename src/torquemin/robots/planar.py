@@ -23,7 +23,7 @@ import numpy as np
 
 from torquemin import kernels
 from torquemin.errors import UserInputError
-from torquemin.core.model import Snapshot, check_redundant
+from torquemin.core.model import Snapshot, check_redundant, joint_limits
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,9 @@ class PlanarArm:
     torque_limits : (n,) symmetric limits ``|tau_i| <= torque_limits[i]`` [N m].
     q0 : (n,) start configuration [rad].
     name : a label for tables and plots.
+    position_limits : (n, 2) ``[[lower, upper], ...]`` joint position limits [rad];
+        default none (``-inf, inf``: the report's arm has none).
+    velocity_limits : (n,) symmetric ``|qd_i| <= v_i`` [rad/s]; default none (inf).
 
     Examples
     --------
@@ -61,6 +64,8 @@ class PlanarArm:
     link_inertia: np.ndarray | None = None
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(2))
     name: str = "planar arm"
+    position_limits: np.ndarray | None = None
+    velocity_limits: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         def arr(value, what):
@@ -111,6 +116,11 @@ class PlanarArm:
         if np.any(self.torque_limits <= 0):
             raise UserInputError("torque limits must be > 0 [N m]", field="robot.torque_limits")
         check_redundant(n, 2)
+        lower, upper, velocity = joint_limits(n, self.position_limits, self.velocity_limits,
+                                              self.q0)
+        object.__setattr__(self, "position_lower", lower)  # (n,) [rad]
+        object.__setattr__(self, "position_upper", upper)  # (n,) [rad]
+        object.__setattr__(self, "velocity_limits", velocity)  # (n,) [rad/s]
 
         # Constant coefficients of the closed-form dynamics (see the module docstring).
         a = np.zeros((n, n))

@@ -12,6 +12,8 @@ Layout (units in brackets)::
     gravity = [0, 0]               # [m/s^2] in the plane; or 0
     torque_limits = [54, 24, 6]    # [N m], symmetric
     q0_deg = [-45, 135, -135]      # [deg]
+    position_limits_deg = [[-170, 170], ...]  # optional [deg]; default none
+    velocity_limits = [2, 2, 2]    # optional [rad/s]; default none (inf = none)
     [trajectory]
     kind = "bang_bang_line"        # or "quintic_line"
     displacement = [0.2, 0.2]      # [m per axis]
@@ -34,6 +36,8 @@ A URDF robot (Pinocchio) instead of the planar arm::
     torque_limits = [...]          # optional [N m]; default the URDF's effort limits
     q0_deg = [...]                 # optional [deg]; default per robot, else zero
     locked_joints = ["..."]        # optional; default fingers and grippers
+    position_limits_deg = [[lo, hi], ...]  # optional [deg]; default the URDF's
+    velocity_limits = [...]        # optional [rad/s]; default the URDF's
 
 The trajectory's ``displacement`` is then 3-D (2-D for a planar task); a pose task
 keeps the start orientation. An optional ``[plant]`` section chooses what advances
@@ -157,6 +161,39 @@ def string(table: dict, key: str, where: str, allowed: list[str] | None = None,
     return v
 
 
+def _is_bound(v: Any) -> bool:
+    """A number or an infinity (``inf`` in TOML: no limit)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+
+
+def joint_limit_options(table: dict, n: int | None = None) -> dict[str, Any]:
+    """``position_limits`` [rad] and ``velocity_limits`` [rad/s] from the [robot] keys
+    ``position_limits_deg = [[lo, hi], ...]`` [deg] and ``velocity_limits = [...]``
+    [rad/s] where present (``inf`` leaves a side unlimited). Lengths are checked against
+    ``n`` here when known, else by the robot."""
+    options: dict[str, Any] = {}
+    name = "robot.position_limits_deg"
+    if "position_limits_deg" in table:
+        v = table["position_limits_deg"]
+        if (not isinstance(v, list) or not v or not all(
+                isinstance(p, list) and len(p) == 2 and all(_is_bound(x) for x in p)
+                for p in v)):
+            raise ScenarioError(f"must be a list of [lower, upper] pairs in degrees, got {v!r}",
+                                field=name)
+        if n is not None and len(v) != n:
+            raise ScenarioError(f"has {len(v)} pairs, need one per joint ({n})", field=name)
+        options["position_limits"] = np.deg2rad(np.array(v, dtype=float))
+    name = "robot.velocity_limits"
+    if "velocity_limits" in table:
+        v = table["velocity_limits"]
+        if not isinstance(v, list) or not v or not all(_is_bound(x) for x in v):
+            raise ScenarioError(f"must be a list of numbers [rad/s], got {v!r}", field=name)
+        if n is not None and len(v) != n:
+            raise ScenarioError(f"has {len(v)} entries, need one per joint ({n})", field=name)
+        options["velocity_limits"] = np.array(v, dtype=float)
+    return options
+
+
 # ---------------------------------------------------------------- sections
 def build_planar(table: dict) -> PlanarArm:
     where = "robot"
@@ -174,6 +211,7 @@ def build_planar(table: dict) -> PlanarArm:
         link_inertia=numbers(table, "link_inertia", where, length=n, required=False),
         gravity=np.zeros(2) if gravity is None else gravity,
         name=table.get("name", f"planar {n}R arm"),
+        **joint_limit_options(table, n),
     )
 
 
@@ -205,6 +243,7 @@ def build_urdf(table: dict) -> Any:
         options["locked_joints"] = locked
     if "name" in table:
         options["name"] = string(table, "name", where)
+    options.update(joint_limit_options(table))
     if "robot" in table:
         return installed_robot(string(table, "robot", where), **options)
     return load_urdf(string(table, "urdf", where), **options)
@@ -213,9 +252,11 @@ def build_urdf(table: dict) -> Any:
 #: Robot kinds: ``kind`` -> (builder from the [robot] table, the table's allowed keys).
 ROBOT_KINDS: dict[str, tuple[Callable[[dict], Any], set[str]]] = {
     "planar": (build_planar, {"kind", "name", "link_lengths", "link_masses", "link_com",
-                              "link_inertia", "gravity", "torque_limits", "q0_deg"}),
+                              "link_inertia", "gravity", "torque_limits", "q0_deg",
+                              "position_limits_deg", "velocity_limits"}),
     "urdf": (build_urdf, {"kind", "name", "robot", "urdf", "frame", "task", "gravity",
-                          "torque_limits", "q0_deg", "locked_joints"}),
+                          "torque_limits", "q0_deg", "locked_joints",
+                          "position_limits_deg", "velocity_limits"}),
 }
 
 TRAJECTORY_KEYS = {"kind", "displacement", "acceleration", "duration", "hold"}

@@ -1,0 +1,166 @@
+"""Joint position and velocity limits as linear bounds on the joint acceleration that
+stay feasible in discrete time (Del Prete, "Joint position and velocity bounds in
+discrete-time acceleration/torque control of robot manipulators", IEEE RA-L 3(1), 2018).
+
+With the report's integration (eq. 9) over one step ``dt`` [s],
+``qd+ = qd + dt a`` and ``q+ = q + dt qd + dt^2 a / 2``, the acceleration ``a``
+[rad/s^2] of each joint is bounded by the tightest of
+
+* the velocity box on the next velocity: ``-v <= qd + dt a <= v`` [rad/s];
+* the position box on the next position: ``lo <= q+ <= hi`` [rad];
+* the viability (braking) bound: from the next state the joint can still stop before
+  its position limit with the deceleration ``A`` [rad/s^2]:
+  ``qd+^2 <= 2 A (hi - q+)`` while moving up (and its mirror image). With
+  ``q+ = q + dt (qd + qd+) / 2`` this is a quadratic in ``qd+`` whose root gives
+  ``qd+ <= (-A dt + sqrt(A^2 dt^2 + 8 A (hi - q - dt qd / 2))) / 2``.
+
+If the state is viable (``qd^2 <= 2 A (hi - q)`` while moving up), braking with
+``a = -A`` keeps it exactly viable, so the viability bound never excludes ``-A``
+(mirror: ``+A``); with ``|qd| <= v`` and ``A <= v / dt`` the velocity box never
+excludes them either. The lower bound can still exceed the upper one from a state
+that was not viable (a plant that did not realise the commanded acceleration, a start
+at a limit); :func:`acceleration_bounds` then reports it and the caller relaxes these
+rows (keeping the torque box hard).
+
+:func:`limit_rows` gives the rows ``lower <= C qdd <= upper`` on the current
+acceleration (only the joints with a finite bound); :func:`on_samples` places them
+among the variables of a previewing QP, and :func:`previewed_velocity_rows` bounds the
+previewed velocities ``v_j = qd + T (qdd_0 + ... + qdd_{j-1})`` of such a QP.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from torquemin.core.model import Snapshot, limits_of
+
+
+@dataclass(frozen=True)
+class LimitRows:
+    """Rows ``lower <= C qdd <= upper`` on the (n,) current joint acceleration
+    [rad/s^2]: ``C`` (r, n) selects the ``joints`` with a finite bound; ``feasible`` is
+    False where some row has ``lower > upper`` (the limits cannot all hold this step)."""
+
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    joints: np.ndarray
+    feasible: bool
+
+    @property
+    def count(self) -> int:
+        return int(self.joints.size)
+
+
+def viability_upper(q: np.ndarray, qd: np.ndarray, upper: np.ndarray, dt: float,
+                    deceleration: float) -> np.ndarray:
+    """The largest acceleration [rad/s^2] after which each joint can still stop below
+    ``upper`` [rad] with ``deceleration`` [rad/s^2] (module docstring); ``inf`` where
+    ``upper`` is infinite. Where the next position must already move back
+    (``hi - q - dt qd / 2 < 0``) the bound is the one that brings ``qd+`` to the
+    largest value with ``q+ <= hi``."""
+    A = deceleration
+    room = upper - q - 0.5 * dt * qd  # [rad]
+    with np.errstate(invalid="ignore"):
+        disc = A * A * dt * dt + 8.0 * A * np.maximum(room, 0.0)
+        vmax = 0.5 * (-A * dt + np.sqrt(disc))  # [rad/s], >= 0
+    # a state already past the braking curve: at least keep q+ <= hi
+    vmax = np.where(room >= 0, vmax, 2.0 * room / dt)
+    bound = (vmax - qd) / dt
+    return np.where(np.isfinite(upper), bound, np.inf)
+
+
+def acceleration_bounds(q: np.ndarray, qd: np.ndarray, dt: float,
+                        position_lower: np.ndarray, position_upper: np.ndarray,
+                        velocity_limits: np.ndarray, deceleration: float,
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """``(a_lo, a_hi)`` [rad/s^2]: per joint the tightest of the velocity, position and
+    viability bounds on the current acceleration (module docstring); infinite where a
+    joint has no limit. ``a_lo > a_hi`` can occur only from a state that was not
+    viable."""
+    q, qd = np.asarray(q, float), np.asarray(qd, float)
+    v = np.asarray(velocity_limits, float)
+    lo = np.asarray(position_lower, float)
+    hi = np.asarray(position_upper, float)
+    with np.errstate(invalid="ignore"):
+        a_hi = np.minimum((v - qd) / dt, 2.0 * (hi - q - dt * qd) / (dt * dt))
+        a_lo = np.maximum((-v - qd) / dt, 2.0 * (lo - q - dt * qd) / (dt * dt))
+    a_hi = np.minimum(a_hi, viability_upper(q, qd, hi, dt, deceleration))
+    # the lower limit is the upper one of the mirrored joint (-q, -qd, -lo)
+    a_lo = np.maximum(a_lo, -viability_upper(-q, -qd, -lo, dt, deceleration))
+    a_hi = np.where(np.isnan(a_hi), np.inf, a_hi)
+    a_lo = np.where(np.isnan(a_lo), -np.inf, a_lo)
+    return a_lo, a_hi
+
+
+def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
+               position_upper: np.ndarray, velocity_limits: np.ndarray,
+               deceleration: float, velocity_fraction: float = 1.0,
+               position_margin: float = 0.0) -> LimitRows:
+    """The rows on the current acceleration at ``snap`` for one step ``dt`` [s]: the
+    velocity box shrunk to ``velocity_fraction`` of the limits, the position box shrunk by
+    ``position_margin`` [rad] on each side, the braking bound with ``deceleration``
+    [rad/s^2]. Joints without any finite bound get no row."""
+    n = snap.q.size
+    lo = np.asarray(position_lower, float) + position_margin
+    hi = np.asarray(position_upper, float) - position_margin
+    # a box narrower than twice the margin: its middle
+    narrow = lo > hi
+    if np.any(narrow):
+        mid = 0.5 * (np.asarray(position_lower, float) + np.asarray(position_upper, float))
+        lo, hi = np.where(narrow, mid, lo), np.where(narrow, mid, hi)
+    v = velocity_fraction * np.asarray(velocity_limits, float)
+    a_lo, a_hi = acceleration_bounds(snap.q, snap.qd, dt, lo, hi, v, deceleration)
+    joints = np.flatnonzero(np.isfinite(a_lo) | np.isfinite(a_hi))
+    C = np.eye(n)[joints]
+    lower, upper = a_lo[joints], a_hi[joints]
+    return LimitRows(C=C, lower=lower, upper=upper, joints=joints,
+                     feasible=bool(np.all(lower <= upper)))
+
+
+def robot_limit_rows(robot, snap: Snapshot, dt: float, deceleration: float,
+                     velocity_fraction: float = 1.0,
+                     position_margin: float = 0.0) -> LimitRows:
+    """:func:`limit_rows` with ``robot``'s own limits (none: no rows)."""
+    lower, upper, velocity = limits_of(robot)
+    return limit_rows(snap, dt, lower, upper, velocity, deceleration, velocity_fraction,
+                      position_margin)
+
+
+def on_samples(rows: LimitRows, size: int) -> np.ndarray:
+    """The rows' matrix among ``size`` variables whose first ``n`` are the current
+    acceleration ``qdd_0`` (the layout of a previewing QP, ``z = (qdd_0, qdd_1, ...)``)."""
+    C = np.zeros((rows.count, size))
+    C[:, :rows.C.shape[1]] = rows.C
+    return C
+
+
+def previewed_velocity_rows(qd: np.ndarray, velocity_limits: np.ndarray, horizon: float,
+                            samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The velocity box on the previewed velocities of a previewing QP with variables
+    ``z = (qdd_0, ..., qdd_N)`` (``N = samples``): for ``j = 1 .. N``,
+    ``-v - qd <= T (qdd_0 + ... + qdd_{j-1}) <= v - qd`` [rad/s] with ``T = horizon``
+    [s]. Returns ``(C, lower, upper)`` for the joints with a finite limit (rows sample
+    by sample)."""
+    qd = np.asarray(qd, float)
+    v = np.asarray(velocity_limits, float)
+    n = qd.size
+    joints = np.flatnonzero(np.isfinite(v))
+    k = joints.size
+    select = np.eye(n)[joints]
+    C = np.zeros((k * samples, n * (samples + 1)))
+    lower = np.empty(k * samples)
+    upper = np.empty(k * samples)
+    for j in range(1, samples + 1):
+        rows = slice((j - 1) * k, j * k)
+        for i in range(j):
+            C[rows, i * n:(i + 1) * n] = horizon * select
+        lower[rows] = -v[joints] - qd[joints]
+        upper[rows] = v[joints] - qd[joints]
+    return C, lower, upper
+
+
+__all__ = ["LimitRows", "acceleration_bounds", "viability_upper", "limit_rows",
+           "robot_limit_rows", "on_samples", "previewed_velocity_rows"]
