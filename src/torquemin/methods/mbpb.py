@@ -191,11 +191,14 @@ def _add_rest_posture(problem: Problem, snap: Snapshot, t: float, T: float,
                       F: np.ndarray, e: np.ndarray, weight: float, damping: float,
                       stiffness: float):
     """The null-space rest term past the end of the motion ``T_f``: the row
-    ``sqrt(weight r) M P (qdd_0 + d qd + k (q - q_0))`` [N m], penalised like a torque
-    (``P`` the inertia-weighted null-space projector, ``q_0`` the robot's start
-    configuration, the posture anchor; ``d`` [1/s], ``k`` [1/s^2]). It asks the
-    self-motion for the acceleration of a damped spring to the anchor, so that the
-    self-motion comes to rest at a fixed point instead of drifting where the torque cost
+    ``sqrt(weight r) m P (qdd_0 + d qd + k (q - q_0))`` [N m], penalised like a torque.
+    ``P = I - J#_M J`` is the inertia-weighted null-space projector, ``m = tr(M) / n``
+    [kg m^2] the mean joint inertia (so that a light wrist joint's self-motion is stopped
+    as firmly as a heavy one's: weighting by ``M`` itself would leave a joint of 1e-4
+    kg m^2 spinning), ``q_0`` the robot's start configuration, the posture anchor
+    (``k = 0`` by default: no anchor, the self-motion stops where it is), ``d`` [1/s],
+    ``k`` [1/s^2]. It asks the self-motion for the acceleration of a damped spring, so
+    that it comes to rest at a fixed point instead of drifting where the torque cost
     pulls it (gravity); the task rows keep the task part. ``r = min(1, (t - T_f) / T)``
     ramps it in over one preview interval ``T`` [s]."""
     duration = getattr(problem.trajectory, "duration", None)
@@ -203,12 +206,12 @@ def _add_rest_posture(problem: Problem, snap: Snapshot, t: float, T: float,
         return F, e
     ramp = min(1.0, (t - duration) / T)
     n = snap.q.size
-    sw = np.sqrt(weight * ramp)
-    MP = null_space_inertia(snap)
+    P = np.linalg.solve(snap.M, null_space_inertia(snap))
+    scaled = (np.sqrt(weight * ramp) * float(np.trace(snap.M)) / n) * P
     row = np.zeros((n, F.shape[1]))
-    row[:, :n] = sw * MP
+    row[:, :n] = scaled
     anchor = np.asarray(problem.robot.q0, float)
-    rhs = sw * (MP @ (damping * snap.qd + stiffness * (snap.q - anchor)))
+    rhs = scaled @ (damping * snap.qd + stiffness * (snap.q - anchor))
     return np.vstack([F, row]), np.concatenate([e, rhs])
 
 
@@ -379,7 +382,7 @@ class MBPB(Method):
         velocity_fraction: float = 0.95  # the velocity box used, of the limits
         position_margin: float = 0.01  # [rad] the position box shrunk on each side
         # null-space rest past the end of the motion: weight (dimensionless, relative
-        # to w_k) of || M P (qdd + d qd + k (q - q0)) ||^2 [N^2 m^2]
+        # to w_k) of || m P (qdd + d qd + k (q - q0)) ||^2 [N^2 m^2], m = tr(M) / n
         rest_weight: float = 0.0
         rest_damping: float = 20.0  # d [1/s]
         rest_stiffness: float = 0.0  # k [1/s^2], anchor: the start configuration
@@ -463,7 +466,8 @@ class MBPBD(MBPB):
 class MBPBR(MBPB):
     """MBPB brought to rest: self-motion (null-space) damping and a rest penalty on the
     previewed velocities past the end of the motion, no whole-momentum damping, the
-    previewed torque weighted twice the current one. The variant that meets the
+    previewed torque weighted twice the current one, and past the end of the motion a
+    null-space rest term that stops the self-motion against gravity. The variant that meets the
     bounded-and-stable goal on the report's scenarios at the lowest torque found (README,
     "Bounded and stable: mbpb"; its values were tuned on those two motions)."""
 
@@ -476,3 +480,6 @@ class MBPBR(MBPB):
         weight_future: float = 2.0  # w_+ (dimensionless), shared by the N samples
         null_space_damping: float = 6.0  # [1/s]: self-motion damping target -d M P v
         terminal_rest_weight: float = 20.0  # w_r, dimensionless (module docstring)
+        # past the end of the motion: the self-motion to rest, || m P (qdd + d qd) ||^2
+        # weighted 100 times the current torque (dimensionless); d = rest_damping
+        rest_weight: float = 100.0
