@@ -375,6 +375,11 @@ class PinocchioRobot:
         return TASKS[self.task]
 
     @property
+    def frame_id(self) -> int:
+        """The index of the task frame in :attr:`model`'s frames."""
+        return self._frame_id
+
+    @property
     def model(self):
         """The (reduced) Pinocchio model; do not modify it."""
         return self._model
