@@ -58,7 +58,7 @@ def test_refuses_non_planar_robot():
     class Other:
         name = "urdf arm"
 
-    with pytest.raises(UserInputError, match="planar arm only"):
+    with pytest.raises(UserInputError, match="planar arm and URDF robots"):
         optimal.check_robot(Other())
     with pytest.raises(UserInputError, match="objective"):
         optimal.OptimalOptions(objective="fastest")

@@ -13,7 +13,7 @@ import numpy as np
 
 from torquemin._optional import import_casadi
 from torquemin._version import __version__
-from torquemin.core.model import limits_of
+from torquemin.core.model import has_limits, limits_of
 from torquemin.core.result import LIMITS, Result
 from torquemin.core.step import Status
 from torquemin.errors import UserInputError
@@ -23,6 +23,7 @@ from torquemin.optimal.transcription import (ACTIVE_TOL, DEFAULT_TUBE, Grid,
                                              SolverSettings, Transcription, check_robot,
                                              resample, simulation_grid, states_of)
 from torquemin.robots import planar_expr as expr
+from torquemin.robots.planar import PlanarArm
 from torquemin.scenarios import Scenario, load_scenario
 from torquemin.simulate import simulate
 
@@ -55,11 +56,12 @@ class OptimalSolver:
     hold : seconds at rest after the motion [s]; ``None``: the scenario's.
     settings : IPOPT and continuation settings.
     warm_method : the local method whose run is the first guess (simulated on the
-        scenario; ``mtnd``: cheap and without the whip at the end of ``long``).
+        scenario); default ``mtnd`` (cheap and without the whip at the end of ``long``),
+        ``mbpbr`` on a robot with joint limits (its run keeps them).
     """
     def __init__(self, scenario, *, tube: float | None = DEFAULT_TUBE,
                  objective: str = "energy", hold: float | None = None,
-                 settings: SolverSettings = SolverSettings(), warm_method: str = "mtnd"):
+                 settings: SolverSettings = SolverSettings(), warm_method: str | None = None):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         check_robot(scenario.robot)
@@ -70,6 +72,8 @@ class OptimalSolver:
         self.scenario = scenario
         self.hold = scenario.hold if hold is None else hold
         self.settings = settings
+        if warm_method is None:  # a robot with joint limits: a run that keeps them
+            warm_method = "mbpbr" if has_limits(scenario.robot) else "mtnd"
         self.warm_method = warm_method
         self.grid = simulation_grid(scenario, self.hold)
         self._fine: Transcription | None = None
@@ -191,7 +195,10 @@ class OptimalSolver:
         tau = fine.torques(sol.q, sol.qd)
         q, qd = sol.q[:N], sol.qd[:N]
         qdd = np.diff(sol.qd, axis=0) / dt
-        x = np.column_stack(expr.task_position(robot, q))
+        if isinstance(robot, PlanarArm):
+            x = np.column_stack(expr.task_position(robot, q))
+        else:
+            x = np.array([robot.task_value(qk) for qk in q])
         t = np.arange(N) * dt
         x_desired = np.array([self.scenario.trajectory.sample(tk)[0] for tk in t])
         tracking = np.linalg.norm(x_desired - x, axis=1)

@@ -42,9 +42,15 @@ on ``short``):
 Only a run whose last IPOPT call returns ``Solve_Succeeded`` is called an optimum
 (``meta["optimal"]``); anything else is reported with IPOPT's own status.
 
+With the box (``bounds``), a robot's joint limits are bounds too: ``|qd_k| <= v``
+[rad/s] and ``lo <= q_k <= hi`` [rad] at every sample (none on the report's arm).
+
 Scope: the planar arm (:class:`~torquemin.robots.planar.PlanarArm`), whose dynamics
-:mod:`torquemin.robots.planar_expr` writes once for numpy and CasADi. URDF robots are
-out of scope: the Pinocchio PyPI wheel has no ``pinocchio.casadi``.
+:mod:`torquemin.robots.planar_expr` writes once for numpy and CasADi, and URDF robots
+(:class:`~torquemin.robots.pinocchio.PinocchioRobot`) with a planar or position task,
+through :mod:`torquemin.robots.casadi_dynamics` (a recursive Newton-Euler on CasADi
+symbols from the Pinocchio model; the PyPI wheel has no ``pinocchio.casadi``). Pose
+tasks are not transcribed yet.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from torquemin._optional import import_casadi
+from torquemin.core.model import limits_of
 from torquemin.core.result import Result
 from torquemin.errors import UserInputError
 from torquemin.robots import planar_expr as expr
@@ -74,12 +81,40 @@ ACTIVE_TOL = 1e-6
 
 def check_robot(robot: Any) -> None:
     """Refuse robots whose dynamics are not available as CasADi expressions."""
-    if not isinstance(robot, PlanarArm):
-        raise UserInputError(
-            f"the whole-motion optimum supports the planar arm only, not "
-            f"{getattr(robot, 'name', type(robot).__name__)!r} (URDF robots would need "
-            "pinocchio.casadi, which the Pinocchio PyPI wheel does not ship)",
-            field="robot.kind")
+    if isinstance(robot, PlanarArm):
+        return
+    task = getattr(robot, "task", None)
+    if hasattr(robot, "model") and hasattr(robot, "frame_id") and task in ("planar",
+                                                                            "position"):
+        return
+    if task == "pose":
+        raise UserInputError("the whole-motion optimum transcribes planar and position "
+                             "tasks, not a pose task (its orientation error is not "
+                             "written yet)", field="robot.task")
+    raise UserInputError(
+        f"the whole-motion optimum supports the planar arm and URDF robots, not "
+        f"{getattr(robot, 'name', type(robot).__name__)!r}", field="robot.kind")
+
+
+def robot_functions(robot: Any, ca, dt: float):
+    """CasADi functions ``torque(q_k, qd_k, qd_{k+1})`` [N m] (with ``qdd_k = (qd_{k+1} -
+    qd_k) / dt``) and ``position(q)`` (the task value [m]) of ``robot``: the planar arm's
+    closed form, or a URDF robot's recursive Newton-Euler and frame placement."""
+    n = robot.n_joints
+    qk, qdk, qdn = (ca.SX.sym(name, n) for name in ("q", "qd", "qd_next"))
+    qdd = (qdn - qdk) / dt
+    if isinstance(robot, PlanarArm):
+        ops = expr.casadi_ops()
+        tau = ca.vertcat(*expr.inverse_dynamics(robot, qk, qdk, qdd, ops))
+        x = ca.vertcat(*expr.task_position(robot, qk, ops))
+    else:
+        from torquemin.robots.casadi_dynamics import CasadiDynamics
+
+        dyn = CasadiDynamics.from_model(robot.model, robot.frame_id)
+        tau = dyn.rnea_expr(qk, qdk, qdd)
+        x = dyn.frame_placement_expr(qk)[1][:robot.task_dim]
+    return (ca.Function("torque", [qk, qdk, qdn], [tau]),
+            ca.Function("position", [qk], [x]))
 
 
 @dataclass(frozen=True)
@@ -87,7 +122,7 @@ class OptimalOptions:
     """What to optimise.
 
     bounds : keep every torque in the box ``limit_scale * [tau-, tau+]`` (centred on
-        ``mid``) [N m].
+        ``mid``) [N m], and every joint inside its position and velocity limits.
     rest : the arm at rest at the last sample (``qd_{N-1} = qd_N = 0``).
     tube : ``None`` for the exact task, else the tube half-width [m].
     objective : ``"energy"``, ``"weighted"`` or ``"peak"`` (see the module docstring).
@@ -198,16 +233,12 @@ class Transcription:
         self.scenario, self.grid, self.options, self.settings = scenario, grid, options, settings
         n, N, dt = robot.n_joints, grid.steps, grid.dt
         self.n = n
-        ops = expr.casadi_ops()
         mid, half = limit_normalisation(robot)
         self.mid, self.half = mid, half
+        self.position_lower, self.position_upper, self.velocity_limits = limits_of(robot)
 
         # Per-sample functions, mapped over the grid.
-        qk, qdk, qdn = (ca.SX.sym(name, n) for name in ("q", "qd", "qd_next"))
-        qdd = (qdn - qdk) / dt
-        tau = ca.vertcat(*expr.inverse_dynamics(robot, qk, qdk, qdd, ops))
-        torque = ca.Function("torque", [qk, qdk, qdn], [tau])
-        position = ca.Function("position", [qk], [ca.vertcat(*expr.task_position(robot, qk, ops))])
+        torque, position = robot_functions(robot, ca, dt)
 
         # Variables: w = [q_1, qd_1, ..., q_N, qd_N]; q_0 = q0 and qd_0 = 0 are fixed.
         W = ca.MX.sym("w", 2 * n, N)  # MX over mapped SX functions: fast to build
@@ -319,6 +350,9 @@ class Transcription:
         n, N = self.n, self.grid.steps
         lbx = np.full((N, 2 * n), -np.inf)
         ubx = np.full((N, 2 * n), np.inf)
+        if bounds:  # the joint limits at every sample (infinite where none)
+            lbx[:, :n], ubx[:, :n] = self.position_lower, self.position_upper
+            lbx[:, n:], ubx[:, n:] = -self.velocity_limits, self.velocity_limits
         if rest:  # rows N-2, N-1 hold samples N-1, N; columns n: are the velocities
             lbx[N - 2:, n:] = 0.0
             ubx[N - 2:, n:] = 0.0
