@@ -321,7 +321,9 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     if sol2 is None or not sol2.optimal:
         # stage 3 (only with joint limits, which can conflict with the torque box or
         # each other after a non-viable state): slack also on the limit rows, far
-        # costlier than the task's; the torque box stays hard
+        # costlier than the task's; the torque box stays hard. Should DAQP fail on it,
+        # the limit rows are dropped for this step (the torque box and the task slack
+        # of stage 2 alone, always feasible)
         if limits is None:
             raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
                                      f"{sol.exitflag}, relaxed {sol2.exitflag})")
@@ -329,6 +331,12 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
         limit_weights = np.full(limits.count, weight * LIMIT_SLACK_WEIGHT)
         sol2 = _solve_with_slack(H, f, A, C, lower, upper, sense,
                                  np.concatenate([slack_weights, limit_weights]), limit_rows)
+        if not sol2.optimal:
+            # last resort: the torque box alone (the limit rows dropped for this step)
+            torque_rows = tasks + rows - limits.count
+            sol2 = _solve_with_slack(H, f, A, C[:rows - limits.count],
+                                     lower[:torque_rows], upper[:torque_rows],
+                                     sense[:torque_rows], slack_weights, ())
         if not sol2.optimal:
             raise NumericalBreakdown(f"the bounded preview QP failed with relaxed joint "
                                      f"limits (DAQP exit flag {sol2.exitflag})")

@@ -375,6 +375,18 @@ class PinocchioRobot:
         return TASKS[self.task]
 
     @property
+    def joint_lower(self) -> np.ndarray:
+        """Where a study draws start angles from, at least [rad]: the position limits,
+        ``-pi`` where a joint has none (read by :mod:`torquemin.sweeps.study`)."""
+        return np.where(np.isfinite(self.position_lower), self.position_lower, -np.pi)
+
+    @property
+    def joint_upper(self) -> np.ndarray:
+        """Where a study draws start angles from, at most [rad]: the position limits,
+        ``pi`` where a joint has none."""
+        return np.where(np.isfinite(self.position_upper), self.position_upper, np.pi)
+
+    @property
     def frame_id(self) -> int:
         """The index of the task frame in :attr:`model`'s frames."""
         return self._frame_id
