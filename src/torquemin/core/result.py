@@ -21,7 +21,7 @@ from torquemin._files import atomic_output
 FORMAT_VERSION = 1
 
 SERIES = ("t", "q", "qd", "qdd", "tau", "tau_future", "x", "x_desired", "tracking_error",
-          "status", "step_time_ns", "task_slack", "qdd_realised")
+          "status", "step_time_ns", "task_slack", "qdd_realised", "model_time_ns")
 
 #: Optional joint-limit arrays (files written before them load as ``None``: no limits).
 LIMITS = ("position_lower", "position_upper", "velocity_limits")
@@ -44,6 +44,8 @@ class Result:
     tracking_error : (N,) norm of the task error [m for positions].
     status : (N,) :class:`torquemin.methods.Status` codes.
     step_time_ns : (N,) wall time of each method step [ns].
+    model_time_ns : (N,) wall time of each step's model snapshot (M, S, g, J, h, x at
+        the state) [ns], or ``None`` (results saved before it was measured).
     torque_lower, torque_upper : (n,) torque limits [N m].
     task_slack : (N, m) the slack of the task row where a bounded method relaxed the
         task [m/s^2 for positions] (zero where the task held), or ``None`` for methods
@@ -72,6 +74,7 @@ class Result:
     meta: dict[str, Any] = field(default_factory=dict)
     task_slack: np.ndarray | None = None
     qdd_realised: np.ndarray | None = None
+    model_time_ns: np.ndarray | None = None
     position_lower: np.ndarray | None = None
     position_upper: np.ndarray | None = None
     velocity_limits: np.ndarray | None = None
@@ -126,5 +129,5 @@ class Result:
             raise ResultFormatError(f"{path} is not a torquemin result ({exc})",
                                     field="result") from None
         optional = {name: arrays.pop(name, None)
-                    for name in ("tau_future", "qdd_realised", *LIMITS)}
+                    for name in ("tau_future", "qdd_realised", "model_time_ns", *LIMITS)}
         return cls(meta=meta, **optional, **arrays)

@@ -65,6 +65,10 @@ from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
 #: ``PREVIEW_SLACK_WEIGHT`` times that.
 TASK_SLACK_WEIGHT = 1e6
 PREVIEW_SLACK_WEIGHT = 1e-3
+#: DAQP's exit flag at its iteration limit, and the relative Tikhonov term of the retry
+#: (:func:`_solve`).
+ITERATION_LIMIT_FLAG = -4
+REGULARISATION = 1e-6
 #: Penalty on a joint-limit row's slack (only when the limits cannot hold: stage 3 of
 #: :func:`solve_bounded_preview`), relative to the current task row's.
 LIMIT_SLACK_WEIGHT = 1e3
@@ -303,7 +307,7 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
     sol = None
     if limits_hold:
         # stage 1: the task exactly
-        sol = solve_qp(H, f, np.vstack([A, C]), lower, upper, sense)
+        sol = _solve(H, f, np.vstack([A, C]), lower, upper, sense)
         if sol.optimal:
             return BoundedSolution(z=sol.z, task_slack=np.zeros(tasks),
                                    status=box_status(sol.multipliers, tasks), qp=sol,
@@ -358,7 +362,18 @@ def _solve_with_slack(H, f, A, C, lower, upper, sense, weights, slack_rows) -> Q
     C2[:tasks, :size] = A
     C2[tasks:, :size] = C
     C2[slack_rows, size + np.arange(k)] = 1.0
-    return solve_qp(H2, np.concatenate([f, np.zeros(k)]), C2, lower, upper, sense)
+    return _solve(H2, np.concatenate([f, np.zeros(k)]), C2, lower, upper, sense)
+
+
+def _solve(H, f, C, lower, upper, sense) -> QPSolution:
+    """DAQP on the QP; should it stop at its iteration limit (an ill-conditioned ``H``:
+    a wrist joint of 1e-4 kg m^2 gives its acceleration almost no torque cost), once
+    more with ``H + REGULARISATION * mean(diag H) I``."""
+    sol = solve_qp(H, f, C, lower, upper, sense)
+    if sol.exitflag != ITERATION_LIMIT_FLAG:
+        return sol
+    eps = REGULARISATION * float(np.trace(H)) / H.shape[0]
+    return solve_qp(H + eps * np.eye(H.shape[0]), f, C, lower, upper, sense)
 
 
 class MBPB(Method):

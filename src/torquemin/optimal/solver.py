@@ -32,6 +32,7 @@ from torquemin.simulate import simulate
 @dataclass
 class Stage:
     """One IPOPT call of a solve, for the record."""
+
     name: str
     status: str
     iterations: int
@@ -59,6 +60,7 @@ class OptimalSolver:
         scenario); default ``mtnd`` (cheap and without the whip at the end of ``long``),
         ``mbpbr`` on a robot with joint limits (its run keeps them).
     """
+
     def __init__(self, scenario, *, tube: float | None = DEFAULT_TUBE,
                  objective: str = "energy", hold: float | None = None,
                  settings: SolverSettings = SolverSettings(), warm_method: str | None = None):
@@ -296,6 +298,7 @@ class Margin:
     which IPOPT found the motion feasible, the largest ``infeasible`` at which it did
     not (``infeasible < s* <= feasible`` as far as a local solver can tell), the
     ``(s, IPOPT status)`` trials, and the feasible run at ``feasible``."""
+
     feasible: float
     infeasible: float
     trials: list
