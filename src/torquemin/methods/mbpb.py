@@ -32,13 +32,26 @@ Constraints:
 * the box on every previewed torque ``tau_j`` (with its true ``S_j``), hard, when
   ``bound_preview`` (default; a softened preview box -- a penalised slack -- was tried,
   behaved as the hard one on ``long`` and worse on ``short``, and was dropped: README);
-* the task rows as equalities.
+* the task rows as equalities;
+* on a robot with joint limits (``joint_limits``, default on; none on the report's arm),
+  the rows of :mod:`torquemin.methods.limits` on the current acceleration, hard: the
+  next velocity inside ``velocity_fraction`` of its box, the next position inside the
+  position box shrunk by ``position_margin`` [rad], and the braking (viability) bound
+  with ``max_deceleration`` [rad/s^2] (Del Prete, IEEE RA-L 2018), the tightest of the
+  three per joint.
+
+``rest_weight`` (mbpbr: 100) adds past the end of the motion the null-space rest term of
+:func:`_add_rest_posture`, so that the self-motion stops against gravity instead of
+drifting.
 
 When that QP has no solution (the box and the task cannot both hold), a second QP puts a
 slack ``s`` [m/s^2 for a position task] on every task row, ``A z + s = b``, penalised far
 above the torque cost (the current row's slack 1000 times more than the previewed ones),
 keeps every box hard (so the applied torque stays inside the box), reports
-``INFEASIBLE_RELAXED`` and records the current row's slack in ``Step.task_slack``.
+``INFEASIBLE_RELAXED`` and records the current row's slack in ``Step.task_slack``. With
+joint limits, should that fail too (the limits and the torque box conflict after a
+state that was not viable, e.g. on another plant), a third QP also puts a slack on the
+limit rows, 1000 times costlier than the task's, the torque box still hard.
 """
 
 from __future__ import annotations
