@@ -59,17 +59,15 @@ def viability_upper(q: np.ndarray, qd: np.ndarray, upper: np.ndarray, dt: float,
     """The largest acceleration [rad/s^2] after which each joint can still stop below
     ``upper`` [rad] with ``deceleration`` [rad/s^2] (module docstring); ``inf`` where
     ``upper`` is infinite. Where the next position must already move back
-    (``hi - q - dt qd / 2 < 0``) the bound is the one that brings ``qd+`` to the
-    largest value with ``q+ <= hi``."""
+    (``room = hi - q - dt qd / 2 < 0``) the bound is the one that brings ``qd+`` to the
+    largest value with ``q+ <= hi``, ``2 room / dt``. The bound implies the one-step
+    position box ``q+ <= hi`` (``qd+ <= 2 room / dt``)."""
     A = deceleration
-    room = upper - q - 0.5 * dt * qd  # [rad]
-    with np.errstate(invalid="ignore"):
-        disc = A * A * dt * dt + 8.0 * A * np.maximum(room, 0.0)
-        vmax = 0.5 * (-A * dt + np.sqrt(disc))  # [rad/s], >= 0
-    # a state already past the braking curve: at least keep q+ <= hi
-    vmax = np.where(room >= 0, vmax, 2.0 * room / dt)
-    bound = (vmax - qd) / dt
-    return np.where(np.isfinite(upper), bound, np.inf)
+    room = upper - q - 0.5 * dt * qd  # [rad]; inf where there is no limit
+    # one of the two terms is zero: the braking root for room >= 0, else 2 room / dt
+    vmax = (0.5 * (np.sqrt(A * A * dt * dt + 8.0 * A * np.maximum(room, 0.0)) - A * dt)
+            + (2.0 / dt) * np.minimum(room, 0.0))  # [rad/s]
+    return (vmax - qd) / dt
 
 
 def acceleration_bounds(q: np.ndarray, qd: np.ndarray, dt: float,
@@ -79,20 +77,19 @@ def acceleration_bounds(q: np.ndarray, qd: np.ndarray, dt: float,
     """``(a_lo, a_hi)`` [rad/s^2]: per joint the tightest of the velocity, position and
     viability bounds on the current acceleration (module docstring); infinite where a
     joint has no limit. ``a_lo > a_hi`` can occur only from a state that was not
-    viable."""
+    viable. Both sides in one pass: the lower limit is the upper one of the mirrored
+    joint ``(-q, -qd, -lo)``."""
     q, qd = np.asarray(q, float), np.asarray(qd, float)
     v = np.asarray(velocity_limits, float)
-    lo = np.asarray(position_lower, float)
-    hi = np.asarray(position_upper, float)
-    with np.errstate(invalid="ignore"):
-        a_hi = np.minimum((v - qd) / dt, 2.0 * (hi - q - dt * qd) / (dt * dt))
-        a_lo = np.maximum((-v - qd) / dt, 2.0 * (lo - q - dt * qd) / (dt * dt))
-    a_hi = np.minimum(a_hi, viability_upper(q, qd, hi, dt, deceleration))
-    # the lower limit is the upper one of the mirrored joint (-q, -qd, -lo)
-    a_lo = np.maximum(a_lo, -viability_upper(-q, -qd, -lo, dt, deceleration))
-    a_hi = np.where(np.isnan(a_hi), np.inf, a_hi)
-    a_lo = np.where(np.isnan(a_lo), -np.inf, a_lo)
-    return a_lo, a_hi
+    both_q = np.concatenate([q, -q])
+    both_qd = np.concatenate([qd, -qd])
+    limit = np.concatenate([np.asarray(position_upper, float),
+                            -np.asarray(position_lower, float)])
+    # (no inf - inf can occur: q and qd are finite, so infinite limits give +-inf)
+    bound = np.minimum((np.concatenate([v, v]) - both_qd) / dt,
+                       viability_upper(both_q, both_qd, limit, dt, deceleration))
+    n = q.size
+    return -bound[n:], bound[:n]
 
 
 def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
@@ -106,18 +103,38 @@ def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
     n = snap.q.size
     lo = np.asarray(position_lower, float) + position_margin
     hi = np.asarray(position_upper, float) - position_margin
-    # a box narrower than twice the margin: its middle
-    narrow = lo > hi
-    if np.any(narrow):
+    narrow = lo > hi  # a box narrower than twice the margin: its middle
+    if narrow.any():
         mid = 0.5 * (np.asarray(position_lower, float) + np.asarray(position_upper, float))
         lo, hi = np.where(narrow, mid, lo), np.where(narrow, mid, hi)
     v = velocity_fraction * np.asarray(velocity_limits, float)
     a_lo, a_hi = acceleration_bounds(snap.q, snap.qd, dt, lo, hi, v, deceleration)
-    joints = np.flatnonzero(np.isfinite(a_lo) | np.isfinite(a_hi))
-    C = np.eye(n)[joints]
-    lower, upper = a_lo[joints], a_hi[joints]
+    finite = np.isfinite(a_lo) | np.isfinite(a_hi)
+    if finite.all():
+        joints, C, lower, upper = _ALL[n], _EYE[n], a_lo, a_hi
+    else:
+        joints = np.flatnonzero(finite)
+        C, lower, upper = np.eye(n)[joints], a_lo[joints], a_hi[joints]
     return LimitRows(C=C, lower=lower, upper=upper, joints=joints,
-                     feasible=bool(np.all(lower <= upper)))
+                     feasible=bool((lower <= upper).all()))
+
+
+class _Cache(dict):
+    """Read-only constant arrays per joint count (built once)."""
+
+    def __init__(self, build):
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, n):
+        value = self._build(n)
+        value.setflags(write=False)
+        self[n] = value
+        return value
+
+
+_EYE = _Cache(np.eye)
+_ALL = _Cache(np.arange)
 
 
 def robot_limit_rows(robot, snap: Snapshot, dt: float, deceleration: float,
