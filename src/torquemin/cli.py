@@ -235,11 +235,18 @@ def sweep(
 @app.command()
 def summarize(
     folder: Path = typer.Argument(..., help="A results folder written by `sweep`."),
+    as_json: bool = typer.Option(False, "--json",
+                                 help="Print the summary as one JSON object instead."),
 ) -> None:
     """Summarise a sweep: a table per method and parameters, and figures, into FOLDER."""
+    import json
+
     from torquemin.sweeps.summarize import summarize as summarize_folder
 
     summary = summarize_folder(folder)
+    if as_json:
+        typer.echo(json.dumps(summary.as_json(), indent=1))
+        return
     typer.echo(summary.text())
     typer.echo("wrote " + ", ".join(str(p) for p in summary.files + summary.figures))
 

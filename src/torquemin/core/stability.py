@@ -4,7 +4,9 @@ A run meets the goal when
 
 * no torque is over its limit by more than :data:`torquemin.metrics.LIMIT_TOL` (1e-6 N m);
 * it ends at rest: final ``||qd|| < FINAL_SPEED`` [rad/s];
-* it tracks: max task error ``< TRACKING`` [m];
+* it tracks: max task error ``< TRACKING + TRACKING_TOL`` [m] (the tolerance lets a
+  run that rides the edge of a ``TRACKING``-wide tube -- the whole-motion optimum in its
+  2 mm tube, to IPOPT's constraint tolerance -- count as tracked);
 * it does not chatter: away from the instants where the reference acceleration jumps
   (a bang-bang line's start, switch at ``T_f / 2`` and stop at ``T_f``), no joint's
   torque changes by more than ``CHATTER_STEP`` of its limit from one step to the next.
@@ -33,6 +35,7 @@ from torquemin.core.result import Result
 
 FINAL_SPEED = 0.05  # [rad/s]
 TRACKING = 2e-3  # [m]
+TRACKING_TOL = 1e-9  # [m]
 CHATTER_STEP = 0.05  # [fraction of the torque limit per step]
 #: Steps on either side of a reference-acceleration jump left out of the chatter check.
 JUMP_WINDOW_STEPS = 2
@@ -82,7 +85,7 @@ def goal(result: Result, problem: Problem) -> dict[str, Any]:
     }
     report["bounded_ok"] = report["steps_over_limit"] == 0
     report["rest_ok"] = speed < FINAL_SPEED
-    report["tracking_ok"] = report["max_tracking_error"] < TRACKING
+    report["tracking_ok"] = report["max_tracking_error"] < TRACKING + TRACKING_TOL
     report["chatter_ok"] = step <= CHATTER_STEP
     report["ok"] = (report["bounded_ok"] and report["rest_ok"] and report["tracking_ok"]
                     and report["chatter_ok"] and result.error is None)

@@ -34,6 +34,10 @@ A study is TOML (units in brackets)::
     preview_steps = [1, 10, 100]    # a list is a grid; a single value is fixed
     [[methods]]
     name = "mtn"
+    [[methods]]
+    name = "optimal"                # the whole-motion optimum of each motion, its
+    tube = 0.002                    #   feasibility and the runs' optimum_ratio: options
+                                    #   bounds, rest, tube [m] (torquemin.sweeps.optimum)
 
 Random motions are drawn from ``numpy.random.default_rng([seed, robot index, motion
 index])``, so motion ``i`` is the same whatever the count: raising ``count`` or adding
@@ -59,6 +63,8 @@ from torquemin.methods.registry import METHODS, make_method
 from torquemin.scenarios import load_scenario
 from torquemin.scenarios.schema import (ROBOT_KINDS, section, gains, number, numbers,
                                         read_toml, string)
+from torquemin.sweeps.optimum import (OPTIMUM, OPTIMUM_TYPES, check_casadi,
+                                      check_optimum_robot, optimum_sets)
 from torquemin.core.trajectories import BangBangLine, Line, QuinticLine
 
 
@@ -153,6 +159,10 @@ class Study:
         """Every parameter name any method of the study has, with its Python type."""
         out: dict[str, type] = {}
         for name, _ in self.method_sets:
+            if name == OPTIMUM:
+                for key, kind in OPTIMUM_TYPES.items():
+                    out.setdefault(key, kind)
+                continue
             for f in dataclasses.fields(METHODS[name].Params):
                 kind = f.type if isinstance(f.type, type) else {
                     "float": float, "int": int, "bool": bool}.get(str(f.type), str)
@@ -343,9 +353,12 @@ def method_sets(entries: Any) -> list[tuple[str, dict]]:
             raise StudyError(f"need a table with a method name; allowed names: "
                              f"{', '.join(METHODS)}", field=where)
         name = entry["name"].lower()
+        if name == OPTIMUM:
+            out += _optimum_entry(entry, where, seen)
+            continue
         if name not in METHODS:
             raise StudyError(f"unknown method {entry['name']!r}; allowed: "
-                             f"{', '.join(METHODS)}", field=f"{where}.name")
+                             f"{', '.join(METHODS)}, {OPTIMUM}", field=f"{where}.name")
         grid = {}
         for key, value in entry.items():
             if key == "name":
@@ -367,6 +380,43 @@ def method_sets(entries: Any) -> list[tuple[str, dict]]:
             seen.add(key)
             out.append((name, params))
     return out
+
+
+def _optimum_entry(entry: dict, where: str, seen: set[str]) -> list[tuple[str, dict]]:
+    """The option sets of an ``optimal`` entry (see :mod:`torquemin.sweeps.optimum`)."""
+    try:
+        check_casadi(f"{where}.name")
+        sets = optimum_sets(entry, where)
+    except UserInputError as exc:
+        raise StudyError(str(exc)) from None
+    out = []
+    for params in sets:
+        key = canonical_hash([OPTIMUM, params])
+        if key in seen:
+            raise StudyError(f"method {OPTIMUM!r} with {params} appears twice", field=where)
+        seen.add(key)
+        out.append((OPTIMUM, params))
+    return out
+
+
+def _check_optimum_robots(methods: list[tuple[str, dict]], entries: list,
+                          motions: list[Motion]) -> None:
+    """Refuse an ``optimal`` entry when a robot of the study's motions is one the optimum
+    does not support."""
+    if not any(name == OPTIMUM for name, _ in methods):
+        return
+    index = next(i for i, e in enumerate(entries)
+                 if (e if isinstance(e, str) else e.get("name", "")).lower() == OPTIMUM)
+    checked: set[str] = set()
+    for motion in motions:
+        key = canonical_hash(motion.robot)
+        if key in checked:
+            continue
+        checked.add(key)
+        try:
+            check_optimum_robot(build_robot(motion.robot), f"methods[{index}].name")
+        except UserInputError as exc:
+            raise StudyError(f"{exc} (motion {motion.motion_id})") from None
 
 
 # ---------------------------------------------------------------- the study
@@ -473,6 +523,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
     ids = [m.motion_id for m in motions]
     if len(set(ids)) != len(ids):
         raise StudyError("a scenario is listed twice", field="motions.scenarios")
+    _check_optimum_robots(methods, data["methods"], motions)
 
     # The fingerprint covers what a run means (each robot with its generator settings
     # and control, and the seed), not the study's extent (the count, the method grids,

@@ -1,6 +1,8 @@
 """The table and figures of a sweep folder: per method and parameter set, how often the
-torque limits held, how often the arm ended at rest, and the spread of peak torque,
-effort and step time."""
+torque limits held with the task kept, how often the arm ended at rest, the spread of
+peak torque, effort and step time, and -- when the study has the whole-motion optimum
+(:mod:`torquemin.sweeps.optimum`) -- success on the motions the optimum found feasible,
+the effort over the optimum's, and what happens on the infeasible ones."""
 
 from __future__ import annotations
 
@@ -14,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from torquemin._files import write_atomic
-from torquemin.core.stability import FINAL_SPEED
+from torquemin.core.stability import FINAL_SPEED, TRACKING, TRACKING_TOL
 from torquemin.methods.registry import METHODS
+from torquemin.sweeps.optimum import OPTIMUM, OPTIMUM_DEFAULTS, joined_table, optimum_join
 from torquemin.sweeps.sweep import ResultsFolder, load_table
 from torquemin.viz.plotting import method_color, plt, save_figure
 from torquemin.viz.table import render
@@ -31,8 +34,15 @@ COLUMNS = (
     ("params", "parameters"),
     ("runs", "runs"),
     ("failed", "failed"),
-    ("within_limits", "within limits"),
+    ("within_limits", "within limits, tracked"),
     ("at_rest", "at rest"),
+    ("feasible_runs", "feasible"),
+    ("success_on_feasible", "goal met on feasible"),
+    ("optimum_ratio_median", "int/optimum [-] median"),
+    ("optimum_ratio_p95", "p95"),
+    ("in_box_on_infeasible", "in box on infeasible"),
+    ("deviation_median_on_infeasible", "task deviation on infeasible median [m]"),
+    ("unknown_share", "unknown"),
     ("peak_norm_torque_median", "peak |tau|/limit median"),
     ("peak_norm_torque_p95", "p95"),
     ("effort_median", "int ||tau||^2 median [N^2 m^2 s]"),
@@ -53,6 +63,10 @@ class Summary:
         cols = [c for c in COLUMNS if c[0] != "robot" or len(robots) > 1]
         return render([h for _, h in cols], [[r[k] for k, _ in cols] for r in self.rows])
 
+    def as_json(self) -> dict:
+        """The summary as one JSON-ready object (see :func:`summary_json`)."""
+        return summary_json(self.rows)
+
 
 def _percentiles(values: np.ndarray) -> tuple[float | None, float | None]:
     values = values[np.isfinite(values)]
@@ -64,11 +78,16 @@ def _percentiles(values: np.ndarray) -> tuple[float | None, float | None]:
 def group_rows(table) -> list[dict]:
     """One summary row per (robot, method, parameters), in the order first seen.
 
-    ``within_limits`` and ``at_rest`` are shares of all runs of the group (a run that
-    raised or broke down counts as neither); the percentiles are over the runs with
-    metrics. Peak normalised torque is max |tau_i| / limit_i (1 = at the limit).
+    ``within_limits`` (no torque over its limit *and* the task kept: max tracking error
+    below the goal's :data:`~torquemin.core.stability.TRACKING`, so a run that abandoned
+    the task is no success) and ``at_rest`` are shares of all runs of the group (a run
+    that raised or broke down counts as neither); ``over_limit`` is the share of runs
+    with a torque over its limit; the percentiles are over the runs with metrics. Peak
+    normalised torque is max |tau_i| / limit_i (1 = at the limit). The columns on
+    feasible and infeasible motions are those of :func:`feasibility_columns`.
     """
     data = table.to_pydict()
+    data.update(optimum_join(data))
     count = table.num_rows
     groups: dict[tuple, list[int]] = {}
     for i in range(count):
@@ -93,8 +112,11 @@ def group_rows(table) -> list[dict]:
         outcome = [data["outcome"][i] for i in idx]
         ok = np.array([o == "ok" for o in outcome])
         over = data.get("over_limit_fraction", [None] * count)
-        within = np.array([o == "ok" and over[i] is not None and max(over[i]) == 0.0
+        in_box = np.array([o == "ok" and over[i] is not None and max(over[i]) == 0.0
                            for o, i in zip(outcome, idx)])
+        tracked = np.nan_to_num(column("max_tracking_error", idx), nan=np.inf) \
+            < TRACKING + TRACKING_TOL
+        within = in_box & tracked
         final_speed = column("final_joint_speed_norm", idx)
         at_rest = ok & (np.nan_to_num(final_speed, nan=np.inf) < REST_SPEED)
         peak = _percentiles(column("peak_normalised_torque", idx))
@@ -104,11 +126,86 @@ def group_rows(table) -> list[dict]:
             "robot": robot, "method": method, "params": describe_params(method, params, varying.get(method, set())),
             "params_json": params, "runs": len(idx), "failed": int((~ok).sum()),
             "within_limits": float(within.mean()), "at_rest": float(at_rest.mean()),
+            "over_limit": float((ok & ~in_box).mean()),
             "peak_norm_torque_median": peak[0], "peak_norm_torque_p95": peak[1],
             "effort_median": effort[0], "effort_p95": effort[1],
             "step_us_median": step[0], "step_us_p95": step[1],
         })
+        rows[-1].update(feasibility_columns(data, idx))
     return rows
+
+
+def feasibility_columns(data: dict[str, list], idx: list[int]) -> dict:
+    """The group ``idx``'s numbers on feasible and infeasible motions, from the columns
+    ``data`` of a results table joined with :func:`~torquemin.sweeps.optimum.optimum_join`:
+
+    - ``feasible_runs``: runs on motions whose bounded at-rest optimum in the goal's
+      tube is ``feasible``; ``success_on_feasible``: the share of them that finished and
+      meet :func:`torquemin.core.stability.goal` (column ``goal_ok``);
+    - ``optimum_ratio_median`` / ``_p95``: of the runs' ``optimum_ratio`` (integral of
+      ||tau||^2 over the optimum's in the run's tube) [-], over the runs that have one;
+    - ``infeasible_runs``; ``in_box_on_infeasible``: the share of them that finished
+      with no torque over its limit; ``deviation_median_on_infeasible``: their median
+      max tracking error [m] (over the runs that finished);
+    - ``unknown_runs`` and ``unknown_share``: runs on motions labelled ``unknown`` (IPOPT
+      neither succeeded nor proved the motion infeasible, the optimum raised) or with
+      no optimum in the study.
+
+    A share or statistic over no runs is ``None``.
+    """
+    feas = [data["motion_feasibility"][i] for i in idx]
+    empty = [None] * len(data["outcome"])
+
+    def get(name: str, i: int):
+        return data.get(name, empty)[i]
+
+    feasible = [i for i, f in zip(idx, feas) if f == "feasible"]
+    infeasible = [i for i, f in zip(idx, feas) if f == "infeasible"]
+    unknown = len(idx) - len(feasible) - len(infeasible)
+
+    def share(flags: list[bool]) -> float | None:
+        return float(np.mean(flags)) if flags else None
+
+    success = share([get("outcome", i) == "ok" and bool(get("goal_ok", i)) for i in feasible])
+    ratios = np.array([get("optimum_ratio", i) for i in feasible
+                       if get("optimum_ratio", i) is not None], float)
+    ratio = _percentiles(ratios)
+    in_box = share([get("outcome", i) == "ok" and get("over_limit_fraction", i) is not None
+                    and max(get("over_limit_fraction", i)) == 0.0 for i in infeasible])
+    deviation = np.array([get("max_tracking_error", i) for i in infeasible
+                          if get("outcome", i) == "ok"
+                          and get("max_tracking_error", i) is not None], float)
+    return {"feasible_runs": len(feasible), "success_on_feasible": success,
+            "optimum_ratio_median": ratio[0], "optimum_ratio_p95": ratio[1],
+            "infeasible_runs": len(infeasible), "in_box_on_infeasible": in_box,
+            "deviation_median_on_infeasible": _percentiles(deviation)[0],
+            "unknown_runs": unknown, "unknown_share": unknown / len(idx) if idx else None}
+
+
+#: The keys of each method's entry in :func:`summary_json`.
+JSON_KEYS = ("method", "params", "runs", "feasible_runs", "success_on_feasible",
+             "optimum_ratio_median", "optimum_ratio_p95", "in_box_on_infeasible",
+             "unknown_runs", "robot", "params_json", "failed", "within_limits", "at_rest",
+             "infeasible_runs", "deviation_median_on_infeasible", "unknown_share")
+
+
+def summary_json(rows: list[dict]) -> dict:
+    """The summary as one JSON-ready object: ``{"methods": [...]}``, one entry per row
+    of :func:`group_rows` with the keys :data:`JSON_KEYS` (``params`` the parameters as
+    an object, ``params_json`` as text)."""
+    methods = []
+    for row in rows:
+        entry = {k: row.get(k) for k in JSON_KEYS}
+        entry["params"] = json.loads(row["params_json"])
+        methods.append(entry)
+    return {"methods": methods}
+
+
+def joined_runs(out: str | os.PathLike):
+    """The results table of the sweep folder ``out``, one row per run, with each run's
+    ``optimum_ratio`` and its motion's feasibility joined in (see
+    :func:`torquemin.sweeps.optimum.optimum_join`)."""
+    return joined_table(load_table(out))
 
 
 def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
@@ -128,7 +225,9 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
     write_atomic(csv_path, buffer.getvalue())
     txt_path = folder.path / "summary.txt"
     write_atomic(txt_path, summary.text() + "\n")
-    summary.files += [csv_path, txt_path]
+    json_path = folder.path / "summary.json"
+    write_atomic(json_path, json.dumps(summary.as_json(), indent=1) + "\n")
+    summary.files += [csv_path, txt_path, json_path]
     if figures:
         summary.figures = save_figures(table, rows, folder.path)
     return summary
@@ -142,7 +241,8 @@ def describe_params(method: str, params_json: str, shown: set[str] = frozenset()
     if not params:
         return "-"
     cls = METHODS.get(method)
-    defaults = cls().describe_params() if cls is not None else {}
+    defaults = cls().describe_params() if cls is not None else \
+        dict(OPTIMUM_DEFAULTS) if method == OPTIMUM else {}
     changed = {k: v for k, v in params.items() if k in shown or defaults.get(k) != v}
     return ", ".join(f"{k}={v}" for k, v in changed.items()) or "defaults"
 
@@ -154,9 +254,10 @@ def _label(row: dict) -> str:
 
 def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
     """``violation_vs_preview.png`` (share of runs over a torque limit against MBP's
-    preview length, one line per method that has ``preview_steps``) and
+    preview length, one line per method that has ``preview_steps``),
     ``peak_torque_distribution.png`` (peak normalised torque per method and parameter
-    set)."""
+    set) and, when the study has the optimum, ``optimum_ratio.png``
+    (:func:`optimum_ratio_figure`)."""
     paths = []
     preview = {}
     for row in rows:
@@ -164,8 +265,7 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         if "preview_steps" in params:
             key = (row["robot"], row["method"], json.dumps(
                 {k: v for k, v in params.items() if k != "preview_steps"}, sort_keys=True))
-            preview.setdefault(key, []).append((params["preview_steps"],
-                                                1.0 - row["within_limits"]))
+            preview.setdefault(key, []).append((params["preview_steps"], row["over_limit"]))
     if preview:
         fig, ax = plt.subplots(figsize=(6.4, 4.0))
         dts = sorted(set(table.column("dt").to_pylist()))
@@ -176,7 +276,7 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
                     color=method_color(method) if len(preview) <= 2 else None)
         others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])]
         for i, (row, style) in enumerate(zip(others, itertools.cycle([":", "--", "-."]))):
-            ax.axhline(1.0 - row["within_limits"], ls=style, lw=1.2,
+            ax.axhline(row["over_limit"], ls=style, lw=1.2,
                        color=f"C{(len(preview) + i) % 10}", label=f"{_label(row)} (no preview)")
         ax.set_xscale("log")
         ax.set_xlabel("preview length [control steps]"
@@ -211,5 +311,46 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         ax.legend(fontsize=8, loc="lower right")
         ax.set_title("Peak normalised torque per method")
         paths.append(save_figure(fig, folder / "peak_torque_distribution.png"))
+    ratio = optimum_ratio_figure(data, rows, folder)
+    if ratio is not None:
+        paths.append(ratio)
     return paths
+
+
+def optimum_ratio_figure(data: dict[str, list], rows: list[dict], folder: Path) -> Path | None:
+    """``optimum_ratio.png``: per method and parameter set, the runs' integral of
+    ||tau||^2 over the bounded at-rest optimum's on the same motion in the same tube
+    (dimensionless, log axis; box 25-75 %, whiskers 5-95 %, every run a dot), on the
+    motions the optimum found feasible. ``None`` when no run has a ratio."""
+    if "optimum_ratio" not in data:
+        data = dict(data, **optimum_join(data))
+    series, labels, names = [], [], []
+    for row in rows:
+        values = [v for r, m, p, f, v in zip(data["robot"], data["method"], data["params"],
+                                             data["motion_feasibility"], data["optimum_ratio"])
+                  if (r, m, p) == (row["robot"], row["method"], row["params_json"])
+                  and f == "feasible" and v is not None and v > 0]
+        if values:
+            series.append(values)
+            labels.append(_label(row) if len({r["robot"] for r in rows}) == 1
+                          else f"{_label(row)} [{row['robot']}]")
+            names.append(row["method"])
+    if not series:
+        return None
+    fig, ax = plt.subplots(figsize=(7.0, 0.4 * len(series) + 1.6))
+    ax.boxplot(series, orientation="horizontal", tick_labels=labels, whis=(5, 95),
+               showfliers=False)
+    rng = np.random.default_rng(0)  # jitter of the dots only
+    for k, (values, name) in enumerate(zip(series, names), start=1):
+        ax.plot(values, k + rng.uniform(-0.18, 0.18, len(values)), ".", ms=3, alpha=0.5,
+                color=method_color(name))
+    ax.axvline(1.0, color="black", lw=1, ls="--", label="the optimum (ratio 1)")
+    ax.set_xscale("log")
+    ax.set_xlabel("integral of ||tau||^2 over the bounded at-rest optimum's, same motion "
+                  "and tube [-]")
+    ax.invert_yaxis()
+    ax.grid(True, axis="x", which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title("Effort over the per-motion optimum (feasible motions)")
+    return save_figure(fig, folder / "optimum_ratio.png")
 

@@ -42,6 +42,8 @@ from torquemin.methods.registry import make_method
 from torquemin.simulate import simulate
 from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
                                     load_study)
+from torquemin.sweeps.optimum import (OPTIMUM, goal_columns, motion_problem,
+                                      optimum_columns, solve_motion)
 
 #: Seconds to wait for a Dask scheduler to answer (and for it to have a worker).
 CONNECT_TIMEOUT_S = 5.0
@@ -104,12 +106,18 @@ def execute_run(task: dict) -> dict:
     start = time.perf_counter()
     result = None
     try:
-        result = simulate_motion(motion, task["method"], task["params"])
+        if task["method"] == OPTIMUM:  # one NLP solve; IPOPT's status is in the row
+            row["feasibility"] = "unknown"  # until IPOPT says otherwise
+            result = solve_motion(motion, _robot(motion.robot), task["params"])
+            row.update(optimum_columns(result))
+        else:
+            result = simulate_motion(motion, task["method"], task["params"])
         if result.steps == 0:  # broke down at the first step: no metrics, say why
             raise NumericalBreakdown(result.error)
         values = metrics(result)
         row["outcome"] = "breakdown" if result.error else "ok"
         row.update(metric_columns(values))
+        row.update(goal_columns(result, motion_problem(motion, _robot(motion.robot))))
     except Exception as exc:  # a failing run is a row, not a crashed sweep
         row["outcome"] = "raised"
         row["error"] = f"{type(exc).__name__}: {exc}"
