@@ -154,12 +154,17 @@ def motion_scenario(motion: Any, robot: Any):
                     hold=motion.hold)
 
 
+#: IPOPT and continuation settings of the optimum in a study (the optimum's defaults).
+SETTINGS = SolverSettings()
+
+
 def solve_motion(motion: Any, robot: Any, params: dict,
-                 settings: SolverSettings = SolverSettings()):
+                 settings: SolverSettings | None = None):
     """The optimum of ``motion`` with the options ``params`` (bounds, rest, tube [m]):
-    a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status."""
+    a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status. ``settings``
+    default to :data:`SETTINGS`."""
     solver = OptimalSolver(motion_scenario(motion, robot), tube=float(params["tube"]),
-                           hold=motion.hold, settings=settings)
+                           hold=motion.hold, settings=settings or SETTINGS)
     return solver.solve(bounds=bool(params["bounds"]), rest=bool(params["rest"]))
 
 

@@ -388,7 +388,7 @@ def _optimum_entry(entry: dict, where: str, seen: set[str]) -> list[tuple[str, d
         check_casadi(f"{where}.name")
         sets = optimum_sets(entry, where)
     except UserInputError as exc:
-        raise StudyError(str(exc)) from None
+        raise _as_study_error(exc) from None
     out = []
     for params in sets:
         key = canonical_hash([OPTIMUM, params])
@@ -416,7 +416,15 @@ def _check_optimum_robots(methods: list[tuple[str, dict]], entries: list,
         try:
             check_optimum_robot(build_robot(motion.robot), f"methods[{index}].name")
         except UserInputError as exc:
-            raise StudyError(f"{exc} (motion {motion.motion_id})") from None
+            raise _as_study_error(exc, f" (motion {motion.motion_id})") from None
+
+
+def _as_study_error(exc: UserInputError, suffix: str = "") -> StudyError:
+    """``exc`` as a :class:`StudyError` naming the same field."""
+    message = str(exc)
+    if exc.field and message.startswith(f"{exc.field}: "):
+        message = message[len(exc.field) + 2:]
+    return StudyError(message + suffix, field=exc.field)
 
 
 # ---------------------------------------------------------------- the study

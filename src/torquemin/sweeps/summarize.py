@@ -346,6 +346,12 @@ def optimum_ratio_figure(data: dict[str, list], rows: list[dict], folder: Path) 
                 color=method_color(name))
     ax.axvline(1.0, color="black", lw=1, ls="--", label="the optimum (ratio 1)")
     ax.set_xscale("log")
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
+
+    everything = [v for values in series for v in values]
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g") if max(everything)
+                                 < 10 * min(everything) else NullFormatter())
     ax.set_xlabel("integral of ||tau||^2 over the bounded at-rest optimum's, same motion "
                   "and tube [-]")
     ax.invert_yaxis()

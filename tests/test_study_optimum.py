@@ -1,0 +1,243 @@
+"""The whole-motion optimum in a study: one optimum per motion with its feasibility
+label, the goal's parts on every row, ``optimum_ratio`` as the quotient of the two
+integrals, the summary's numbers recomputed from the rows, and bad ``optimal`` entries
+refused when the study loads."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyarrow")
+pytest.importorskip("casadi")
+
+from torquemin.core.metrics import metrics  # noqa: E402
+from torquemin.core.result import Result  # noqa: E402
+from torquemin.core.stability import TRACKING, TRACKING_TOL, goal  # noqa: E402
+from torquemin.optimal import DEFAULT_TUBE, SUCCESS, SolverSettings, check_robot  # noqa: E402
+from torquemin.sweeps import optimum  # noqa: E402
+from torquemin.sweeps.study import StudyError, build_robot, study_from_dict  # noqa: E402
+from torquemin.sweeps.summarize import joined_runs, summarize  # noqa: E402
+from torquemin.sweeps.sweep import load_table, run_sweep  # noqa: E402
+
+ROBOT = {"kind": "planar", "name": "report 3R arm", "link_lengths": [1.0, 1.0, 1.0],
+         "link_masses": [10.0, 10.0, 10.0], "gravity": [0.0, 0.0],
+         "torque_limits": [54.0, 24.0, 6.0], "q0_deg": [-45.0, 135.0, -135.0]}
+
+#: Three short motions on a 4 ms grid (the optimum takes about a second each), the
+#: optimum and two methods: 9 runs.
+TINY = {
+    "name": "tiny", "seed": 3, "robot": ROBOT,
+    "motions": {"count": 3, "length": [0.03, 0.08], "acceleration": [2.0, 3.0],
+                "joint_range_deg": [-170, 170], "min_singular_value": 0.2,
+                "workspace_margin": 0.05},
+    "control": {"dt": 0.004, "kp": 10.0, "kd": 1.0},
+    "methods": [{"name": "optimal"}, {"name": "mtnd"}, {"name": "mbpbd"}],
+}
+
+
+def tiny(**changes) -> dict:
+    data = copy.deepcopy(TINY)
+    data.update(changes)
+    return data
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    study = study_from_dict(tiny(), name="tiny")
+    report = run_sweep(study, out, workers=0, progress=False, keep_series=True)
+    assert report.computed == 9 and report.failed == 0
+    return study, out
+
+
+def test_each_motion_has_its_optimum_with_a_feasibility_label(swept):
+    study, out = swept
+    rows = load_table(out).to_pylist()
+    optima = [r for r in rows if r["method"] == "optimal"]
+    assert sorted(r["motion_id"] for r in optima) == sorted(m.motion_id for m in study.motions)
+    for row in optima:
+        assert json.loads(row["params"]) == {"bounds": True, "rest": True, "tube": DEFAULT_TUBE}
+        assert row["param_tube"] == DEFAULT_TUBE and row["param_bounds"] is True
+        assert row["feasibility"] == optimum.feasibility(row["ipopt_status"])
+        if row["feasibility"] == "feasible":  # inside the box, at rest, in the tube
+            assert row["bounded_ok"] and row["rest_ok"] and row["tracking_ok"]
+            assert row["max_tracking_error"] <= DEFAULT_TUBE + TRACKING_TOL
+    methods = [r for r in rows if r["method"] != "optimal"]
+    assert all(r["ipopt_status"] is None for r in methods)
+
+
+def test_feasibility_labels_of_ipopt_statuses():
+    assert optimum.feasibility(SUCCESS) == "feasible"
+    assert optimum.feasibility("Infeasible_Problem_Detected") == "infeasible"
+    for status in ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
+                   "Restoration_Failed", None):
+        assert optimum.feasibility(status) == "unknown"
+
+
+def test_rows_carry_the_goal_of_their_saved_series(swept):
+    study, out = swept
+    motions = {m.motion_id: m for m in study.motions}
+    for row in load_table(out).to_pylist():
+        result = Result.load(out / row["series_file"])
+        motion = motions[row["motion_id"]]
+        problem = optimum.motion_problem(motion, build_robot(motion.robot))
+        report = goal(result, problem)
+        assert row["goal_ok"] == report["ok"]
+        for key in ("bounded_ok", "rest_ok", "tracking_ok", "chatter_ok"):
+            assert row[key] == report[key], key
+
+
+def test_optimum_ratio_is_the_quotient_of_the_two_integrals(swept):
+    _, out = swept
+    rows = joined_runs(out).to_pylist()
+    integral = {r["run_id"]: metrics(Result.load(out / r["series_file"]))[
+        "torque_norm_sq_integral"] for r in rows}
+    optima = {r["motion_id"]: r for r in rows if r["method"] == "optimal"}
+    ratios = 0
+    for row in rows:
+        best = optima[row["motion_id"]]
+        assert row["motion_feasibility"] == best["feasibility"]
+        if best["feasibility"] != "feasible":
+            assert row["optimum_ratio"] is None
+            continue
+        expected = integral[row["run_id"]] / integral[best["run_id"]]
+        assert row["optimum_ratio"] == pytest.approx(expected, rel=1e-12)
+        assert row["optimum_integral"] == pytest.approx(integral[best["run_id"]], rel=1e-12)
+        ratios += 1
+    if not ratios:
+        pytest.skip("no motion of the tiny study was feasible on this platform")
+
+
+def test_summary_json_recomputed_from_the_rows(swept, capsys):
+    from torquemin.cli import main
+
+    _, out = swept
+    assert main(["summarize", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    rows = joined_runs(out).to_pylist()
+    assert len(report["methods"]) == 3
+    for entry in report["methods"]:
+        assert {"method", "params", "runs", "feasible_runs", "success_on_feasible",
+                "optimum_ratio_median", "optimum_ratio_p95", "in_box_on_infeasible",
+                "unknown_runs"} <= set(entry)
+        group = [r for r in rows if r["method"] == entry["method"]
+                 and json.loads(r["params"]) == entry["params"]]
+        assert entry["runs"] == len(group) == 3
+        feasible = [r for r in group if r["motion_feasibility"] == "feasible"]
+        infeasible = [r for r in group if r["motion_feasibility"] == "infeasible"]
+        assert entry["feasible_runs"] == len(feasible)
+        assert entry["unknown_runs"] == len(group) - len(feasible) - len(infeasible)
+        if feasible:
+            assert entry["success_on_feasible"] == pytest.approx(
+                np.mean([r["outcome"] == "ok" and r["goal_ok"] for r in feasible]))
+            ratios = [r["optimum_ratio"] for r in feasible]
+            assert entry["optimum_ratio_median"] == pytest.approx(np.median(ratios))
+            assert entry["optimum_ratio_p95"] == pytest.approx(np.percentile(ratios, 95))
+        else:
+            assert entry["success_on_feasible"] is None
+            assert entry["optimum_ratio_median"] is None
+        if infeasible:
+            assert entry["in_box_on_infeasible"] == pytest.approx(
+                np.mean([max(r["over_limit_fraction"]) == 0 for r in infeasible]))
+            assert entry["deviation_median_on_infeasible"] == pytest.approx(
+                np.median([r["max_tracking_error"] for r in infeasible]))
+        else:
+            assert entry["in_box_on_infeasible"] is None
+    optimal = next(e for e in report["methods"] if e["method"] == "optimal")
+    if optimal["feasible_runs"]:  # the optimum is its own reference
+        assert optimal["optimum_ratio_median"] == 1.0
+        assert optimal["success_on_feasible"] == 1.0
+
+
+def test_within_limits_needs_the_task_kept(swept):
+    _, out = swept
+    summary = summarize(out)
+    rows = joined_runs(out).to_pylist()
+    for entry in summary.rows:
+        group = [r for r in rows if r["method"] == entry["method"]
+                 and r["params"] == entry["params_json"]]
+        kept = [r["outcome"] == "ok" and max(r["over_limit_fraction"]) == 0
+                and r["max_tracking_error"] < TRACKING + TRACKING_TOL for r in group]
+        assert entry["within_limits"] == pytest.approx(np.mean(kept))
+    assert "optimum_ratio.png" in {p.name for p in summary.figures} or not any(
+        r["optimum_ratio"] for r in rows)
+
+
+def test_a_failing_optimum_is_a_row_not_a_crashed_sweep(tmp_path, monkeypatch):
+    data = tiny(methods=[{"name": "optimal"}])
+    data["motions"] = dict(data["motions"], count=1)
+    monkeypatch.setattr(optimum, "SETTINGS", SolverSettings(max_iter=1, coarse_factor=0))
+    run_sweep(study_from_dict(data, name="tiny"), tmp_path / "a", workers=0, progress=False)
+    (row,) = load_table(tmp_path / "a").to_pylist()
+    assert row["outcome"] == "ok" and row["ipopt_status"] != SUCCESS
+    assert row["feasibility"] == "unknown"
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("IPOPT went away")
+
+    monkeypatch.setattr("torquemin.sweeps.sweep.solve_motion", boom)
+    run_sweep(study_from_dict(data, name="tiny"), tmp_path / "b", workers=0, progress=False)
+    (row,) = joined_runs(tmp_path / "b").to_pylist()
+    assert row["outcome"] == "raised" and "IPOPT went away" in row["error"]
+    assert row["feasibility"] == "unknown" and row["motion_feasibility"] == "unknown"
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize("entry, field", [
+    ({"name": "optimal", "horizon": 3}, "methods[0].horizon"),
+    ({"name": "optimal", "preview_steps": [1, 10]}, "methods[0].preview_steps"),
+    ({"name": "optimal", "tube": [0.002, -1.0]}, "methods[0].tube"),
+    ({"name": "optimal", "tube": "wide"}, "methods[0].tube"),
+    ({"name": "optimal", "bounds": 1}, "methods[0].bounds"),
+    ({"name": "optimal", "rest": []}, "methods[0].rest"),
+])
+def test_bad_optimal_entries_are_refused_at_load(entry, field):
+    with pytest.raises(StudyError) as info:
+        study_from_dict(tiny(methods=[entry]), name="tiny")
+    assert info.value.field == field and "\n" not in str(info.value)
+
+
+def test_optimal_grid_expands_and_duplicates_are_refused():
+    study = study_from_dict(tiny(methods=[{"name": "optimal", "tube": [0.002, 0.0005],
+                                           "rest": [True, False]}]), name="tiny")
+    assert len(study.method_sets) == 4
+    assert {p["tube"] for _, p in study.method_sets} == {0.002, 0.0005}
+    with pytest.raises(StudyError, match="twice"):
+        study_from_dict(tiny(methods=["optimal", {"name": "optimal", "tube": 0.002}]),
+                        name="tiny")
+
+
+def test_a_robot_the_optimum_refuses_refuses_the_study(monkeypatch):
+    def planar_refused(robot):
+        check_robot(robot)
+        raise optimum.UserInputError("not this one", field="robot.kind")
+
+    monkeypatch.setattr(optimum, "check_robot", planar_refused)
+    data = tiny(methods=[{"name": "mtnd"}, {"name": "optimal"}])
+    with pytest.raises(StudyError) as info:
+        study_from_dict(data, name="tiny")
+    assert info.value.field == "methods[1].name" and "not this one" in str(info.value)
+    study_from_dict(tiny(methods=[{"name": "mtnd"}]), name="tiny")  # no optimum: fine
+
+
+def test_a_urdf_robot_is_refused_when_check_robot_refuses_it(tmp_path, capsys):
+    pytest.importorskip("pinocchio")
+    from torquemin.cli import main
+    from torquemin.scenarios import load_scenario
+
+    try:
+        check_robot(load_scenario("ur5_line").robot)
+    except optimum.UserInputError:
+        pass
+    else:
+        pytest.skip("the optimum supports URDF robots")
+    path = tmp_path / "ur5.toml"
+    path.write_text('name = "ur5"\n[motions]\nscenarios = ["ur5_line"]\n'
+                    '[[methods]]\nname = "optimal"\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "methods[0].name" in err and len(err.splitlines()) == 1
