@@ -309,7 +309,8 @@ def test_summary_groups_and_statistics(tmp_path, monkeypatch):
         assert row["failed"] == len(group) - len(done)
         at_rest = sum(r["final_joint_speed_norm"] < REST_SPEED for r in done)
         assert row["at_rest"] == at_rest / 3
-        within = sum(max(r["over_limit_fraction"]) == 0 for r in done)
+        within = sum(max(r["over_limit_fraction"]) == 0 and r["max_tracking_error"] < 2e-3
+                     for r in done)
         assert row["within_limits"] == within / 3
         if done:
             peaks = [r["peak_normalised_torque"] for r in done]
