@@ -170,10 +170,12 @@ def solve_motion(motion: Any, robot: Any, params: dict,
 
 def optimum_columns(result) -> dict:
     """The optimum's own columns of a sweep row: ``ipopt_status``, ``feasibility``,
-    ``ipopt_iterations``, ``solve_seconds`` and ``build_seconds`` [s],
-    ``constraint_violation``."""
+    ``ipopt_iterations`` (over all its IPOPT calls), ``solve_seconds`` and
+    ``build_seconds`` [s], ``constraint_violation``, and ``ipopt_stages`` (JSON: each
+    IPOPT call's name, status, iterations and seconds)."""
     meta = result.meta
     return {"ipopt_status": meta.get("ipopt_status"),
+            "ipopt_stages": json.dumps(meta.get("stages", [])),
             "feasibility": feasibility(meta.get("ipopt_status")),
             "ipopt_iterations": meta.get("ipopt_iterations"),
             "solve_seconds": meta.get("solve_seconds"),
