@@ -2,7 +2,7 @@
 whether other solver settings change the result.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/study_optimum_time.py \\
-        [--study studies/feasible_reach.toml] [--motions 0:10] \\
+        [--study studies/feasible_reach.toml] [--motions 0:10 | 0,2,5] \\
         [--try 'coarse20={"coarse_factor": 20}' --try 'iter200={"max_iter": 200}']
 
 For each motion (its index range in the study), solves the bounded at-rest optimum in the
@@ -35,12 +35,18 @@ from torquemin.sweeps.study import build_robot, load_study  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--study", default="studies/feasible_reach.toml")
-    parser.add_argument("--motions", default="0:10", help="index range START:STOP")
+    parser.add_argument("--motions", default="0:10",
+                        help="index range START:STOP, or a list I,J,K")
     parser.add_argument("--try", dest="tries", action="append", default=[],
                         help='NAME=JSON of SolverSettings fields, e.g. coarse20={"coarse_factor": 20}')
     args = parser.parse_args()
     study = load_study(args.study)
-    start, stop = (int(v) for v in args.motions.split(":"))
+    if ":" in args.motions:
+        start, stop = (int(v) for v in args.motions.split(":"))
+        indices = list(range(start, min(stop, len(study.motions))))
+    else:
+        indices = [int(v) for v in args.motions.split(",")]
+    start = indices[0]
     configs = {"default": SolverSettings()}
     for item in args.tries:
         name, _, text = item.partition("=")
@@ -52,7 +58,7 @@ def main() -> None:
     totals: dict[str, list] = {name: [] for name in configs}
     print(f"{'motion':>6} {'T [s]':>6} {'setting':>10} {'status':>28} {'label':>10} "
           f"{'int tau^2':>12} {'rel. change':>11} {'iter':>5} {'wall [s]':>8} {'cpu [s]':>7}")
-    for index in range(start, min(stop, len(study.motions))):
+    for index in indices:
         motion = study.motions[index]
         robot = build_robot(motion.robot)
         reference = None
