@@ -163,19 +163,24 @@ def solve_motion(motion: Any, robot: Any, params: dict,
     """The optimum of ``motion`` with the options ``params`` (bounds, rest, tube [m]):
     a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status. ``settings``
     default to :data:`SETTINGS`."""
+    settings = settings or SETTINGS
     solver = OptimalSolver(motion_scenario(motion, robot), tube=float(params["tube"]),
-                           hold=motion.hold, settings=settings or SETTINGS)
-    return solver.solve(bounds=bool(params["bounds"]), rest=bool(params["rest"]))
+                           hold=motion.hold, settings=settings)
+    result = solver.solve(bounds=bool(params["bounds"]), rest=bool(params["rest"]))
+    result.meta["solver_settings"] = dataclasses.asdict(settings)
+    return result
 
 
 def optimum_columns(result) -> dict:
     """The optimum's own columns of a sweep row: ``ipopt_status``, ``feasibility``,
     ``ipopt_iterations`` (over all its IPOPT calls), ``solve_seconds`` and
     ``build_seconds`` [s], ``constraint_violation``, and ``ipopt_stages`` (JSON: each
-    IPOPT call's name, status, iterations and seconds)."""
+    IPOPT call's name, status, iterations and seconds), ``solver_settings`` (JSON of the
+    :class:`~torquemin.optimal.SolverSettings` used)."""
     meta = result.meta
     return {"ipopt_status": meta.get("ipopt_status"),
             "ipopt_stages": json.dumps(meta.get("stages", [])),
+            "solver_settings": json.dumps(meta.get("solver_settings", {}), sort_keys=True),
             "feasibility": feasibility(meta.get("ipopt_status")),
             "ipopt_iterations": meta.get("ipopt_iterations"),
             "solve_seconds": meta.get("solve_seconds"),
