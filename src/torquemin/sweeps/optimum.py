@@ -154,8 +154,14 @@ def motion_scenario(motion: Any, robot: Any):
                     hold=motion.hold)
 
 
-#: IPOPT and continuation settings of the optimum in a study (the optimum's defaults).
-SETTINGS = SolverSettings()
+#: IPOPT and continuation settings of the optimum in a study: the optimum's defaults
+#: but a coarse stage on a 20 Ts grid (default 10 Ts). Measured with
+#: ``benchmarks/study_optimum_time.py`` on six motions of ``studies/feasible_reach.toml``
+#: (four IPOPT solves, one it finds infeasible, one it cannot settle): the same IPOPT
+#: status on all six, integrals of ||tau||^2 within 3e-14 (relative) of the defaults',
+#: half the CPU time on the solved ones (22 s instead of 42 s for four); fewer
+#: iterations (``max_iter = 200``) changed nothing on the solved ones and are not used.
+SETTINGS = SolverSettings(coarse_factor=20)
 
 
 def solve_motion(motion: Any, robot: Any, params: dict,
