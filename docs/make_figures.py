@@ -72,6 +72,17 @@ def panda(path: Path) -> Path:
     return real_robots_figure.main("panda_line", out=path.parent)
 
 
+def panda_page(path: Path) -> Path:
+    """The screenshot of the Panda's 3-D page (``docs/make_screenshots.py``: headless
+    Chromium, the same check as the tests)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import make_screenshots
+
+    if make_screenshots.main(["--png", str(path)]) != 0:
+        raise SystemExit("the Panda page failed the browser check")
+    return path
+
+
 #: Every figure of the README and the pages: file name in img/ -> what draws it.
 FIGURES: dict[str, Callable[[Path], Path]] = {
     "why.png": why,
@@ -79,13 +90,15 @@ FIGURES: dict[str, Callable[[Path], Path]] = {
     "long_torque_profiles.png": report_profiles("long"),
 }
 #: The figures that need the pinocchio extra (``--robots``).
-ROBOT_FIGURES: dict[str, Callable[[Path], Path]] = {"panda_line_torque.png": panda}
+ROBOT_FIGURES: dict[str, Callable[[Path], Path]] = {"panda_line_torque.png": panda,
+                                                    "panda_3d.png": panda_page}
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--robots", action="store_true",
-                        help="also the Panda figure (needs the pinocchio extra, ~30 s)")
+                        help="also the Panda figures (need the pinocchio extra, npm's three and "
+                             "chromium; ~1 min)")
     parser.add_argument("--out", type=Path, default=OUT, help="output folder")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)

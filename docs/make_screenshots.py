@@ -2,7 +2,7 @@
 check as the tests (no console error, no network request, a canvas that is not blank).
 
 Writes the page of scenario ``panda_line`` (hold 0, 1 s) with four methods (MTN, MTND,
-MBP, MBPBR; MBPBR needs DAQP, ``torquemin[qp]``) and ``docs/panda_3d.png`` at t = 0.97 s (MTN over its limits)
+MBP, MBPBR; MBPBR needs DAQP, ``torquemin[qp]``) and ``docs/img/panda_3d.png`` at t = 0.97 s (MTN over its limits)
 on MTN; prints the page's size. Run from the repository root::
 
     PYTHONPATH=src python docs/make_screenshots.py [--out DIR]
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the page (default: a temporary one)")
-    parser.add_argument("--png", type=Path, default=HERE / "panda_3d.png")
+    parser.add_argument("--png", type=Path, default=HERE / "img" / "panda_3d.png")
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="torquemin-docs-"))
     scenario = tm.load_scenario("panda_line")

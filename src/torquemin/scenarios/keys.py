@@ -83,6 +83,11 @@ ROBOT_PLANAR = Table("robot", "The analytic n-link planar arm of the report (uni
         "torque is bounded by +-torque_limits[i]."),
     Key("q0_deg", "deg", None, "n numbers", "Start configuration (at rest); must not be "
         "singular (smallest singular value of J >= 1e-6)."),
+    Key("position_limits_deg", "deg", "-", "n [low, high] pairs, low < high (inf: none)",
+        "Joint position limits; the bounded methods keep them hard (with a braking bound), "
+        "q0_deg must lie inside."),
+    Key("velocity_limits", "rad/s", "-", "n numbers > 0 (inf: none)", "Joint speed "
+        "limits; the bounded methods keep the next velocity inside them."),
 ), variant="planar")
 
 ROBOT_URDF = Table("robot", "Any URDF arm through Pinocchio (extra `torquemin[pinocchio]`), "
@@ -108,6 +113,11 @@ ROBOT_URDF = Table("robot", "Any URDF arm through Pinocchio (extra `torquemin[pi
         "(at rest)."),
     Key("locked_joints", "", "joints named *finger* or *gripper*", "a list of joint names",
         "Joints held at zero (a reduced model)."),
+    Key("position_limits_deg", "deg", "the URDF's joint limits (continuous joints: none)",
+        "n [low, high] pairs, low < high (inf: none)", "Joint position limits; q0_deg must "
+        "lie inside."),
+    Key("velocity_limits", "rad/s", "the URDF's velocity limits (a joint without one: none, "
+        "said once)", "n numbers > 0 (inf: none)", "Joint speed limits."),
 ), variant="urdf")
 
 TRAJECTORY = Table("trajectory", "A rest-to-rest straight line of the task from the start "
