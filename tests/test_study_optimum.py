@@ -224,20 +224,20 @@ def test_a_robot_the_optimum_refuses_refuses_the_study(monkeypatch):
     study_from_dict(tiny(methods=[{"name": "mtnd"}]), name="tiny")  # no optimum: fine
 
 
-def test_a_urdf_robot_is_refused_when_check_robot_refuses_it(tmp_path, capsys):
+def test_a_robot_the_optimum_does_not_support_is_refused_at_load(tmp_path, capsys):
+    """The optimum transcribes planar and position tasks (check_robot refuses a pose
+    task); a study of a robot the optimum refuses, or of a pose scenario (not a line), is
+    refused when it loads, in one line, with exit 2."""
     pytest.importorskip("pinocchio")
     from torquemin.cli import main
     from torquemin.scenarios import load_scenario
 
-    try:
-        check_robot(load_scenario("ur5_line").robot)
-    except optimum.UserInputError:
-        pass
-    else:
-        pytest.skip("the optimum supports URDF robots")
-    path = tmp_path / "ur5.toml"
-    path.write_text('name = "ur5"\n[motions]\nscenarios = ["ur5_line"]\n'
+    with pytest.raises(optimum.UserInputError):
+        check_robot(load_scenario("panda_pose").robot)
+    path = tmp_path / "pose.toml"
+    path.write_text('name = "pose"\n[motions]\nscenarios = ["panda_pose"]\n'
                     '[[methods]]\nname = "optimal"\n')
     assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "methods[0].name" in err and len(err.splitlines()) == 1
+    assert "motions.scenarios" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()

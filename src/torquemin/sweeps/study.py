@@ -374,6 +374,10 @@ def scenario_motion(name: str) -> Motion:
     scenario = load_scenario(name)
     traj = scenario.trajectory
     robot = scenario.robot
+    if not isinstance(traj, Line):
+        raise StudyError(f"scenario {scenario.name!r} follows a {type(traj).__name__} (a pose "
+                         "task); a study's motions are straight position lines",
+                         field="motions.scenarios")
     profile = "bang_bang_line" if isinstance(traj, BangBangLine) else "quintic_line"
     L = float(np.linalg.norm(traj.displacement))
     peak = (4.0 if profile == "bang_bang_line" else QUINTIC_PEAK_ACCELERATION)
