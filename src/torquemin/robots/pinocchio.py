@@ -329,7 +329,7 @@ class PinocchioRobot:
         self._data = model.createData()
         self._pin = pin
         self._zeros = np.zeros(n)
-        self._below_diagonal = np.tril_indices(n, -1)
+        self._below_diagonal = np.tril(np.ones((n, n), dtype=bool), -1)  # a mask
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
                   self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
@@ -417,7 +417,7 @@ class PinocchioRobot:
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
         M = np.array(pin.crba(model, data, q))  # the upper triangle is filled
-        M[self._below_diagonal] = M.T[self._below_diagonal]
+        np.copyto(M, M.T, where=self._below_diagonal)  # the same bits, fewer temporaries
         S = pin.computeCoriolisMatrix(model, data, q, qd).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
         pin.forwardKinematics(model, data, q, qd, self._zeros)
