@@ -290,7 +290,9 @@ def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
         dts = sorted(set(table.column("dt").to_pylist()))
         for (robot, method, rest), points in preview.items():
             points.sort()
-            label = method if rest == "{}" or len(preview) == 1 else f"{method} {rest}"
+            # the parameters that differ from the method's defaults, not all of them
+            changed = describe_params(method, rest)
+            label = method if changed in ("-", "defaults") else f"{method} ({changed})"
             ax.plot([p for p, _ in points], [v for _, v in points], "o-", label=label,
                     color=method_color(method) if len(preview) <= 2 else None)
         others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])]
