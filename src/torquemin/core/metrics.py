@@ -50,7 +50,7 @@ def normalised_torque(result: Result) -> np.ndarray:
 def _limits(result: Result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The result's joint limits, infinite where it has none [rad, rad, rad/s]."""
     n = result.q.shape[1]
-    def get(name, default):
+    def get(name: str, default: float) -> np.ndarray:
         value = getattr(result, name, None)
         return np.full(n, default) if value is None else np.asarray(value, float)
     return (get("position_lower", -np.inf), get("position_upper", np.inf),

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from torquemin.errors import UserInputError
 
@@ -83,7 +84,8 @@ class Robot(Protocol):
     def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The (m,) task error ``x_desired - x`` (a log map for orientations)."""
 
-def joint_limits(n: int, position_limits=None, velocity_limits=None,
+def joint_limits(n: int, position_limits: ArrayLike | None = None,
+                 velocity_limits: ArrayLike | None = None,
                  q0: np.ndarray | None = None, *, names: tuple[str, ...] = (),
                  position_field: str = "robot.position_limits_deg",
                  velocity_field: str = "robot.velocity_limits",
@@ -141,12 +143,12 @@ def joint_limits(n: int, position_limits=None, velocity_limits=None,
     return lower, upper, velocity
 
 
-def has_limits(robot) -> bool:
+def has_limits(robot: Robot) -> bool:
     """Whether ``robot`` has any finite position or velocity limit."""
     return any(bool(np.any(np.isfinite(a))) for a in limits_of(robot))
 
 
-def limits_of(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def limits_of(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(position_lower, position_upper, velocity_limits)`` of any robot [rad, rad,
     rad/s]; a backend without the attributes has none (infinite)."""
     n = robot.n_joints

@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from torquemin.errors import UserInputError
 
@@ -86,7 +87,8 @@ class BangBangLine(Line):
         return 1 - 2 * r**2, 4 * r, -4.0
 
     @classmethod
-    def from_acceleration(cls, start, displacement, acceleration) -> "BangBangLine":
+    def from_acceleration(cls, start: ArrayLike, displacement: ArrayLike,
+                          acceleration: ArrayLike) -> "BangBangLine":
         """Line by ``displacement`` [m per axis] with ``acceleration`` [m/s^2 per axis,
         or one number for every moving axis]. A straight line needs the accelerations
         proportional to the displacements, so every moving axis gives the same
@@ -107,7 +109,7 @@ class BangBangLine(Line):
                 "accelerations proportional to the displacements",
                 field="trajectory.acceleration",
             )
-        return cls(start=start, displacement=d, duration=float(durations[0]))
+        return cls(start=np.asarray(start, float), displacement=d, duration=float(durations[0]))
 
 
 @dataclass(frozen=True)

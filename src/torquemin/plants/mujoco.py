@@ -30,11 +30,18 @@ Integrators (``integrator``):
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from torquemin.errors import UserInputError
 from torquemin._optional import require
+
+if TYPE_CHECKING:
+    from torquemin.core.step import Step
+    from torquemin.robots.pinocchio import PinocchioRobot
+    from torquemin.robots.planar import PlanarArm
 
 #: Integrators of :class:`MujocoPlant` (the first is the default).
 INTEGRATORS = ("rk4", "euler", "implicitfast", "eq9")
@@ -44,12 +51,12 @@ INTEGRATORS = ("rk4", "euler", "implicitfast", "eq9")
 OFF_AXIS_INERTIA = 1e-9
 
 
-def import_mujoco():
+def import_mujoco() -> ModuleType:
     """The ``mujoco`` module, or a :class:`UserInputError` that names the extra."""
     return require("mujoco", "the MuJoCo plant", "mujoco", field="plant")
 
 
-def full_inertia(mujoco, model, data) -> np.ndarray:
+def full_inertia(mujoco: ModuleType, model: Any, data: Any) -> np.ndarray:
     """The dense (nv, nv) inertia matrix of ``data`` (after ``mj_forward``) [kg m^2].
 
     ``mj_fullM`` changed its signature in MuJoCo 3.10 from ``(m, dst, qM)`` to
@@ -62,11 +69,11 @@ def full_inertia(mujoco, model, data) -> np.ndarray:
     return dst
 
 
-def planar_arm_mjcf(arm) -> str:
+def planar_arm_mjcf(arm: PlanarArm) -> str:
     """MJCF of a :class:`~torquemin.robots.planar.PlanarArm`: link ``i`` along its x
     axis, hinge about z at its start, centre of mass at ``link_com[i]`` with the inertia
     ``link_inertia[i]`` about z. Gravity ``(gx, gy, 0)`` [m/s^2]."""
-    def num(v):
+    def num(v: float) -> str:
         return repr(float(v))
 
     gx, gy = arm.gravity
@@ -86,7 +93,7 @@ def planar_arm_mjcf(arm) -> str:
             f'<worldbody>{"".join(body_open)}{"".join(body_close)}</worldbody></mujoco>')
 
 
-def urdf_for_mujoco(robot) -> str:
+def urdf_for_mujoco(robot: PinocchioRobot) -> str:
     """The robot's prepared URDF with its locked joints fixed (at zero)."""
     root = ET.fromstring(robot.urdf_xml)
     locked = set(robot.locked_joints)
@@ -112,7 +119,8 @@ class MujocoPlant:
 
     independent = True  # the state comes from another model than the method's
 
-    def __init__(self, robot, dt: float, integrator: str = "rk4"):
+    def __init__(self, robot: Any, dt: float, integrator: str = "rk4") -> None:
+        # robot: Any, told apart by its attributes (urdf_xml or link_lengths), not its class
         mujoco = import_mujoco()
         if integrator not in INTEGRATORS:
             raise UserInputError(f"got {integrator!r}; allowed: {', '.join(INTEGRATORS)}",
@@ -167,7 +175,7 @@ class MujocoPlant:
         self.data = mujoco.MjData(model)
 
     # ------------------------------------------------------------------ plant
-    def _load(self, q, qd, tau) -> None:
+    def _load(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None) -> None:
         d = self.data
         d.qpos[self.qpos_index] = q
         d.qvel[self.dof_index] = qd
@@ -181,7 +189,8 @@ class MujocoPlant:
         self._load(q, qd, None)
         self._mj.mj_forward(self.model, self.data)
 
-    def advance(self, q, qd, step, dt):
+    def advance(self, q: np.ndarray, qd: np.ndarray, step: Step,
+                dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Apply ``step.tau`` [N m] for one step from ``(q, qd)``; MuJoCo's next state."""
         if abs(dt - self.dt) > 1e-12 * self.dt:
             raise UserInputError(f"the MuJoCo plant was built for dt = {self.dt} s, the "
@@ -196,21 +205,21 @@ class MujocoPlant:
         return d.qpos[self.qpos_index].copy(), d.qvel[self.dof_index].copy()
 
     # ------------------------------------------------------------------ model checks
-    def acceleration(self, q, qd, tau) -> np.ndarray:
+    def acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """MuJoCo's forward dynamics: the joint acceleration that ``tau`` [N m] produces
         at ``(q, qd)`` [rad/s^2]."""
         self._load(q, qd, tau)
         self._mj.mj_forward(self.model, self.data)
         return self.data.qacc[self.dof_index].copy()
 
-    def inertia(self, q) -> np.ndarray:
+    def inertia(self, q: np.ndarray) -> np.ndarray:
         """MuJoCo's joint-space inertia at ``q``, in the robot's joint order [kg m^2]."""
         self._load(q, np.zeros(len(self.dof_index)), None)
         self._mj.mj_forward(self.model, self.data)
         full = full_inertia(self._mj, self.model, self.data)
         return full[np.ix_(self.dof_index, self.dof_index)]
 
-    def bias(self, q, qd) -> np.ndarray:
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """MuJoCo's ``c(q, qd) + g(q)`` [N m], in the robot's joint order."""
         self._load(q, qd, None)
         self._mj.mj_forward(self.model, self.data)

@@ -52,13 +52,19 @@ import numpy as np
 
 from torquemin._optional import import_casadi
 
-cs = import_casadi()  # this module is loaded only where CasADi is wanted (the optimum)
-
 if TYPE_CHECKING:  # the module never needs pinocchio at run time
+    import casadi as cs  # CasADi ships stubs; at run time the import goes through import_casadi
     import pinocchio
+else:
+    cs = import_casadi()  # this module is loaded only where CasADi is wanted (the optimum)
 
 #: A CasADi value: symbolic (``SX``, ``MX``) or numeric (``DM``).
-Expr = Union[cs.SX, cs.MX, cs.DM]
+if TYPE_CHECKING:
+    # Any to mypy: one expression graph holds one CasADi type (never SX mixed with MX),
+    # which the Union cannot say (CasADi's stubs rightly define no SX + MX).
+    Expr = Any
+else:
+    Expr = Union[cs.SX, cs.MX, cs.DM]
 
 #: Joint short names read by :meth:`KinematicTree.from_model`, with the joint kind
 #: (``"R"`` revolute, ``"P"`` prismatic) and the fixed axis (``None``: read ``.axis``).
@@ -73,7 +79,7 @@ JOINT_TYPES: dict[str, tuple[str, tuple[float, float, float] | None]] = {
     "JointModelPrismaticUnaligned": ("P", None),
 }
 
-SYMBOLIC_TYPES = {"SX": cs.SX, "MX": cs.MX}
+SYMBOLIC_TYPES: dict[str, type[cs.SX] | type[cs.MX]] = {"SX": cs.SX, "MX": cs.MX}
 
 
 # ---------------------------------------------------------------- the tree
@@ -135,9 +141,6 @@ class KinematicTree:
         """Number of joints, ``nq = nv``."""
         return len(self.kinds)
 
-    def _prune(self, rotation: np.ndarray) -> np.ndarray:
-        return np.where(np.abs(rotation) < self.zero_tol, 0.0, rotation)
-
     @classmethod
     def from_model(cls, model: "pinocchio.Model") -> "KinematicTree":
         """Read the tree of a Pinocchio model (``pin`` >= 3), once.
@@ -168,13 +171,15 @@ class KinematicTree:
             if joint.nq != 1 or joint.nv != 1 or joint.idx_q != joint.idx_v:
                 raise ValueError(f"joint {name!r} (index {i}) has nq={joint.nq}, "
                                  f"nv={joint.nv}; need one coordinate with idx_q == idx_v")
-            kind, axis = JOINT_TYPES[short]
-            if axis is None:
-                axis = np.array(joint.extract().axis, dtype=float).reshape(3)
-                norm = float(np.linalg.norm(axis))
+            kind, fixed_axis = JOINT_TYPES[short]
+            if fixed_axis is None:
+                read_axis = np.array(joint.extract().axis, dtype=float).reshape(3)
+                norm = float(np.linalg.norm(read_axis))
                 if not np.isfinite(norm) or norm == 0.0:
                     raise ValueError(f"joint {name!r} (index {i}) has a zero axis")
-                axis = axis / norm
+                axis = read_axis / norm
+            else:
+                axis = np.array(fixed_axis, dtype=float)
             kinds.append(kind)
             axes.append(np.array(axis, dtype=float))
             idx_v.append(int(joint.idx_v))
@@ -482,10 +487,10 @@ class CasadiDynamics:
             chain.append(body)
             body = int(tr.parents[body])
         q = self._column(q, "q")
-        R, p = None, None
-        for i in reversed(chain):
+        R, p = self._joint_placement(chain[-1], q[int(tr.idx_v[chain[-1]])])
+        for i in reversed(chain[:-1]):
             Ri, pi = self._joint_placement(i, q[int(tr.idx_v[i])])
-            R, p = (Ri, pi) if R is None else (cs.mtimes(R, Ri), p + cs.mtimes(R, pi))
+            R, p = cs.mtimes(R, Ri), p + cs.mtimes(R, pi)
         return cs.mtimes(R, Rf), p + cs.mtimes(R, pf)
 
     def mass_matrix_expr(self, q: Expr) -> Expr:
@@ -499,7 +504,8 @@ class CasadiDynamics:
         """
         n, tr = self.n, self.tree
         placements = self.body_placements_expr(q)
-        axes, comp = [], []
+        axes: list[tuple[Expr, Expr]] = []
+        comp: list[list[Expr]] = []
         for i, (R, p) in enumerate(placements):
             S_lin, S_ang = self._S[i]
             w = cs.mtimes(R, S_ang)
@@ -508,8 +514,10 @@ class CasadiDynamics:
             m = float(tr.masses[i])
             Rh = cs.mtimes(R, self._h[i])
             P, H = _skew(p), _skew(Rh)
+            # CasADi's stubs resolve mtimes of these Any (Expr) operands to their first
+            # overload, the Sparsity one, which has no arithmetic: hence the ignore
             Io = cs.mtimes(cs.mtimes(R, self._Io[i]), R.T) - (
-                cs.mtimes(H, P) + cs.mtimes(P, H) + m * cs.mtimes(P, P))
+                cs.mtimes(H, P) + cs.mtimes(P, H) + m * cs.mtimes(P, P))  # type: ignore[operator]
             comp.append([m, Rh + m * p, Io])
         for i in reversed(range(n)):
             parent = int(tr.parents[i])

@@ -36,14 +36,20 @@ import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from torquemin._optional import require
 from torquemin.core.model import Snapshot, check_redundant, joint_limits
 from torquemin.core.trajectories import ConstantOrientationLine
 from torquemin.errors import UserInputError
+
+if TYPE_CHECKING:
+    from torquemin.core.trajectories import Line
+    from torquemin.robots.planar import PlanarArm
 
 #: Task kinds and their dimension m.
 TASKS = {"planar": 2, "position": 3, "pose": 6}
@@ -65,7 +71,7 @@ class LimitWarning(UserWarning):
 PIN_EXTRA = "pip install torquemin[pinocchio]"
 
 
-def import_pinocchio():
+def import_pinocchio() -> ModuleType:
     """The ``pinocchio`` module, or a :class:`UserInputError` that names the extra."""
     return require("pinocchio", "a URDF robot", "pinocchio", field="robot.kind")
 
@@ -171,7 +177,7 @@ def _fmt(values: Sequence[float]) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def planar_arm_urdf(arm) -> str:
+def planar_arm_urdf(arm: PlanarArm) -> str:
     """A URDF of a :class:`~torquemin.robots.planar.PlanarArm`: revolute joints about z,
     link ``i`` along its x axis, centre of mass at ``link_com[i]`` with the inertia
     ``link_inertia[i]`` about z; the end effector is the frame ``end_effector`` at the
@@ -238,7 +244,7 @@ class PinocchioRobot:
                  name: str = "urdf robot", source: str = "URDF",
                  position_limits: Sequence[Sequence[float]] | None = None,
                  velocity_limits: Sequence[float] | None = None,
-                 urdf_path: str | Path | None = None):
+                 urdf_path: str | Path | None = None) -> None:
         pin = import_pinocchio()
         self._args = dict(urdf_xml=urdf_xml, frame=frame, task=task, gravity=gravity,
                           torque_limits=torque_limits, q0=q0, locked_joints=locked_joints,
@@ -280,12 +286,12 @@ class PinocchioRobot:
             raise UserInputError(f"{source} has no movable joint left", field="robot.urdf")
         check_redundant(n, TASKS[task])
 
-        gravity = np.array(gravity, dtype=float).reshape(-1)
-        if gravity.size != 3 or not np.all(np.isfinite(gravity)):
+        g = np.array(gravity, dtype=float).reshape(-1)
+        if g.size != 3 or not np.all(np.isfinite(g)):
             raise UserInputError("must be a 3-vector in world axes [m/s^2]",
                                  field="robot.gravity")
-        model.gravity = pin.Motion(gravity, np.zeros(3))
-        self.gravity = gravity
+        model.gravity = pin.Motion(g, np.zeros(3))
+        self.gravity = g
 
         if torque_limits is None:
             limits = np.array(model.effortLimit, dtype=float)
@@ -306,11 +312,11 @@ class PinocchioRobot:
         self.torque_limits = limits
         self.torque_upper, self.torque_lower = limits, -limits  # [N m]
 
-        q0 = np.zeros(n) if q0 is None else np.array(q0, dtype=float).reshape(-1)
-        if q0.size != n or not np.all(np.isfinite(q0)):
-            raise UserInputError(f"has {q0.size} entries, need one per joint ({n}: "
+        start = np.zeros(n) if q0 is None else np.array(q0, dtype=float).reshape(-1)
+        if start.size != n or not np.all(np.isfinite(start)):
+            raise UserInputError(f"has {start.size} entries, need one per joint ({n}: "
                                  f"{', '.join(self.joint_names)})", field="robot.q0_deg")
-        self.q0 = q0
+        self.q0 = start
         self.position_lower, self.position_upper, self.velocity_limits = self._joint_limits(
             model, position_limits, velocity_limits)
 
@@ -334,7 +340,9 @@ class PinocchioRobot:
                   self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
 
-    def _joint_limits(self, model, position_limits, velocity_limits):
+    def _joint_limits(self, model: Any, position_limits: ArrayLike | None,
+                      velocity_limits: ArrayLike | None,
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The validated joint limits (:func:`~torquemin.core.model.joint_limits`):
         the overrides, else the URDF's (module docstring)."""
         names = self.joint_names
@@ -358,14 +366,16 @@ class PinocchioRobot:
                             names=names)
 
     @staticmethod
-    def _default_frame(model, pin) -> str:
+    def _default_frame(model: Any, pin: ModuleType) -> str:
         """The last link frame attached to the last joint of the chain."""
         last = model.njoints - 1
         bodies = [f.name for f in model.frames
                   if f.parentJoint == last and f.type == pin.FrameType.BODY]
         return bodies[-1] if bodies else model.frames[-1].name
 
-    def __reduce__(self):  # rebuild from the constructor's arguments (for workers)
+    def __reduce__(self) -> tuple[Callable[[dict[str, Any]], PinocchioRobot],
+                                  tuple[dict[str, Any]]]:
+        # rebuild from the constructor's arguments (for workers)
         return (_rebuild, (self._args,))
 
     def __repr__(self) -> str:
@@ -399,11 +409,11 @@ class PinocchioRobot:
         return self._frame_id
 
     @property
-    def model(self):
-        """The (reduced) Pinocchio model; do not modify it."""
+    def model(self) -> Any:
+        """The (reduced) Pinocchio model (a ``pinocchio.Model``); do not modify it."""
         return self._model
 
-    def _frame_value(self, placement) -> np.ndarray:
+    def _frame_value(self, placement: Any) -> np.ndarray:
         p = placement.translation
         if self.task == "planar":
             return p[:2].copy()
@@ -475,7 +485,7 @@ class PinocchioRobot:
         x = self.task_value(self.q0)
         return x[:3] if self.task == "pose" else x
 
-    def trajectory_from_line(self, line):
+    def trajectory_from_line(self, line: Line) -> Line | ConstantOrientationLine:
         """The task trajectory for a position ``line``: the line itself, or for a pose
         the line with the start orientation held constant."""
         if self.task != "pose":
@@ -533,8 +543,8 @@ def installed_robot(name: str, **options: Any) -> PinocchioRobot:
     """A robot of ``example-robot-data`` by name (:data:`INSTALLED`), with its default
     frame, start configuration and locked gripper joints unless ``options`` say
     otherwise."""
-    spec = INSTALLED.get(name.lower())
-    path = installed_urdf(name)
+    path = installed_urdf(name)  # refuses an unknown name
+    spec = INSTALLED[name.lower()]
     options.setdefault("frame", spec.frame)
     options.setdefault("locked_joints", spec.locked_joints)
     if options.get("q0") is None:
@@ -544,7 +554,7 @@ def installed_robot(name: str, **options: Any) -> PinocchioRobot:
                           **options)
 
 
-def from_planar_arm(arm, **options: Any) -> PinocchioRobot:
+def from_planar_arm(arm: PlanarArm, **options: Any) -> PinocchioRobot:
     """The planar arm as a Pinocchio robot with the planar position task (for checking
     one backend against the other). The arm's in-plane gravity becomes ``(gx, gy, 0)``."""
     options.setdefault("task", "planar")

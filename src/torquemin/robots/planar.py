@@ -73,7 +73,7 @@ class PlanarArm:
         position_upper: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        def arr(value, what):
+        def arr(value: Any, what: str) -> np.ndarray:
             a = np.array(value, dtype=float, ndmin=1)
             if a.ndim != 1:
                 raise UserInputError("must be a list of numbers", field=what)

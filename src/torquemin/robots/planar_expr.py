@@ -55,7 +55,7 @@ def _absolute(joint: Sequence) -> list:
     return out
 
 
-def task_position(arm: PlanarArm, q: Any, ops=NUMPY) -> tuple[Any, Any]:
+def task_position(arm: PlanarArm, q: Any, ops: SimpleNamespace = NUMPY) -> tuple[Any, Any]:
     """End-effector position ``(x, y) = f(q)`` [m]."""
     theta = _absolute(components(q, arm.n_joints))
     lengths = arm.link_lengths
@@ -64,7 +64,8 @@ def task_position(arm: PlanarArm, q: Any, ops=NUMPY) -> tuple[Any, Any]:
     return x, y
 
 
-def inverse_dynamics(arm: PlanarArm, q: Any, qd: Any, qdd: Any, ops=NUMPY, *,
+def inverse_dynamics(arm: PlanarArm, q: Any, qd: Any, qdd: Any,
+                     ops: SimpleNamespace = NUMPY, *,
                      gravity: bool = True) -> list:
     """Joint torques ``tau = M(q) qdd + S(q, qd) qd + g(q)`` [N m], one entry per joint.
 
@@ -102,7 +103,7 @@ def inverse_dynamics(arm: PlanarArm, q: Any, qd: Any, qdd: Any, ops=NUMPY, *,
     return tau
 
 
-def mass_matrix(arm: PlanarArm, q: Any, ops=NUMPY) -> list[list]:
+def mass_matrix(arm: PlanarArm, q: Any, ops: SimpleNamespace = NUMPY) -> list[list]:
     """Joint-space inertia ``M(q)`` [kg m^2] as nested lists (row ``i``, column ``j``):
     column ``j`` is the torque of a unit acceleration of joint ``j`` at rest without
     gravity."""
