@@ -31,10 +31,11 @@ previewed velocities ``v_j = qd + T (qdd_0 + ... + qdd_{j-1})`` of such a QP.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from torquemin.core.model import Snapshot, limits_of
+from torquemin.core.model import Robot, Snapshot, limits_of
 
 
 @dataclass(frozen=True)
@@ -119,14 +120,14 @@ def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
                      feasible=bool((lower <= upper).all()))
 
 
-class _Cache(dict):
+class _Cache(dict[int, np.ndarray]):
     """Read-only constant arrays per joint count (built once)."""
 
-    def __init__(self, build):
+    def __init__(self, build: Callable[[int], np.ndarray]) -> None:
         super().__init__()
         self._build = build
 
-    def __missing__(self, n):
+    def __missing__(self, n: int) -> np.ndarray:
         value = self._build(n)
         value.setflags(write=False)
         self[n] = value
@@ -137,7 +138,7 @@ _EYE = _Cache(np.eye)
 _ALL = _Cache(np.arange)
 
 
-def robot_limit_rows(robot, snap: Snapshot, dt: float, deceleration: float,
+def robot_limit_rows(robot: Robot, snap: Snapshot, dt: float, deceleration: float,
                      velocity_fraction: float = 1.0,
                      position_margin: float = 0.0) -> LimitRows:
     """:func:`limit_rows` with ``robot``'s own limits (none: no rows)."""

@@ -58,9 +58,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
@@ -207,7 +208,7 @@ def bounded_preview_qp(problem: Problem, snap: Snapshot, t: float, preview_steps
 
 def _add_rest_posture(problem: Problem, snap: Snapshot, t: float, T: float,
                       F: np.ndarray, e: np.ndarray, weight: float, damping: float,
-                      stiffness: float):
+                      stiffness: float) -> tuple[np.ndarray, np.ndarray]:
     """The null-space rest term past the end of the motion ``T_f``: the row
     ``sqrt(weight r) m P (qdd_0 + d qd + k (q - q_0))`` [N m], penalised like a torque.
     ``P = I - J#_M J`` is the inertia-weighted null-space projector, ``m = tr(M) / n``
@@ -241,7 +242,8 @@ def null_space_inertia(snap: Snapshot) -> np.ndarray:
     return snap.M - snap.J.T @ np.linalg.solve(snap.J @ MinvJt, snap.J)
 
 
-def _add_null_space_damping(base, snap: Snapshot, d: float, wk: float, wf: float):
+def _add_null_space_damping(base: PreviewQP, snap: Snapshot, d: float, wk: float,
+                            wf: float) -> PreviewQP:
     """The null-space damping target ``-d M P v`` at the current and the first
     previewed sample, added to MBP's ``(F, e)``."""
     n = snap.q.size
@@ -254,7 +256,8 @@ def _add_null_space_damping(base, snap: Snapshot, d: float, wk: float, wf: float
 
 
 def _add_terminal_rest(problem: Problem, snap: Snapshot, t: float, T: float,
-                       F: np.ndarray, e: np.ndarray, previews, weight: float):
+                       F: np.ndarray, e: np.ndarray, previews: Sequence[Snapshot],
+                       weight: float) -> tuple[np.ndarray, np.ndarray]:
     """Rest rows for the previewed velocities past the end of the motion.
 
     The velocity at ``t + j T`` is ``v_j = qd_k + T (qdd_0 + ... + qdd_{j-1})``,
@@ -343,6 +346,7 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
         # the limit rows are dropped for this step (the torque box and the task slack
         # of stage 2 alone, always feasible)
         if limits is None:
+            assert sol is not None and sol2 is not None  # no limits: both stages ran
             raise NumericalBreakdown(f"the bounded preview QP failed (DAQP exit flag "
                                      f"{sol.exitflag}, relaxed {sol2.exitflag})")
         limit_rows = np.arange(rows - limits.count, rows) + tasks
@@ -362,7 +366,9 @@ def solve_bounded_preview(bqp: BoundedPreviewQP, n: int) -> BoundedSolution:
                            status=Status.INFEASIBLE_RELAXED, qp=sol2, relaxed=True)
 
 
-def _solve_with_slack(H, f, A, C, lower, upper, sense, weights, slack_rows) -> QPSolution:
+def _solve_with_slack(H: np.ndarray, f: np.ndarray, A: np.ndarray, C: np.ndarray,
+                      lower: np.ndarray, upper: np.ndarray, sense: np.ndarray,
+                      weights: np.ndarray, slack_rows: ArrayLike) -> QPSolution:
     """The QP with a slack on every task row and on the constraint rows ``slack_rows``
     (indices into the stacked ``[A; C]``), penalised ``0.5 sum w_i s_i^2``."""
     size, tasks, rows = H.shape[0], A.shape[0], C.shape[0]
@@ -379,7 +385,8 @@ def _solve_with_slack(H, f, A, C, lower, upper, sense, weights, slack_rows) -> Q
     return _solve(H2, np.concatenate([f, np.zeros(k)]), C2, lower, upper, sense)
 
 
-def _solve(H, f, C, lower, upper, sense) -> QPSolution:
+def _solve(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+           upper: np.ndarray, sense: np.ndarray) -> QPSolution:
     """DAQP on the QP; should it stop at its iteration limit (an ill-conditioned ``H``:
     a wrist joint of 1e-4 kg m^2 gives its acceleration almost no torque cost), once
     more with ``H + REGULARISATION * mean(diag H) I``."""

@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -97,7 +97,7 @@ def sliding_offsets(span: float, first_spacing: float, spacing: float,
     """Offsets [s] of the sliding knots after ``tau_1``: spacings ``first_spacing``,
     doubling (``KNOT_GROWTH``) up to ``spacing``, then ``spacing``, until past
     ``span`` [s], at least ``min_count`` of them."""
-    steps = []
+    steps: list[float] = []
     total, step = 0.0, min(first_spacing, spacing)
     while total < span - TIME_EPS or len(steps) < min_count:
         steps.append(step)
@@ -424,7 +424,7 @@ class MPC(Method):
         # limit per 1 ms step, 80 % of stability.CHATTER_STEP (module docstring)
         torque_rate: float = 40.0
 
-    def __init__(self, **params):
+    def __init__(self, **params: Any) -> None:
         super().__init__(**params)
         self._memory = _Memory()
 
@@ -456,8 +456,9 @@ class MPC(Method):
         """The QP of the step at ``t`` linearised about ``nominal`` (K, n) [rad/s^2]
         (default: the shifted previous solution, or rest)."""
         times = self.knots(problem, t)
-        if nominal is None:
-            nominal = self._nominal(problem, times, t)
+        if nominal is None:  # the shifted previous solution, or rest (as reference_step)
+            shifted = self._nominal(problem, times, t)
+            nominal = np.zeros((times.size - 1, snap.q.size)) if shifted is None else shifted
         p = self.params
         return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                           p.tube_margin, p.knot_spacing, p.block_first)

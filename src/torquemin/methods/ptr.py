@@ -26,6 +26,7 @@ general, an enumeration of breakpoints on a line for the exact solver when
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -245,7 +246,7 @@ class PTR(Method):
         require(self.params.solver in SOLVERS, self.name,
                 f"solver must be one of {', '.join(SOLVERS)}, got {self.params.solver!r}")
 
-    def __init__(self, **params):
+    def __init__(self, **params: Any) -> None:
         super().__init__(**params)
         self._warm: tuple[float, np.ndarray] | None = None  # (t, tau) of the last step
 
@@ -283,7 +284,8 @@ class PTR(Method):
         return Step(qdd=qdd, tau=tau, status=status, tau_future=tau_future)
 
     @staticmethod
-    def _solve_generic(ptr: PTRProblem, lower, upper) -> tuple[np.ndarray, Status]:
+    def _solve_generic(ptr: PTRProblem, lower: np.ndarray,
+                       upper: np.ndarray) -> tuple[np.ndarray, Status]:
         if ptr.N.shape[1] == 1:  # a segment: the LP only for the relaxed torque
             lo, hi = segment(ptr, lower, upper)
             feasible = hi >= lo - 1e-12 * max(1.0, abs(lo), abs(hi))
@@ -298,7 +300,7 @@ class PTR(Method):
         status = Status.SOLVER_INEXACT if not converged else bound_status(tau, lower, upper)
         return tau, status
 
-    def _solve_exact(self, ptr: PTRProblem, lower, upper,
+    def _solve_exact(self, ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
                      t: float) -> tuple[np.ndarray, Status, np.ndarray]:
         k = ptr.N.shape[1]
         converged = True

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from scipy.linalg import lapack
@@ -48,7 +48,11 @@ from scipy.linalg import lapack
 from torquemin import kernels
 from torquemin.kernels import scalar as ptr_scalar
 from torquemin.kernels.constants import SINGULAR_DAMPING, SINGULAR_RCOND
+from torquemin.core.model import Robot, Snapshot
 from torquemin.methods.mtnb import limit_weighting
+
+#: A robot's ``velocity_quadratic_terms(q, velocities) -> (S, Jdot)``.
+VelocityTerms = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,7 @@ def residual_map(G: np.ndarray) -> np.ndarray:
         return np.linalg.solve(GG + SINGULAR_DAMPING * scale * np.eye(len(GG)), G).T
 
 
-def velocity_terms_of(robot):
+def velocity_terms_of(robot: Robot) -> VelocityTerms | None:
     """The robot's optional ``velocity_quadratic_terms(q, velocities)`` (see
     :meth:`torquemin.robots.pinocchio.PinocchioRobot.velocity_quadratic_terms`) when
     the fast paths are on (:func:`torquemin.kernels.fast_paths`), else ``None``."""
@@ -132,8 +136,9 @@ def velocity_terms_of(robot):
     return getattr(robot, "velocity_quadratic_terms", None)
 
 
-def ptr_quartic(ptr, z0: np.ndarray, scale: float,
+def ptr_quartic(ptr: Any, z0: np.ndarray, scale: float,
                 polarise: bool | None = None) -> PTRQuartic:
+    # ptr: Any, a ptr.PTRProblem read by attribute (ptr.py imports this module)
     """The exact polynomial of the PTR problem ``ptr`` (a :class:`.ptr.PTRProblem`)
     about ``z0`` with the step ``scale`` [N m].
 
@@ -174,7 +179,7 @@ def ptr_quartic(ptr, z0: np.ndarray, scale: float,
         R1[:] = P[0, :, 1:] + P[1:, :, 0].T
         R2[:] = 0.5 * (P[1:, :, 1:].transpose(1, 0, 2) + P[1:, :, 1:].transpose(1, 2, 0))
     else:
-        def quad(v: np.ndarray, at=None) -> np.ndarray:
+        def quad(v: np.ndarray, at: Snapshot | None = None) -> np.ndarray:
             s = robot.snapshot(q1, v) if at is None else at
             return JMinv @ (s.S @ v) - s.h
 

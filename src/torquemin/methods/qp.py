@@ -11,6 +11,7 @@ bound of row ``i`` is active and ``lam_i < 0`` only where the lower one is.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -30,7 +31,7 @@ INFEASIBLE_FLAG = -1
 ACTIVE_MULTIPLIER = 1e-9
 
 
-def require_daqp():
+def require_daqp() -> ModuleType:
     """The ``daqp`` module, or a :class:`~torquemin.errors.MissingDependency` naming the
     extra (``qp``)."""
     return require("daqp", "each bounded preview method (mbpb, mbpbd, mbpbr)", "qp", "method")
