@@ -61,9 +61,10 @@ class OptimalSolver:
         ``mbpbr`` on a robot with joint limits (its run keeps them).
     """
 
-    def __init__(self, scenario, *, tube: float | None = DEFAULT_TUBE,
+    def __init__(self, scenario: Scenario | str, *, tube: float | None = DEFAULT_TUBE,
                  objective: str = "energy", hold: float | None = None,
-                 settings: SolverSettings = SolverSettings(), warm_method: str | None = None):
+                 settings: SolverSettings = SolverSettings(),
+                 warm_method: str | None = None) -> None:
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         check_robot(scenario.robot)
@@ -305,7 +306,7 @@ class Margin:
     result: Result
 
 
-def solve_optimal(scenario, *, bounds: bool = False, rest: bool = False,
+def solve_optimal(scenario: Scenario | str, *, bounds: bool = False, rest: bool = False,
                   tube: float | None = DEFAULT_TUBE, objective: str = "energy",
                   limit_scale: float = 1.0, hold: float | None = None,
                   warm_start: Result | None = None,

@@ -59,7 +59,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -70,6 +70,9 @@ from torquemin.errors import UserInputError
 from torquemin.robots import planar_expr as expr
 from torquemin.robots.planar import PlanarArm
 from torquemin.simulate import sample_count
+
+if TYPE_CHECKING:
+    from torquemin.scenarios import Scenario
 
 #: IPOPT's return status of a converged solve: the only one called an optimum.
 SUCCESS = "Solve_Succeeded"
@@ -97,7 +100,7 @@ def check_robot(robot: Any) -> None:
         f"{getattr(robot, 'name', type(robot).__name__)!r}", field="robot.kind")
 
 
-def robot_functions(robot: Any, ca, dt: float):
+def robot_functions(robot: Any, ca: Any, dt: float) -> tuple[Any, Any]:
     """CasADi functions ``torque(q_k, qd_k, qd_{k+1})`` [N m] (with ``qdd_k = (qd_{k+1} -
     qd_k) / dt``) and ``position(q)`` (the task value [m]) of ``robot``: the planar arm's
     closed form, or a URDF robot's recursive Newton-Euler and frame placement."""
@@ -193,13 +196,13 @@ class Grid:
         return np.arange(self.steps + 1) * self.dt
 
 
-def simulation_grid(scenario, hold: float) -> Grid:
+def simulation_grid(scenario: Scenario, hold: float) -> Grid:
     """The grid :func:`torquemin.simulate.simulate` uses for ``scenario``."""
     return Grid(dt=scenario.dt, steps=sample_count(scenario.trajectory.duration + hold,
                                                    scenario.dt))
 
 
-def limit_normalisation(robot) -> tuple[np.ndarray, np.ndarray]:
+def limit_normalisation(robot: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(mid, half_range)`` of the torque limits [N m]: the box is ``|tau - mid| <=
     half_range``."""
     upper = np.asarray(robot.torque_upper, float)
@@ -230,8 +233,8 @@ class Transcription:
     """The NLP on one grid, built once; :meth:`solve` may be called with different box
     scalings and warm starts (the bisection does)."""
 
-    def __init__(self, scenario, grid: Grid, options: OptimalOptions,
-                 settings: SolverSettings = SolverSettings()):
+    def __init__(self, scenario: Scenario, grid: Grid, options: OptimalOptions,
+                 settings: SolverSettings = SolverSettings()) -> None:
         ca = import_casadi()
 
         robot = scenario.robot
@@ -347,7 +350,8 @@ class Transcription:
         qd = np.vstack([np.zeros(n), W[:, n:]])
         return q, qd
 
-    def bounds_for(self, bounds: bool, rest: bool, limit_scale: float):
+    def bounds_for(self, bounds: bool, rest: bool, limit_scale: float,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(lbx, ubx, lbg, ubg)`` of one variant: the box ``[-s, s]`` on the normalised
         torques (or none), rest fixing ``qd_{N-1} = qd_N = 0`` (or not)."""
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
@@ -417,7 +421,7 @@ def resample(times: np.ndarray, q: np.ndarray, qd: np.ndarray,
              new_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation of a state series onto ``new_times`` [s] (held constant
     past its ends)."""
-    def interp(series):
+    def interp(series: np.ndarray) -> np.ndarray:
         return np.column_stack([np.interp(new_times, times, series[:, i])
                                 for i in range(series.shape[1])])
 

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any, Sequence
 
 from torquemin.core.metrics import metrics
@@ -10,8 +12,9 @@ from torquemin.core.result import Result
 from torquemin.core.stability import goal
 from torquemin.methods import METHODS
 from torquemin.optimal import DEFAULT_TUBE, OptimalSolver
-from torquemin.report.folder import STUDY_VARIANTS, study_optima, study_optimum_path
-from torquemin.scenarios import load_scenario
+from torquemin.report.folder import (STUDY_VARIANTS, ReportFolder, study_optima,
+                                     study_optimum_path)
+from torquemin.scenarios import Scenario, load_scenario
 from torquemin.scenarios.run import run_scenario
 
 # ---------------------------------------------------------------------- comparison
@@ -142,7 +145,7 @@ def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[s
 
 
 
-def study_comparison_rows(folder) -> list[dict] | None:
+def study_comparison_rows(folder: ReportFolder) -> list[dict] | None:
     """:func:`comparison_rows` of a study folder's methods (the report's six, then the
     bounded preview methods when the folder holds their runs) against the optima saved
     in it, with issue 5's goal; ``None`` when some scenario has no optima (see
@@ -156,14 +159,15 @@ def study_comparison_rows(folder) -> list[dict] | None:
     return comparison_rows(runs, optima, problems)
 
 
-def solve_study_optima(root, scenario, *, tube: float | None = DEFAULT_TUBE) -> list:
+def solve_study_optima(root: str | os.PathLike, scenario: Scenario | str | os.PathLike, *,
+                       tube: float | None = DEFAULT_TUBE) -> list[Path]:
     """Solve the bounded and the bounded at-rest optimum of ``scenario`` (a name, a TOML
     path or a :class:`~torquemin.scenarios.schema.Scenario`) and save them in the study
     folder ``root``'s ``runs/`` (one IPOPT problem built, two solves). Returns the
     written paths. A solve that does not end in ``Solve_Succeeded`` is saved too, with
     IPOPT's status in its ``meta``; the comparison table then says it is not an
     optimum."""
-    if not hasattr(scenario, "trajectory"):
+    if not isinstance(scenario, Scenario):  # as OptimalSolver tells them apart
         scenario = load_scenario(scenario)
     solver = OptimalSolver(scenario, tube=tube)
     return [solver.solve(**flags).save(study_optimum_path(root, scenario.name, variant))

@@ -39,7 +39,7 @@ from torquemin._version import __version__
 from torquemin.core.result import FORMAT_VERSION, Result
 from torquemin.errors import ResultFormatError, UserInputError
 from torquemin.methods.registry import METHODS
-from torquemin.scenarios import load_scenario
+from torquemin.scenarios import Scenario, load_scenario
 
 #: Version of the folder layout above; :func:`plot` refuses folders of another one.
 LAYOUT_VERSION = 1
@@ -196,7 +196,7 @@ class ReportFolder:
                                         "reproduce` again", field="RESULT_DIR") from None
         return out
 
-    def scenario(self, name: str):
+    def scenario(self, name: str) -> Scenario:
         """The scenario as it was run (from the copy in ``runs/``)."""
         return self._scenarios[name]
 
@@ -268,7 +268,8 @@ STUDY_VARIANTS = {"bounded": {"bounds": True, "rest": False},
                   "bounded_rest": {"bounds": True, "rest": True}}
 
 
-def study_optimum_path(folder, scenario: str, variant: str):
+def study_optimum_path(folder: ReportFolder | str | os.PathLike, scenario: str,
+                       variant: str) -> Path:
     """Where a study folder (a :class:`~torquemin.reproduce.ReportFolder` or its root
     path) keeps one optimum."""
     import os
@@ -278,7 +279,7 @@ def study_optimum_path(folder, scenario: str, variant: str):
     return root / "runs" / f"{scenario}_optimal_{variant}.npz"
 
 
-def study_optima(folder) -> dict[str, dict[str, Result]] | None:
+def study_optima(folder: ReportFolder) -> dict[str, dict[str, Result]] | None:
     """The optima saved in a study folder, ``{scenario: {variant: Result}}``, or
     ``None`` when some scenario lacks one (see :func:`add_optima_to_study`)."""
     optima = {}

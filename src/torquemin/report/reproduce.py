@@ -283,7 +283,8 @@ def _render(folder: ReportFolder, runner: _Runner, *, video: bool, fps: float,
 
 
 
-def add_optima_to_study(root, *, tube: float | None = DEFAULT_TUBE) -> list:
+def add_optima_to_study(root: str | os.PathLike, *,
+                        tube: float | None = DEFAULT_TUBE) -> list[Path]:
     """Solve the bounded and the bounded at-rest optimum of every scenario of the study
     folder ``root`` (written by ``torquemin reproduce``), save them in its ``runs/``,
     and rewrite its tables and page (``results.md`` and ``report.html`` then carry the

@@ -27,7 +27,7 @@ def list_scenarios() -> dict[str, str]:
     return out
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
+def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """A shipped scenario by name (``short``, ``long``, ...) or a TOML file by path."""
     if not isinstance(name_or_path, (str, os.PathLike)):
         raise ScenarioError(f"must be a scenario name or a path, got "

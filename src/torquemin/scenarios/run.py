@@ -7,13 +7,13 @@ from typing import Any
 
 from torquemin.errors import MethodError
 from torquemin.methods.registry import make_method
-from torquemin.plants import make_plant
+from torquemin.plants import Plant, make_plant
 from torquemin.core.result import Result
 from torquemin.scenarios import Scenario, load_scenario
 from torquemin.simulate import simulate
 
 
-def scenario_plant(scenario: Scenario, plant=None):
+def scenario_plant(scenario: Scenario, plant: Plant | str | None = None) -> Plant:
     """The plant of a run: ``plant`` if it is a plant object; the plant called ``plant``
     (``"model"`` or ``"mujoco"``, with the scenario's options when the scenario names
     the same kind); else the scenario's own ``[plant]``."""
@@ -25,7 +25,7 @@ def scenario_plant(scenario: Scenario, plant=None):
 
 
 def run_scenario(scenario: Scenario | str, method: str, params: dict[str, Any] | None = None,
-                 *, plant=None) -> Result:
+                 *, plant: Plant | str | None = None) -> Result:
     """Simulate ``method`` (by name, with ``params`` over its defaults) on ``scenario``
     (a :class:`Scenario`, a shipped name or a TOML path). ``plant``: a plant object, a
     plant name (``"model"``, ``"mujoco"``), or ``None`` for the scenario's choice."""
@@ -37,6 +37,7 @@ def run_scenario(scenario: Scenario | str, method: str, params: dict[str, Any] |
     stepper = make_method(method, **(params or {}))
     plant = scenario_plant(scenario, plant)
     meta = {"scenario": scenario.name}
-    if getattr(plant, "integrator", None):
-        meta["plant_integrator"] = plant.integrator
+    integrator = getattr(plant, "integrator", None)
+    if integrator:
+        meta["plant_integrator"] = integrator
     return simulate(scenario.problem(), stepper, hold=scenario.hold, plant=plant, meta=meta)

@@ -29,14 +29,20 @@ import dataclasses
 import itertools
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from torquemin.core.problem import Problem
+from torquemin.core.result import Result
 from torquemin.core.stability import TRACKING, goal
 from torquemin.errors import UserInputError
 from torquemin.optimal import DEFAULT_TUBE, SUCCESS, OptimalSolver, SolverSettings, check_robot
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from torquemin.scenarios import Scenario
 
 #: The name of the optimum among a study's methods.
 OPTIMUM = "optimal"
@@ -123,16 +129,16 @@ def check_casadi(where: str) -> None:
 
 
 # ---------------------------------------------------------------- one run
-def with_start(robot: Any, q0) -> Any:
+def with_start(robot: Any, q0: ArrayLike) -> Any:
     """``robot`` with its home configuration ``q0`` [rad] (the optimum starts at the
     robot's ``q0``; a motion draws its own)."""
-    q0 = np.asarray(q0, float)
+    start = np.asarray(q0, float)
     if dataclasses.is_dataclass(robot):
-        return dataclasses.replace(robot, q0=q0)
+        return dataclasses.replace(robot, q0=start)
     import copy
 
     other = copy.copy(robot)
-    object.__setattr__(other, "q0", q0)
+    object.__setattr__(other, "q0", start)
     return other
 
 
@@ -143,7 +149,7 @@ def motion_problem(motion: Any, robot: Any) -> Problem:
                    kp=np.array(motion.kp), kd=np.array(motion.kd))
 
 
-def motion_scenario(motion: Any, robot: Any):
+def motion_scenario(motion: Any, robot: Any) -> Scenario:
     """A :class:`~torquemin.scenarios.Scenario` of a study motion, the robot starting
     at the motion's ``q0``."""
     from torquemin.scenarios import Scenario
@@ -165,7 +171,7 @@ SETTINGS = SolverSettings(coarse_factor=20)
 
 
 def solve_motion(motion: Any, robot: Any, params: dict,
-                 settings: SolverSettings | None = None):
+                 settings: SolverSettings | None = None) -> Result:
     """The optimum of ``motion`` with the options ``params`` (bounds, rest, tube [m]):
     a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status. ``settings``
     default to :data:`SETTINGS`."""
@@ -177,7 +183,7 @@ def solve_motion(motion: Any, robot: Any, params: dict,
     return result
 
 
-def optimum_columns(result) -> dict:
+def optimum_columns(result: Result) -> dict:
     """The optimum's own columns of a sweep row: ``ipopt_status``, ``feasibility``,
     ``ipopt_iterations`` (over all its IPOPT calls), ``solve_seconds`` and
     ``build_seconds`` [s], ``constraint_violation``, and ``ipopt_stages`` (JSON: each
@@ -194,7 +200,7 @@ def optimum_columns(result) -> dict:
             "constraint_violation": meta.get("constraint_violation")}
 
 
-def goal_columns(result, problem: Problem) -> dict:
+def goal_columns(result: Result, problem: Problem) -> dict:
     """The parts of :func:`torquemin.core.stability.goal` as row columns: ``goal_ok``
     (all hold and no breakdown), ``bounded_ok``, ``rest_ok``, ``tracking_ok``,
     ``chatter_ok``, and the largest torque step ``max_torque_step`` [fraction of the
@@ -267,7 +273,7 @@ def optimum_join(data: dict[str, list]) -> dict[str, list]:
     return out
 
 
-def joined_table(table):
+def joined_table(table: Any) -> Any:
     """``table`` (a ``pyarrow.Table`` of a sweep folder) with the columns of
     :func:`optimum_join` appended (replacing any of the same name)."""
     import pyarrow as pa

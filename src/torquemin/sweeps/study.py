@@ -53,9 +53,10 @@ import inspect
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence, overload
 
 import numpy as np
 
@@ -194,7 +195,7 @@ def run_id(motion: Motion, method: str, params: dict) -> str:
 
 
 # ---------------------------------------------------------------- robots
-def build_robot(table: dict, where: str = "robot"):
+def build_robot(table: dict, where: str = "robot") -> Any:
     """A robot from a scenario-style ``[robot]`` table (any registered kind)."""
     if not isinstance(table, dict):
         raise StudyError("must be a table", field=where)
@@ -272,7 +273,7 @@ def _reachability_check(robot, margin: float):
 
 
 # ---------------------------------------------------------------- motion generator
-def random_motions(robot, robot_table: dict, label: str, robot_index: int,
+def random_motions(robot: Any, robot_table: dict, label: str, robot_index: int,
                    settings: dict, control: dict, seed: int) -> list[Motion]:
     """``settings["count"]`` random rest-to-rest lines for ``robot`` (see
     :func:`random_motion`)."""
@@ -280,7 +281,7 @@ def random_motions(robot, robot_table: dict, label: str, robot_index: int,
                           index) for index in range(settings["count"])]
 
 
-def random_motion(robot, robot_table: dict, label: str, robot_index: int,
+def random_motion(robot: Any, robot_table: dict, label: str, robot_index: int,
                   settings: dict, control: dict, seed: int, index: int) -> Motion:
     """Random rest-to-rest line number ``index`` for ``robot``, from its own generator
     ``default_rng([seed, robot_index, index])`` (so it does not depend on the others).
@@ -335,12 +336,12 @@ def random_motion(robot, robot_table: dict, label: str, robot_index: int,
         kp=control["kp"], kd=control["kd"], start_sigma_min=sigma_min)
 
 
-class Motions(Sequence):
+class Motions(Sequence[Motion]):
     """The motions of a study, drawn when they are read (a study of 10^10 motions
     loads at once): groups of ``(count, draw)`` where ``draw(i)`` gives motion ``i`` of
     the group, in order. Indexing and slicing draw only what they return."""
 
-    def __init__(self, groups: list[tuple[int, Callable[[int], Motion]]]):
+    def __init__(self, groups: list[tuple[int, Callable[[int], Motion]]]) -> None:
         self._groups = [(count, draw) for count, draw in groups if count]
         self._length = sum(count for count, _ in self._groups)
 
@@ -352,7 +353,13 @@ class Motions(Sequence):
             for i in range(count):
                 yield draw(i)
 
-    def __getitem__(self, index):
+    @overload
+    def __getitem__(self, index: int) -> Motion: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Motion]: ...
+
+    def __getitem__(self, index: int | slice) -> Motion | list[Motion]:
         if isinstance(index, slice):
             return [self[i] for i in range(*index.indices(self._length))]
         if index < 0:
@@ -605,8 +612,8 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                  definition=data, source=source)
 
 
-def load_study(path: str | Path) -> Study:
+def load_study(path: str | os.PathLike) -> Study:
     """Read and validate a study TOML file."""
-    path = Path(path)
-    return study_from_dict(read_toml(path, StudyError, "study"), name=path.stem,
-                           source=str(path))
+    file = Path(path)
+    return study_from_dict(read_toml(file, StudyError, "study"), name=file.stem,
+                           source=str(file))

@@ -13,6 +13,8 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from torquemin._files import write_atomic
@@ -78,7 +80,7 @@ def _percentiles(values: np.ndarray) -> tuple[float | None, float | None]:
     return float(np.median(values)), float(np.percentile(values, 95))
 
 
-def group_rows(table) -> list[dict]:
+def group_rows(table: Any) -> list[dict]:
     """One summary row per (robot, method, parameters), in the order first seen.
 
     ``within_limits`` (no torque over its limit *and* the task kept: max tracking error
@@ -204,7 +206,7 @@ def summary_json(rows: list[dict]) -> dict:
     return {"methods": methods}
 
 
-def joined_runs(out: str | os.PathLike):
+def joined_runs(out: str | os.PathLike) -> Any:
     """The results table of the sweep folder ``out``, one row per run, with each run's
     ``optimum_ratio`` and its motion's feasibility joined in (see
     :func:`torquemin.sweeps.optimum.optimum_join`)."""
@@ -253,7 +255,8 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
 
 
 # ---------------------------------------------------------------- figures
-def describe_params(method: str, params_json: str, shown: set[str] = frozenset()) -> str:
+def describe_params(method: str, params_json: str,
+                    shown: set[str] | frozenset[str] = frozenset()) -> str:
     """The parameters of a run in ``shown`` or different from the method's defaults
     ("defaults" if none, "-" for a method without parameters)."""
     params = json.loads(params_json)
@@ -271,7 +274,7 @@ def _label(row: dict) -> str:
         f"{row['method']} ({row['params']})"
 
 
-def save_figures(table, rows: list[dict], folder: Path) -> list[Path]:
+def save_figures(table: Any, rows: list[dict], folder: Path) -> list[Path]:
     """``violation_vs_preview.png`` (share of runs over a torque limit against MBP's
     preview length, one line per method that has ``preview_steps``),
     ``peak_torque_distribution.png`` (peak normalised torque per method and parameter

@@ -41,6 +41,7 @@ import uuid
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from types import ModuleType
 from typing import Any, Callable
 
 import numpy as np
@@ -50,6 +51,7 @@ from torquemin._optional import require
 from torquemin._version import __version__
 from torquemin.core.metrics import metrics
 from torquemin.core.problem import Problem
+from torquemin.core.result import Result
 from torquemin.core.step import Status
 from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 from torquemin.methods.registry import make_method
@@ -84,7 +86,7 @@ class SweepAborted(TorqueminError, RuntimeError):
     """The execution machinery failed (a worker process died, the cluster went away);
     the runs finished before are saved and a rerun resumes."""
 
-def require_extra(module: str):
+def require_extra(module: str) -> ModuleType:
     """Import an optional dependency of the sweeps, or say which extra installs it."""
     return require(module, "sweeps", "sweep", "sweep")
 
@@ -108,7 +110,7 @@ def task_of(run: Run, study: Study, keep_series: bool) -> dict:
             "study": study.name, "fingerprint": study.fingerprint}
 
 
-def simulate_motion(motion: Motion, method: str, params: dict):
+def simulate_motion(motion: Motion, method: str, params: dict) -> Result:
     """Simulate ``method`` with ``params`` on ``motion``; returns a Result."""
     robot = _robot(motion.robot)
     problem = Problem(robot=robot, trajectory=motion.trajectory(), dt=motion.dt,
@@ -242,7 +244,7 @@ class ResultsFolder:
             path.unlink(missing_ok=True)
         return len(stale)
 
-    def read_part(self, part: Path):
+    def read_part(self, part: Path) -> Any:
         """The table of one part; :class:`DamagedPart` if it cannot be read whole or
         has no ``run_id`` column."""
         pq = require_extra("pyarrow.parquet")
@@ -286,7 +288,7 @@ class ResultsFolder:
             pq.write_table(rows_to_table(rows, pa), tmp)
         return final
 
-    def table(self, damaged: list | None = None):
+    def table(self, damaged: list | None = None) -> Any:
         """Every finished run, one row per run id (the first written wins).
 
         An unreadable part raises a one-line :class:`SweepFolderError` naming it; with a
@@ -368,7 +370,7 @@ class FolderLock:
     def __enter__(self) -> "FolderLock":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.release()
 
 
@@ -376,7 +378,7 @@ def _warn(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def rows_to_table(rows: list[dict], pa):
+def rows_to_table(rows: list[dict], pa: ModuleType) -> Any:
     """Rows (dicts, possibly with different keys) to a pyarrow Table; a key a row lacks
     is null there."""
     keys: dict[str, None] = {}
@@ -389,7 +391,7 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
-def load_table(out: str | os.PathLike):
+def load_table(out: str | os.PathLike) -> Any:
     """The results table of a sweep folder (a ``pyarrow.Table``, one row per run)."""
     return ResultsFolder(out).table()
 
@@ -521,7 +523,7 @@ class DaskBackend:
                       for w in self.client.scheduler_info()["workers"].values())
         self.window = max(64, 4 * threads)
 
-    def submit(self, task: dict):
+    def submit(self, task: dict) -> Any:
         return self.client.submit(execute_run, task, pure=False)
 
     def wait(self, pending: set) -> tuple[set, set]:
@@ -718,7 +720,8 @@ def _progress_bar(total: int, initial: int, name: str, enabled: bool):
                 disable=not enabled, dynamic_ncols=True, smoothing=0.05)
 
 
-def sweep_file(study_path: str | os.PathLike, out: str | os.PathLike, **options) -> SweepReport:
+def sweep_file(study_path: str | os.PathLike, out: str | os.PathLike,
+               **options: Any) -> SweepReport:
     """Load the study at ``study_path`` and run it into ``out`` (see :func:`run_sweep`)."""
     return run_sweep(load_study(study_path), out, **options)
 
