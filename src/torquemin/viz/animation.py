@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import matplotlib
 
@@ -149,7 +149,7 @@ def _write_gif(path: Path, scene: _Scene, times: np.ndarray, fps: float) -> None
                    duration=duration_ms, loop=0, optimize=False)
 
 
-def render_video(results: Sequence[Result], robot, stem: str | os.PathLike, *,
+def render_video(results: Sequence[Result], robot: Any, stem: str | os.PathLike, *,
                  fps: float = 30.0, title: str = "", hold: float = 0.5,
                  max_frames: int | None = None, encoder: str = "auto") -> Path:
     """Render ``results`` side by side as a real-time video and return its path.

@@ -38,13 +38,16 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from torquemin._files import path_under, write_atomic
 from torquemin._optional import require
 from torquemin.errors import MissingDependency
+
+if TYPE_CHECKING:
+    from torquemin.core.result import Result
 
 __all__ = ["Run3D", "write_robot_page", "write_results_page", "run_from_result",
            "torque_ratio", "speed_over", "mesh_source", "find_three", "three_script",
@@ -364,7 +367,7 @@ def _round(a, digits=5):
 # ------------------------------------------------------------------ the page
 def write_robot_page(path: str | os.PathLike, *, urdf_path: str | os.PathLike,
                      package_dirs: str | os.PathLike | Sequence[str | os.PathLike] | None,
-                     joint_names_or_model, runs: Sequence[Run3D], title: str = "",
+                     joint_names_or_model: Any, runs: Sequence[Run3D], title: str = "",
                      fps: float = 30.0, mesh_cell: float = 0.003,
                      geometry: str = "visual", ring_radius: float | None = None,
                      three_dir: str | os.PathLike | None = None,
@@ -510,7 +513,7 @@ def write_robot_page(path: str | os.PathLike, *, urdf_path: str | os.PathLike,
 
 
 # ------------------------------------------------------------------ from results
-def torque_ratio(result) -> np.ndarray:
+def torque_ratio(result: Result) -> np.ndarray:
     """(N, n) ``|tau_i| / limit_i`` of a result, the limit on the side ``tau_i`` is on
     (``torque_upper`` for tau >= 0, ``-torque_lower`` below) [-]; 1 is at the limit."""
     tau = np.asarray(result.tau, float)
@@ -519,7 +522,7 @@ def torque_ratio(result) -> np.ndarray:
     return np.abs(tau) / np.where(limit > 0, limit, np.inf)
 
 
-def speed_over(result, robot) -> np.ndarray | None:
+def speed_over(result: Result, robot: Any) -> np.ndarray | None:
     """(N, n) bool: joint i over its velocity limit ``|qd_i| > v_i`` [rad/s], from the
     robot's ``velocity_limits`` (``None`` when it has none; a missing, non-positive or
     infinite entry is no limit)."""
@@ -549,7 +552,7 @@ def _positions(x: np.ndarray | None, n: int) -> np.ndarray | None:
     return np.hstack([x, np.zeros((n, 3 - x.shape[1]))])
 
 
-def run_caption(result, robot) -> str:
+def run_caption(result: Result, robot: Any) -> str:
     """One line about a run: peak |tau|/limit, joints over their speed limit, largest
     tracking error, and the breakdown that stopped it, if any."""
     ratio = torque_ratio(result)
@@ -567,7 +570,7 @@ def run_caption(result, robot) -> str:
     return " \u00b7 ".join(parts)
 
 
-def run_from_result(result, robot, *, name: str | None = None,
+def run_from_result(result: Result, robot: Any, *, name: str | None = None,
                     caption: str | None = None) -> Run3D:
     """A :class:`Run3D` from a torquemin result of ``robot``: q [rad], |tau|/limit,
     the speed-limit flags (:func:`speed_over`), the end-effector path from the first
@@ -580,7 +583,7 @@ def run_from_result(result, robot, *, name: str | None = None,
                  ee_path=_positions(result.x, n), desired_path=_positions(result.x_desired, n))
 
 
-def mesh_source(robot) -> tuple[Path, list[str]] | None:
+def mesh_source(robot: Any) -> tuple[Path, list[str]] | None:
     """``(URDF file, package folders)`` where the meshes of ``robot`` are found, or
     ``None`` for a robot without a URDF file (the planar arm, a generated URDF). The
     package folders are the URDF's ancestors, so that ``package://name/...`` resolves
@@ -592,9 +595,10 @@ def mesh_source(robot) -> tuple[Path, list[str]] | None:
     return path, [str(p) for p in list(path.parents)[:6]]
 
 
-def write_results_page(path: str | os.PathLike, results: Sequence, robot, *,
+def write_results_page(path: str | os.PathLike, results: Sequence[Result], robot: Any, *,
                        title: str = "", names: Sequence[str] | None = None,
-                       captions: Sequence[str] | None = None, **options) -> Path | None:
+                       captions: Sequence[str] | None = None,
+                       **options: Any) -> Path | None:
     """Write the 3-D page of ``results`` (runs of ``robot``, switchable in the page)
     to ``path`` and return it; ``None`` (nothing written) when the robot has no URDF
     file with meshes (:func:`mesh_source`). ``names``/``captions``: per run (default:
@@ -623,7 +627,8 @@ def page_path(out: str | os.PathLike, scenario: str, method: str | None = None) 
                       f"{scenario}_compare_3d.html", field="scenario")
 
 
-def write_scenario_page(out: str | os.PathLike, scenario: str, results: Sequence, robot, *,
+def write_scenario_page(out: str | os.PathLike, scenario: str, results: Sequence[Result],
+                        robot: Any, *,
                         method: str | None = None, names: Sequence[str] | None = None,
                         captions: Sequence[str] | None = None,
                         description: str = "") -> Path | None:

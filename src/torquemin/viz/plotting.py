@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 
 from torquemin._files import atomic_output  # noqa: E402
 from torquemin.core.result import Result  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 #: One colour per method, the same in every figure.
 METHOD_COLORS = {
@@ -77,7 +78,7 @@ def result_style(result: Result) -> dict:
     return style
 
 
-def save_figure(fig, path: str | os.PathLike, dpi: int = 130) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save atomically (temporary name, then rename) and close the figure."""
     try:
         with atomic_output(path) as tmp:
@@ -191,7 +192,8 @@ def _finish(fig, axes, clipped: set[str], title: str) -> None:
     _figure_legend(fig, handles, labels, title)
 
 
-def torque_profiles(results: Sequence[Result], title: str = "", clip: float | None = 3.0):
+def torque_profiles(results: Sequence[Result], title: str = "",
+                    clip: float | None = 3.0) -> Figure:
     """Torque per joint over time [N m vs s], one panel per joint, limits dashed.
 
     Where a curve leaves ``clip`` times the limit, the y range stays at that, a triangle
@@ -206,7 +208,8 @@ def torque_profiles(results: Sequence[Result], title: str = "", clip: float | No
     return fig
 
 
-def arm_motions(results: Sequence[Result], robot, instants: int = 9, title: str = ""):
+def arm_motions(results: Sequence[Result], robot: Any, instants: int = 9,
+                title: str = "") -> Figure:
     """The arm drawn at ``instants`` evenly spaced times, one panel per run [m].
 
     The start configuration is black, the end one thick in the method's colour, those
@@ -257,7 +260,7 @@ def arm_motions(results: Sequence[Result], robot, instants: int = 9, title: str 
     return fig
 
 
-def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = ""):
+def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = "") -> Figure:
     """``||tau||`` [N m] and ``||qd||`` [rad/s] over time [s], one curve per run.
 
     A curve above ``clip`` times the largest peak of the other runs is clipped and marked
@@ -270,7 +273,7 @@ def norms(results: Sequence[Result], clip: float | None = 2.0, title: str = ""):
 
 
 def beyond(background: Sequence[Result], foreground: Sequence[Result], title: str = "",
-           clip: float | None = 1.5, norm_clip: float | None = 2.0):
+           clip: float | None = 1.5, norm_clip: float | None = 2.0) -> Figure:
     """Torque per joint [N m], ``||tau||`` [N m] and ``||qd||`` [rad/s] over time [s]:
     the ``foreground`` runs (bounded preview methods, the optima) drawn bold over the
     ``background`` runs (the report's methods) drawn thin and faint, one panel per
@@ -291,7 +294,7 @@ def beyond(background: Sequence[Result], foreground: Sequence[Result], title: st
 
 
 def future_torque(entries: Sequence[tuple[str, str, str, Result]], clip: float | None = 3.0,
-                  title: str = ""):
+                  title: str = "") -> Figure:
     """Norm of each method's estimated future torque [N m] over the time it is made [s].
 
     ``entries``: ``(label, colour, line style, result)``; each result needs
@@ -314,7 +317,8 @@ def future_torque(entries: Sequence[tuple[str, str, str, Result]], clip: float |
     return fig
 
 
-def preview_sweep(rows: Sequence[dict], torque_limits: Sequence[float], title: str = ""):
+def preview_sweep(rows: Sequence[dict], torque_limits: Sequence[float],
+                  title: str = "") -> Figure:
     """MBP against its preview length ``T`` [s]: peak ``|tau_j|`` per joint [N m] with the
     limit, and the final ``||qd||`` [rad/s].
 
