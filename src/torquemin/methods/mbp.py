@@ -1,16 +1,10 @@
 """MBP (Al Khudir, Halvorsen, Lanari and De Luca, RA-L 2019) and the damped MBPD.
 
-The problem is built by :func:`torquemin.methods.preview.preview_qp`: two samples, the current one and a preview ``T = preview_steps * dt`` ahead, with the
-LQ approximations of the spec: the previewed model at ``q_+ = q_k + qd_k T`` with the
-current velocity. The problem ``min 0.5 (w_k ||tau_k||^2 + w_+ ||tau_+||^2)`` s.t. the
-two task rows is written as ``min 0.5 ||F z + e||^2 s.t. A z = b`` over
-``z = (qdd_k, qdd_+)`` with
-
-    F = [[sqrt(w_k) M_k,        0            ],      e = [sqrt(w_k) n_k           ;
-         [sqrt(w_+) T S_+,   sqrt(w_+) M_+   ]],          sqrt(w_+) (S_+ qd_k + g_+)],
-
-so ``F^T F`` and ``F^T e`` are the spec's ``Q`` and ``r`` (eq. 23). Damping replaces
-``n_k`` by ``n_k + d M_k qd_k`` and ``S_+`` by ``S_+ + d M_+`` (report eq. 28).
+Both minimise the torque norm now and ``preview_steps`` ahead, ``min 0.5 (w_k
+||tau_k||^2 + w_+ ||tau_+||^2)`` s.t. the two task rows, the problem of
+:mod:`torquemin.methods.preview` (which states it with the LQ approximations of the
+spec, eq. 23), solved in closed form by :func:`torquemin.methods.linalg.min_norm_residual`.
+MBPD adds momentum damping at both samples (report eq. 28).
 """
 
 from __future__ import annotations
