@@ -26,18 +26,13 @@ from torquemin.errors import (MethodError, ResultFormatError, ScenarioError, Tor
 from torquemin.scenarios import load_scenario, scenario_from_dict
 from torquemin.scenarios.schema import read_toml
 from torquemin.simulate import MAX_SAMPLES
+from study_tables import CONTROL, MOTIONS, ROBOT  # noqa: E402
 
 SRC = Path(tm.__file__).resolve().parents[1]
 SHORT = read_toml(Path(tm.__file__).parent / "scenarios" / "short.toml")
-ROBOT = {"kind": "planar", "name": "report 3R arm", "link_lengths": [1.0, 1.0, 1.0],
-         "link_masses": [10.0, 10.0, 10.0], "gravity": [0.0, 0.0],
-         "torque_limits": [54.0, 24.0, 6.0], "q0_deg": [-45.0, 135.0, -135.0]}
 STUDY = {
     "name": "tiny", "seed": 3, "robot": ROBOT,
-    "motions": {"count": 3, "length": [0.03, 0.08], "acceleration": [2.0, 3.0],
-                "joint_range_deg": [-170, 170], "min_singular_value": 0.2,
-                "workspace_margin": 0.05},
-    "control": {"dt": 0.002, "kp": 10.0, "kd": 1.0},
+    "motions": dict(MOTIONS), "control": dict(CONTROL),
     "methods": [{"name": "mtn"}, {"name": "mtnd", "damping": [5.0, 10.0]}],
 }
 

@@ -16,20 +16,15 @@ from torquemin.core.result import Result
 from torquemin.sweeps.study import (QUINTIC_PEAK_ACCELERATION, StudyError, build_robot,
                                     study_from_dict)
 from torquemin.sweeps.sweep import SchedulerError, SweepFolderError, load_table, run_sweep
+from study_tables import CONTROL, MOTIONS, ROBOT  # noqa: E402
 
 pytest.importorskip("pyarrow")
 
-ROBOT = {"kind": "planar", "name": "report 3R arm", "link_lengths": [1.0, 1.0, 1.0],
-         "link_masses": [10.0, 10.0, 10.0], "gravity": [0.0, 0.0],
-         "torque_limits": [54.0, 24.0, 6.0], "q0_deg": [-45.0, 135.0, -135.0]}
 
 #: A few short motions, three methods, two values of two parameters: 15 runs.
 SMALL = {
     "name": "small", "seed": 3, "robot": ROBOT,
-    "motions": {"count": 3, "length": [0.03, 0.08], "acceleration": [2.0, 3.0],
-                "joint_range_deg": [-170, 170], "min_singular_value": 0.2,
-                "workspace_margin": 0.05},
-    "control": {"dt": 0.002, "kp": 10.0, "kd": 1.0},
+    "motions": dict(MOTIONS), "control": dict(CONTROL),
     "methods": [{"name": "mtn"}, {"name": "mtnd", "damping": [5.0, 10.0]},
                 {"name": "mbp", "preview_steps": [1, 10]}],
 }
