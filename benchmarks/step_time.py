@@ -13,6 +13,7 @@ warm-up. Three times per method and robot, as ``metrics()`` reports them:
     python benchmarks/step_time.py                 # table
     python benchmarks/step_time.py --json out.json # the same as JSON
     python benchmarks/step_time.py --steps 20      # quick smoke run
+    python benchmarks/step_time.py --scenarios panda_line --methods mtn mbpbr
 
 Robots are found through :data:`BENCH_SCENARIOS` (a label and a scenario each) plus
 one shipped scenario per further robot model (for instance a Pinocchio Panda once a
@@ -258,11 +259,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument("--methods", nargs="*", default=None,
                         help="method names (default: every registered method)")
+    parser.add_argument("--scenarios", nargs="*", default=None,
+                        help="scenario names (default: BENCH_SCENARIOS and one per "
+                             "further robot model)")
     args = parser.parse_args(argv)
     names = args.methods or list(tm.METHODS)
     generic_states = GENERIC_STATES if args.steps is None else min(GENERIC_STATES, args.steps)
     results = {"machine": machine(), "robots": {}, "units": "microseconds per step"}
-    for label, scenario in discover_scenarios():
+    chosen = (discover_scenarios() if args.scenarios is None
+              else [(scenario, scenario) for scenario in args.scenarios])
+    for label, scenario in chosen:
         problem = tm.load_scenario(scenario).problem()
         results["robots"][label] = {
             name: bench_method(name, problem, args.steps, generic_states) for name in names}
