@@ -11,8 +11,9 @@ import pytest
 pytest.importorskip("daqp")
 
 from torquemin.core.step import Status  # noqa: E402
-from torquemin.methods.mpc import (MPC, condensed_maps, horizon_qp, knot_times,  # noqa: E402
-                                   reference_breakpoints, shifted_nominal, tube_directions)
+from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # noqa: E402
+                                   horizon_qp, knot_times, reference_breakpoints,
+                                   shifted_nominal, tube_directions, with_trust)
 from torquemin.methods.registry import make_method  # noqa: E402
 from torquemin.core.metrics import metrics, over_limit  # noqa: E402
 from torquemin.scenarios import load_scenario  # noqa: E402
@@ -87,6 +88,43 @@ def test_first_torque_exact_and_linearisation_at_the_nominal():
                                    atol=1e-12)
 
 
+def test_trust_rows_are_the_knot_positions_about_the_nominal():
+    scenario = load_scenario("planar4r")
+    problem = scenario.problem()
+    rng = np.random.default_rng(11)
+    snap = scenario.robot.snapshot(scenario.robot.q0, rng.standard_normal(4))
+    times = knot_times(0.2, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
+    nominal = rng.standard_normal((times.size - 1, 4))
+    hqp = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025)
+    trusted = with_trust(hqp, nominal, 0.1)
+    assert trusted.trust_rows == 4 * (times.size - 2)
+    np.testing.assert_array_equal(trusted.C[:hqp.C.shape[0]], hqp.C)
+    z = rng.standard_normal(nominal.size)
+    Bp = condensed_maps(times)[1]
+    moved = (Bp @ (z.reshape(-1, 4) - nominal))[2:].ravel()  # q_j - qbar_j, knots 2..K
+    rows = trusted.C[-trusted.trust_rows:] @ z
+    np.testing.assert_allclose(rows - trusted.lower[-trusted.trust_rows:], moved + 0.1,
+                               atol=1e-12)
+    np.testing.assert_allclose(trusted.upper[-trusted.trust_rows:]
+                               - trusted.lower[-trusted.trust_rows:], 0.2)
+
+
+def test_cold_start_follows_the_task():
+    scenario = load_scenario("planar4r")
+    problem = scenario.problem()
+    robot = scenario.robot
+    snap = robot.snapshot(robot.q0, np.zeros(4))
+    times = knot_times(0.0, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
+    nominal = following_nominal(problem, snap, times)
+    Bv, Bp = condensed_maps(times)
+    q = robot.q0 + Bp @ nominal
+    errors = [np.linalg.norm(robot.task_value(qj) - problem.reference(tj)[0])
+              for tj, qj in zip(times, q)]
+    assert max(errors) < 5e-3  # the knot averages of a task-following rollout [m]
+    assert max(errors) < 0.01 * np.linalg.norm(problem.reference(times[-1])[0]
+                                               - problem.reference(0.0)[0])
+
+
 def test_shift_of_an_unchanged_grid_is_the_plan():
     times = np.array([0.0, 1e-3, 6e-3, 16e-3, 41e-3])
     plan = np.arange(12.0).reshape(4, 3)
@@ -102,7 +140,8 @@ def test_breakpoint_of_the_bang_bang_line():
     assert switch == pytest.approx(problem.trajectory.duration / 2, abs=1e-8)
 
 
-@pytest.mark.parametrize("name, hold", [("short", 0.0), ("short", 0.5), ("long", 0.0)])
+@pytest.mark.parametrize("name, hold", [("short", 0.0), ("short", 0.5), ("long", 0.0),
+                                        ("planar4r", 0.0)])
 def test_goal_on_the_report_motions(name, hold):
     scenario = load_scenario(name)
     problem = scenario.problem()
@@ -132,6 +171,6 @@ def test_params_validated():
     from torquemin.errors import MethodError
 
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
-                {"knot_spacing": -1.0}, {"min_intervals": 1}):
+                {"knot_spacing": -1.0}, {"min_intervals": 1}, {"trust": -0.1}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)

@@ -47,10 +47,18 @@ real motion between the knots and the model error of the linearisation then stay
 inside the full polygon at the next step's first knot, whose position the current step
 can hardly change any more.
 
-At the first step of a run (no previous solution) the QP is solved ``cold_iterations``
-times, each re-linearised about the last solution (a few SQP iterations, from the arm at
-rest at its start); afterwards ``iterations`` times per step (default 1: real-time
-iteration).
+At the first step of a run (no previous solution) the QP is solved up to
+``cold_iterations`` times, each re-linearised about the last solution (a few SQP
+iterations), starting from the arm following the task with the least joint acceleration
+(:func:`following_nominal`; starting from rest put the first linearisation a whole motion
+away from the tube); afterwards ``iterations`` times per step (default 1: real-time
+iteration). Where a solution moves some joint at some knot more than ``trust`` [rad] away
+from the linearisation point, the same QP is solved again inside that trust region
+(:func:`with_trust`): the linearisation only holds near its point. Without it, on the
+4-link arm (light distal links, two redundant joints) the first QP swung the joints by
+radians where the torque was cheap, the next linearisation was 1.7 m off the task and
+every later QP was relaxed until DAQP broke down; with it the plan walks to the
+optimum a trust region per iteration.
 
 When the box, the tube and rest cannot all hold, a second QP adds a slack ``s_j``
 [m] to every knot's task error and a slack to every rest row [rad/s], penalised far
@@ -63,7 +71,7 @@ largest knot slack [m] (a position, not an acceleration, for this method).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -88,6 +96,8 @@ SLACK_WEIGHT_FALLBACK = (1.0, 1e-2, 1e-4)
 ACTIVE_MULTIPLIER = 1e-9
 #: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
 KNOT_GROWTH = 2.0
+#: The cold start's iterations stop once no knot's joint moves more than this [rad].
+COLD_TOLERANCE = 1e-7
 #: Tolerance on knot times [s].
 TIME_EPS = 1e-9
 
@@ -170,8 +180,9 @@ class HorizonQP:
     (``sense``: equality rows), ``z`` the stacked accelerations ``(K n,)`` [rad/s^2].
 
     ``times`` (K + 1,) knots [s]; ``G, w``: torques ``tau = G z + w`` (K n,) [N m];
-    row blocks of ``C``: ``rest`` rows, then the ``box`` rows, then the ``tube`` rows;
-    ``tube_D`` the polygon's directions, ``tube_E`` the task-error rows ``e = E z +
+    row blocks of ``C``: ``rest`` rows, then the ``box`` rows, then the ``tube`` rows,
+    the ``trust_rows`` rows of the trust region (:func:`with_trust`) last; ``tube_D``
+    the polygon's directions, ``tube_E`` the task-error rows ``e = E z +
     e0`` (K m,) [m] of knots 1..K, ``rest_knots`` the knot indices at rest.
     """
 
@@ -191,6 +202,7 @@ class HorizonQP:
     tube_E: np.ndarray
     tube_e0: np.ndarray
     tube_radius: np.ndarray
+    trust_rows: int = 0
 
     def torques(self, z: np.ndarray) -> np.ndarray:
         """``(K, n)`` the linearised torques of ``z`` [N m] (row 0 exact)."""
@@ -212,13 +224,14 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                tube: float, tube_sides: int, tube_margin: float,
                spacing: float, block_first: bool = False, torque_rate: float = 0.0,
                previous_torque: np.ndarray | None = None,
-               jumps: Sequence[float] = ()) -> HorizonQP:
+               jumps: Sequence[float] = (), trust: float = 0.0) -> HorizonQP:
     """The QP of the module docstring at ``snap``, knots ``times`` [s], linearised about
     the accelerations ``nominal`` (K, n) [rad/s^2] rolled out from ``snap``;
     ``torque_rate`` [1/s] (0: none) the rate limit, ``previous_torque`` (n,) [N m] the
     torque applied at the step before (``None``: none, the first step), ``jumps`` [s]
     the times where the reference acceleration jumps (its breakpoints and the end of
-    the motion), across which the rate is free."""
+    the motion), across which the rate is free; ``trust`` [rad] (0: none) the trust
+    region, ``|q_j - qbar_j| <= trust`` for every joint at every knot."""
     robot = problem.robot
     n, m = snap.q.size, snap.J.shape[0]
     D = np.diff(times)
@@ -306,10 +319,26 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     upper = np.concatenate([np.zeros(B.shape[0]), rv, hi, r - Te0])
     sense = np.zeros(C.shape[0], dtype=np.intc)
     sense[:B.shape[0] + R.shape[0]] = EQUALITY
-    return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
-                     G=G_all, w=w, block_rows=B.shape[0], rest_rows=R.shape[0],
-                     box_rows=G.shape[0],
-                     tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
+    hqp = HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
+                    G=G_all, w=w, block_rows=B.shape[0], rest_rows=R.shape[0],
+                    box_rows=G.shape[0],
+                    tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
+    return with_trust(hqp, nominal, trust) if trust > 0 else hqp
+
+
+def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
+    """``hqp`` with the trust region ``|q_j - qbar_j| <= trust`` [rad] for every joint
+    at the knots 2..K (knot 1 moves by ``Ts^2 / 2`` times ``a_0`` only) as its last
+    rows, about the linearisation point's accelerations ``nominal`` (K, n)
+    [rad/s^2]: ``q_j - qbar_j = sum_i Bp[j, i] (a_i - abar_i)``."""
+    n = nominal.shape[1]
+    P = np.kron(condensed_maps(hqp.times)[1][2:], np.eye(n))
+    centre = P @ nominal.ravel()
+    return replace(hqp, C=np.vstack([hqp.C, P]),
+                   lower=np.concatenate([hqp.lower, centre - trust]),
+                   upper=np.concatenate([hqp.upper, centre + trust]),
+                   sense=np.concatenate([hqp.sense, np.zeros(P.shape[0], np.intc)]),
+                   trust_rows=P.shape[0])
 
 
 @dataclass(frozen=True)
@@ -351,14 +380,22 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> Horizo
     C2 = np.zeros((hqp.C.shape[0], total))
     C2[:, :size] = hqp.C
     C2[nb:nb + nr, size + ns:] = (tube / spacing) * np.eye(nr)
-    C2[nb + nr + hqp.box_rows:, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
-    for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
+    tube_rows = slice(nb + nr + hqp.box_rows, hqp.C.shape[0] - hqp.trust_rows)
+    C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
+    # the trust region stays unless DAQP finds no point with it (it can conflict with
+    # the box where the linearisation point breaks the box by more than it allows)
+    rows = [np.arange(hqp.C.shape[0])]
+    if hqp.trust_rows:
+        rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows))
+    for keep, scale in ((keep, scale) for keep in rows for scale in SLACK_WEIGHT_FALLBACK):
+        # DAQP may fail on the stiffest weights
         H2 = np.zeros((total, total))
         H2[:size, :size] = hqp.H
         H2[size:size + ns, size:size + ns] = (scale * TASK_SLACK_WEIGHT * curvature
                                               * np.eye(ns))
         H2[size + ns:, size + ns:] = scale * REST_SLACK_WEIGHT * curvature * np.eye(nr)
-        sol2 = solve_qp(H2, f2, C2, hqp.lower, hqp.upper, hqp.sense)
+        sol2 = solve_qp(H2, f2, C2[keep], hqp.lower[keep], hqp.upper[keep],
+                        hqp.sense[keep])
         if sol2.optimal:
             break
     if not sol2.optimal:
@@ -380,6 +417,30 @@ def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
                                              axis=0)])
     at = np.column_stack([np.interp(times, plan_times, area[:, i]) for i in range(n)])
     return np.diff(at, axis=0) / np.diff(times)[:, None]
+
+
+def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray) -> np.ndarray:
+    """The accelerations (K, n) [rad/s^2] of the arm following the task from ``snap``
+    with the least joint acceleration, ``qdd = J^+ (xdd_c - h)`` with the task's PD
+    feedback (:meth:`Problem.task_acceleration`), rolled out in control steps over
+    ``times`` [s] and averaged over each interval: the cold start's first linearisation
+    point (rest would put it a whole motion away from the tube)."""
+    dt = problem.dt
+    count = max(1, int(math.ceil((times[-1] - times[0]) / dt - TIME_EPS)))
+    q, qd = snap.q.copy(), snap.qd.copy()
+    acc = np.zeros((count, q.size))
+    current = snap
+    for k in range(count):
+        t = times[0] + k * dt
+        if k:
+            current = problem.robot.snapshot(q, qd)
+        acc[k] = np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
+                                 - current.h, rcond=None)[0]
+        qd = qd + dt * acc[k]
+        q = q + dt * qd
+    plan = times[0] + dt * np.arange(count + 1)
+    plan[-1] = max(plan[-1], times[-1])
+    return shifted_nominal(times, plan, acc)
 
 
 @dataclass
@@ -417,7 +478,9 @@ class MPC(Method):
         tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
         tube_margin: float = 0.05  # shrink of the polygon after the first knot (0..1)
         iterations: int = 1  # QP solves per step (1: real-time iteration)
-        cold_iterations: int = 10  # QP solves at a run's first step
+        cold_iterations: int = 10  # QP solves at a run's first step, at most
+        # [rad]: trust region, |q_j - qbar_j| <= trust at every knot (0: none)
+        trust: float = 0.1
         block_first: bool = True  # the current acceleration held over the next interval
         # [1/s]: |dtau_i/dt| <= torque_rate * half range_i, at the current step (exact)
         # and between the planned intervals (linearised); 0: none. 40/s is 0.04 of a
@@ -440,6 +503,7 @@ class MPC(Method):
         require(0 <= p.tube_margin < 1, self.name, "tube_margin must be in [0, 1)")
         require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
                 "iterations and cold_iterations must be >= 1")
+        require(p.trust >= 0, self.name, "trust must be >= 0 [rad] (0: none)")
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
@@ -454,14 +518,15 @@ class MPC(Method):
     def build(self, problem: Problem, snap: Snapshot, t: float,
               nominal: np.ndarray | None = None) -> HorizonQP:
         """The QP of the step at ``t`` linearised about ``nominal`` (K, n) [rad/s^2]
-        (default: the shifted previous solution, or rest)."""
+        (default: the shifted previous solution, or :func:`following_nominal`, as
+        reference_step)."""
         times = self.knots(problem, t)
-        if nominal is None:  # the shifted previous solution, or rest (as reference_step)
+        if nominal is None:
             shifted = self._nominal(problem, times, t)
-            nominal = np.zeros((times.size - 1, snap.q.size)) if shifted is None else shifted
+            nominal = following_nominal(problem, snap, times) if shifted is None else shifted
         p = self.params
         return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
-                          p.tube_margin, p.knot_spacing, p.block_first)
+                          p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust)
 
     def _nominal(self, problem: Problem, times: np.ndarray, t: float) -> np.ndarray | None:
         mem = self._memory
@@ -479,16 +544,25 @@ class MPC(Method):
         previous = None
         iterations = p.iterations
         if nominal is None:
-            nominal = np.zeros((times.size - 1, n))
+            nominal = following_nominal(problem, snap, times)
             iterations = p.cold_iterations
         else:
             previous = mem.torque
+        Bp = condensed_maps(times)[1]
         for _ in range(iterations):
             hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                              p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
                              previous, (*mem.breakpoints, problem.trajectory.duration))
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+            moved = float(np.abs(Bp @ (sol.z - nominal.ravel()).reshape(-1, n)).max())
+            if p.trust > 0 and moved > p.trust:
+                # the plan left the region where its linearisation holds: again, inside
+                hqp = with_trust(hqp, nominal, p.trust)
+                sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+                moved = p.trust
             nominal = sol.z.reshape(-1, n)
+            if moved < COLD_TOLERANCE:
+                break
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
