@@ -174,6 +174,8 @@ class SolverSettings:
     box_stages : the fallback's box half-widths before the final one, as multiples of
         the final ``limit_scale`` (empty: 2, 1.3, 1.1).
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
+    max_seconds : IPOPT's ``max_cpu_time`` [s of CPU] per call (0: none); a call that
+        reaches it ends ``Maximum_CpuTime_Exceeded``.
     """
 
     tol: float = 1e-10
@@ -182,6 +184,7 @@ class SolverSettings:
     coarse_factor: int = 10
     box_stages: tuple[float, ...] = ()
     print_level: int = 0
+    max_seconds: float = 0.0
 
 
 @dataclass
@@ -313,6 +316,8 @@ class Transcription:
             "ipopt.sb": "yes",  # no banner
             "print_time": False,
         }
+        if settings.max_seconds > 0:
+            opts["ipopt.max_cpu_time"] = float(settings.max_seconds)
         self._ipopt_opts = opts
         self._nlp = nlp
         self._solvers: dict = {}
