@@ -61,9 +61,13 @@ every later QP was relaxed until DAQP broke down; with it the plan walks to the
 optimum a trust region per iteration.
 
 When the box, the tube and rest cannot all hold, a second QP adds a slack ``s_j``
-[m] to every knot's task error and a slack to every rest row [rad/s], penalised far
-above the torque cost (the rest slack far above the task slack: :data:`TASK_SLACK_WEIGHT`,
-:data:`REST_SLACK_WEIGHT`), keeps the box hard (always feasible: every torque row has its
+[m] to every knot's task error, penalised far above the torque cost
+(:data:`TASK_SLACK_WEIGHT`), with rest still hard; only where that has no solution (the
+arm cannot stop by the end inside the box) a slack on every rest row [rad/s] too, far
+above the task's (:data:`REST_SLACK_WEIGHT`). Rest stays hard as long as it can: with
+both relaxed at once, on motions whose line lies far outside what the box allows (50-100
+mm off), the task's penalty outweighed rest's and the arm ended at 0.11-0.16 rad/s. The
+relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
 largest knot slack [m] (a position, not an acceleration, for this method).
 """
@@ -387,23 +391,34 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> Horizo
     rows = [np.arange(hqp.C.shape[0])]
     if hqp.trust_rows:
         rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows))
-    for keep, scale in ((keep, scale) for keep in rows for scale in SLACK_WEIGHT_FALLBACK):
-        # DAQP may fail on the stiffest weights
-        H2 = np.zeros((total, total))
-        H2[:size, :size] = hqp.H
-        H2[size:size + ns, size:size + ns] = (scale * TASK_SLACK_WEIGHT * curvature
-                                              * np.eye(ns))
-        H2[size + ns:, size + ns:] = scale * REST_SLACK_WEIGHT * curvature * np.eye(nr)
-        sol2 = solve_qp(H2, f2, C2[keep], hqp.lower[keep], hqp.upper[keep],
-                        hqp.sense[keep])
+    sol2 = sol
+    for keep in rows:
+        # rest hard first (only the task relaxed), then rest relaxed too: two quadratic
+        # penalties would trade rest for the task where the task is far out of reach
+        for rest_soft in ((False, True) if nr else (True,)):
+            width = total if rest_soft else size + ns
+            for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
+                H2 = np.zeros((width, width))
+                H2[:size, :size] = hqp.H
+                H2[size:size + ns, size:size + ns] = (scale * TASK_SLACK_WEIGHT * curvature
+                                                      * np.eye(ns))
+                H2[size + ns:, size + ns:] = (scale * REST_SLACK_WEIGHT * curvature
+                                              * np.eye(width - size - ns))
+                sol2 = solve_qp(H2, f2[:width], C2[keep][:, :width], hqp.lower[keep],
+                                hqp.upper[keep], hqp.sense[keep])
+                if sol2.optimal or (sol2.infeasible and not rest_soft):
+                    break  # (with rest hard, infeasible: rest cannot hold; go on)
+            if sol2.optimal:
+                break
         if sol2.optimal:
             break
     if not sol2.optimal:
         raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
                                  f"{sol.exitflag}, relaxed {sol2.exitflag})")
+    rest_slack = sol2.z[size + ns:] if sol2.z.size > size + ns else np.zeros(nr)
     return HorizonSolution(z=sol2.z[:size],
                            task_slack=tube * sol2.z[size:size + ns].reshape(K - 1, m),
-                           rest_slack=(tube / spacing) * sol2.z[size + ns:],
+                           rest_slack=(tube / spacing) * rest_slack,
                            status=Status.INFEASIBLE_RELAXED, qp=sol2)
 
 
