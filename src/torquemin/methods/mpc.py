@@ -61,12 +61,15 @@ every later QP was relaxed until DAQP broke down; with it the plan walks to the
 optimum a trust region per iteration.
 
 When the box, the tube and rest cannot all hold, a second QP adds a slack ``s_j``
-[m] to every knot's task error, penalised far above the torque cost
-(:data:`TASK_SLACK_WEIGHT`), with rest still hard; only where that has no solution (the
-arm cannot stop by the end inside the box) a slack on every rest row [rad/s] too, far
-above the task's (:data:`REST_SLACK_WEIGHT`). Rest stays hard as long as it can: with
-both relaxed at once, on motions whose line lies far outside what the box allows (50-100
-mm off), the task's penalty outweighed rest's and the arm ended at 0.11-0.16 rad/s. The
+[m] to every knot's task error and a slack to every rest row [rad/s], penalised far
+above the torque cost (the rest slack far above the task slack: :data:`TASK_SLACK_WEIGHT`,
+:data:`REST_SLACK_WEIGHT`). Once the task is lost (the last step's slack at its next
+knot larger than the tube), rest comes first: the relaxed QP keeps rest hard while it
+can (only the task relaxed), and relaxes both only where the arm cannot stop by the end
+inside the box. With both relaxed at once, on motions whose line lies far outside what
+the box allows (50-100 mm off) the task's penalty outweighed rest's and the arm ended at
+0.11-0.16 rad/s; with rest hard on every relaxed step, on feasible motions whose QP was
+relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9). The
 relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
 largest knot slack [m] (a position, not an acceleration, for this method).
@@ -85,7 +88,7 @@ from torquemin.methods.base import Method, require
 from torquemin.core.step import Status, Step
 from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
 from torquemin.core.problem import Problem
-from torquemin.core.model import Snapshot
+from torquemin.core.model import Snapshot, limits_of
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
 #: ``0.5 w sigma^2`` with ``w`` this times the mean diagonal of the torque Hessian
@@ -185,7 +188,8 @@ class HorizonQP:
 
     ``times`` (K + 1,) knots [s]; ``G, w``: torques ``tau = G z + w`` (K n,) [N m];
     row blocks of ``C``: ``rest`` rows, then the ``box`` rows, then the ``tube`` rows,
-    the ``trust_rows`` rows of the trust region (:func:`with_trust`) last; ``tube_D``
+    the ``limit_rows`` joint-limit rows (:func:`with_joint_limits`), the ``trust_rows``
+    rows of the trust region (:func:`with_trust`) last; ``tube_D``
     the polygon's directions, ``tube_E`` the task-error rows ``e = E z +
     e0`` (K m,) [m] of knots 1..K, ``rest_knots`` the knot indices at rest.
     """
@@ -207,6 +211,7 @@ class HorizonQP:
     tube_e0: np.ndarray
     tube_radius: np.ndarray
     trust_rows: int = 0
+    limit_rows: int = 0
 
     def torques(self, z: np.ndarray) -> np.ndarray:
         """``(K, n)`` the linearised torques of ``z`` [N m] (row 0 exact)."""
@@ -228,14 +233,17 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                tube: float, tube_sides: int, tube_margin: float,
                spacing: float, block_first: bool = False, torque_rate: float = 0.0,
                previous_torque: np.ndarray | None = None,
-               jumps: Sequence[float] = (), trust: float = 0.0) -> HorizonQP:
+               jumps: Sequence[float] = (), trust: float = 0.0,
+               joint_limits: bool = False) -> HorizonQP:
     """The QP of the module docstring at ``snap``, knots ``times`` [s], linearised about
     the accelerations ``nominal`` (K, n) [rad/s^2] rolled out from ``snap``;
     ``torque_rate`` [1/s] (0: none) the rate limit, ``previous_torque`` (n,) [N m] the
     torque applied at the step before (``None``: none, the first step), ``jumps`` [s]
     the times where the reference acceleration jumps (its breakpoints and the end of
     the motion), across which the rate is free; ``trust`` [rad] (0: none) the trust
-    region, ``|q_j - qbar_j| <= trust`` for every joint at every knot."""
+    region, ``|q_j - qbar_j| <= trust`` for every joint at every knot;
+    ``joint_limits`` the robot's joint position and velocity limits at every knot
+    (:func:`with_joint_limits`)."""
     robot = problem.robot
     n, m = snap.q.size, snap.J.shape[0]
     D = np.diff(times)
@@ -282,7 +290,9 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     rest = [j for j in range(2, K + 1) if times[j] >= duration - TIME_EPS]
     R = np.kron(Bv[rest], np.eye(n)) if rest else np.zeros((0, size))
     rv = -np.tile(snap.qd, len(rest))
-    if block_first:
+    if block_first and 2 not in rest:
+        # (not once knot 2 is at rest: a_0 = a_1 then fixes the stop, and its position
+        # may lie a hair outside the tube: every step of a hold was relaxed, by 1e-7 m)
         # a_0 = a_1: the current acceleration held over the next interval; the box of
         # interval 1 then goes (its torque differs from the exact tau_0 only by the
         # state's change over one step, and a second box on one acceleration could
@@ -327,7 +337,43 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                     G=G_all, w=w, block_rows=B.shape[0], rest_rows=R.shape[0],
                     box_rows=G.shape[0],
                     tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
+    if joint_limits:
+        hqp = with_joint_limits(hqp, snap, robot)
     return with_trust(hqp, nominal, trust) if trust > 0 else hqp
+
+
+def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
+    """``hqp`` with the robot's joint limits at the knots 1..K as its last rows (before
+    the trust region's): ``|qd_j| <= v`` [rad/s] and ``lo <= q_j <= hi`` [rad] for the
+    joints with a finite limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j -
+    t) + Bp[j] a`` (exact for constant accelerations). Knot 1 is the next control step:
+    its rows are the discrete-time velocity and position boxes of
+    :mod:`torquemin.methods.limits`; braking before a position limit needs no
+    viability bound here, as the plan itself stops inside the limits by the end."""
+    assert hqp.trust_rows == 0, "the joint limits go before the trust region"
+    lo, hi, v = limits_of(robot)
+    n = snap.q.size
+    Bv, Bp = condensed_maps(hqp.times)
+    elapsed = (hqp.times - hqp.times[0])[1:]
+    blocks, lower, upper = [], [], []
+    for finite, B, low, high, start in (
+            (np.isfinite(v), Bv, -v, v, np.tile(snap.qd, elapsed.size)),
+            (np.isfinite(lo) | np.isfinite(hi), Bp, lo, hi,
+             (snap.q + np.outer(elapsed, snap.qd)).ravel())):
+        keep = np.tile(finite, elapsed.size)
+        if not keep.any():
+            continue
+        blocks.append(np.kron(B[1:], np.eye(n))[keep])
+        lower.append((np.tile(low, elapsed.size) - start)[keep])
+        upper.append((np.tile(high, elapsed.size) - start)[keep])
+    if not blocks:
+        return hqp
+    L = np.vstack(blocks)
+    return replace(hqp, C=np.vstack([hqp.C, L]),
+                   lower=np.concatenate([hqp.lower, *lower]),
+                   upper=np.concatenate([hqp.upper, *upper]),
+                   sense=np.concatenate([hqp.sense, np.zeros(L.shape[0], np.intc)]),
+                   limit_rows=L.shape[0])
 
 
 def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
@@ -357,9 +403,11 @@ class HorizonSolution:
     qp: QPSolution
 
 
-def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> HorizonSolution:
+def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
+                  rest_first: bool = False) -> HorizonSolution:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
-    tube and rest cannot all hold."""
+    tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
+    QP while it can (module docstring)."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -384,18 +432,20 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float) -> Horizo
     C2 = np.zeros((hqp.C.shape[0], total))
     C2[:, :size] = hqp.C
     C2[nb:nb + nr, size + ns:] = (tube / spacing) * np.eye(nr)
-    tube_rows = slice(nb + nr + hqp.box_rows, hqp.C.shape[0] - hqp.trust_rows)
+    tube_rows = slice(nb + nr + hqp.box_rows,
+                      hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows)
     C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
     # the trust region stays unless DAQP finds no point with it (it can conflict with
     # the box where the linearisation point breaks the box by more than it allows)
     rows = [np.arange(hqp.C.shape[0])]
     if hqp.trust_rows:
         rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows))
+    if hqp.limit_rows:  # the joint limits go before the box (a state already past them)
+        rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows))
     sol2 = sol
     for keep in rows:
-        # rest hard first (only the task relaxed), then rest relaxed too: two quadratic
-        # penalties would trade rest for the task where the task is far out of reach
-        for rest_soft in ((False, True) if nr else (True,)):
+        # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
+        for rest_soft in ((False, True) if nr and rest_first else (True,)):
             width = total if rest_soft else size + ns
             for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
                 H2 = np.zeros((width, width))
@@ -469,6 +519,7 @@ class _Memory:
     times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     accelerations: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     torque: np.ndarray = field(default_factory=lambda: np.zeros(0))  # applied [N m]
+    slack: float = 0.0  # the task slack at the plan's first tubed knot [m]
 
 
 class MPC(Method):
@@ -496,6 +547,8 @@ class MPC(Method):
         cold_iterations: int = 10  # QP solves at a run's first step, at most
         # [rad]: trust region, |q_j - qbar_j| <= trust at every knot (0: none)
         trust: float = 0.1
+        # the robot's joint position and velocity limits at every knot (where it has them)
+        joint_limits: bool = True
         block_first: bool = True  # the current acceleration held over the next interval
         # [1/s]: |dtau_i/dt| <= torque_rate * half range_i, at the current step (exact)
         # and between the planned intervals (linearised); 0: none. 40/s is 0.04 of a
@@ -541,7 +594,8 @@ class MPC(Method):
             nominal = following_nominal(problem, snap, times) if shifted is None else shifted
         p = self.params
         return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
-                          p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust)
+                          p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust,
+                          joint_limits=p.joint_limits)
 
     def _nominal(self, problem: Problem, times: np.ndarray, t: float) -> np.ndarray | None:
         mem = self._memory
@@ -563,17 +617,20 @@ class MPC(Method):
             iterations = p.cold_iterations
         else:
             previous = mem.torque
+        # the task lost by more than the tube at the last step's next knot: rest first
+        rest_first = previous is not None and mem.slack > p.tube
         Bp = condensed_maps(times)[1]
         for _ in range(iterations):
             hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                              p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
-                             previous, (*mem.breakpoints, problem.trajectory.duration))
-            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+                             previous, (*mem.breakpoints, problem.trajectory.duration),
+                             joint_limits=p.joint_limits)
+            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
             moved = float(np.abs(Bp @ (sol.z - nominal.ravel()).reshape(-1, n)).max())
             if p.trust > 0 and moved > p.trust:
                 # the plan left the region where its linearisation holds: again, inside
                 hqp = with_trust(hqp, nominal, p.trust)
-                sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+                sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
                 moved = p.trust
             nominal = sol.z.reshape(-1, n)
             if moved < COLD_TOLERANCE:
@@ -582,6 +639,7 @@ class MPC(Method):
         tau = snap.M @ qdd + snap.n
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
         mem.torque = tau
+        mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
         torques = hqp.torques(sol.z)
         slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
         return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],

@@ -127,7 +127,11 @@ class OptimalOptions:
 
     bounds : keep every torque in the box ``limit_scale * [tau-, tau+]`` (centred on
         ``mid``) [N m], and every joint inside its position and velocity limits.
-    rest : the arm at rest at the last sample (``qd_{N-1} = qd_N = 0``).
+    rest : the arm at rest from the end of the motion on, through the hold (``qd_k = 0``
+        at every sample ``t_k >= T_f``, and at the last two samples): what the local
+        methods are asked to do during a hold (until 0.2 only at the last sample, so
+        that under gravity the optimum moved the self-motion to a cheaper pose during
+        the hold while every method held still: Panda's 1 mm optimum 442 N^2 m^2 s).
     tube : ``None`` for the exact task, else the tube half-width [m].
     objective : ``"energy"``, ``"weighted"`` or ``"peak"`` (see the module docstring).
     limit_scale : uniform scaling ``s`` of the torque box (1 = the robot's limits).
@@ -248,6 +252,8 @@ class Transcription:
         mid, half = limit_normalisation(robot)
         self.mid, self.half = mid, half
         self.position_lower, self.position_upper, self.velocity_limits = limits_of(robot)
+        #: the first sample at or after the end of the motion: at rest from it on
+        self.rest_from = int(math.ceil(scenario.trajectory.duration / dt - 1e-9))
 
         # Per-sample functions, mapped over the grid.
         torque, position = robot_functions(robot, ca, dt)
@@ -358,7 +364,8 @@ class Transcription:
     def bounds_for(self, bounds: bool, rest: bool, limit_scale: float,
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(lbx, ubx, lbg, ubg)`` of one variant: the box ``[-s, s]`` on the normalised
-        torques (or none), rest fixing ``qd_{N-1} = qd_N = 0`` (or not)."""
+        torques (or none), rest fixing ``qd_k = 0`` from the end of the motion on
+        (:attr:`rest_from`) and at the last two samples (or not)."""
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         lbg[self.box_slice] = -limit_scale if bounds else -np.inf
         ubg[self.box_slice] = limit_scale if bounds else np.inf
@@ -368,9 +375,10 @@ class Transcription:
         if bounds:  # the joint limits at every sample (infinite where none)
             lbx[:, :n], ubx[:, :n] = self.position_lower, self.position_upper
             lbx[:, n:], ubx[:, n:] = -self.velocity_limits, self.velocity_limits
-        if rest:  # rows N-2, N-1 hold samples N-1, N; columns n: are the velocities
-            lbx[N - 2:, n:] = 0.0
-            ubx[N - 2:, n:] = 0.0
+        if rest:  # row k - 1 holds sample k; columns n: are the velocities
+            first = min(N - 2, self.rest_from - 1)
+            lbx[first:, n:] = 0.0
+            ubx[first:, n:] = 0.0
         return lbx.ravel(), ubx.ravel(), lbg, ubg
 
     def violation(self, w: np.ndarray, bounds: bool, rest: bool, limit_scale: float) -> float:
