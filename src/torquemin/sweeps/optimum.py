@@ -167,7 +167,12 @@ def motion_scenario(motion: Any, robot: Any) -> Scenario:
 #: status on all six, integrals of ||tau||^2 within 3e-14 (relative) of the defaults',
 #: half the CPU time on the solved ones (22 s instead of 42 s for four); fewer
 #: iterations (``max_iter = 200``) changed nothing on the solved ones and are not used.
-SETTINGS = SolverSettings(coarse_factor=20)
+#: Each IPOPT call is capped at 60 s of CPU (``max_seconds``): on the hardest motions of
+#: the seed-90210 study one call of the box stages ran 588 s (500 iterations) and a
+#: motion took 719 s; with the cap motions 2, 3 and 4 of it took 179, 118 and 185 s of
+#: CPU and got the same labels (unknown, infeasible, infeasible); a call that solves
+#: takes 3-23 s.
+SETTINGS = SolverSettings(coarse_factor=20, max_seconds=60.0)
 
 
 def solve_motion(motion: Any, robot: Any, params: dict,
