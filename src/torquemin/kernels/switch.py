@@ -26,7 +26,7 @@ from typing import Iterator
 AVAILABLE = (importlib.util.find_spec("numba") is not None
              and os.environ.get("TORQUEMIN_NO_NUMBA", "") in ("", "0"))
 
-_state = {"enabled": AVAILABLE, "module": None,
+_state = {"enabled": AVAILABLE, "module": None, "urdf_module": None,
           "reference": os.environ.get("TORQUEMIN_NO_NUMBA", "") not in ("", "0")}
 
 
@@ -69,3 +69,13 @@ def compiled():
 
         _state["module"] = _numba
     return _state["module"]
+
+
+def compiled_urdf():
+    """The numba kernels for URDF robots (:mod:`torquemin.kernels._numba_urdf`),
+    imported on first use like :func:`compiled`."""
+    if _state["urdf_module"] is None:
+        from torquemin.kernels import _numba_urdf
+
+        _state["urdf_module"] = _numba_urdf
+    return _state["urdf_module"]

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from torquemin import kernels
 from torquemin._optional import require
 from torquemin.core.model import Snapshot, check_redundant, joint_limits
 from torquemin.core.trajectories import ConstantOrientationLine
@@ -336,6 +337,7 @@ class PinocchioRobot:
         self._pin = pin
         self._zeros = np.zeros(n)
         self._below_diagonal = np.tril(np.ones((n, n), dtype=bool), -1)  # a mask
+        self._views = _DataViews(self._data, self._frame_id, n, TASKS[task])
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
                   self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
@@ -422,7 +424,39 @@ class PinocchioRobot:
         return np.concatenate([p, placement.rotation.reshape(-1)])
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
-        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians]."""
+        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians].
+
+        With the compiled kernels enabled (:func:`torquemin.kernels.enabled`): four
+        Pinocchio calls (``computeCoriolisMatrix``, which also leaves the world joint
+        Jacobian ``data.J``, its derivative ``data.dJ`` and the joint placements;
+        ``crba``; ``computeGeneralizedGravity``; ``updateFramePlacement``) and one
+        kernel that reads ``Data`` through views made once and forms the frame terms
+        (:func:`torquemin.kernels._numba_urdf.snapshot_terms`); else
+        :meth:`reference_snapshot`. Both give the same arrays to round-off (1e-12,
+        tests/test_pinocchio_snapshot.py)."""
+        if not kernels.enabled():
+            return self.reference_snapshot(q, qd)
+        return self.fast_terms(q, qd)
+
+    def fast_terms(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """:meth:`snapshot` on the compiled path (kernels must be importable)."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        pin.computeCoriolisMatrix(model, data, q, qd)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        n, m = views.n, views.m
+        M, J, h, x = np.empty((n, n)), np.empty((m, n)), np.empty(m), np.empty(views.mx)
+        views.kernel(views.M, views.J, views.dJ, views.p, views.R, qd, M, J, h, x)
+        return Snapshot(q, qd, M, views.C.copy(), views.g.copy(), J, h, x)
+
+    def reference_snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """:meth:`snapshot` through Pinocchio's own frame functions (the reference):
+        ``crba``, ``computeCoriolisMatrix``, ``computeGeneralizedGravity``,
+        ``forwardKinematics`` to second order, ``getFrameClassicalAcceleration``,
+        ``computeFrameJacobian``, ``updateFramePlacement``."""
         pin, model, data, fid = self._pin, self._model, self._data, self._frame_id
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
@@ -457,6 +491,20 @@ class PinocchioRobot:
         n, m = model.nv, self.task_dim
         S = np.empty((V.shape[0], n, n))
         Jdot = np.empty((V.shape[0], m, n))
+        if kernels.enabled():
+            # one Pinocchio call per velocity: computeCoriolisMatrix also leaves the
+            # world Jacobian and its derivative along v, from which a kernel forms the
+            # frame's (kernels._numba_urdf.frame_jacobian_derivative)
+            views = self._views
+            derivative = kernels.compiled_urdf().frame_jacobian_derivative_into
+            for i in range(V.shape[0]):
+                v = V[i]
+                pin.computeCoriolisMatrix(model, data, q, v)
+                if i == 0:  # the frame's placement at q, from the joints' just computed
+                    pin.updateFramePlacement(model, data, fid)
+                S[i] = views.C
+                derivative(views.J, views.dJ, views.p, v, Jdot[i])
+            return S, Jdot
         for i, v in enumerate(V):
             S[i] = pin.computeCoriolisMatrix(model, data, q, v)
             pin.computeJointJacobiansTimeVariation(model, data, q, v)
@@ -518,6 +566,23 @@ class PinocchioRobot:
             raise UserInputError(f"the target passes through ({p}) m, {dist[bad[0]]:.4f} m from "
                                  f"the first joint, beyond the arm's reach of {radius:.4f} m",
                                  field="trajectory.displacement")
+
+
+class _DataViews:
+    """Numpy views into one Pinocchio ``Data``, made once: the arrays stay where they
+    are for the life of ``data``, so a step reads the results of a Pinocchio call
+    without another crossing into C++ (``data.M`` and the others are views, not
+    copies; a test checks that they follow later calls)."""
+
+    __slots__ = ("data", "M", "C", "g", "J", "dJ", "p", "R", "n", "m", "mx", "kernel")
+
+    def __init__(self, data: Any, frame_id: int, n: int, m: int) -> None:
+        self.data = data  # keeps the arrays alive
+        self.n, self.m, self.mx = n, m, 12 if m == 6 else m
+        self.kernel = kernels.compiled_urdf().snapshot_terms if kernels.AVAILABLE else None
+        self.M, self.C, self.g, self.J, self.dJ = data.M, data.C, data.g, data.J, data.dJ
+        placement = data.oMf[frame_id]
+        self.p, self.R = placement.translation, placement.rotation
 
 
 def _rebuild(args: dict[str, Any]) -> PinocchioRobot:
