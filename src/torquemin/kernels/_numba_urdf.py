@@ -19,6 +19,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
+                                      cholesky, dot, matvec, mm, spd_inverse_checked,
+                                      tmatvec)
+from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
+                                         STATUS_INFEASIBLE_RELAXED, STATUS_OK,
+                                         STATUS_SOLVER_INEXACT)
+
 
 @njit(cache=True)
 def frame_jacobian(J6, p, m):
@@ -122,3 +129,189 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
     else:
         for i in range(m):
             x[i] = p[i]
+
+
+# ------------------------------------------------------------------ exact PTR, any robot
+# The step of torquemin.methods.ptr.PTR._solve_exact for n - m > 1 (its set-up
+# ptr_problem, the polynomial ptr_exact.ptr_quartic and the active-set Newton method)
+# in one call, from the model at the state (M, n = S qd + g) and at the next
+# configuration q_+ = q + qd dt (M_+, g_+, the world Jacobian J6 and the frame origin p,
+# and the velocity-linear factors for the unit velocities e_a: S(q_+, e_a) and
+# dJ6(q_+, e_a)). S(q_+, v) and Jdot(q_+, v) are linear in v, so these n evaluations
+# give the quadratic form of any velocity (the reference evaluates them at the k + 1
+# velocities it needs instead).
+#
+# ``mode``: -1: no warm start: return with ``out[3 n + 1] = 1`` after the set-up; 0:
+# start from the warm torque if its projection onto the task set lies in
+# the box, else return with ``out[3 n + 1] = 1`` (the caller solves the least-violation
+# LP and calls again); 1: start from ``z_in`` (the LP's point, inside the box); 2: the
+# box misses the task set: the torque is ``tau_p + N z_in`` (relaxed).
+# ``out`` = (qdd, tau, tau_future (n each), status, need_lp, k, tau_p (n), N (n * n,
+# row-major (n, k) in the first n k entries)); status -1: an inertia matrix is not
+# positive definite.
+@njit(cache=True)
+def _symmetric(Mu):
+    n = Mu.shape[0]
+    M = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = Mu[i, j]
+            M[j, i] = Mu[i, j]
+    return M
+
+
+@njit(cache=True)
+def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
+             velocity_feedback, lower, upper, tau_warm, mode, z_in, out):
+    """The exact PTR step for ``n - m > 1`` (see the block comment above). ``M1u``:
+    ``data.M`` at ``q_+`` (upper triangle); ``Sb`` (n, n, n), ``dJb`` (n, 6, n): the
+    Coriolis matrix and ``data.dJ`` at ``(q_+, e_a)``; ``x_d``, ``xd_d`` [m, m/s] at
+    ``t + dt``, ``xdd_next`` [m/s^2]; ``kp`` (m, m) [1/s]."""
+    n = qd.size
+    m = x_d.size
+    out[3 * n + 1] = 0.0
+    L, ok = cholesky(M)
+    M1 = _symmetric(M1u)
+    L1, ok1 = cholesky(M1)
+    if not (ok and ok1):
+        out[:3 * n] = np.nan
+        out[3 * n] = -1.0
+        return
+    J1 = frame_jacobian(J6, p, m)
+    # ------------------------------------------------ set-up (ptr.ptr_problem)
+    target = xd_d.copy()
+    if velocity_feedback:
+        err = np.empty(m)
+        for i in range(m):
+            err[i] = x_d[i] - p[i]
+        target = target + matvec(kp, err)
+    Y = chol_solve_mat(L, J1.T.copy())  # M^-1 J1^T
+    E = dt * Y.T  # (m, n)
+    r = target - matvec(J1, qd) + matvec(E, nvec)
+    U, sv, Vt = np.linalg.svd(np.ascontiguousarray(E), full_matrices=True)
+    tol = max(m, n) * 2.220446049250313e-16 * sv.max()
+    rank = 0
+    for i in range(sv.size):
+        if sv[i] > tol:
+            rank += 1
+    k = n - rank
+    tau_p = np.zeros(n)
+    for i in range(rank):
+        c = 0.0
+        for a in range(m):
+            c += U[a, i] * r[a]
+        c /= sv[i]
+        for j in range(n):
+            tau_p[j] += Vt[i, j] * c
+    N = Vt[rank:].T.copy()  # (n, k)
+    out[3 * n + 2] = k
+    out[3 * n + 3:4 * n + 3] = tau_p
+    for i in range(n):
+        for j in range(k):
+            out[4 * n + 3 + i * k + j] = N[i, j]
+    # ------------------------------------------------ the start point
+    if mode == -1:  # no warm start: the LP's point is needed
+        out[3 * n + 1] = 1.0
+        return
+    if mode == 0:
+        z0 = tmatvec(N, tau_warm - tau_p)
+        tw = tau_p + matvec(N, z0)
+        inside = True
+        for i in range(n):
+            if tw[i] < lower[i] or tw[i] > upper[i]:
+                inside = False
+        if not inside:
+            out[3 * n + 1] = 1.0
+            return
+    else:
+        z0 = z_in.copy()
+    # ------------------------------------------------ the polynomial (ptr_exact.ptr_quartic)
+    span = upper - lower
+    mid = 0.5 * (upper + lower)
+    scale = 0.5 * span.max()
+    w0 = qd + dt * chol_solve_vec(L, tau_p + matvec(N, z0) - nvec)
+    D = (dt * scale) * chol_solve_mat(L, N)  # (n, k)
+    JMinv = chol_solve_mat(L1, J1.T.copy()).T.copy()  # J1 M1^-1, (m, n)
+    G = JMinv * span  # J1 M1^-1 sqrt(W)^-1 (sqrt(W) = 1 / span)
+    Ginv, _ = spd_inverse_checked(mm(G, G.T))
+    Kres = mm(G.T, Ginv)  # (n, m)
+    # the velocities a = w0, d_1 .. d_k as the rows of V, and T_a = J1 M1^-1 S(e_a) -
+    # Jdot(e_a), so that J1 M1^-1 S(V_i) V_j - Jdot(V_i) V_j = sum_a V_i[a] T_a V_j
+    V = np.empty((k + 1, n))
+    V[0] = w0
+    for i in range(k):
+        V[i + 1] = D[:, i]
+    P = np.zeros((k + 1, m, k + 1))
+    for a in range(n):
+        Ta = mm(JMinv, Sb[a]) - frame_jacobian_derivative(J6, dJb[a], p, _unit(n, a), m)
+        TV = mm(Ta, V.T.copy())  # (m, k + 1)
+        for i in range(k + 1):
+            c = V[i, a]
+            if c != 0.0:
+                for row in range(m):
+                    for j in range(k + 1):
+                        P[i, row, j] += c * TV[row, j]
+    R1 = np.empty((m, k))
+    R2 = np.empty((m, k * k))
+    for row in range(m):
+        for i in range(k):
+            R1[row, i] = P[0, row, 1 + i] + P[1 + i, row, 0]
+            for j in range(k):
+                R2[row, i * k + j] = 0.5 * (P[1 + i, row, 1 + j] + P[1 + j, row, 1 + i])
+    rho0 = xdd_next + matvec(JMinv, g1 - mid)
+    for row in range(m):
+        rho0[row] += P[0, row, 0]
+    e0 = matvec(Kres, rho0)
+    E1 = mm(Kres, R1)
+    E2 = mm(Kres, R2).reshape((n * k, k))  # E2[a, i, j] at [a k + i, j]
+    # ------------------------------------------------ the minimiser
+    u = np.zeros(k)
+    converged = True
+    status = STATUS_OK
+    if mode == 2:
+        status = STATUS_INFEASIBLE_RELAXED
+        tau = tau_p + matvec(N, z0)
+    else:
+        tau0 = tau_p + matvec(N, z0)
+        C = np.empty((2 * n, k))
+        d = np.empty(2 * n)
+        for i in range(n):
+            for j in range(k):
+                C[i, j] = N[i, j] * scale
+                C[n + i, j] = -N[i, j] * scale
+            d[i] = upper[i] - tau0[i]
+            d[n + i] = tau0[i] - lower[i]
+        e_scale = (np.sqrt(dot(e0, e0)) + np.sqrt((E1 * E1).sum())
+                   + np.sqrt((E2 * E2).sum()))
+        f_floor = 0.5 * (64 * 2.220446049250313e-16 * e_scale) ** 2 + 1e-300
+        u, converged = active_set_newton(e0, E1, E2, C, d, u, f_floor, 100)
+        tau = tau_p + matvec(N, z0 + scale * u)
+        active = False
+        for i in range(n):
+            tau[i] = min(max(tau[i], lower[i]), upper[i])
+            tol_i = ACTIVE_TOL * span[i]
+            if tau[i] <= lower[i] + tol_i or tau[i] >= upper[i] - tol_i:
+                active = True
+        if not converged:
+            status = STATUS_SOLVER_INEXACT
+        elif active:
+            status = STATUS_BOUND_ACTIVE
+    # the residual e(u) = e0 + E1 u + E2[u, u]: tau_future = mid + e / sqrt(W)
+    e = e0 + matvec(E1, u)
+    for a in range(n):
+        acc = 0.0
+        for i in range(k):
+            for j in range(k):
+                acc += E2[a * k + i, j] * u[i] * u[j]
+        e[a] += acc
+    out[:n] = chol_solve_vec(L, tau - nvec)
+    out[n:2 * n] = tau
+    out[2 * n:3 * n] = mid + e * span
+    out[3 * n] = status
+
+
+@njit(cache=True)
+def _unit(n, a):
+    e = np.zeros(n)
+    e[a] = 1.0
+    return e

@@ -35,7 +35,7 @@ import scipy.optimize as so
 from torquemin import kernels
 from torquemin.kernels.constants import ACTIVE_TOL
 from torquemin.errors import UserInputError
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.core.step import Status, Step
 from torquemin.methods.linalg import min_torque_deviation
@@ -251,9 +251,15 @@ class PTR(Method):
         self._warm: tuple[float, np.ndarray] | None = None  # (t, tau) of the last step
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
-        """The whole exact step in one kernel on a 3-joint planar arm with a 2-D task."""
+        """The whole exact step in one kernel: on a 3-joint planar arm with a 2-D task
+        (:func:`torquemin.methods.fast.ptr_step`), and on a URDF robot with a position
+        task and ``n - m > 1`` (:func:`torquemin.methods.fast_urdf.ptr_step`)."""
         robot = problem.robot
-        if self.params.solver != "exact" or robot.n_joints - robot.task_dim != 1:
+        if self.params.solver != "exact":
+            return None
+        if fast_urdf.covers_ptr(problem):
+            return fast_urdf.ptr_step(self, problem, least_violation)
+        if robot.n_joints - robot.task_dim != 1:
             return None
         ctx = fast.planar_line_context(problem)
         if ctx is None or ctx.n_joints != 3:
@@ -266,7 +272,8 @@ class PTR(Method):
         if self.compiled_step(problem) is None:
             return None
         ctx = fast.planar_line_context(problem)
-        assert ctx is not None
+        if ctx is None:  # a URDF robot: the snapshot and the compiled step
+            return None
         return fast.ptr_control(ctx, self.params.velocity_feedback)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:

@@ -337,6 +337,7 @@ class PinocchioRobot:
         self._pin = pin
         self._zeros = np.zeros(n)
         self._below_diagonal = np.tril(np.ones((n, n), dtype=bool), -1)  # a mask
+        self._unit_velocities = [row.copy() for row in np.eye(n)]
         self._views = _DataViews(self._data, self._frame_id, n, TASKS[task])
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
                   self.position_lower, self.position_upper, self.velocity_limits):
@@ -512,6 +513,29 @@ class PinocchioRobot:
                                                         pin.LOCAL_WORLD_ALIGNED)[:m]
         return S, Jdot
 
+    def unit_velocity_terms(self, q: np.ndarray, S_out: np.ndarray,
+                            dJ_out: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``q`` [rad] for a kernel that needs the velocity quadratics of
+        any velocity (the compiled exact PTR): for each unit velocity ``e_a`` the
+        Coriolis matrix ``S(q, e_a)`` into ``S_out[a]`` (n, n) [N m s/rad] and the world
+        Jacobian's derivative ``dJ6(q, e_a)`` into ``dJ_out[a]`` (6, n) (both linear in
+        the velocity), from one ``computeCoriolisMatrix`` call each; then ``crba``,
+        ``computeGeneralizedGravity`` and the frame placement. Returns views into
+        Pinocchio's ``Data`` ``(M_upper, g, J6, p)``: the inertia [kg m^2] with its
+        upper triangle filled, the gravity torque [N m], the world joint Jacobian (6,
+        n) and the frame origin (3,) [m], valid until the next call on this robot."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        q = np.asarray(q, dtype=float)
+        unit = self._unit_velocities
+        for a in range(model.nv):
+            pin.computeCoriolisMatrix(model, data, q, unit[a])
+            S_out[a] = views.C
+            dJ_out[a] = views.dJ
+        pin.updateFramePlacement(model, data, self._frame_id)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        return views.M, views.g, views.J, views.p
+
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """The frame's position [m] (planar: world x, y; pose: then the rotation matrix
         row by row)."""
@@ -575,6 +599,7 @@ class _DataViews:
     copies; a test checks that they follow later calls)."""
 
     __slots__ = ("data", "M", "C", "g", "J", "dJ", "p", "R", "n", "m", "mx", "kernel")
+    kernel: Any
 
     def __init__(self, data: Any, frame_id: int, n: int, m: int) -> None:
         self.data = data  # keeps the arrays alive

@@ -1,0 +1,81 @@
+"""The compiled exact PTR on URDF robots (one kernel for the set-up, the polynomial and
+the active-set Newton method, :func:`torquemin.methods.fast_urdf.ptr_step`) against the
+plain reference (:func:`torquemin.kernels.reference_path`: Pinocchio's frame functions,
+polarised snapshots, scipy's linprog): the same step to 1e-9 on random states, with and
+without a warm start, and the same closed loop on ``panda_line``."""
+
+import numpy as np
+import pytest
+
+import torquemin as tm
+from torquemin import kernels
+from torquemin.core.step import Status
+from torquemin.methods import fast_urdf
+from torquemin.methods.ptr import PTR
+
+pytest.importorskip("pinocchio")
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba")
+
+
+@pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
+def test_compiled_step_equals_reference(scenario, rng):
+    problem = tm.load_scenario(scenario).problem()
+    robot = problem.robot
+    assert fast_urdf.covers_ptr(problem)
+    statuses = set()
+    for i in range(30):
+        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+        qd = rng.standard_normal(robot.n_joints)
+        t = 0.2 + 0.01 * i
+        fast, ref = PTR(), PTR()
+        if i % 2:  # a warm start from the step before, inside or outside the box
+            tau = rng.uniform(robot.torque_lower, robot.torque_upper) * (0.3 if i % 4 else 1.5)
+            fast._warm = ref._warm = (t - problem.dt, tau)
+        got = fast.step(problem, robot.snapshot(q, qd), t)
+        assert fast._dispatch[2].__qualname__.startswith("ptr_step")
+        with kernels.reference_path():
+            want = ref.step(problem, robot.snapshot(q, qd), t)
+        assert got.status == want.status
+        statuses.add(got.status)
+        for field in ("qdd", "tau", "tau_future"):
+            a, b = getattr(got, field), getattr(want, field)
+            assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
+        np.testing.assert_allclose(fast._warm[1], got.tau)
+    assert Status.BOUND_ACTIVE in statuses or Status.INFEASIBLE_RELAXED in statuses
+
+
+def test_pose_task_keeps_the_reference():
+    """The kernel covers position tasks with n - m > 1; a pose task (its error is a
+    log map, and n - m = 1 on the Panda) runs the reference step."""
+    problem = tm.load_scenario("panda_pose").problem()
+    assert not fast_urdf.covers_ptr(problem)
+    assert PTR().compiled_step(problem) is None
+
+
+def test_panda_line_closed_loop_compiled_equals_reference():
+    """0.15 s of ``panda_line`` in closed loop: the compiled PTR (with the compiled
+    snapshot) against the plain reference, positions to 1e-9 rad and velocities to
+    1e-9 of their largest."""
+    problem = tm.load_scenario("panda_line").problem()
+    steps = 150
+
+    def loop():
+        method, robot = PTR(), problem.robot
+        q, qd = robot.q0.copy(), np.zeros(robot.n_joints)
+        out = []
+        for k in range(steps):
+            snap = robot.snapshot(q, qd)
+            step = method.step(problem, snap, k * problem.dt)
+            qd = qd + problem.dt * step.qdd
+            q = q + problem.dt * qd
+            out.append(np.concatenate([q, qd, step.tau]))
+        return np.array(out)
+
+    got = loop()
+    with kernels.reference_path():
+        want = loop()
+    n = problem.robot.n_joints
+    assert np.abs(got[:, :n] - want[:, :n]).max() <= 1e-9
+    speed = max(1.0, np.abs(want[:, n:2 * n]).max())
+    assert np.abs(got[:, n:2 * n] - want[:, n:2 * n]).max() <= 1e-9 * speed
+    assert np.abs(got[:, 2 * n:] - want[:, 2 * n:]).max() <= 1e-6
