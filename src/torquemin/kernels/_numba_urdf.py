@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
-                                      cholesky, dot, matvec, mm, spd_inverse_checked,
-                                      tmatvec)
+from torquemin.kernels._numba import (active_set_newton, chol_solve_mat,
+                                      chol_solve_vec, cholesky, dot, matvec, mm, one_sample,
+                                      preview_solve, spd_inverse_checked, tmatvec)
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
                                          STATUS_SOLVER_INEXACT)
@@ -315,3 +315,116 @@ def _unit(n, a):
     e = np.zeros(n)
     e[a] = 1.0
     return e
+
+
+# ------------------------------------------------------------------ whole control steps
+# The model and the method in one call from the views of Pinocchio's Data
+# (PinocchioRobot.model_views): no Snapshot, no array returned (``out`` is filled).
+# ``line`` packs the constants: start (m), disp (m), kp (m m), kd (m m), mid (n),
+# weight_sqrt (n).
+@njit(cache=True)
+def _unpack_line(line, n, m):
+    start = line[0:m]
+    disp = line[m:2 * m]
+    kp = line[2 * m:2 * m + m * m].reshape((m, m))
+    kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
+    o = 2 * m + 2 * m * m
+    return start, disp, kp, kd, line[o:o + n], line[o + n:o + 2 * n]
+
+
+@njit(cache=True)
+def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
+    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference ``x_d =
+    start + disp s`` (:meth:`torquemin.core.problem.Problem.task_acceleration` minus
+    ``h``)."""
+    m = J.shape[0]
+    vel = matvec(J, qd)
+    ev = np.empty(m)
+    ep = np.empty(m)
+    for i in range(m):
+        ev[i] = disp[i] * v - vel[i]
+        ep[i] = (start[i] + disp[i] * s) - x[i]
+    b = matvec(kd, ev) + matvec(kp, ep)
+    for i in range(m):
+        b[i] = disp[i] * a + b[i] - h[i]
+    return b
+
+
+@njit(cache=True)
+def _terms(Mu, C, g, J6, dJ6, p, R, qd, m):
+    n = qd.size
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    return M, C.copy(), g.copy(), J, h, x
+
+
+@njit(cache=True)
+def control_one_sample(Mu, C, g, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
+                       out):
+    """The snapshot's terms (:func:`snapshot_terms`) then
+    :func:`torquemin.kernels._numba.one_sample` (MTN, MTND, MTNB) for a line
+    reference; ``out`` = (qdd, tau (n each), x (m), status)."""
+    n = qd.size
+    M, S, gv, J, h, x = _terms(Mu, C, g, J6, dJ6, p, R, qd, m)
+    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
+    if not bounded:
+        mid = np.zeros(n)
+        weight_sqrt = np.ones(n)
+    qdd, tau, status = one_sample(M, S, gv, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
+                                  weight_sqrt, damping)
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:2 * n + m] = x[:m]
+    out[2 * n + m] = status
+
+
+@njit(cache=True)
+def stash_terms(Mu, C, g, J6, dJ6, p, R, qd, m, scratch):
+    """The snapshot's terms packed into ``scratch``: M, S (n n each), g (n), J (m n),
+    h (m), x (m) (read back by :func:`control_preview`)."""
+    n = qd.size
+    M, S, gv, J, h, x = _terms(Mu, C, g, J6, dJ6, p, R, qd, m)
+    nn = n * n
+    scratch[:nn] = M.ravel()
+    scratch[nn:2 * nn] = S.ravel()
+    scratch[2 * nn:2 * nn + n] = gv
+    o = 2 * nn + n
+    scratch[o:o + m * n] = J.ravel()
+    scratch[o + m * n:o + m * n + m] = h
+    scratch[o + m * n + m:o + m * n + 2 * m] = x[:m]
+
+
+@njit(cache=True)
+def control_preview(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk,
+                    wp, damping, out):
+    """MBP and MBPD: the model at the state from ``scratch`` (:func:`stash_terms`),
+    the previewed one at ``(q + qd T, qd)`` from the views, the task rows for the line
+    reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
+    tau, tau_future (n each), x (m), status)."""
+    n = qd.size
+    nn = n * n
+    M = scratch[:nn].reshape((n, n)).copy()
+    S = scratch[nn:2 * nn].reshape((n, n)).copy()
+    gk = scratch[2 * nn:2 * nn + n].copy()
+    o = 2 * nn + n
+    J = scratch[o:o + m * n].reshape((m, n)).copy()
+    h = scratch[o + m * n:o + m * n + m].copy()
+    x = scratch[o + m * n + m:o + m * n + 2 * m].copy()
+    Mp = _symmetric(Mu)
+    Jp = frame_jacobian(J6, p, m)
+    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
+    b = np.empty(2 * m)
+    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    dJqd = matvec(Jp - J, qd)
+    for i in range(m):
+        b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
+    qdd, tau, tau_future, status = preview_solve(M, S, gk, J, qd, Mp, C.copy(), g.copy(), Jp,
+                                                 b, horizon, wk, wp, damping)
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:3 * n] = tau_future
+    out[3 * n:3 * n + m] = x
+    out[3 * n + m] = status

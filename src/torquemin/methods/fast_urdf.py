@@ -1,6 +1,13 @@
 """Compiled paths of the methods on URDF robots (Pinocchio), beside
 :mod:`torquemin.methods.fast` (the planar arm's).
 
+The whole control step of MTN, MTND, MTNB (:func:`one_sample_control`) and MBP, MBPD
+(:func:`preview_control`) on a plain straight line: the robot's four Pinocchio calls
+leave the model in its ``Data`` (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.model_views`)
+and one kernel reads it through views and computes the step, with no
+:class:`~torquemin.core.model.Snapshot` built (tests/test_urdf_control.py compares them
+with the reference steps to 1e-9).
+
 The exact PTR for ``n - m > 1`` (:func:`ptr_step`): the robot gives the model at the
 next configuration ``q_+`` with the velocity-linear factors for the unit velocities
 (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.unit_velocity_terms`, one Pinocchio
@@ -14,6 +21,7 @@ to round-off (tests/test_ptr_urdf_kernel.py: 1e-9 on random states and in closed
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
@@ -22,7 +30,8 @@ from torquemin import kernels
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot
 from torquemin.core.step import Status, Step
-from torquemin.methods.base import StepFunction
+from torquemin.methods.base import ControlFunction, StepFunction
+from torquemin.methods.fast import is_plain_line, line_scalars
 
 _STATUS = tuple(Status)
 
@@ -94,3 +103,93 @@ def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> 
                     tau_future=out[2 * n:3 * n].copy())
 
     return step
+
+
+# ------------------------------------------------------------------ whole control steps
+class LineContext:
+    """The constants of the whole-control-step kernels for a URDF robot on a plain
+    straight line (:func:`line_context`): the packed line and gains, the torque
+    weighting, the robot's :meth:`model_views`."""
+
+    __slots__ = ("problem", "robot", "n", "m", "line", "trajectory", "model_views")
+
+    def __init__(self, problem: Problem) -> None:
+        robot: Any = problem.robot
+        self.problem, self.robot, self.trajectory = problem, robot, problem.trajectory
+        self.n, self.m = robot.n_joints, robot.task_dim
+        # the limit weighting of torquemin.methods.mtnb.limit_weighting
+        mid = 0.5 * (robot.torque_upper + robot.torque_lower)
+        weight_sqrt = 1.0 / (robot.torque_upper - robot.torque_lower)
+        f = lambda a: np.ascontiguousarray(a, dtype=float).ravel()  # noqa: E731
+        self.line = np.concatenate([f(problem.trajectory.start),
+                                    f(problem.trajectory.displacement), f(problem.kp),
+                                    f(problem.kd), f(mid), f(weight_sqrt)])
+        self.model_views = robot.model_views
+
+
+def line_context(problem: Problem) -> LineContext | None:
+    """The :class:`LineContext` when the URDF kernels cover ``problem`` (kernels on, a
+    robot with ``model_views``, a planar or position task, a plain straight line),
+    else ``None``."""
+    robot = problem.robot
+    if not (kernels.enabled() and hasattr(robot, "model_views")
+            and getattr(robot, "task", None) in ("planar", "position")
+            and is_plain_line(problem.trajectory)):
+        return None
+    return LineContext(problem)
+
+
+def _as_vector(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> ControlFunction:
+    """MTN (``bounded=False, damping=0``), MTND (``damping > 0`` [1/s]) and MTNB
+    (``bounded=True``): four Pinocchio calls and one kernel
+    (:func:`torquemin.kernels._numba_urdf.control_one_sample`) per step."""
+    kernel = kernels.compiled_urdf().control_one_sample
+    n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q, qd = _as_vector(q), _as_vector(qd)
+        Mu, C, g, J6, dJ6, p, R = views(q, qd)
+        s, v, a = line_scalars(trajectory, t)
+        out = np.empty(2 * n + m + 1)
+        kernel(Mu, C, g, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
+        code = int(out[-1])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code]), out[2 * n:2 * n + m]
+
+    return control
+
+
+def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
+                    weight_future: float, damping: float) -> ControlFunction:
+    """MBP and MBPD: the model at the state and at the previewed ``(q + qd T, qd)``
+    (four Pinocchio calls each), two kernels
+    (:func:`torquemin.kernels._numba_urdf.stash_terms`, then ``control_preview``)."""
+    stash = kernels.compiled_urdf().stash_terms
+    kernel = kernels.compiled_urdf().control_preview
+    n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+    horizon = preview_steps * ctx.problem.dt
+    wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
+    scratch = np.empty(2 * n * n + n + m * n + 2 * m)
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q, qd = _as_vector(q), _as_vector(qd)
+        Mu, C, g, J6, dJ6, p, R = views(q, qd)
+        stash(Mu, C, g, J6, dJ6, p, R, qd, m, scratch)
+        Mu, C, g, J6, dJ6, p, R = views(q + qd * horizon, qd)
+        s, v, a = line_scalars(trajectory, t)
+        a_preview = line_scalars(trajectory, t + horizon)[2]
+        out = np.empty(3 * n + m + 1)
+        kernel(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk, wp,
+               damping, out)
+        code = int(out[-1])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return (Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
+                     tau_future=out[2 * n:3 * n]), out[3 * n:3 * n + m])
+
+    return control

@@ -16,7 +16,7 @@ from torquemin import kernels
 from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.methods.base import (MAX_PREVIEW_STEPS, ControlFunction, Method,
                                      StepFunction, require)
 from torquemin.methods.linalg import min_norm_residual
@@ -64,8 +64,12 @@ class MBP(Method):
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         p = self.params
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.preview_control(
-            ctx, p.preview_steps, p.weight_current, p.weight_future, self._damping)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.preview_control(
+                urdf, p.preview_steps, p.weight_current, p.weight_future, self._damping)
+        return fast.preview_control(ctx, p.preview_steps, p.weight_current, p.weight_future,
+                                    self._damping)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         p = self.params

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.methods.linalg import min_torque_deviation
 
@@ -25,7 +25,10 @@ class MTN(Method):
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_control(ctx, False, 0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_control(urdf, False, 0.0)
+        return fast.one_sample_control(ctx, False, 0.0)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h
@@ -54,8 +57,11 @@ class MTND(Method):
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_control(ctx, False,
-                                                                self.params.damping)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_control(
+                urdf, False, self.params.damping)
+        return fast.one_sample_control(ctx, False, self.params.damping)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h

@@ -7,7 +7,7 @@ import numpy as np
 from torquemin.core.model import Robot, Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.methods.base import ControlFunction, Method, StepFunction
 from torquemin.methods.linalg import min_torque_deviation
 
@@ -33,7 +33,10 @@ class MTNB(Method):
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_control(ctx, True, 0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_control(urdf, True, 0.0)
+        return fast.one_sample_control(ctx, True, 0.0)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         mid, weight_sqrt = limit_weighting(problem.robot)

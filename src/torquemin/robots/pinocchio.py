@@ -439,6 +439,21 @@ class PinocchioRobot:
             return self.reference_snapshot(q, qd)
         return self.fast_terms(q, qd)
 
+    def model_views(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``(q, qd)`` [rad, rad/s] left in Pinocchio's ``Data`` by four
+        calls (``computeCoriolisMatrix``, ``crba``, ``computeGeneralizedGravity``,
+        ``updateFramePlacement``), as views ``(M_upper, C, g, J6, dJ6, p, R)``: the
+        inertia with its upper triangle filled [kg m^2], the Coriolis matrix [N m
+        s/rad], the gravity torque [N m], the world joint Jacobian (6, n) and its time
+        derivative, the frame origin [m] and rotation. Valid until the next call on
+        this robot (for kernels that read them at once)."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        pin.computeCoriolisMatrix(model, data, q, qd)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        return views.M, views.C, views.g, views.J, views.dJ, views.p, views.R
+
     def fast_terms(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """:meth:`snapshot` on the compiled path (kernels must be importable)."""
         pin, model, data, views = self._pin, self._model, self._data, self._views

@@ -1,0 +1,62 @@
+"""The whole control step of MTN, MTND, MTNB, MBP and MBPD on URDF robots (Pinocchio's
+four calls and one kernel, :mod:`torquemin.methods.fast_urdf`) against the reference
+step on the reference snapshot: the same step to 1e-9 on random states and the same
+closed loop on ``panda_line``."""
+
+import numpy as np
+import pytest
+
+import torquemin as tm
+from torquemin import kernels
+from torquemin.methods import fast_urdf
+
+pytest.importorskip("pinocchio")
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba")
+
+METHODS = ("mtn", "mtnd", "mtnb", "mbp", "mbpd")
+
+
+@pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
+def test_control_step_equals_reference(scenario, rng):
+    problem = tm.load_scenario(scenario).problem()
+    robot = problem.robot
+    for name in METHODS:
+        control = tm.make_method(name).control_function(problem)
+        assert control is not None, name
+        for i in range(10):
+            q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+            qd = rng.standard_normal(robot.n_joints)
+            t = 0.11 * i  # before, during and after the motion
+            step, x = control(q, qd, t)
+            with kernels.reference_path():
+                snap = robot.snapshot(q, qd)
+                want = tm.make_method(name).step(problem, snap, t)
+            assert step.status == want.status
+            np.testing.assert_allclose(x, snap.x, rtol=0, atol=1e-12)
+            for field in ("qdd", "tau", "tau_future"):
+                a, b = getattr(step, field), getattr(want, field)
+                if b is None:
+                    assert a is None
+                    continue
+                assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), (name, field)
+
+
+def test_pose_task_has_no_control_kernel():
+    problem = tm.load_scenario("panda_pose").problem()
+    assert fast_urdf.line_context(problem) is None
+    assert tm.make_method("mtn").control_function(problem) is None
+
+
+@pytest.mark.parametrize("name", ["mtnd", "mbpd"])
+def test_panda_line_closed_loop_equals_reference(name):
+    """The whole run through :func:`torquemin.simulate` (which takes the control
+    kernel) against the plain reference run."""
+    problem = tm.load_scenario("panda_line").problem()
+    got = tm.simulate(problem, tm.make_method(name))
+    with kernels.reference_path():
+        want = tm.simulate(problem, tm.make_method(name))
+    assert got.steps == want.steps
+    speed = max(1.0, np.abs(want.qd).max())
+    assert np.abs(got.q - want.q).max() <= 1e-9
+    assert np.abs(got.qd - want.qd).max() <= 1e-9 * speed
+    assert np.abs(got.tau - want.tau).max() <= 1e-9 * max(1.0, np.abs(want.tau).max())
