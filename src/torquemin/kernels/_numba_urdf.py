@@ -21,6 +21,7 @@ from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat,
                                       chol_solve_vec, cholesky, dot, matvec, mm, one_sample,
+                                      torque_deviation,
                                       preview_solve, spd_inverse_checked, tmatvec)
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
@@ -382,11 +383,44 @@ def control_one_sample(Mu, C, g, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, d
 
 
 @njit(cache=True)
-def stash_terms(Mu, C, g, J6, dJ6, p, R, qd, m, scratch):
-    """The snapshot's terms packed into ``scratch``: M, S (n n each), g (n), J (m n),
-    h (m), x (m) (read back by :func:`control_preview`)."""
+def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
+                           out):
+    """:func:`control_one_sample` from ``computeAllTerms``'s arrays: the nonlinear
+    torque ``nle`` [N m] in place of ``S qd + g`` (the same torque to round-off), so
+    no Coriolis matrix is needed; ``out`` = (qdd, tau (n each), x (m), status)."""
     n = qd.size
-    M, S, gv, J, h, x = _terms(Mu, C, g, J6, dJ6, p, R, qd, m)
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
+    if not bounded:
+        mid = np.zeros(n)
+        weight_sqrt = np.ones(n)
+    b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    tau_ref = mid - damping * matvec(M, qd)
+    qdd, tau, status = torque_deviation(M, nle.copy(), J, b, tau_ref, weight_sqrt)
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:2 * n + m] = x[:m]
+    out[2 * n + m] = status
+
+
+@njit(cache=True)
+def stash_terms(Mu, nle, J6, dJ6, p, R, qd, m, scratch):
+    """The model at the state from ``computeAllTerms``'s arrays packed into
+    ``scratch`` for :func:`control_preview`: M, S (n n each), g (n), J (m n), h (m), x
+    (m), with ``S = 0`` and ``g = nle`` [N m]: the preview solve reads the state's
+    velocity terms only as ``S qd + g``, which is then ``nle`` exactly."""
+    n = qd.size
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    S = np.zeros((n, n))
+    gv = nle
     nn = n * n
     scratch[:nn] = M.ravel()
     scratch[nn:2 * nn] = S.ravel()

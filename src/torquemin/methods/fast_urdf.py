@@ -2,9 +2,9 @@
 :mod:`torquemin.methods.fast` (the planar arm's).
 
 The whole control step of MTN, MTND, MTNB (:func:`one_sample_control`) and MBP, MBPD
-(:func:`preview_control`) on a plain straight line: the robot's four Pinocchio calls
-leave the model in its ``Data`` (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.model_views`)
-and one kernel reads it through views and computes the step, with no
+(:func:`preview_control`) on a plain straight line: the robot's Pinocchio calls leave
+the model in its ``Data`` (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.nonlinear_views`,
+``model_views``) and one kernel reads it through views and computes the step, with no
 :class:`~torquemin.core.model.Snapshot` built (tests/test_urdf_control.py compares them
 with the reference steps to 1e-9).
 
@@ -145,17 +145,20 @@ def _as_vector(a: np.ndarray) -> np.ndarray:
 
 def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> ControlFunction:
     """MTN (``bounded=False, damping=0``), MTND (``damping > 0`` [1/s]) and MTNB
-    (``bounded=True``): four Pinocchio calls and one kernel
-    (:func:`torquemin.kernels._numba_urdf.control_one_sample`) per step."""
-    kernel = kernels.compiled_urdf().control_one_sample
-    n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+    (``bounded=True``): two Pinocchio calls (``computeAllTerms``, which gives the
+    nonlinear torque ``S qd + g`` without the Coriolis matrix, and the frame placement)
+    and one kernel (:func:`torquemin.kernels._numba_urdf.control_one_sample_nle`) per
+    step."""
+    kernel = kernels.compiled_urdf().control_one_sample_nle
+    n, m, line, trajectory = ctx.n, ctx.m, ctx.line, ctx.trajectory
+    views = ctx.robot.nonlinear_views
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q, qd = _as_vector(q), _as_vector(qd)
-        Mu, C, g, J6, dJ6, p, R = views(q, qd)
+        Mu, nle, J6, dJ6, p, R = views(q, qd)
         s, v, a = line_scalars(trajectory, t)
         out = np.empty(2 * n + m + 1)
-        kernel(Mu, C, g, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
+        kernel(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
         code = int(out[-1])
         if code < 0:
             raise np.linalg.LinAlgError("inertia matrix not positive definite")
@@ -166,20 +169,23 @@ def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> Contr
 
 def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
                     weight_future: float, damping: float) -> ControlFunction:
-    """MBP and MBPD: the model at the state and at the previewed ``(q + qd T, qd)``
-    (four Pinocchio calls each), two kernels
+    """MBP and MBPD: the model at the state (``computeAllTerms`` and the frame
+    placement: the state's velocity terms enter only as ``S qd + g``) and at the
+    previewed ``(q + qd T, qd)`` (four Pinocchio calls, the Coriolis matrix too), two
+    kernels
     (:func:`torquemin.kernels._numba_urdf.stash_terms`, then ``control_preview``)."""
     stash = kernels.compiled_urdf().stash_terms
     kernel = kernels.compiled_urdf().control_preview
     n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+    state_views = ctx.robot.nonlinear_views
     horizon = preview_steps * ctx.problem.dt
     wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
     scratch = np.empty(2 * n * n + n + m * n + 2 * m)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q, qd = _as_vector(q), _as_vector(qd)
-        Mu, C, g, J6, dJ6, p, R = views(q, qd)
-        stash(Mu, C, g, J6, dJ6, p, R, qd, m, scratch)
+        Mu, nle, J6, dJ6, p, R = state_views(q, qd)
+        stash(Mu, nle, J6, dJ6, p, R, qd, m, scratch)
         Mu, C, g, J6, dJ6, p, R = views(q + qd * horizon, qd)
         s, v, a = line_scalars(trajectory, t)
         a_preview = line_scalars(trajectory, t + horizon)[2]

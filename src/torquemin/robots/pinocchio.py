@@ -454,6 +454,17 @@ class PinocchioRobot:
         pin.updateFramePlacement(model, data, self._frame_id)
         return views.M, views.C, views.g, views.J, views.dJ, views.p, views.R
 
+    def nonlinear_views(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``(q, qd)`` for a method that needs only ``n = S qd + g`` of the
+        velocity terms (MTN, MTND, MTNB): one ``computeAllTerms`` call (inertia, the
+        nonlinear torque ``nle``, the world Jacobian and its derivative, the joint
+        placements) and ``updateFramePlacement``, as views ``(M_upper, nle, J6, dJ6, p,
+        R)`` [kg m^2, N m, -, -, m, -], valid until the next call on this robot."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        pin.computeAllTerms(model, data, q, qd)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        return views.M, views.nle, views.J, views.dJ, views.p, views.R
+
     def fast_terms(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """:meth:`snapshot` on the compiled path (kernels must be importable)."""
         pin, model, data, views = self._pin, self._model, self._data, self._views
@@ -613,7 +624,8 @@ class _DataViews:
     without another crossing into C++ (``data.M`` and the others are views, not
     copies; a test checks that they follow later calls)."""
 
-    __slots__ = ("data", "M", "C", "g", "J", "dJ", "p", "R", "n", "m", "mx", "kernel")
+    __slots__ = ("data", "M", "C", "g", "nle", "J", "dJ", "p", "R", "n", "m", "mx",
+                 "kernel")
     kernel: Any
 
     def __init__(self, data: Any, frame_id: int, n: int, m: int) -> None:
@@ -621,6 +633,7 @@ class _DataViews:
         self.n, self.m, self.mx = n, m, 12 if m == 6 else m
         self.kernel = kernels.compiled_urdf().snapshot_terms if kernels.AVAILABLE else None
         self.M, self.C, self.g, self.J, self.dJ = data.M, data.C, data.g, data.J, data.dJ
+        self.nle = data.nle
         placement = data.oMf[frame_id]
         self.p, self.R = placement.translation, placement.rotation
 
