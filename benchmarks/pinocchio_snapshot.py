@@ -13,6 +13,8 @@ scenario's own ``mtnd`` closed loop, every piece of the two snapshot paths of
   Pinocchio calls (``computeCoriolisMatrix``, ``crba``, ``computeGeneralizedGravity``,
   ``updateFramePlacement``), the frame kernel that reads ``Data`` through views, the
   output allocations and copies, and the ``Snapshot`` construction;
+- the state's model of the MTN family's whole-control-step kernel (no snapshot):
+  ``computeAllTerms`` (inertia, ``S qd + g``, Jacobians) and ``updateFramePlacement``;
 
 then the two whole snapshots, alternating block by block in the same run, with their
 ratio. Every figure is the median of ``--calls`` single-call timings (at least 1000),
@@ -131,6 +133,11 @@ def pieces(robot, states, calls: int) -> dict[str, dict[str, float]]:
                 views.M, views.J, views.dJ, views.p, views.R, qd, *out),
             "glue (asarray, allocations, copies)": allocate,
             "Snapshot(positional)": lambda q, qd: Snapshot(*snap_args),
+        },
+        # the MTN family's control kernel needs only S qd + g of the velocity terms
+        "control kernel (mtn family)": {
+            "computeAllTerms": lambda q, qd: pin.computeAllTerms(model, data, q, qd),
+            "updateFramePlacement": lambda q, qd: pin.updateFramePlacement(model, data, fid),
         },
     }
     result: dict[str, dict[str, float]] = {}
