@@ -60,3 +60,22 @@ def test_panda_line_closed_loop_equals_reference(name):
     assert np.abs(got.q - want.q).max() <= 1e-9
     assert np.abs(got.qd - want.qd).max() <= 1e-9 * speed
     assert np.abs(got.tau - want.tau).max() <= 1e-9 * max(1.0, np.abs(want.tau).max())
+
+
+@pytest.mark.parametrize("name", ["mtn", "mtnd", "mtnb"])
+def test_compiled_step_from_a_snapshot_equals_reference(name, rng):
+    """``method.step`` on a snapshot (the compiled one-sample kernel) against the
+    reference step."""
+    problem = tm.load_scenario("panda_line").problem()
+    robot = problem.robot
+    method = tm.make_method(name)
+    assert method.compiled_step(problem) is not None
+    for i in range(10):
+        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+        snap = robot.snapshot(q, rng.standard_normal(robot.n_joints))
+        got = method.step(problem, snap, 0.11 * i)
+        want = method.reference_step(problem, snap, 0.11 * i)
+        assert got.status == want.status
+        for field in ("qdd", "tau"):
+            b = getattr(want, field)
+            assert np.abs(getattr(got, field) - b).max() <= 1e-9 * max(1.0, np.abs(b).max())

@@ -111,7 +111,8 @@ class LineContext:
     straight line (:func:`line_context`): the packed line and gains, the torque
     weighting, the robot's :meth:`model_views`."""
 
-    __slots__ = ("problem", "robot", "n", "m", "line", "trajectory", "model_views")
+    __slots__ = ("problem", "robot", "n", "m", "line", "trajectory", "model_views", "start",
+                 "displacement", "kp", "kd", "mid", "weight_sqrt")
 
     def __init__(self, problem: Problem) -> None:
         robot: Any = problem.robot
@@ -125,6 +126,12 @@ class LineContext:
                                     f(problem.trajectory.displacement), f(problem.kp),
                                     f(problem.kd), f(mid), f(weight_sqrt)])
         self.model_views = robot.model_views
+        m, n = self.m, self.n
+        self.start, self.displacement = self.line[:m], self.line[m:2 * m]
+        self.kp = self.line[2 * m:2 * m + m * m].reshape(m, m)
+        self.kd = self.line[2 * m + m * m:2 * m + 2 * m * m].reshape(m, m)
+        self.mid = self.line[2 * m + 2 * m * m:2 * m + 2 * m * m + n]
+        self.weight_sqrt = self.line[2 * m + 2 * m * m + n:]
 
 
 def line_context(problem: Problem) -> LineContext | None:
@@ -141,6 +148,27 @@ def line_context(problem: Problem) -> LineContext | None:
 
 def _as_vector(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def one_sample_step(ctx: LineContext, bounded: bool, damping: float) -> StepFunction:
+    """MTN, MTND, MTNB from a snapshot: the planar arm's kernel
+    (:func:`torquemin.kernels._numba.one_sample`, any ``n`` and ``m``) for the line
+    reference."""
+    kernel = kernels.compiled().one_sample
+    mid, weight_sqrt = ((ctx.mid, ctx.weight_sqrt) if bounded
+                        else (np.zeros(ctx.n), np.ones(ctx.n)))
+    trajectory = ctx.trajectory
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        s, v, a = line_scalars(trajectory, t)
+        qdd, tau, code = kernel(snap.M, snap.S, snap.g, snap.qd, snap.J, snap.h, snap.x,
+                                ctx.start, ctx.displacement, s, v, a, ctx.kp, ctx.kd, mid,
+                                weight_sqrt, damping)
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return Step(qdd=qdd, tau=tau, status=_STATUS[code])
+
+    return step
 
 
 def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> ControlFunction:

@@ -21,7 +21,10 @@ class MTN(Method):
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_step(ctx, bounded=False, damping=0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_step(urdf, False, 0.0)
+        return fast.one_sample_step(ctx, bounded=False, damping=0.0)
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
@@ -52,8 +55,11 @@ class MTND(Method):
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_step(ctx, bounded=False,
-                                                             damping=self.params.damping)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_step(
+                urdf, False, self.params.damping)
+        return fast.one_sample_step(ctx, bounded=False, damping=self.params.damping)
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)

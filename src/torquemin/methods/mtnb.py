@@ -29,7 +29,10 @@ class MTNB(Method):
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_step(ctx, bounded=True, damping=0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_step(urdf, True, 0.0)
+        return fast.one_sample_step(ctx, bounded=True, damping=0.0)
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
