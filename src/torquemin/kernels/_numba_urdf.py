@@ -1,6 +1,9 @@
 """Compiled (numba) kernels for URDF robots (Pinocchio): the frame terms of a snapshot
-from the arrays Pinocchio leaves in its ``Data``, and the exact PTR step on any
-redundant robot. Imported through :func:`torquemin.kernels.compiled_urdf` only.
+from the arrays Pinocchio leaves in its ``Data`` (:func:`snapshot_terms`), the exact PTR
+step for ``n - m > 1`` (:func:`ptr_step`) and the whole control steps of MTN, MTND, MTNB
+(:func:`control_one_sample_nle`) and MBP, MBPD (:func:`stash_terms`,
+:func:`control_preview`). Imported through :func:`torquemin.kernels.compiled_urdf`
+only. Each computes what the numpy reference code computes (the tests compare them).
 
 Pinocchio's world-frame joint Jacobian ``J6`` (``data.J``, the spatial velocity at the
 world origin, linear rows first) and its time derivative ``dJ6`` (``data.dJ``) give the
@@ -19,10 +22,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from torquemin.kernels._numba import (active_set_newton, chol_solve_mat,
-                                      chol_solve_vec, cholesky, dot, matvec, mm, one_sample,
-                                      torque_deviation,
-                                      preview_solve, spd_inverse_checked, tmatvec)
+from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
+                                      cholesky, dot, matvec, mm, preview_solve,
+                                      spd_inverse_checked, tmatvec, torque_deviation)
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
                                          STATUS_SOLVER_INEXACT)
@@ -352,42 +354,13 @@ def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
 
 
 @njit(cache=True)
-def _terms(Mu, C, g, J6, dJ6, p, R, qd, m):
-    n = qd.size
-    M = np.empty((n, n))
-    J = np.empty((m, n))
-    h = np.empty(m)
-    x = np.empty(12 if m == 6 else m)
-    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
-    return M, C.copy(), g.copy(), J, h, x
-
-
-@njit(cache=True)
-def control_one_sample(Mu, C, g, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
-                       out):
-    """The snapshot's terms (:func:`snapshot_terms`) then
-    :func:`torquemin.kernels._numba.one_sample` (MTN, MTND, MTNB) for a line
-    reference; ``out`` = (qdd, tau (n each), x (m), status)."""
-    n = qd.size
-    M, S, gv, J, h, x = _terms(Mu, C, g, J6, dJ6, p, R, qd, m)
-    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
-    if not bounded:
-        mid = np.zeros(n)
-        weight_sqrt = np.ones(n)
-    qdd, tau, status = one_sample(M, S, gv, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
-                                  weight_sqrt, damping)
-    out[:n] = qdd
-    out[n:2 * n] = tau
-    out[2 * n:2 * n + m] = x[:m]
-    out[2 * n + m] = status
-
-
-@njit(cache=True)
 def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
                            out):
-    """:func:`control_one_sample` from ``computeAllTerms``'s arrays: the nonlinear
-    torque ``nle`` [N m] in place of ``S qd + g`` (the same torque to round-off), so
-    no Coriolis matrix is needed; ``out`` = (qdd, tau (n each), x (m), status)."""
+    """MTN, MTND and MTNB (:func:`torquemin.kernels._numba.one_sample`) from
+    ``computeAllTerms``'s arrays (the frame terms by :func:`snapshot_terms`) for a line
+    reference: the nonlinear torque ``nle`` [N m] stands for ``S qd + g`` (the same
+    torque to round-off), so no Coriolis matrix is needed. ``out`` = (qdd, tau (n
+    each), x (m), status)."""
     n = qd.size
     M = np.empty((n, n))
     J = np.empty((m, n))
@@ -449,7 +422,7 @@ def control_preview(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, h
     x = scratch[o + m * n + m:o + m * n + 2 * m].copy()
     Mp = _symmetric(Mu)
     Jp = frame_jacobian(J6, p, m)
-    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
+    start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
     b = np.empty(2 * m)
     b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     dJqd = matvec(Jp - J, qd)
