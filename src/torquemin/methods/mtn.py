@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Step
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.methods.linalg import min_torque_deviation
 
@@ -21,11 +21,17 @@ class MTN(Method):
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_step(ctx, bounded=False, damping=0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_step(urdf, False, 0.0)
+        return fast.one_sample_step(ctx, bounded=False, damping=0.0)
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_control(ctx, False, 0.0)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_control(urdf, False, 0.0)
+        return fast.one_sample_control(ctx, False, 0.0)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h
@@ -49,13 +55,19 @@ class MTND(Method):
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_step(ctx, bounded=False,
-                                                             damping=self.params.damping)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_step(
+                urdf, False, self.params.damping)
+        return fast.one_sample_step(ctx, bounded=False, damping=self.params.damping)
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         ctx = fast.planar_line_context(problem)
-        return None if ctx is None else fast.one_sample_control(ctx, False,
-                                                                self.params.damping)
+        if ctx is None:
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.one_sample_control(
+                urdf, False, self.params.damping)
+        return fast.one_sample_control(ctx, False, self.params.damping)
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         b = problem.task_acceleration(snap, t) - snap.h

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from torquemin import kernels
 from torquemin._optional import require
 from torquemin.core.model import Snapshot, check_redundant, joint_limits
 from torquemin.core.trajectories import ConstantOrientationLine
@@ -336,6 +337,8 @@ class PinocchioRobot:
         self._pin = pin
         self._zeros = np.zeros(n)
         self._below_diagonal = np.tril(np.ones((n, n), dtype=bool), -1)  # a mask
+        self._unit_velocities = [row.copy() for row in np.eye(n)]
+        self._views = _DataViews(self._data, self._frame_id, n, TASKS[task])
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
                   self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
@@ -422,7 +425,65 @@ class PinocchioRobot:
         return np.concatenate([p, placement.rotation.reshape(-1)])
 
     def snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
-        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians]."""
+        """M, S, g, J, h and x at ``(q, qd)`` [SI units, radians].
+
+        With the compiled kernels enabled (:func:`torquemin.kernels.enabled`): four
+        Pinocchio calls (``computeCoriolisMatrix``, which also leaves the world joint
+        Jacobian ``data.J``, its derivative ``data.dJ`` and the joint placements;
+        ``crba``; ``computeGeneralizedGravity``; ``updateFramePlacement``) and one
+        kernel that reads ``Data`` through views made once and forms the frame terms
+        (:func:`torquemin.kernels._numba_urdf.snapshot_terms`); else
+        :meth:`reference_snapshot`. Both give the same arrays to round-off (1e-12,
+        tests/test_pinocchio_snapshot.py)."""
+        if not kernels.enabled():
+            return self.reference_snapshot(q, qd)
+        return self.fast_terms(q, qd)
+
+    def model_views(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``(q, qd)`` [rad, rad/s] left in Pinocchio's ``Data`` by four
+        calls (``computeCoriolisMatrix``, ``crba``, ``computeGeneralizedGravity``,
+        ``updateFramePlacement``), as views ``(M_upper, C, g, J6, dJ6, p, R)``: the
+        inertia with its upper triangle filled [kg m^2], the Coriolis matrix [N m
+        s/rad], the gravity torque [N m], the world joint Jacobian (6, n) and its time
+        derivative, the frame origin [m] and rotation. Valid until the next call on
+        this robot (for kernels that read them at once)."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        pin.computeCoriolisMatrix(model, data, q, qd)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        return views.M, views.C, views.g, views.J, views.dJ, views.p, views.R
+
+    def nonlinear_views(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``(q, qd)`` for a method that needs only ``n = S qd + g`` of the
+        velocity terms (MTN, MTND, MTNB): one ``computeAllTerms`` call (inertia, the
+        nonlinear torque ``nle``, the world Jacobian and its derivative, the joint
+        placements) and ``updateFramePlacement``, as views ``(M_upper, nle, J6, dJ6, p,
+        R)`` [kg m^2, N m, -, -, m, -], valid until the next call on this robot."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        pin.computeAllTerms(model, data, q, qd)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        return views.M, views.nle, views.J, views.dJ, views.p, views.R
+
+    def fast_terms(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """:meth:`snapshot` on the compiled path (kernels must be importable)."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        pin.computeCoriolisMatrix(model, data, q, qd)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        pin.updateFramePlacement(model, data, self._frame_id)
+        n, m = views.n, views.m
+        M, J, h, x = np.empty((n, n)), np.empty((m, n)), np.empty(m), np.empty(views.mx)
+        views.kernel(views.M, views.J, views.dJ, views.p, views.R, qd, M, J, h, x)
+        return Snapshot(q, qd, M, views.C.copy(), views.g.copy(), J, h, x)
+
+    def reference_snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
+        """:meth:`snapshot` through Pinocchio's own frame functions (the reference):
+        ``crba``, ``computeCoriolisMatrix``, ``computeGeneralizedGravity``,
+        ``forwardKinematics`` to second order, ``getFrameClassicalAcceleration``,
+        ``computeFrameJacobian``, ``updateFramePlacement``."""
         pin, model, data, fid = self._pin, self._model, self._data, self._frame_id
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
@@ -457,12 +518,49 @@ class PinocchioRobot:
         n, m = model.nv, self.task_dim
         S = np.empty((V.shape[0], n, n))
         Jdot = np.empty((V.shape[0], m, n))
+        if kernels.enabled():
+            # one Pinocchio call per velocity: computeCoriolisMatrix also leaves the
+            # world Jacobian and its derivative along v, from which a kernel forms the
+            # frame's (kernels._numba_urdf.frame_jacobian_derivative)
+            views = self._views
+            derivative = kernels.compiled_urdf().frame_jacobian_derivative_into
+            for i in range(V.shape[0]):
+                v = V[i]
+                pin.computeCoriolisMatrix(model, data, q, v)
+                if i == 0:  # the frame's placement at q, from the joints' just computed
+                    pin.updateFramePlacement(model, data, fid)
+                S[i] = views.C
+                derivative(views.J, views.dJ, views.p, v, Jdot[i])
+            return S, Jdot
         for i, v in enumerate(V):
             S[i] = pin.computeCoriolisMatrix(model, data, q, v)
             pin.computeJointJacobiansTimeVariation(model, data, q, v)
             Jdot[i] = pin.getFrameJacobianTimeVariation(model, data, fid,
                                                         pin.LOCAL_WORLD_ALIGNED)[:m]
         return S, Jdot
+
+    def unit_velocity_terms(self, q: np.ndarray, S_out: np.ndarray,
+                            dJ_out: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The model at ``q`` [rad] for a kernel that needs the velocity quadratics of
+        any velocity (the compiled exact PTR): for each unit velocity ``e_a`` the
+        Coriolis matrix ``S(q, e_a)`` into ``S_out[a]`` (n, n) [N m s/rad] and the world
+        Jacobian's derivative ``dJ6(q, e_a)`` into ``dJ_out[a]`` (6, n) (both linear in
+        the velocity), from one ``computeCoriolisMatrix`` call each; then ``crba``,
+        ``computeGeneralizedGravity`` and the frame placement. Returns views into
+        Pinocchio's ``Data`` ``(M_upper, g, J6, p)``: the inertia [kg m^2] with its
+        upper triangle filled, the gravity torque [N m], the world joint Jacobian (6,
+        n) and the frame origin (3,) [m], valid until the next call on this robot."""
+        pin, model, data, views = self._pin, self._model, self._data, self._views
+        q = np.asarray(q, dtype=float)
+        unit = self._unit_velocities
+        for a in range(model.nv):
+            pin.computeCoriolisMatrix(model, data, q, unit[a])
+            S_out[a] = views.C
+            dJ_out[a] = views.dJ
+        pin.updateFramePlacement(model, data, self._frame_id)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        return views.M, views.g, views.J, views.p
 
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """The frame's position [m] (planar: world x, y; pose: then the rotation matrix
@@ -518,6 +616,26 @@ class PinocchioRobot:
             raise UserInputError(f"the target passes through ({p}) m, {dist[bad[0]]:.4f} m from "
                                  f"the first joint, beyond the arm's reach of {radius:.4f} m",
                                  field="trajectory.displacement")
+
+
+class _DataViews:
+    """Numpy views into one Pinocchio ``Data``, made once: the arrays stay where they
+    are for the life of ``data``, so a step reads the results of a Pinocchio call
+    without another crossing into C++ (``data.M`` and the others are views, not
+    copies; a test checks that they follow later calls)."""
+
+    __slots__ = ("data", "M", "C", "g", "nle", "J", "dJ", "p", "R", "n", "m", "mx",
+                 "kernel")
+    kernel: Any
+
+    def __init__(self, data: Any, frame_id: int, n: int, m: int) -> None:
+        self.data = data  # keeps the arrays alive
+        self.n, self.m, self.mx = n, m, 12 if m == 6 else m
+        self.kernel = kernels.compiled_urdf().snapshot_terms if kernels.AVAILABLE else None
+        self.M, self.C, self.g, self.J, self.dJ = data.M, data.C, data.g, data.J, data.dJ
+        self.nle = data.nle
+        placement = data.oMf[frame_id]
+        self.p, self.R = placement.translation, placement.rotation
 
 
 def _rebuild(args: dict[str, Any]) -> PinocchioRobot:

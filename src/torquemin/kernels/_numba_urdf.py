@@ -1,0 +1,437 @@
+"""Compiled (numba) kernels for URDF robots (Pinocchio): the frame terms of a snapshot
+from the arrays Pinocchio leaves in its ``Data`` (:func:`snapshot_terms`), the exact PTR
+step for ``n - m > 1`` (:func:`ptr_step`) and the whole control steps of MTN, MTND, MTNB
+(:func:`control_one_sample_nle`) and MBP, MBPD (:func:`stash_terms`,
+:func:`control_preview`). Imported through :func:`torquemin.kernels.compiled_urdf`
+only. Each computes what the numpy reference code computes (the tests compare them).
+
+Pinocchio's world-frame joint Jacobian ``J6`` (``data.J``, the spatial velocity at the
+world origin, linear rows first) and its time derivative ``dJ6`` (``data.dJ``) give the
+task frame's terms in ``LOCAL_WORLD_ALIGNED`` axes at the frame origin ``p`` [m]::
+
+    J_lin = J6_lin - [p]x J6_ang           (v_p = v_o + w x p)
+    h_lin = (dJ6 qd)_lin - p x (dJ6 qd)_ang + w x v_p     (classical acceleration)
+    h_ang = (dJ6 qd)_ang,                  J_ang = J6_ang
+
+which are what ``getFrameJacobian`` and ``getFrameClassicalAcceleration`` return (the
+tests compare them to 1e-12).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
+                                      cholesky, dot, matvec, mm, preview_solve,
+                                      spd_inverse_checked, tmatvec, torque_deviation)
+from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
+                                         STATUS_INFEASIBLE_RELAXED, STATUS_OK,
+                                         STATUS_SOLVER_INEXACT)
+
+
+@njit(cache=True)
+def frame_jacobian(J6, p, m):
+    """(m, n) task Jacobian in ``LOCAL_WORLD_ALIGNED`` axes from the world Jacobian
+    ``J6`` (6, n) and the frame origin ``p`` (3,) [m]: ``m = 2`` (world x, y), 3
+    (position) or 6 (position and orientation)."""
+    n = J6.shape[1]
+    J = np.empty((m, n))
+    for j in range(n):
+        wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+        lin0 = J6[0, j] + (wy * p[2] - wz * p[1])
+        lin1 = J6[1, j] + (wz * p[0] - wx * p[2])
+        J[0, j] = lin0
+        J[1, j] = lin1
+        if m >= 3:
+            J[2, j] = J6[2, j] + (wx * p[1] - wy * p[0])
+        if m == 6:
+            J[3, j] = wx
+            J[4, j] = wy
+            J[5, j] = wz
+    return J
+
+
+@njit(cache=True)
+def frame_jacobian_derivative(J6, dJ6, p, v, m):
+    """(m, n) time derivative of :func:`frame_jacobian` along the velocity ``v``
+    [rad/s] (``dJ6`` computed at ``v``): ``dJ_lin - [p]x dJ_ang - [p_dot]x J_ang``
+    with ``p_dot = J_lin v``; what ``getFrameJacobianTimeVariation`` returns in
+    ``LOCAL_WORLD_ALIGNED`` axes."""
+    n = J6.shape[1]
+    J = frame_jacobian(J6, p, 3)
+    pd = np.zeros(3)
+    for j in range(n):
+        for i in range(3):
+            pd[i] += J[i, j] * v[j]
+    D = np.empty((m, n))
+    for j in range(n):
+        wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+        ax, ay, az = dJ6[3, j], dJ6[4, j], dJ6[5, j]
+        D[0, j] = dJ6[0, j] + (ay * p[2] - az * p[1]) + (wy * pd[2] - wz * pd[1])
+        D[1, j] = dJ6[1, j] + (az * p[0] - ax * p[2]) + (wz * pd[0] - wx * pd[2])
+        if m >= 3:
+            D[2, j] = dJ6[2, j] + (ax * p[1] - ay * p[0]) + (wx * pd[1] - wy * pd[0])
+        if m == 6:
+            D[3, j] = ax
+            D[4, j] = ay
+            D[5, j] = az
+    return D
+
+
+@njit(cache=True)
+def frame_jacobian_derivative_into(J6, dJ6, p, v, out):
+    """:func:`frame_jacobian_derivative` written into ``out`` (m, n)."""
+    out[:, :] = frame_jacobian_derivative(J6, dJ6, p, v, out.shape[0])
+
+
+@njit(cache=True)
+def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
+    """The snapshot's frame terms from Pinocchio's ``Data`` after
+    ``computeCoriolisMatrix``, ``crba`` and ``updateFramePlacement`` at ``(q, qd)``,
+    written into the new arrays ``M`` (n, n), ``J`` (m, n), ``h`` (m,), ``x`` (m, or
+    12 for a pose: the origin then ``R`` row by row). ``Mu``: ``data.M``, the upper
+    triangle filled [kg m^2]; ``J6``, ``dJ6``: ``data.J``, ``data.dJ``; ``p``, ``R``:
+    the frame's placement in the world [m]; ``qd`` [rad/s]; the task dimension ``m``
+    (2, 3 or 6) is ``J``'s row count. (Filled in place: a numba call that returns
+    arrays costs about 1 us per array, one that fills them a tenth of that.)"""
+    n = qd.size
+    m = J.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = Mu[i, j]
+            M[j, i] = Mu[i, j]
+    J[:, :] = frame_jacobian(J6, p, m)
+    # the spatial acceleration at the world origin at qdd = 0, the angular velocity and
+    # the frame origin's velocity
+    a = np.zeros(6)
+    w = np.zeros(3)
+    vp = np.zeros(3)
+    for j in range(n):
+        wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
+        for i in range(6):
+            a[i] += dJ6[i, j] * qd[j]
+        w[0] += wx * qd[j]
+        w[1] += wy * qd[j]
+        w[2] += wz * qd[j]
+        vp[0] += (J6[0, j] + (wy * p[2] - wz * p[1])) * qd[j]
+        vp[1] += (J6[1, j] + (wz * p[0] - wx * p[2])) * qd[j]
+        vp[2] += (J6[2, j] + (wx * p[1] - wy * p[0])) * qd[j]
+    h[0] = a[0] + (a[4] * p[2] - a[5] * p[1]) + (w[1] * vp[2] - w[2] * vp[1])
+    h[1] = a[1] + (a[5] * p[0] - a[3] * p[2]) + (w[2] * vp[0] - w[0] * vp[2])
+    if m >= 3:
+        h[2] = a[2] + (a[3] * p[1] - a[4] * p[0]) + (w[0] * vp[1] - w[1] * vp[0])
+    if m == 6:
+        h[3] = a[3]
+        h[4] = a[4]
+        h[5] = a[5]
+        x[:3] = p
+        for i in range(3):
+            for j in range(3):
+                x[3 + 3 * i + j] = R[i, j]
+    else:
+        for i in range(m):
+            x[i] = p[i]
+
+
+# ------------------------------------------------------------------ exact PTR, any robot
+# The step of torquemin.methods.ptr.PTR._solve_exact for n - m > 1 (its set-up
+# ptr_problem, the polynomial ptr_exact.ptr_quartic and the active-set Newton method)
+# in one call, from the model at the state (M, n = S qd + g) and at the next
+# configuration q_+ = q + qd dt (M_+, g_+, the world Jacobian J6 and the frame origin p,
+# and the velocity-linear factors for the unit velocities e_a: S(q_+, e_a) and
+# dJ6(q_+, e_a)). S(q_+, v) and Jdot(q_+, v) are linear in v, so these n evaluations
+# give the quadratic form of any velocity (the reference evaluates them at the k + 1
+# velocities it needs instead).
+#
+# ``mode``: -1: no warm start: return with ``out[3 n + 1] = 1`` after the set-up; 0:
+# start from the warm torque if its projection onto the task set lies in
+# the box, else return with ``out[3 n + 1] = 1`` (the caller solves the least-violation
+# LP and calls again); 1: start from ``z_in`` (the LP's point, inside the box); 2: the
+# box misses the task set: the torque is ``tau_p + N z_in`` (relaxed).
+# ``out`` = (qdd, tau, tau_future (n each), status, need_lp, k, tau_p (n), N (n * n,
+# row-major (n, k) in the first n k entries)); status -1: an inertia matrix is not
+# positive definite.
+@njit(cache=True)
+def _symmetric(Mu):
+    n = Mu.shape[0]
+    M = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = Mu[i, j]
+            M[j, i] = Mu[i, j]
+    return M
+
+
+@njit(cache=True)
+def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
+             velocity_feedback, lower, upper, tau_warm, mode, z_in, out):
+    """The exact PTR step for ``n - m > 1`` (see the block comment above). ``M1u``:
+    ``data.M`` at ``q_+`` (upper triangle); ``Sb`` (n, n, n), ``dJb`` (n, 6, n): the
+    Coriolis matrix and ``data.dJ`` at ``(q_+, e_a)``; ``x_d``, ``xd_d`` [m, m/s] at
+    ``t + dt``, ``xdd_next`` [m/s^2]; ``kp`` (m, m) [1/s]."""
+    n = qd.size
+    m = x_d.size
+    out[3 * n + 1] = 0.0
+    L, ok = cholesky(M)
+    M1 = _symmetric(M1u)
+    L1, ok1 = cholesky(M1)
+    if not (ok and ok1):
+        out[:3 * n] = np.nan
+        out[3 * n] = -1.0
+        return
+    J1 = frame_jacobian(J6, p, m)
+    # ------------------------------------------------ set-up (ptr.ptr_problem)
+    target = xd_d.copy()
+    if velocity_feedback:
+        err = np.empty(m)
+        for i in range(m):
+            err[i] = x_d[i] - p[i]
+        target = target + matvec(kp, err)
+    Y = chol_solve_mat(L, J1.T.copy())  # M^-1 J1^T
+    E = dt * Y.T  # (m, n)
+    r = target - matvec(J1, qd) + matvec(E, nvec)
+    U, sv, Vt = np.linalg.svd(np.ascontiguousarray(E), full_matrices=True)
+    tol = max(m, n) * 2.220446049250313e-16 * sv.max()
+    rank = 0
+    for i in range(sv.size):
+        if sv[i] > tol:
+            rank += 1
+    k = n - rank
+    tau_p = np.zeros(n)
+    for i in range(rank):
+        c = 0.0
+        for a in range(m):
+            c += U[a, i] * r[a]
+        c /= sv[i]
+        for j in range(n):
+            tau_p[j] += Vt[i, j] * c
+    N = Vt[rank:].T.copy()  # (n, k)
+    out[3 * n + 2] = k
+    out[3 * n + 3:4 * n + 3] = tau_p
+    for i in range(n):
+        for j in range(k):
+            out[4 * n + 3 + i * k + j] = N[i, j]
+    # ------------------------------------------------ the start point
+    if mode == -1:  # no warm start: the LP's point is needed
+        out[3 * n + 1] = 1.0
+        return
+    if mode == 0:
+        z0 = tmatvec(N, tau_warm - tau_p)
+        tw = tau_p + matvec(N, z0)
+        inside = True
+        for i in range(n):
+            if tw[i] < lower[i] or tw[i] > upper[i]:
+                inside = False
+        if not inside:
+            out[3 * n + 1] = 1.0
+            return
+    else:
+        z0 = z_in.copy()
+    # ------------------------------------------------ the polynomial (ptr_exact.ptr_quartic)
+    span = upper - lower
+    mid = 0.5 * (upper + lower)
+    scale = 0.5 * span.max()
+    w0 = qd + dt * chol_solve_vec(L, tau_p + matvec(N, z0) - nvec)
+    D = (dt * scale) * chol_solve_mat(L, N)  # (n, k)
+    JMinv = chol_solve_mat(L1, J1.T.copy()).T.copy()  # J1 M1^-1, (m, n)
+    G = JMinv * span  # J1 M1^-1 sqrt(W)^-1 (sqrt(W) = 1 / span)
+    Ginv, _ = spd_inverse_checked(mm(G, G.T))
+    Kres = mm(G.T, Ginv)  # (n, m)
+    # the velocities a = w0, d_1 .. d_k as the rows of V, and T_a = J1 M1^-1 S(e_a) -
+    # Jdot(e_a), so that J1 M1^-1 S(V_i) V_j - Jdot(V_i) V_j = sum_a V_i[a] T_a V_j
+    V = np.empty((k + 1, n))
+    V[0] = w0
+    for i in range(k):
+        V[i + 1] = D[:, i]
+    P = np.zeros((k + 1, m, k + 1))
+    for a in range(n):
+        Ta = mm(JMinv, Sb[a]) - frame_jacobian_derivative(J6, dJb[a], p, _unit(n, a), m)
+        TV = mm(Ta, V.T.copy())  # (m, k + 1)
+        for i in range(k + 1):
+            c = V[i, a]
+            if c != 0.0:
+                for row in range(m):
+                    for j in range(k + 1):
+                        P[i, row, j] += c * TV[row, j]
+    R1 = np.empty((m, k))
+    R2 = np.empty((m, k * k))
+    for row in range(m):
+        for i in range(k):
+            R1[row, i] = P[0, row, 1 + i] + P[1 + i, row, 0]
+            for j in range(k):
+                R2[row, i * k + j] = 0.5 * (P[1 + i, row, 1 + j] + P[1 + j, row, 1 + i])
+    rho0 = xdd_next + matvec(JMinv, g1 - mid)
+    for row in range(m):
+        rho0[row] += P[0, row, 0]
+    e0 = matvec(Kres, rho0)
+    E1 = mm(Kres, R1)
+    E2 = mm(Kres, R2).reshape((n * k, k))  # E2[a, i, j] at [a k + i, j]
+    # ------------------------------------------------ the minimiser
+    u = np.zeros(k)
+    converged = True
+    status = STATUS_OK
+    if mode == 2:
+        status = STATUS_INFEASIBLE_RELAXED
+        tau = tau_p + matvec(N, z0)
+    else:
+        tau0 = tau_p + matvec(N, z0)
+        C = np.empty((2 * n, k))
+        d = np.empty(2 * n)
+        for i in range(n):
+            for j in range(k):
+                C[i, j] = N[i, j] * scale
+                C[n + i, j] = -N[i, j] * scale
+            d[i] = upper[i] - tau0[i]
+            d[n + i] = tau0[i] - lower[i]
+        e_scale = (np.sqrt(dot(e0, e0)) + np.sqrt((E1 * E1).sum())
+                   + np.sqrt((E2 * E2).sum()))
+        f_floor = 0.5 * (64 * 2.220446049250313e-16 * e_scale) ** 2 + 1e-300
+        u, converged = active_set_newton(e0, E1, E2, C, d, u, f_floor, 100)
+        tau = tau_p + matvec(N, z0 + scale * u)
+        active = False
+        for i in range(n):
+            tau[i] = min(max(tau[i], lower[i]), upper[i])
+            tol_i = ACTIVE_TOL * span[i]
+            if tau[i] <= lower[i] + tol_i or tau[i] >= upper[i] - tol_i:
+                active = True
+        if not converged:
+            status = STATUS_SOLVER_INEXACT
+        elif active:
+            status = STATUS_BOUND_ACTIVE
+    # the residual e(u) = e0 + E1 u + E2[u, u]: tau_future = mid + e / sqrt(W)
+    e = e0 + matvec(E1, u)
+    for a in range(n):
+        acc = 0.0
+        for i in range(k):
+            for j in range(k):
+                acc += E2[a * k + i, j] * u[i] * u[j]
+        e[a] += acc
+    out[:n] = chol_solve_vec(L, tau - nvec)
+    out[n:2 * n] = tau
+    out[2 * n:3 * n] = mid + e * span
+    out[3 * n] = status
+
+
+@njit(cache=True)
+def _unit(n, a):
+    e = np.zeros(n)
+    e[a] = 1.0
+    return e
+
+
+# ------------------------------------------------------------------ whole control steps
+# The model and the method in one call from the views of Pinocchio's Data
+# (PinocchioRobot.model_views): no Snapshot, no array returned (``out`` is filled).
+# ``line`` packs the constants: start (m), disp (m), kp (m m), kd (m m), mid (n),
+# weight_sqrt (n).
+@njit(cache=True)
+def _unpack_line(line, n, m):
+    start = line[0:m]
+    disp = line[m:2 * m]
+    kp = line[2 * m:2 * m + m * m].reshape((m, m))
+    kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
+    o = 2 * m + 2 * m * m
+    return start, disp, kp, kd, line[o:o + n], line[o + n:o + 2 * n]
+
+
+@njit(cache=True)
+def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
+    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference ``x_d =
+    start + disp s`` (:meth:`torquemin.core.problem.Problem.task_acceleration` minus
+    ``h``)."""
+    m = J.shape[0]
+    vel = matvec(J, qd)
+    ev = np.empty(m)
+    ep = np.empty(m)
+    for i in range(m):
+        ev[i] = disp[i] * v - vel[i]
+        ep[i] = (start[i] + disp[i] * s) - x[i]
+    b = matvec(kd, ev) + matvec(kp, ep)
+    for i in range(m):
+        b[i] = disp[i] * a + b[i] - h[i]
+    return b
+
+
+@njit(cache=True)
+def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
+                           out):
+    """MTN, MTND and MTNB (:func:`torquemin.kernels._numba.one_sample`) from
+    ``computeAllTerms``'s arrays (the frame terms by :func:`snapshot_terms`) for a line
+    reference: the nonlinear torque ``nle`` [N m] stands for ``S qd + g`` (the same
+    torque to round-off), so no Coriolis matrix is needed. ``out`` = (qdd, tau (n
+    each), x (m), status)."""
+    n = qd.size
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
+    if not bounded:
+        mid = np.zeros(n)
+        weight_sqrt = np.ones(n)
+    b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    tau_ref = mid - damping * matvec(M, qd)
+    qdd, tau, status = torque_deviation(M, nle.copy(), J, b, tau_ref, weight_sqrt)
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:2 * n + m] = x[:m]
+    out[2 * n + m] = status
+
+
+@njit(cache=True)
+def stash_terms(Mu, nle, J6, dJ6, p, R, qd, m, scratch):
+    """The model at the state from ``computeAllTerms``'s arrays packed into
+    ``scratch`` for :func:`control_preview`: M, S (n n each), g (n), J (m n), h (m), x
+    (m), with ``S = 0`` and ``g = nle`` [N m]: the preview solve reads the state's
+    velocity terms only as ``S qd + g``, which is then ``nle`` exactly."""
+    n = qd.size
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    S = np.zeros((n, n))
+    gv = nle
+    nn = n * n
+    scratch[:nn] = M.ravel()
+    scratch[nn:2 * nn] = S.ravel()
+    scratch[2 * nn:2 * nn + n] = gv
+    o = 2 * nn + n
+    scratch[o:o + m * n] = J.ravel()
+    scratch[o + m * n:o + m * n + m] = h
+    scratch[o + m * n + m:o + m * n + 2 * m] = x[:m]
+
+
+@njit(cache=True)
+def control_preview(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk,
+                    wp, damping, out):
+    """MBP and MBPD: the model at the state from ``scratch`` (:func:`stash_terms`),
+    the previewed one at ``(q + qd T, qd)`` from the views, the task rows for the line
+    reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
+    tau, tau_future (n each), x (m), status)."""
+    n = qd.size
+    nn = n * n
+    M = scratch[:nn].reshape((n, n)).copy()
+    S = scratch[nn:2 * nn].reshape((n, n)).copy()
+    gk = scratch[2 * nn:2 * nn + n].copy()
+    o = 2 * nn + n
+    J = scratch[o:o + m * n].reshape((m, n)).copy()
+    h = scratch[o + m * n:o + m * n + m].copy()
+    x = scratch[o + m * n + m:o + m * n + 2 * m].copy()
+    Mp = _symmetric(Mu)
+    Jp = frame_jacobian(J6, p, m)
+    start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
+    b = np.empty(2 * m)
+    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    dJqd = matvec(Jp - J, qd)
+    for i in range(m):
+        b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
+    qdd, tau, tau_future, status = preview_solve(M, S, gk, J, qd, Mp, C.copy(), g.copy(), Jp,
+                                                 b, horizon, wk, wp, damping)
+    out[:n] = qdd
+    out[n:2 * n] = tau
+    out[2 * n:3 * n] = tau_future
+    out[3 * n:3 * n + m] = x
+    out[3 * n + m] = status

@@ -1,0 +1,229 @@
+"""Compiled paths of the methods on URDF robots (Pinocchio), beside
+:mod:`torquemin.methods.fast` (the planar arm's).
+
+The whole control step of MTN, MTND, MTNB (:func:`one_sample_control`) and MBP, MBPD
+(:func:`preview_control`) on a plain straight line: the robot's Pinocchio calls leave
+the model in its ``Data`` (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.nonlinear_views`,
+``model_views``) and one kernel reads it through views and computes the step, with no
+:class:`~torquemin.core.model.Snapshot` built (tests/test_urdf_control.py compares them
+with the reference steps to 1e-9).
+
+The exact PTR for ``n - m > 1`` (:func:`ptr_step`): the robot gives the model at the
+next configuration ``q_+`` with the velocity-linear factors for the unit velocities
+(:meth:`~torquemin.robots.pinocchio.PinocchioRobot.unit_velocity_terms`, one Pinocchio
+call per joint plus three), and one kernel
+(:func:`torquemin.kernels._numba_urdf.ptr_step`) does the set-up, the polynomial and the
+active-set Newton method. When the warm start leaves the box, the least-violation LP
+runs in Python (:func:`torquemin.methods.ptr.least_violation`, DAQP) and the kernel
+runs again from its point. The step equals :meth:`torquemin.methods.ptr.PTR.reference_step`
+to round-off (tests/test_ptr_urdf_kernel.py: 1e-9 on random states and in closed loop).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from torquemin import kernels
+from torquemin.core.problem import Problem
+from torquemin.core.model import Snapshot
+from torquemin.core.step import Status, Step
+from torquemin.methods.base import ControlFunction, StepFunction
+from torquemin.methods.fast import is_plain_line, line_scalars
+
+_STATUS = tuple(Status)
+
+
+class AffineSet(NamedTuple):
+    """The task set ``tau = tau_p + N z`` [N m] (what the least-violation LP reads)."""
+
+    tau_p: np.ndarray
+    N: np.ndarray
+
+
+def covers_ptr(problem: Problem) -> bool:
+    """Whether :func:`ptr_step` applies: kernels on, a robot with
+    ``unit_velocity_terms`` (Pinocchio), a position task (planar or 3-D: the task
+    error is a difference) with ``n - m > 1``."""
+    robot = problem.robot
+    return (kernels.enabled() and hasattr(robot, "unit_velocity_terms")
+            and getattr(robot, "task", None) in ("planar", "position")
+            and robot.n_joints - robot.task_dim > 1)
+
+
+#: ``least_violation(affine, lower, upper) -> (z, scaling)``: the LP of
+#: :func:`torquemin.methods.ptr.least_violation`.
+LeastViolation = Callable[[Any, np.ndarray, np.ndarray], tuple[np.ndarray, float]]
+
+
+def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> StepFunction:
+    """The exact PTR step of ``method`` (a :class:`torquemin.methods.ptr.PTR`) on
+    ``problem`` (:func:`covers_ptr`) in one kernel call (two when the warm start is
+    infeasible: then ``least_violation`` gives the start point). Keeps
+    ``method._warm`` as the reference does."""
+    robot: Any = problem.robot
+    n = robot.n_joints
+    dt = float(problem.dt)
+    S_unit = np.empty((n, n, n))
+    dJ_unit = np.empty((n, 6, n))
+    lower = np.ascontiguousarray(robot.torque_lower, dtype=float)
+    upper = np.ascontiguousarray(robot.torque_upper, dtype=float)
+    kp = np.ascontiguousarray(problem.kp, dtype=float)
+    feedback = bool(method.params.velocity_feedback)
+    zeros = np.zeros(n)
+    out = np.empty(4 * n + 3 + n * n)
+    kernel = kernels.compiled_urdf().ptr_step
+    unit_terms = robot.unit_velocity_terms
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        qd = snap.qd
+        M1u, g1, J6, p = unit_terms(snap.q + qd * dt, S_unit, dJ_unit)
+        x_d, xd_d, xdd_next = problem.reference(t + dt)
+        nvec = snap.S @ qd + snap.g
+        warm = method._warm
+        mode = 0 if warm is not None and warm[0] < t else -1
+        args = (qd, snap.M, nvec, M1u, g1, J6, p, S_unit, dJ_unit, dt, x_d, xd_d,
+                xdd_next, kp, feedback, lower, upper)
+        kernel(*args, warm[1] if mode == 0 else zeros, mode, zeros, out)
+        if out[3 * n + 1]:  # the warm start left the box: the LP's point
+            k = int(out[3 * n + 2])
+            affine = AffineSet(out[3 * n + 3:4 * n + 3].copy(),
+                               out[4 * n + 3:4 * n + 3 + n * k].reshape(n, k).copy())
+            z, scaling = least_violation(affine, lower, upper)
+            kernel(*args, zeros, 2 if scaling > 1.0 else 1,
+                   np.ascontiguousarray(z, dtype=float), out)
+        code = int(out[3 * n])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        tau = out[n:2 * n].copy()
+        method._warm = (t, tau)
+        return Step(qdd=out[:n].copy(), tau=tau, status=_STATUS[code],
+                    tau_future=out[2 * n:3 * n].copy())
+
+    return step
+
+
+# ------------------------------------------------------------------ whole control steps
+class LineContext:
+    """The constants of the whole-control-step kernels for a URDF robot on a plain
+    straight line (:func:`line_context`): the packed line and gains, the torque
+    weighting, the robot's :meth:`model_views`."""
+
+    __slots__ = ("problem", "robot", "n", "m", "line", "trajectory", "model_views", "start",
+                 "displacement", "kp", "kd", "mid", "weight_sqrt")
+
+    def __init__(self, problem: Problem) -> None:
+        robot: Any = problem.robot
+        self.problem, self.robot, self.trajectory = problem, robot, problem.trajectory
+        self.n, self.m = robot.n_joints, robot.task_dim
+        # the limit weighting of torquemin.methods.mtnb.limit_weighting
+        mid = 0.5 * (robot.torque_upper + robot.torque_lower)
+        weight_sqrt = 1.0 / (robot.torque_upper - robot.torque_lower)
+        f = lambda a: np.ascontiguousarray(a, dtype=float).ravel()  # noqa: E731
+        self.line = np.concatenate([f(problem.trajectory.start),
+                                    f(problem.trajectory.displacement), f(problem.kp),
+                                    f(problem.kd), f(mid), f(weight_sqrt)])
+        self.model_views = robot.model_views
+        m, n = self.m, self.n
+        self.start, self.displacement = self.line[:m], self.line[m:2 * m]
+        self.kp = self.line[2 * m:2 * m + m * m].reshape(m, m)
+        self.kd = self.line[2 * m + m * m:2 * m + 2 * m * m].reshape(m, m)
+        self.mid = self.line[2 * m + 2 * m * m:2 * m + 2 * m * m + n]
+        self.weight_sqrt = self.line[2 * m + 2 * m * m + n:]
+
+
+def line_context(problem: Problem) -> LineContext | None:
+    """The :class:`LineContext` when the URDF kernels cover ``problem`` (kernels on, a
+    robot with ``model_views``, a planar or position task, a plain straight line),
+    else ``None``."""
+    robot = problem.robot
+    if not (kernels.enabled() and hasattr(robot, "model_views")
+            and getattr(robot, "task", None) in ("planar", "position")
+            and is_plain_line(problem.trajectory)):
+        return None
+    return LineContext(problem)
+
+
+def _as_vector(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def one_sample_step(ctx: LineContext, bounded: bool, damping: float) -> StepFunction:
+    """MTN, MTND, MTNB from a snapshot: the planar arm's kernel
+    (:func:`torquemin.kernels._numba.one_sample`, any ``n`` and ``m``) for the line
+    reference."""
+    kernel = kernels.compiled().one_sample
+    mid, weight_sqrt = ((ctx.mid, ctx.weight_sqrt) if bounded
+                        else (np.zeros(ctx.n), np.ones(ctx.n)))
+    trajectory = ctx.trajectory
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        s, v, a = line_scalars(trajectory, t)
+        qdd, tau, code = kernel(snap.M, snap.S, snap.g, snap.qd, snap.J, snap.h, snap.x,
+                                ctx.start, ctx.displacement, s, v, a, ctx.kp, ctx.kd, mid,
+                                weight_sqrt, damping)
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return Step(qdd=qdd, tau=tau, status=_STATUS[code])
+
+    return step
+
+
+def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> ControlFunction:
+    """MTN (``bounded=False, damping=0``), MTND (``damping > 0`` [1/s]) and MTNB
+    (``bounded=True``): two Pinocchio calls (``computeAllTerms``, which gives the
+    nonlinear torque ``S qd + g`` without the Coriolis matrix, and the frame placement)
+    and one kernel (:func:`torquemin.kernels._numba_urdf.control_one_sample_nle`) per
+    step."""
+    kernel = kernels.compiled_urdf().control_one_sample_nle
+    n, m, line, trajectory = ctx.n, ctx.m, ctx.line, ctx.trajectory
+    views = ctx.robot.nonlinear_views
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q, qd = _as_vector(q), _as_vector(qd)
+        Mu, nle, J6, dJ6, p, R = views(q, qd)
+        s, v, a = line_scalars(trajectory, t)
+        out = np.empty(2 * n + m + 1)
+        kernel(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
+        code = int(out[-1])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code]), out[2 * n:2 * n + m]
+
+    return control
+
+
+def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
+                    weight_future: float, damping: float) -> ControlFunction:
+    """MBP and MBPD: the model at the state (``computeAllTerms`` and the frame
+    placement: the state's velocity terms enter only as ``S qd + g``) and at the
+    previewed ``(q + qd T, qd)`` (four Pinocchio calls, the Coriolis matrix too), two
+    kernels
+    (:func:`torquemin.kernels._numba_urdf.stash_terms`, then ``control_preview``)."""
+    stash = kernels.compiled_urdf().stash_terms
+    kernel = kernels.compiled_urdf().control_preview
+    n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+    state_views = ctx.robot.nonlinear_views
+    horizon = preview_steps * ctx.problem.dt
+    wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
+    scratch = np.empty(2 * n * n + n + m * n + 2 * m)
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q, qd = _as_vector(q), _as_vector(qd)
+        Mu, nle, J6, dJ6, p, R = state_views(q, qd)
+        stash(Mu, nle, J6, dJ6, p, R, qd, m, scratch)
+        Mu, C, g, J6, dJ6, p, R = views(q + qd * horizon, qd)
+        s, v, a = line_scalars(trajectory, t)
+        a_preview = line_scalars(trajectory, t + horizon)[2]
+        out = np.empty(3 * n + m + 1)
+        kernel(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk, wp,
+               damping, out)
+        code = int(out[-1])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        return (Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
+                     tau_future=out[2 * n:3 * n]), out[3 * n:3 * n + m])
+
+    return control
