@@ -8,10 +8,13 @@ Nothing here imports the rest of torquemin (the layer sits right above
   ``reference_path``, ``compiled`` (re-exported here);
 - :mod:`torquemin.kernels.constants`: tolerances and status codes, defined once;
 - :mod:`torquemin.kernels.scalar`: pure-Python routines that numba also compiles;
-- :mod:`torquemin.kernels._numba`: the kernels (imported by ``compiled()`` only).
+- :mod:`torquemin.kernels._numba`: the kernels (imported by ``compiled()`` only);
+- :mod:`torquemin.kernels._daqp`: DAQP's C solver called from the kernels (loaded by
+  ``daqp_binding()`` only).
 """
 
-from torquemin.kernels.switch import (AVAILABLE, compiled, enabled, fast_paths,
-                                      reference_path, set_enabled)
+from torquemin.kernels.switch import (AVAILABLE, compiled, daqp_binding, enabled,
+                                      fast_paths, reference_path, set_enabled)
 
-__all__ = ["AVAILABLE", "compiled", "enabled", "fast_paths", "reference_path", "set_enabled"]
+__all__ = ["AVAILABLE", "compiled", "daqp_binding", "enabled", "fast_paths",
+           "reference_path", "set_enabled"]

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels import scalar as ptr_scalar
+from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, SINGULAR_DAMPING, SINGULAR_RCOND,
                                          STATUS_BOUND_ACTIVE, STATUS_INFEASIBLE_RELAXED,
                                          STATUS_OK, STATUS_SINGULAR_DAMPED)
@@ -367,44 +368,6 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
     return F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp
 
 
-@njit(cache=True)
-def planar_bounded_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy,
-                              start, disp, s, v, a, a_preview, kp, kd, horizon, wk, wp,
-                              damping, lower, upper, bound_preview):
-    """The QP of :func:`torquemin.methods.mbpb.bounded_preview_qp` with one previewed
-    sample and no null-space damping, as DAQP takes it (stage 1 of
-    :func:`torquemin.methods.mbpb.solve_bounded_preview`): ``H = F^T F``, ``f = F^T e``,
-    the rows ``[A; C]`` and their bounds (task rows first, as equalities), and the
-    previewed ``M_+, S_+, g_+``."""
-    n = M.shape[0]
-    m = J.shape[0]
-    F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp = planar_preview_qp(
-        q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp, s, v, a,
-        a_preview, kp, kd, horizon, wk, wp, damping)
-    H = mm(F.T, F)
-    f = tmatvec(F, e)
-    count = 2 if bound_preview else 1
-    rows = 2 * m + n * count
-    C = np.zeros((rows, 2 * n))
-    lo = np.empty(rows)
-    hi = np.empty(rows)
-    C[:2 * m] = A
-    lo[:2 * m] = b
-    hi[:2 * m] = b
-    nk = matvec(S, qd) + g
-    C[2 * m:2 * m + n, :n] = M
-    lo[2 * m:2 * m + n] = lower - nk
-    hi[2 * m:2 * m + n] = upper - nk
-    if bound_preview:
-        r = 2 * m + n
-        C[r:, :n] = horizon * Sp
-        C[r:, n:] = Mp
-        offset = matvec(Sp, qd) + gp
-        lo[r:] = lower - offset
-        hi[r:] = upper - offset
-    return H, f, C, lo, hi, Mp, Sp, gp
-
-
 # ------------------------------------------------------------------ exact PTR
 #: The scalar solvers of :mod:`torquemin.methods.ptr_scalar`, compiled.
 minimise_on_interval = njit(cache=True)(ptr_scalar.minimise_on_interval)
@@ -590,3 +553,261 @@ def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
         q, qd, M, S, g, K, inertia, lengths, mu, gx, gy, dt, start, disp, s1, v1, a1, kp,
         velocity_feedback, lower, upper)
     _write(out, n, qdd, tau, tau_future, x, status)
+
+
+# ------------------------------------------------------------------ bounded preview
+# The bounded preview family (mbpb, mbpbd, mbpbr; torquemin.methods.mbpb): the QP of
+# bounded_preview_qp with every option (N previewed samples, momentum and null-space
+# damping, the terminal and posture rest terms, the joint-limit rows of
+# torquemin.methods.limits), built here with the same numpy operations as the reference
+# (numba's matmul and LAPACK solve), and stage 1 of solve_bounded_preview solved by DAQP's
+# C function (torquemin.kernels._daqp). The parameters come packed in ``consts``
+# (torquemin.methods.fast.bounded_constants: BC_* below, then six arrays of n: torque
+# lower and upper [N m], the rest anchor q0 [rad], position lower and upper [rad],
+# velocity limits [rad/s]); ``joints``: the joints with a limit row (empty: none).
+# The step is written into ``out`` = (qdd, tau, tau_future (n each), x (2), status): a
+# status of BOUNDED_FALLBACK says stage 1 did not apply (the limits cannot all hold, or
+# DAQP did not return an optimum): the caller then runs the numpy path, which relaxes.
+BC_HORIZON, BC_WK, BC_WF, BC_DAMPING, BC_NSD, BC_BOUND_PREVIEW = 0, 1, 2, 3, 4, 5
+BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 6, 7, 8, 9, 10
+BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN = 11, 12, 13, 14
+BC_SCALARS = 15
+#: ``out``'s status when stage 1 does not apply (the caller relaxes in numpy).
+BOUNDED_FALLBACK = -2
+#: DAQP's exit flags of an optimum (torquemin.methods.qp.OPTIMAL_FLAGS) and its
+#: equality sense.
+_DAQP_OPTIMAL = (1, 2, 4)
+_DAQP_EQUALITY = 5
+#: torquemin.methods.qp.ACTIVE_MULTIPLIER
+_ACTIVE_MULTIPLIER = 1e-9
+
+
+@njit(cache=True)
+def null_space_inertia(M, J):
+    """:func:`torquemin.methods.mbpb.null_space_inertia`: ``M - J^T (J M^-1 J^T)^-1 J``
+    [kg m^2] (LU solves, as numpy's)."""
+    MinvJt = np.linalg.solve(M, np.ascontiguousarray(J.T))
+    return M - J.T @ np.linalg.solve(J @ MinvJt, J)
+
+
+@njit(cache=True)
+def _viability_upper(q, qd, upper, dt, A):
+    """:func:`torquemin.methods.limits.viability_upper` for one joint."""
+    room = upper - q - 0.5 * dt * qd
+    vmax = (0.5 * (np.sqrt(A * A * dt * dt + 8.0 * A * max(room, 0.0)) - A * dt)
+            + (2.0 / dt) * min(room, 0.0))
+    return (vmax - qd) / dt
+
+
+@njit(cache=True)
+def limit_bounds(q, qd, dt, position_lower, position_upper, velocity, deceleration,
+                 velocity_fraction, position_margin, joints):
+    """:func:`torquemin.methods.limits.limit_rows`' bounds ``(lower, upper)``
+    [rad/s^2] on the accelerations of ``joints``."""
+    k = joints.size
+    lower = np.empty(k)
+    upper = np.empty(k)
+    for r in range(k):
+        i = joints[r]
+        lo = position_lower[i] + position_margin
+        hi = position_upper[i] - position_margin
+        if lo > hi:
+            mid = 0.5 * (position_lower[i] + position_upper[i])
+            lo, hi = mid, mid
+        v = velocity_fraction * velocity[i]
+        upper[r] = min((v - qd[i]) / dt, _viability_upper(q[i], qd[i], hi, dt,
+                                                          deceleration))
+        lower[r] = -min((v - (-qd[i])) / dt, _viability_upper(-q[i], -qd[i], -lo, dt,
+                                                               deceleration))
+    return lower, upper
+
+
+@njit(cache=True)
+def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, joints,
+                         settings, address, out):
+    """The bounded preview step at ``(q, qd)`` [rad, rad/s], time ``t`` [s], from the
+    current model ``M, S, g, J``, the task row ``b0`` (``task_acceleration - h``), the
+    previewed models ``Ms, Ss, gs, Js`` (N, ...) at ``q + qd j T`` and the reference
+    accelerations ``xdd`` (N, m) at ``t + j T``, written into ``out`` (see above)."""
+    n = M.shape[0]
+    m = J.shape[0]
+    N = Ms.shape[0]
+    c = consts
+    T, wkr, wf, d, nsd = c[BC_HORIZON], c[BC_WK], c[BC_WF], c[BC_DAMPING], c[BC_NSD]
+    duration = c[BC_DURATION]
+    base = BC_SCALARS
+    tau_lo, tau_hi = c[base:base + n], c[base + n:base + 2 * n]
+    q0 = c[base + 2 * n:base + 3 * n]
+    size = n * (N + 1)
+    nk = S @ qd + g
+    # ------------------------------------------------ the objective rows (F, e)
+    ramps = np.zeros(N + 2)
+    terminal_rows = 0
+    if c[BC_TERMINAL] != 0.0:
+        for j in range(1, N + 2):
+            ramps[j] = (t + j * T - duration) / T
+            if ramps[j] > 0:
+                terminal_rows += 1
+    rest = c[BC_REST] > 0 and t > duration
+    total = size + n * terminal_rows + (n if rest else 0)
+    F = np.zeros((total, size))
+    e = np.zeros(total)
+    wk, wp = np.sqrt(wkr), np.sqrt(wf)
+    Sp = Ss[0] + d * Ms[0]
+    F[:n, :n] = wk * M
+    F[n:2 * n, :n] = (wp * T) * Sp
+    F[n:2 * n, n:2 * n] = wp * Ms[0]
+    e[:n] = wk * (nk + d * (M @ qd))
+    e[n:2 * n] = wp * (Sp @ qd + gs[0])
+    MP = np.zeros((n, n))
+    if nsd != 0.0 or rest:
+        MP = null_space_inertia(M, J)
+    if nsd != 0.0:
+        MPp = null_space_inertia(Ms[0], Js[0])
+        e[:n] += np.sqrt(wkr) * nsd * (MP @ qd)
+        F[n:2 * n, :n] += (np.sqrt(wf) * T * nsd) * MPp
+        e[n:2 * n] += np.sqrt(wf) * nsd * (MPp @ qd)
+    for j in range(2, N + 1):
+        Mj, Sj = Ms[j - 1], Ss[j - 1]
+        Sd = Sj + d * Mj
+        if nsd != 0.0:
+            Sd = Sd + nsd * null_space_inertia(Mj, Js[j - 1])
+        for i in range(j):
+            F[j * n:(j + 1) * n, i * n:(i + 1) * n] = (wp * T) * Sd
+        F[j * n:(j + 1) * n, j * n:(j + 1) * n] = wp * Mj
+        e[j * n:(j + 1) * n] = wp * (Sd @ qd + gs[j - 1])
+    row = size
+    if terminal_rows:
+        weight = c[BC_TERMINAL] * wf
+        for j in range(1, N + 2):
+            if not ramps[j] > 0:
+                continue
+            Mj = Ms[min(j, N) - 1]
+            sw = np.sqrt(weight * min(1.0, ramps[j]))
+            for i in range(j):
+                F[row:row + n, i * n:(i + 1) * n] = sw * Mj
+            e[row:row + n] = sw * (Mj @ qd) / T
+            row += n
+    if rest:
+        ramp = min(1.0, (t - duration) / T)
+        P = np.linalg.solve(M, MP)
+        trace = 0.0
+        for i in range(n):
+            trace += M[i, i]
+        scaled = (np.sqrt(c[BC_REST] * ramp) * trace / n) * P
+        F[row:row + n, :n] = scaled
+        e[row:row + n] = scaled @ (c[BC_REST_DAMPING] * qd
+                                   + c[BC_REST_STIFFNESS] * (q - q0))
+    # ------------------------------------------------ the rows (task; torque; limits)
+    tasks = m * (N + 1)
+    count = N + 1 if c[BC_BOUND_PREVIEW] != 0.0 else 1
+    rows = tasks + n * count + joints.size
+    C = np.zeros((rows, size))
+    lower = np.empty(rows)
+    upper = np.empty(rows)
+    C[:m, :n] = J
+    lower[:m] = b0
+    prev = J
+    for j in range(1, N + 1):
+        Jj = Js[j - 1]
+        dJ = Jj - prev
+        for i in range(j):
+            C[j * m:(j + 1) * m, i * n:(i + 1) * n] = dJ
+        C[j * m:(j + 1) * m, j * n:(j + 1) * n] = Jj
+        lower[j * m:(j + 1) * m] = xdd[j - 1] - dJ @ qd / T
+        prev = Jj
+    upper[:tasks] = lower[:tasks]
+    C[tasks:tasks + n, :n] = M
+    lower[tasks:tasks + n] = tau_lo - nk
+    upper[tasks:tasks + n] = tau_hi - nk
+    for j in range(1, count):
+        r = tasks + j * n
+        for i in range(j):
+            C[r:r + n, i * n:(i + 1) * n] = T * Ss[j - 1]
+        C[r:r + n, j * n:(j + 1) * n] = Ms[j - 1]
+        offset = Ss[j - 1] @ qd + gs[j - 1]
+        lower[r:r + n] = tau_lo - offset
+        upper[r:r + n] = tau_hi - offset
+    if joints.size:
+        a_lo, a_hi = limit_bounds(q, qd, c[BC_DT], c[base + 3 * n:base + 4 * n],
+                                  c[base + 4 * n:base + 5 * n], c[base + 5 * n:base + 6 * n],
+                                  c[BC_DECELERATION], c[BC_VELOCITY_FRACTION],
+                                  c[BC_POSITION_MARGIN], joints)
+        r = tasks + n * count
+        for k in range(joints.size):
+            if not a_lo[k] <= a_hi[k]:  # the limits cannot all hold: relax in numpy
+                out[3 * n + 2] = BOUNDED_FALLBACK
+                return
+            C[r + k, joints[k]] = 1.0
+            lower[r + k] = a_lo[k]
+            upper[r + k] = a_hi[k]
+    # ------------------------------------------------ stage 1: DAQP
+    H = np.ascontiguousarray(F.T @ F)
+    f = F.T @ e
+    sense = np.zeros(rows, dtype=np.int32)
+    sense[:tasks] = _DAQP_EQUALITY
+    z = np.empty(size)
+    lam = np.empty(rows)
+    flag, _ = quadprog(address, settings, H, f, C, upper, lower, sense, z, lam,
+                       np.zeros(PROBLEM_WORDS, np.int64), np.zeros(RESULT_WORDS, np.int64))
+    if not (flag == 1 or flag == 2 or flag == 4):
+        out[3 * n + 2] = BOUNDED_FALLBACK
+        return
+    scale = 1.0
+    for i in range(rows):
+        scale = max(scale, abs(lam[i]))
+    status = STATUS_OK
+    for i in range(tasks, rows):
+        if abs(lam[i]) > _ACTIVE_MULTIPLIER * scale:
+            status = STATUS_BOUND_ACTIVE
+    qdd = z[:n].copy()
+    out[:n] = qdd
+    out[n:2 * n] = M @ qdd + nk
+    out[2 * n:3 * n] = Ms[0] @ z[n:2 * n] + Ss[0] @ (qd + T * qdd) + gs[0]
+    out[3 * n + 2] = status
+
+
+@njit(cache=True)
+def _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy, T, N):
+    """The planar model at ``(q + qd j T, qd)``, ``j = 1 .. N``: ``Ms, Ss, gs, Js``."""
+    n = q.size
+    Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
+    gs, Js = np.empty((N, n)), np.empty((N, 2, n))
+    for j in range(1, N + 1):
+        Mj, Sj, gj, Jj, _, _ = planar_model(q + qd * (j * T), qd, K, inertia, lengths,
+                                            mu, gx, gy)
+        Ms[j - 1], Ss[j - 1], gs[j - 1], Js[j - 1] = Mj, Sj, gj, Jj
+    return Ms, Ss, gs, Js
+
+
+@njit(cache=True)
+def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, out, s, v, a, accel, t,
+                           consts, joints, settings, address):
+    """:func:`bounded_preview_core` on the planar arm following a line (the packed
+    ``arm`` and ``line`` of the whole-control-step kernels), from its snapshot
+    ``M, S, g, J, h, x``; ``accel`` (N,): the line's ``d2s/dt2`` at ``t + j T``."""
+    n = q.size
+    N = accel.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    Ms, Ss, gs, Js = _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy,
+                                      consts[BC_HORIZON], N)
+    xdd = np.empty((N, 2))
+    for j in range(N):
+        xdd[j] = disp * accel[j]
+    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, joints,
+                         settings, address, out)
+    out[3 * n:3 * n + 2] = x
+
+
+@njit(cache=True)
+def control_bounded_preview(q, qd, arm, line, out, s, v, a, accel, t, consts, joints,
+                            settings, address):
+    """:func:`planar_model` then :func:`planar_bounded_preview` (MBPB, MBPBD, MBPBR)."""
+    n = q.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, out, s, v, a, accel, t,
+                           consts, joints, settings, address)

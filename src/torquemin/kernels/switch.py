@@ -69,3 +69,15 @@ def compiled():
 
         _state["module"] = _numba
     return _state["module"]
+
+
+def daqp_binding(primal_tol: float):
+    """DAQP's C solver for the compiled kernels (:mod:`torquemin.kernels._daqp`): its
+    checked binding for ``primal_tol``, or ``None`` (numba or ``daqp`` missing, a
+    ``daqp`` version whose struct layout was not checked, or a disagreement with the
+    Python wrapper on its test problems)."""
+    if not AVAILABLE:
+        return None
+    from torquemin.kernels import _daqp
+
+    return _daqp.binding(primal_tol)

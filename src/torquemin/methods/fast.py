@@ -16,13 +16,13 @@ from typing import Any, Callable
 import numpy as np
 
 from torquemin import kernels
-from torquemin.core.model import Snapshot
+from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
 from torquemin.core.trajectories import Line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
-from torquemin.methods.qp import EQUALITY, box_status, solve_qp
+from torquemin.methods.qp import EQUALITY, PRIMAL_TOL, box_status, solve_qp
 from torquemin.robots.planar import PlanarArm
 
 _STATUS = tuple(Status)
@@ -160,39 +160,6 @@ def preview_problem_builder(ctx: FastContext) -> Callable[..., PreviewQP]:
     return build
 
 
-def bounded_preview_step(ctx: FastContext, params: Any,
-                         fallback: StepFunction) -> StepFunction:
-    """MBPB and MBPBD with one previewed sample, no null-space damping and no terminal
-    rest penalty: the QP set up by one kernel, DAQP, the step. When the box and the
-    task cannot both hold (the relaxed stage 2), ``fallback`` runs instead."""
-    p = params
-    horizon = p.preview_steps * ctx.problem.dt
-    K, inertia, lengths, mu, gx, gy = ctx.arm
-    wk, wp = math.sqrt(p.weight_current), math.sqrt(p.weight_future)
-    kernel = kernels.compiled().planar_bounded_preview_qp
-
-    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-        s, v, a, a_preview = ctx.scalars(t, horizon)
-        H, f, C, lower, upper, Mp, Sp, gp = kernel(
-            snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
-            lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
-            ctx.kd, horizon, wk, wp, p.damping, ctx.lower, ctx.upper, p.bound_preview)
-        m = snap.J.shape[0]
-        sense = np.zeros(lower.size, dtype=np.intc)
-        sense[:2 * m] = EQUALITY
-        sol = solve_qp(H, f, C, lower, upper, sense)
-        if not sol.optimal:
-            return fallback(problem, snap, t)
-        n = snap.q.size
-        qdd = sol.z[:n]
-        tau_future = Mp @ sol.z[n:2 * n] + Sp @ (snap.qd + horizon * qdd) + gp
-        return Step(qdd=qdd, tau=snap.M @ qdd + snap.n,
-                    status=box_status(sol.multipliers, 2 * m),
-                    tau_future=tau_future, task_slack=np.zeros(m))
-
-    return step
-
-
 def preview_step_any_robot(preview_steps: int, weight_current: float, weight_future: float,
                            damping: float) -> StepFunction:
     """MBP and MBPD on any robot: the previewed model from ``robot.snapshot`` and the
@@ -290,3 +257,137 @@ def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
         kernel(q, qd, arm, line, out, dt, s, v, a, velocity_feedback)
 
     return _control(ctx, True, call)
+
+
+# ------------------------------------------------------------------ bounded preview
+def bounded_constants(problem: Problem, params: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The bounded preview family's parameters for the compiled step
+    (:func:`torquemin.kernels._numba.bounded_preview_core`): ``(consts, joints)``,
+    ``consts`` the packed scalars (the kernel's ``BC_*`` order) and six arrays of n
+    (torque lower and upper [N m], the rest anchor ``q0`` [rad], position lower and
+    upper [rad], velocity limits [rad/s]); ``joints`` the joints with a limit row
+    (:func:`torquemin.methods.limits.limit_rows`' finite ones; none without
+    ``joint_limits`` or on a robot without limits)."""
+    p = params
+    robot = problem.robot
+    n = robot.n_joints
+    N = p.preview_samples
+    duration = getattr(problem.trajectory, "duration", None)
+    position_lower, position_upper, velocity = limits_of(robot)
+    scalars = [p.preview_steps * problem.dt, p.weight_current, p.weight_future / N,
+               p.damping, p.null_space_damping, 1.0 if p.bound_preview else 0.0,
+               p.terminal_rest_weight, p.rest_weight * p.weight_current, p.rest_damping,
+               p.rest_stiffness, math.inf if duration is None else float(duration),
+               problem.dt, p.max_deceleration, p.velocity_fraction, p.position_margin]
+    consts = np.concatenate([scalars, _contiguous(robot.torque_lower),
+                             _contiguous(robot.torque_upper), _contiguous(robot.q0),
+                             position_lower, position_upper, velocity])
+    joints = np.zeros(0, dtype=np.int64)
+    if p.joint_limits and has_limits(robot):
+        finite = (np.isfinite(position_lower) | np.isfinite(position_upper)
+                  | np.isfinite(velocity))
+        joints = np.flatnonzero(finite).astype(np.int64)
+    return consts, joints
+
+
+def _bounded_step(out: np.ndarray, n: int, m: int) -> Step | None:
+    """The kernel's ``out`` as a :class:`Step` (``None``: the kernel fell back)."""
+    code = int(out[3 * n + 2])
+    if code < 0:
+        return None
+    return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
+                tau_future=out[2 * n:3 * n], task_slack=np.zeros(m))
+
+
+def bounded_preview_step(ctx: FastContext, params: Any,
+                         fallback: StepFunction) -> StepFunction | None:
+    """MBPB, MBPBD and MBPBR on the planar arm following a line, every option: the
+    previewed models, the QP and DAQP's solve in one kernel call
+    (:func:`torquemin.kernels._numba.planar_bounded_preview`). When the task and the
+    box (or the joint limits) cannot all hold, ``fallback`` (the numpy relaxation)
+    runs. ``None`` when DAQP's C solver cannot be called from the kernels."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts, joints = bounded_constants(ctx.problem, params)
+    horizon, N = params.preview_steps * ctx.problem.dt, params.preview_samples
+    kernel = kernels.compiled().planar_bounded_preview
+    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
+    settings, address, n = binding.settings, binding.address, ctx.n_joints
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        s, v, a = line_scalars(trajectory, t)
+        accel = np.array([line_scalars(trajectory, t + j * horizon)[2]
+                          for j in range(1, N + 1)])
+        out = np.empty(3 * n + 3)
+        kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, arm, line,
+               out, s, v, a, accel, t, consts, joints, settings, address)
+        return _bounded_step(out, n, 2) or fallback(problem, snap, t)
+
+    return step
+
+
+def bounded_preview_control(ctx: FastContext, params: Any,
+                            fallback: StepFunction) -> ControlFunction | None:
+    """:func:`bounded_preview_step` with the planar model in the same kernel call
+    (:func:`torquemin.kernels._numba.control_bounded_preview`); on a fallback the
+    snapshot is taken and ``fallback`` runs."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts, joints = bounded_constants(ctx.problem, params)
+    horizon, N = params.preview_steps * ctx.problem.dt, params.preview_samples
+    kernel = kernels.compiled().control_bounded_preview
+    problem = ctx.problem
+    trajectory, arm, line, robot = problem.trajectory, ctx.packed_arm, ctx.packed_line, problem.robot
+    settings, address, n = binding.settings, binding.address, ctx.n_joints
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
+        s, v, a = line_scalars(trajectory, t)
+        accel = np.array([line_scalars(trajectory, t + j * horizon)[2]
+                          for j in range(1, N + 1)])
+        out = np.empty(3 * n + 3)
+        kernel(q, qd, arm, line, out, s, v, a, accel, t, consts, joints, settings, address)
+        step = _bounded_step(out, n, 2)
+        if step is None:
+            snap = robot.snapshot(q, qd)
+            return fallback(problem, snap, t), snap.x
+        return step, out[3 * n:3 * n + 2]
+
+    return control
+
+
+def bounded_preview_step_any_robot(problem: Problem, params: Any,
+                                   fallback: StepFunction) -> StepFunction | None:
+    """MBPB, MBPBD and MBPBR on any robot: the previewed models from ``robot.snapshot``
+    and the task rows from the problem in Python, the QP and DAQP's solve in one kernel
+    call (:func:`torquemin.kernels._numba.bounded_preview_core`); ``fallback`` when
+    stage 1 does not apply. ``None`` when DAQP's C solver cannot be called."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts, joints = bounded_constants(problem, params)
+    horizon, N = params.preview_steps * problem.dt, params.preview_samples
+    kernel = kernels.compiled().bounded_preview_core
+    settings, address = binding.settings, binding.address
+    robot = problem.robot
+    n, m = robot.n_joints, robot.task_dim
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
+        gs, Js, xdd = np.empty((N, n)), np.empty((N, m, n)), np.empty((N, m))
+        for j in range(1, N + 1):
+            p = robot.snapshot(snap.q + snap.qd * (j * horizon), snap.qd)
+            Ms[j - 1], Ss[j - 1], gs[j - 1], Js[j - 1] = p.M, p.S, p.g, p.J
+            xdd[j - 1] = problem.reference(t + j * horizon)[2]
+        b0 = problem.task_acceleration(snap, t) - snap.h
+        out = np.empty(3 * n + 3)
+        f = np.ascontiguousarray
+        kernel(snap.q, snap.qd, f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
+               f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64), b0, Ms, Ss, gs, Js,
+               xdd, t, consts, joints, settings, address, out)
+        return _bounded_step(out, n, m) or fallback(problem, snap, t)
+
+    return step

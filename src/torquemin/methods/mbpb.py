@@ -69,8 +69,8 @@ from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
 from torquemin.core.model import has_limits
-from torquemin.methods.base import (MAX_PREVIEW_SAMPLES, MAX_PREVIEW_STEPS, Method,
-                                    StepFunction, require)
+from torquemin.methods.base import (MAX_PREVIEW_SAMPLES, MAX_PREVIEW_STEPS,
+                                    ControlFunction, Method, StepFunction, require)
 from torquemin.methods.limits import LimitRows, on_samples, robot_limit_rows
 from torquemin.methods.preview import PreviewQP, preview_qp
 from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
@@ -466,23 +466,40 @@ class MBPB(Method):
                                   p.terminal_rest_weight, build_preview, limits,
                                   (p.rest_weight, p.rest_damping, p.rest_stiffness))
 
-    def compiled_step(self, problem: Problem) -> StepFunction | None:
-        """On a planar line: with one previewed sample, no null-space damping and no
-        rest penalty the whole QP set-up in one kernel; otherwise MBP's two samples
-        built by the kernel and the rest in numpy."""
-        ctx = fast.planar_line_context(problem)
+    def _numpy_step(self, ctx: fast.FastContext | None) -> StepFunction:
+        """The numpy step (MBP's two samples built by the planar kernel where ``ctx``
+        says it applies): what the compiled paths fall back to when the task, the box
+        and the joint limits cannot all hold (the relaxed stages)."""
         if ctx is None:
-            return None
+            return self.reference_step
         builder = fast.preview_problem_builder(ctx)
 
         def general(problem: Problem, snap: Snapshot, t: float) -> Step:
             return self._solve(self.build(problem, snap, t, builder), snap)
 
-        p = self.params
-        if (p.preview_samples != 1 or p.null_space_damping or p.terminal_rest_weight
-                or p.rest_weight or (p.joint_limits and has_limits(problem.robot))):
-            return general
-        return fast.bounded_preview_step(ctx, p, fallback=general)
+        return general
+
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """The QP built and solved (DAQP's C function) in one kernel call, every
+        option and the joint limits included: on a planar line with the previewed
+        models computed in the kernel, on any other robot from ``robot.snapshot``.
+        The relaxed stages (the task, the box and the limits cannot all hold) run the
+        numpy code. Without DAQP's C binding (:func:`torquemin.kernels.daqp_binding`):
+        on a planar line MBP's two samples built by a kernel and the rest in numpy,
+        elsewhere the reference."""
+        ctx = fast.planar_line_context(problem)
+        general = self._numpy_step(ctx)
+        if ctx is None:
+            return fast.bounded_preview_step_any_robot(problem, self.params, general)
+        return fast.bounded_preview_step(ctx, self.params, general) or general
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        """On a planar line: the planar model, the QP and DAQP's solve in one kernel
+        call (:func:`torquemin.methods.fast.bounded_preview_control`)."""
+        ctx = fast.planar_line_context(problem)
+        if ctx is None:
+            return None
+        return fast.bounded_preview_control(ctx, self.params, self._numpy_step(ctx))
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         return self._solve(self.build(problem, snap, t), snap)
