@@ -559,26 +559,28 @@ def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
 # The bounded preview family (mbpb, mbpbd, mbpbr; torquemin.methods.mbpb): the QP of
 # bounded_preview_qp with every option (N previewed samples, momentum and null-space
 # damping, the terminal and posture rest terms, the joint-limit rows of
-# torquemin.methods.limits), built here with the same numpy operations as the reference
-# (numba's matmul and LAPACK solve), and stage 1 of solve_bounded_preview solved by DAQP's
-# C function (torquemin.kernels._daqp). The parameters come packed in ``consts``
-# (torquemin.methods.fast.bounded_constants: BC_* below, then six arrays of n: torque
-# lower and upper [N m], the rest anchor q0 [rad], position lower and upper [rad],
-# velocity limits [rad/s]); ``joints``: the joints with a limit row (empty: none).
-# The step is written into ``out`` = (qdd, tau, tau_future (n each), x (2), status): a
-# status of BOUNDED_FALLBACK says stage 1 did not apply (the limits cannot all hold, or
-# DAQP did not return an optimum): the caller then runs the numpy path, which relaxes.
-BC_HORIZON, BC_WK, BC_WF, BC_DAMPING, BC_NSD, BC_BOUND_PREVIEW = 0, 1, 2, 3, 4, 5
-BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 6, 7, 8, 9, 10
-BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN = 11, 12, 13, 14
-BC_SCALARS = 15
+# torquemin.methods.limits), built here in loops (the same arithmetic as the numpy
+# reference up to round-off; the null-space inertia with LU solves, as numpy's), and
+# stage 1 of solve_bounded_preview solved by DAQP's C function (torquemin.kernels._daqp).
+# Everything constant comes packed in one float64 array ``consts``
+# (torquemin.methods.fast.bounded_constants): DAQP's settings struct (BC_SETTINGS
+# words), the scalars (BC_* below, counted from there), six arrays of n (torque lower and
+# upper [N m], the rest anchor q0 [rad], position lower and upper [rad], velocity limits
+# [rad/s]), then the indices of the joints with a limit row (as floats; BC_JOINTS of
+# them). The step is written into ``out`` = (qdd, tau, tau_future (n each), x (2),
+# status): a status of BOUNDED_FALLBACK says stage 1 did not apply (the limits cannot all
+# hold, or DAQP did not return an optimum): the caller then runs the numpy path, which
+# relaxes.
+BC_SETTINGS = 20
+BC_HORIZON, BC_WK, BC_WF, BC_DAMPING, BC_NSD, BC_BOUND_PREVIEW = 20, 21, 22, 23, 24, 25
+BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 26, 27, 28, 29, 30
+BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN, BC_JOINTS = 31, 32, 33, 34, 35
+BC_SCALARS = 36
 #: ``out``'s status when stage 1 does not apply (the caller relaxes in numpy).
 BOUNDED_FALLBACK = -2
-#: DAQP's exit flags of an optimum (torquemin.methods.qp.OPTIMAL_FLAGS) and its
-#: equality sense.
-_DAQP_OPTIMAL = (1, 2, 4)
+#: DAQP's equality sense (torquemin.methods.qp.EQUALITY) and
+#: torquemin.methods.qp.ACTIVE_MULTIPLIER.
 _DAQP_EQUALITY = 5
-#: torquemin.methods.qp.ACTIVE_MULTIPLIER
 _ACTIVE_MULTIPLIER = 1e-9
 
 
@@ -587,7 +589,7 @@ def null_space_inertia(M, J):
     """:func:`torquemin.methods.mbpb.null_space_inertia`: ``M - J^T (J M^-1 J^T)^-1 J``
     [kg m^2] (LU solves, as numpy's)."""
     MinvJt = np.linalg.solve(M, np.ascontiguousarray(J.T))
-    return M - J.T @ np.linalg.solve(J @ MinvJt, J)
+    return M - mm(J.T, np.linalg.solve(mm(J, MinvJt), J))
 
 
 @njit(cache=True)
@@ -623,8 +625,8 @@ def limit_bounds(q, qd, dt, position_lower, position_upper, velocity, decelerati
 
 
 @njit(cache=True)
-def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, joints,
-                         settings, address, out):
+def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out):
     """The bounded preview step at ``(q, qd)`` [rad, rad/s], time ``t`` [s], from the
     current model ``M, S, g, J``, the task row ``b0`` (``task_acceleration - h``), the
     previewed models ``Ms, Ss, gs, Js`` (N, ...) at ``q + qd j T`` and the reference
@@ -638,8 +640,12 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
     base = BC_SCALARS
     tau_lo, tau_hi = c[base:base + n], c[base + n:base + 2 * n]
     q0 = c[base + 2 * n:base + 3 * n]
+    settings = c[:BC_SETTINGS]
+    joints = np.empty(int(c[BC_JOINTS]), dtype=np.int64)
+    for k in range(joints.size):
+        joints[k] = int(c[base + 6 * n + k])
     size = n * (N + 1)
-    nk = S @ qd + g
+    nk = matvec(S, qd) + g
     # ------------------------------------------------ the objective rows (F, e)
     ramps = np.zeros(N + 2)
     terminal_rows = 0
@@ -657,16 +663,16 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
     F[:n, :n] = wk * M
     F[n:2 * n, :n] = (wp * T) * Sp
     F[n:2 * n, n:2 * n] = wp * Ms[0]
-    e[:n] = wk * (nk + d * (M @ qd))
-    e[n:2 * n] = wp * (Sp @ qd + gs[0])
+    e[:n] = wk * (nk + d * matvec(M, qd))
+    e[n:2 * n] = wp * (matvec(Sp, qd) + gs[0])
     MP = np.zeros((n, n))
     if nsd != 0.0 or rest:
         MP = null_space_inertia(M, J)
     if nsd != 0.0:
         MPp = null_space_inertia(Ms[0], Js[0])
-        e[:n] += np.sqrt(wkr) * nsd * (MP @ qd)
+        e[:n] += np.sqrt(wkr) * nsd * matvec(MP, qd)
         F[n:2 * n, :n] += (np.sqrt(wf) * T * nsd) * MPp
-        e[n:2 * n] += np.sqrt(wf) * nsd * (MPp @ qd)
+        e[n:2 * n] += np.sqrt(wf) * nsd * matvec(MPp, qd)
     for j in range(2, N + 1):
         Mj, Sj = Ms[j - 1], Ss[j - 1]
         Sd = Sj + d * Mj
@@ -675,7 +681,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
         for i in range(j):
             F[j * n:(j + 1) * n, i * n:(i + 1) * n] = (wp * T) * Sd
         F[j * n:(j + 1) * n, j * n:(j + 1) * n] = wp * Mj
-        e[j * n:(j + 1) * n] = wp * (Sd @ qd + gs[j - 1])
+        e[j * n:(j + 1) * n] = wp * (matvec(Sd, qd) + gs[j - 1])
     row = size
     if terminal_rows:
         weight = c[BC_TERMINAL] * wf
@@ -686,7 +692,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
             sw = np.sqrt(weight * min(1.0, ramps[j]))
             for i in range(j):
                 F[row:row + n, i * n:(i + 1) * n] = sw * Mj
-            e[row:row + n] = sw * (Mj @ qd) / T
+            e[row:row + n] = sw * matvec(Mj, qd) / T
             row += n
     if rest:
         ramp = min(1.0, (t - duration) / T)
@@ -696,8 +702,8 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
             trace += M[i, i]
         scaled = (np.sqrt(c[BC_REST] * ramp) * trace / n) * P
         F[row:row + n, :n] = scaled
-        e[row:row + n] = scaled @ (c[BC_REST_DAMPING] * qd
-                                   + c[BC_REST_STIFFNESS] * (q - q0))
+        e[row:row + n] = matvec(scaled, c[BC_REST_DAMPING] * qd
+                                + c[BC_REST_STIFFNESS] * (q - q0))
     # ------------------------------------------------ the rows (task; torque; limits)
     tasks = m * (N + 1)
     count = N + 1 if c[BC_BOUND_PREVIEW] != 0.0 else 1
@@ -714,7 +720,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
         for i in range(j):
             C[j * m:(j + 1) * m, i * n:(i + 1) * n] = dJ
         C[j * m:(j + 1) * m, j * n:(j + 1) * n] = Jj
-        lower[j * m:(j + 1) * m] = xdd[j - 1] - dJ @ qd / T
+        lower[j * m:(j + 1) * m] = xdd[j - 1] - matvec(dJ, qd) / T
         prev = Jj
     upper[:tasks] = lower[:tasks]
     C[tasks:tasks + n, :n] = M
@@ -725,7 +731,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
         for i in range(j):
             C[r:r + n, i * n:(i + 1) * n] = T * Ss[j - 1]
         C[r:r + n, j * n:(j + 1) * n] = Ms[j - 1]
-        offset = Ss[j - 1] @ qd + gs[j - 1]
+        offset = matvec(Ss[j - 1], qd) + gs[j - 1]
         lower[r:r + n] = tau_lo - offset
         upper[r:r + n] = tau_hi - offset
     if joints.size:
@@ -742,8 +748,8 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
             lower[r + k] = a_lo[k]
             upper[r + k] = a_hi[k]
     # ------------------------------------------------ stage 1: DAQP
-    H = np.ascontiguousarray(F.T @ F)
-    f = F.T @ e
+    H = mm(F.T, F)
+    f = tmatvec(F, e)
     sense = np.zeros(rows, dtype=np.int32)
     sense[:tasks] = _DAQP_EQUALITY
     z = np.empty(size)
@@ -762,8 +768,8 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
             status = STATUS_BOUND_ACTIVE
     qdd = z[:n].copy()
     out[:n] = qdd
-    out[n:2 * n] = M @ qdd + nk
-    out[2 * n:3 * n] = Ms[0] @ z[n:2 * n] + Ss[0] @ (qd + T * qdd) + gs[0]
+    out[n:2 * n] = matvec(M, qdd) + nk
+    out[2 * n:3 * n] = matvec(Ms[0], z[n:2 * n]) + matvec(Ss[0], qd + T * qdd) + gs[0]
     out[3 * n + 2] = status
 
 
@@ -781,13 +787,16 @@ def _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy, T, N):
 
 
 @njit(cache=True)
-def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, out, s, v, a, accel, t,
-                           consts, joints, settings, address):
+def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now, out,
+                           address):
     """:func:`bounded_preview_core` on the planar arm following a line (the packed
     ``arm`` and ``line`` of the whole-control-step kernels), from its snapshot
-    ``M, S, g, J, h, x``; ``accel`` (N,): the line's ``d2s/dt2`` at ``t + j T``."""
+    ``M, S, g, J, h, x``; ``line_now`` = ``(t [s], s, ds/dt, d2s/dt2)`` at ``t``, then
+    the line's ``d2s/dt2`` at ``t + j T``, ``j = 1 .. N``."""
     n = q.size
-    N = accel.size
+    N = line_now.size - 4
+    t, s, v, a = line_now[0], line_now[1], line_now[2], line_now[3]
+    accel = line_now[4:]
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
@@ -796,18 +805,17 @@ def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, out, s, v, a, acc
     xdd = np.empty((N, 2))
     for j in range(N):
         xdd[j] = disp * accel[j]
-    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, joints,
-                         settings, address, out)
+    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out)
     out[3 * n:3 * n + 2] = x
 
 
 @njit(cache=True)
-def control_bounded_preview(q, qd, arm, line, out, s, v, a, accel, t, consts, joints,
-                            settings, address):
+def control_bounded_preview(q, qd, arm, line, consts, line_now, out, address):
     """:func:`planar_model` then :func:`planar_bounded_preview` (MBPB, MBPBD, MBPBR)."""
     n = q.size
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
-    planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, out, s, v, a, accel, t,
-                           consts, joints, settings, address)
+    planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now, out,
+                           address)

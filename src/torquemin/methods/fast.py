@@ -260,34 +260,43 @@ def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
 
 
 # ------------------------------------------------------------------ bounded preview
-def bounded_constants(problem: Problem, params: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The bounded preview family's parameters for the compiled step
-    (:func:`torquemin.kernels._numba.bounded_preview_core`): ``(consts, joints)``,
-    ``consts`` the packed scalars (the kernel's ``BC_*`` order) and six arrays of n
-    (torque lower and upper [N m], the rest anchor ``q0`` [rad], position lower and
-    upper [rad], velocity limits [rad/s]); ``joints`` the joints with a limit row
-    (:func:`torquemin.methods.limits.limit_rows`' finite ones; none without
-    ``joint_limits`` or on a robot without limits)."""
+def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np.ndarray:
+    """The bounded preview family's constants for the compiled step, packed as
+    :mod:`torquemin.kernels._numba` reads them (``consts`` of ``bounded_preview_core``):
+    DAQP's ``settings`` struct, the scalars, six arrays of n (torque lower and upper
+    [N m], the rest anchor ``q0`` [rad], position lower and upper [rad], velocity limits
+    [rad/s]) and the joints with a limit row (:func:`torquemin.methods.limits.limit_rows`'
+    finite ones; none without ``joint_limits`` or on a robot without limits)."""
     p = params
+    nb = kernels.compiled()
     robot = problem.robot
-    n = robot.n_joints
     N = p.preview_samples
     duration = getattr(problem.trajectory, "duration", None)
     position_lower, position_upper, velocity = limits_of(robot)
-    scalars = [p.preview_steps * problem.dt, p.weight_current, p.weight_future / N,
-               p.damping, p.null_space_damping, 1.0 if p.bound_preview else 0.0,
-               p.terminal_rest_weight, p.rest_weight * p.weight_current, p.rest_damping,
-               p.rest_stiffness, math.inf if duration is None else float(duration),
-               problem.dt, p.max_deceleration, p.velocity_fraction, p.position_margin]
-    consts = np.concatenate([scalars, _contiguous(robot.torque_lower),
-                             _contiguous(robot.torque_upper), _contiguous(robot.q0),
-                             position_lower, position_upper, velocity])
-    joints = np.zeros(0, dtype=np.int64)
+    joints = np.zeros(0)
     if p.joint_limits and has_limits(robot):
         finite = (np.isfinite(position_lower) | np.isfinite(position_upper)
                   | np.isfinite(velocity))
-        joints = np.flatnonzero(finite).astype(np.int64)
-    return consts, joints
+        joints = np.flatnonzero(finite).astype(float)
+    head = np.zeros(nb.BC_SCALARS)
+    head[:settings.size] = settings
+    for index, value in ((nb.BC_HORIZON, p.preview_steps * problem.dt),
+                         (nb.BC_WK, p.weight_current), (nb.BC_WF, p.weight_future / N),
+                         (nb.BC_DAMPING, p.damping), (nb.BC_NSD, p.null_space_damping),
+                         (nb.BC_BOUND_PREVIEW, 1.0 if p.bound_preview else 0.0),
+                         (nb.BC_TERMINAL, p.terminal_rest_weight),
+                         (nb.BC_REST, p.rest_weight * p.weight_current),
+                         (nb.BC_REST_DAMPING, p.rest_damping),
+                         (nb.BC_REST_STIFFNESS, p.rest_stiffness),
+                         (nb.BC_DURATION, math.inf if duration is None else float(duration)),
+                         (nb.BC_DT, problem.dt), (nb.BC_DECELERATION, p.max_deceleration),
+                         (nb.BC_VELOCITY_FRACTION, p.velocity_fraction),
+                         (nb.BC_POSITION_MARGIN, p.position_margin),
+                         (nb.BC_JOINTS, float(joints.size))):
+        head[index] = value
+    return np.concatenate([head, _contiguous(robot.torque_lower),
+                           _contiguous(robot.torque_upper), _contiguous(robot.q0),
+                           position_lower, position_upper, velocity, joints])
 
 
 def _bounded_step(out: np.ndarray, n: int, m: int) -> Step | None:
@@ -297,6 +306,21 @@ def _bounded_step(out: np.ndarray, n: int, m: int) -> Step | None:
         return None
     return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
                 tau_future=out[2 * n:3 * n], task_slack=np.zeros(m))
+
+
+def _line_now(trajectory: Line, horizon: float, samples: int) -> Callable[[float], np.ndarray]:
+    """``t -> (t, s, ds/dt, d2s/dt2 at t, d2s/dt2 at t + j T for j = 1 .. N)`` for the
+    planar bounded kernels (one array, filled anew at every call)."""
+
+    def now(t: float) -> np.ndarray:
+        out = np.empty(4 + samples)
+        out[0] = t
+        out[1], out[2], out[3] = line_scalars(trajectory, t)
+        for j in range(1, samples + 1):
+            out[3 + j] = line_scalars(trajectory, t + j * horizon)[2]
+        return out
+
+    return now
 
 
 def bounded_preview_step(ctx: FastContext, params: Any,
@@ -309,19 +333,16 @@ def bounded_preview_step(ctx: FastContext, params: Any,
     binding = kernels.daqp_binding(PRIMAL_TOL)
     if binding is None:
         return None
-    consts, joints = bounded_constants(ctx.problem, params)
-    horizon, N = params.preview_steps * ctx.problem.dt, params.preview_samples
+    consts = bounded_constants(ctx.problem, params, binding.settings)
+    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+                    params.preview_samples)
     kernel = kernels.compiled().planar_bounded_preview
-    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
-    settings, address, n = binding.settings, binding.address, ctx.n_joints
+    arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-        s, v, a = line_scalars(trajectory, t)
-        accel = np.array([line_scalars(trajectory, t + j * horizon)[2]
-                          for j in range(1, N + 1)])
         out = np.empty(3 * n + 3)
         kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, arm, line,
-               out, s, v, a, accel, t, consts, joints, settings, address)
+               consts, now(t), out, address)
         return _bounded_step(out, n, 2) or fallback(problem, snap, t)
 
     return step
@@ -335,21 +356,18 @@ def bounded_preview_control(ctx: FastContext, params: Any,
     binding = kernels.daqp_binding(PRIMAL_TOL)
     if binding is None:
         return None
-    consts, joints = bounded_constants(ctx.problem, params)
-    horizon, N = params.preview_steps * ctx.problem.dt, params.preview_samples
+    consts = bounded_constants(ctx.problem, params, binding.settings)
+    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+                    params.preview_samples)
     kernel = kernels.compiled().control_bounded_preview
-    problem = ctx.problem
-    trajectory, arm, line, robot = problem.trajectory, ctx.packed_arm, ctx.packed_line, problem.robot
-    settings, address, n = binding.settings, binding.address, ctx.n_joints
+    problem, robot = ctx.problem, ctx.problem.robot
+    arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q = np.ascontiguousarray(q, dtype=np.float64)
         qd = np.ascontiguousarray(qd, dtype=np.float64)
-        s, v, a = line_scalars(trajectory, t)
-        accel = np.array([line_scalars(trajectory, t + j * horizon)[2]
-                          for j in range(1, N + 1)])
         out = np.empty(3 * n + 3)
-        kernel(q, qd, arm, line, out, s, v, a, accel, t, consts, joints, settings, address)
+        kernel(q, qd, arm, line, consts, now(t), out, address)
         step = _bounded_step(out, n, 2)
         if step is None:
             snap = robot.snapshot(q, qd)
@@ -368,12 +386,13 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
     binding = kernels.daqp_binding(PRIMAL_TOL)
     if binding is None:
         return None
-    consts, joints = bounded_constants(problem, params)
+    consts = bounded_constants(problem, params, binding.settings)
     horizon, N = params.preview_steps * problem.dt, params.preview_samples
     kernel = kernels.compiled().bounded_preview_core
-    settings, address = binding.settings, binding.address
+    address = binding.address
     robot = problem.robot
     n, m = robot.n_joints, robot.task_dim
+    f = np.ascontiguousarray
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
         Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
@@ -384,10 +403,10 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
             xdd[j - 1] = problem.reference(t + j * horizon)[2]
         b0 = problem.task_acceleration(snap, t) - snap.h
         out = np.empty(3 * n + 3)
-        f = np.ascontiguousarray
-        kernel(snap.q, snap.qd, f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
-               f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64), b0, Ms, Ss, gs, Js,
-               xdd, t, consts, joints, settings, address, out)
+        kernel(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
+               f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
+               f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
+               f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
         return _bounded_step(out, n, m) or fallback(problem, snap, t)
 
     return step
