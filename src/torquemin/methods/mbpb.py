@@ -73,7 +73,7 @@ from torquemin.methods.base import (MAX_PREVIEW_SAMPLES, MAX_PREVIEW_STEPS,
                                     ControlFunction, Method, StepFunction, require)
 from torquemin.methods.limits import LimitRows, on_samples, robot_limit_rows
 from torquemin.methods.preview import PreviewQP, preview_qp
-from torquemin.methods.qp import EQUALITY, QPSolution, box_status, solve_qp
+from torquemin.methods.qp import EQUALITY, QPSolution, box_status, require_daqp, solve_qp
 
 #: Penalty on the current task row's slack, relative to the mean diagonal of the torque
 #: Hessian (units: see the module docstring); the previewed rows' slack costs
@@ -487,6 +487,7 @@ class MBPB(Method):
         numpy code. Without DAQP's C binding (:func:`torquemin.kernels.daqp_binding`):
         on a planar line MBP's two samples built by a kernel and the rest in numpy,
         elsewhere the reference."""
+        require_daqp()  # the C binding loads daqp's library without importing it
         ctx = fast.planar_line_context(problem)
         general = self._numpy_step(ctx)
         if ctx is None:
@@ -496,6 +497,7 @@ class MBPB(Method):
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         """On a planar line: the planar model, the QP and DAQP's solve in one kernel
         call (:func:`torquemin.methods.fast.bounded_preview_control`)."""
+        require_daqp()
         ctx = fast.planar_line_context(problem)
         if ctx is None:
             return None
