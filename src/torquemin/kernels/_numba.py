@@ -585,11 +585,51 @@ _ACTIVE_MULTIPLIER = 1e-9
 
 
 @njit(cache=True)
+def lu_solve(A, B):
+    """``A^-1 B`` by LU with partial pivoting (the algorithm of LAPACK's ``gesv``, which
+    ``numpy.linalg.solve`` calls: the pivot the largest magnitude in its column, the
+    column below it scaled by the pivot's reciprocal), written out for small matrices
+    (no copies to Fortran order, no workspace)."""
+    n = A.shape[0]
+    LU = A.copy()
+    X = B.copy()
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > abs(LU[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            for j in range(X.shape[1]):
+                X[k, j], X[p, j] = X[p, j], X[k, j]
+        if LU[k, k] == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        r = 1.0 / LU[k, k]
+        for i in range(k + 1, n):
+            LU[i, k] *= r
+            for j in range(k + 1, n):
+                LU[i, j] -= LU[i, k] * LU[k, j]
+    for j in range(X.shape[1]):
+        for i in range(n):
+            v = X[i, j]
+            for k in range(i):
+                v -= LU[i, k] * X[k, j]
+            X[i, j] = v
+        for i in range(n - 1, -1, -1):
+            v = X[i, j]
+            for k in range(i + 1, n):
+                v -= LU[i, k] * X[k, j]
+            X[i, j] = v / LU[i, i]
+    return X
+
+
+@njit(cache=True)
 def null_space_inertia(M, J):
     """:func:`torquemin.methods.mbpb.null_space_inertia`: ``M - J^T (J M^-1 J^T)^-1 J``
     [kg m^2] (LU solves, as numpy's)."""
-    MinvJt = np.linalg.solve(M, np.ascontiguousarray(J.T))
-    return M - mm(J.T, np.linalg.solve(mm(J, MinvJt), J))
+    MinvJt = lu_solve(M, np.ascontiguousarray(J.T))
+    return M - mm(J.T, lu_solve(mm(J, MinvJt), J))
 
 
 @njit(cache=True)
@@ -696,7 +736,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
             row += n
     if rest:
         ramp = min(1.0, (t - duration) / T)
-        P = np.linalg.solve(M, MP)
+        P = lu_solve(M, MP)
         trace = 0.0
         for i in range(n):
             trace += M[i, i]

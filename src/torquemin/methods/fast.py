@@ -299,13 +299,20 @@ def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np
                            position_lower, position_upper, velocity, joints])
 
 
-def _bounded_step(out: np.ndarray, n: int, m: int) -> Step | None:
-    """The kernel's ``out`` as a :class:`Step` (``None``: the kernel fell back)."""
+def _bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
+    """The kernel's ``out`` as a :class:`Step` (``None``: the kernel fell back);
+    ``no_slack`` the (read-only) zero task slack of a step whose task held."""
     code = int(out[3 * n + 2])
     if code < 0:
         return None
     return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
-                tau_future=out[2 * n:3 * n], task_slack=np.zeros(m))
+                tau_future=out[2 * n:3 * n], task_slack=no_slack)
+
+
+def _no_slack(m: int) -> np.ndarray:
+    zeros = np.zeros(m)
+    zeros.setflags(write=False)
+    return zeros
 
 
 def _line_now(trajectory: Line, horizon: float, samples: int) -> Callable[[float], np.ndarray]:
@@ -338,12 +345,13 @@ def bounded_preview_step(ctx: FastContext, params: Any,
                     params.preview_samples)
     kernel = kernels.compiled().planar_bounded_preview
     arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
+    no_slack = _no_slack(2)
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
         out = np.empty(3 * n + 3)
         kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, arm, line,
                consts, now(t), out, address)
-        return _bounded_step(out, n, 2) or fallback(problem, snap, t)
+        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
 
     return step
 
@@ -362,13 +370,14 @@ def bounded_preview_control(ctx: FastContext, params: Any,
     kernel = kernels.compiled().control_bounded_preview
     problem, robot = ctx.problem, ctx.problem.robot
     arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
+    no_slack = _no_slack(2)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q = np.ascontiguousarray(q, dtype=np.float64)
         qd = np.ascontiguousarray(qd, dtype=np.float64)
         out = np.empty(3 * n + 3)
         kernel(q, qd, arm, line, consts, now(t), out, address)
-        step = _bounded_step(out, n, 2)
+        step = _bounded_step(out, n, no_slack)
         if step is None:
             snap = robot.snapshot(q, qd)
             return fallback(problem, snap, t), snap.x
@@ -392,6 +401,7 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
     address = binding.address
     robot = problem.robot
     n, m = robot.n_joints, robot.task_dim
+    no_slack = _no_slack(m)
     f = np.ascontiguousarray
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -407,6 +417,6 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
                f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
                f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
                f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
-        return _bounded_step(out, n, m) or fallback(problem, snap, t)
+        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
 
     return step
