@@ -197,3 +197,14 @@ def test_without_the_binding_the_numpy_builder_runs(monkeypatch):
     assert method.compiled_step(problem) is not None
     run = tm.simulate(problem, method)
     assert not run.meta["model_in_step"] and run.error is None
+
+
+def test_any_robot_path_with_a_pose_task(rng):
+    """A pose task (its error a log map, so the task rows come from the problem in
+    Python, not from the kernel's line arithmetic): the same steps as the reference."""
+    pytest.importorskip("pinocchio")
+    problem = tm.load_scenario("panda_pose").problem()
+    method = tm.make_method("mbpbr")
+    states = loop_states(problem, method, rng, 8, hold=0.2)
+    statuses = compare(method, problem, states)
+    assert sum(s != Status.INFEASIBLE_RELAXED for s in statuses) >= 4

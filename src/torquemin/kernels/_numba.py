@@ -859,3 +859,24 @@ def control_bounded_preview(q, qd, arm, line, consts, line_now, out, address):
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
     planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now, out,
                            address)
+
+
+@njit(cache=True)
+def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, line_now,
+                         out, address):
+    """:func:`bounded_preview_core` on any robot whose task error is ``x_d - x``,
+    following a plain line: the task rows from the line here (``line`` = (start (m),
+    displacement (m), K_P (m*m), K_D (m*m)); ``line_now`` as for
+    :func:`planar_bounded_preview`), the previewed models ``Ms, Ss, gs, Js`` given."""
+    m = J.shape[0]
+    N = line_now.size - 4
+    start, disp = line[:m], line[m:2 * m]
+    kp = line[2 * m:2 * m + m * m].reshape((m, m))
+    kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
+    t, s, v, a = line_now[0], line_now[1], line_now[2], line_now[3]
+    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    xdd = np.empty((N, m))
+    for j in range(N):
+        xdd[j] = disp * line_now[4 + j]
+    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out)

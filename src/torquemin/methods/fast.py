@@ -23,6 +23,7 @@ from torquemin.core.trajectories import Line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
 from torquemin.methods.qp import EQUALITY, PRIMAL_TOL, box_status, solve_qp
+from torquemin.robots.pinocchio import PinocchioRobot
 from torquemin.robots.planar import PlanarArm
 
 _STATUS = tuple(Status)
@@ -386,37 +387,72 @@ def bounded_preview_control(ctx: FastContext, params: Any,
     return control
 
 
+def _subtracting_task(robot: Any) -> bool:
+    """Whether ``robot``'s task error is ``x_desired - x`` with ``x`` the task's (m,)
+    value (the planar arm; a Pinocchio robot's ``planar`` and ``position`` tasks)."""
+    return isinstance(robot, PlanarArm) or (isinstance(robot, PinocchioRobot)
+                                            and robot.task != "pose")
+
+
 def bounded_preview_step_any_robot(problem: Problem, params: Any,
                                    fallback: StepFunction) -> StepFunction | None:
     """MBPB, MBPBD and MBPBR on any robot: the previewed models from ``robot.snapshot``
-    and the task rows from the problem in Python, the QP and DAQP's solve in one kernel
-    call (:func:`torquemin.kernels._numba.bounded_preview_core`); ``fallback`` when
+    in Python, the QP and DAQP's solve in one kernel call; the task rows computed in
+    the kernel for a plain line and a task error ``x_d - x``
+    (:func:`torquemin.kernels._numba.line_bounded_preview`), else from the problem in
+    Python (:func:`torquemin.kernels._numba.bounded_preview_core`). ``fallback`` when
     stage 1 does not apply. ``None`` when DAQP's C solver cannot be called."""
     binding = kernels.daqp_binding(PRIMAL_TOL)
     if binding is None:
         return None
     consts = bounded_constants(problem, params, binding.settings)
     horizon, N = params.preview_steps * problem.dt, params.preview_samples
-    kernel = kernels.compiled().bounded_preview_core
+    nb = kernels.compiled()
     address = binding.address
-    robot = problem.robot
+    robot, trajectory = problem.robot, problem.trajectory
     n, m = robot.n_joints, robot.task_dim
     no_slack = _no_slack(m)
     f = np.ascontiguousarray
+    # the previewed models: filled anew at every step (the kernel copies them)
+    Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
+    gs, Js, xdd = np.empty((N, n)), np.empty((N, m, n)), np.empty((N, m))
 
-    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-        Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
-        gs, Js, xdd = np.empty((N, n)), np.empty((N, m, n)), np.empty((N, m))
+    def previews(snap: Snapshot) -> None:
         for j in range(1, N + 1):
             p = robot.snapshot(snap.q + snap.qd * (j * horizon), snap.qd)
             Ms[j - 1], Ss[j - 1], gs[j - 1], Js[j - 1] = p.M, p.S, p.g, p.J
+
+    if is_plain_line(trajectory) and _subtracting_task(robot) and m == len(trajectory.start):
+        line = np.concatenate([_contiguous(trajectory.start),
+                               _contiguous(trajectory.displacement),
+                               _contiguous(problem.kp).ravel(), _contiguous(problem.kd).ravel()])
+        now = _line_now(trajectory, horizon, N)
+        kernel = nb.line_bounded_preview
+
+        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            previews(snap)
+            out = np.empty(3 * n + 3)
+            kernel(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
+                   f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
+                   f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
+                   f(snap.h, dtype=np.float64), f(snap.x, dtype=np.float64), Ms, Ss, gs, Js,
+                   line, consts, now(t), out, address)
+            return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+
+        return step
+
+    core = nb.bounded_preview_core
+
+    def general_step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        previews(snap)
+        for j in range(1, N + 1):
             xdd[j - 1] = problem.reference(t + j * horizon)[2]
         b0 = problem.task_acceleration(snap, t) - snap.h
         out = np.empty(3 * n + 3)
-        kernel(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
-               f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
-               f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
-               f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
+        core(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
+             f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
+             f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
+             f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
         return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
 
-    return step
+    return general_step
