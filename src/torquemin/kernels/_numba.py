@@ -585,14 +585,13 @@ _ACTIVE_MULTIPLIER = 1e-9
 
 
 @njit(cache=True)
-def lu_solve(A, B):
-    """``A^-1 B`` by LU with partial pivoting (the algorithm of LAPACK's ``gesv``, which
-    ``numpy.linalg.solve`` calls: the pivot the largest magnitude in its column, the
-    column below it scaled by the pivot's reciprocal), written out for small matrices
-    (no copies to Fortran order, no workspace)."""
-    n = A.shape[0]
-    LU = A.copy()
-    X = B.copy()
+def _lu_solve_in_place(LU, X):
+    """``X <- A^-1 X`` with ``LU`` holding ``A`` (overwritten by its factors): LU with
+    partial pivoting, the algorithm of LAPACK's ``gesv`` that ``numpy.linalg.solve``
+    calls (the pivot the largest magnitude in its column, the column below it scaled by
+    the pivot's reciprocal), written out for small matrices (no copies to Fortran order,
+    no workspace). Raises ``LinAlgError`` on an exactly singular ``A``, as numpy."""
+    n = LU.shape[0]
     for k in range(n):
         p = k
         for i in range(k + 1, n):
@@ -600,9 +599,13 @@ def lu_solve(A, B):
                 p = i
         if p != k:
             for j in range(n):
-                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+                tmp = LU[k, j]
+                LU[k, j] = LU[p, j]
+                LU[p, j] = tmp
             for j in range(X.shape[1]):
-                X[k, j], X[p, j] = X[p, j], X[k, j]
+                tmp = X[k, j]
+                X[k, j] = X[p, j]
+                X[p, j] = tmp
         if LU[k, k] == 0.0:
             raise np.linalg.LinAlgError("Singular matrix")
         r = 1.0 / LU[k, k]
@@ -621,15 +624,44 @@ def lu_solve(A, B):
             for k in range(i + 1, n):
                 v -= LU[i, k] * X[k, j]
             X[i, j] = v / LU[i, i]
+
+
+@njit(cache=True)
+def lu_solve(A, B):
+    """``A^-1 B`` (:func:`_lu_solve_in_place` on copies)."""
+    X = B.copy()
+    _lu_solve_in_place(A.copy(), X)
     return X
 
 
 @njit(cache=True)
 def null_space_inertia(M, J):
     """:func:`torquemin.methods.mbpb.null_space_inertia`: ``M - J^T (J M^-1 J^T)^-1 J``
-    [kg m^2] (LU solves, as numpy's)."""
-    MinvJt = lu_solve(M, np.ascontiguousarray(J.T))
-    return M - mm(J.T, lu_solve(mm(J, MinvJt), J))
+    [kg m^2] (LU solves, as numpy's; the products summed in numpy's order)."""
+    n, m = M.shape[0], J.shape[0]
+    X = np.empty((n, m))  # M^-1 J^T
+    for i in range(n):
+        for r in range(m):
+            X[i, r] = J[r, i]
+    _lu_solve_in_place(M.copy(), X)
+    G = np.zeros((m, m))  # J M^-1 J^T
+    for a in range(m):
+        for k in range(n):
+            jak = J[a, k]
+            for b in range(m):
+                G[a, b] += jak * X[k, b]
+    Y = J.copy()  # (J M^-1 J^T)^-1 J
+    _lu_solve_in_place(G, Y)
+    out = np.zeros((n, n))  # J^T Y
+    for i in range(n):
+        for r in range(m):
+            jri = J[r, i]
+            for k in range(n):
+                out[i, k] += jri * Y[r, k]
+    for i in range(n):
+        for k in range(n):
+            out[i, k] = M[i, k] - out[i, k]
+    return out
 
 
 @njit(cache=True)
@@ -699,12 +731,22 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
     F = np.zeros((total, size))
     e = np.zeros(total)
     wk, wp = np.sqrt(wkr), np.sqrt(wf)
-    Sp = Ss[0] + d * Ms[0]
-    F[:n, :n] = wk * M
-    F[n:2 * n, :n] = (wp * T) * Sp
-    F[n:2 * n, n:2 * n] = wp * Ms[0]
-    e[:n] = wk * (nk + d * matvec(M, qd))
-    e[n:2 * n] = wp * (matvec(Sp, qd) + gs[0])
+    # MBP's two samples (preview_qp), written in place: S_+ + d M_+ and the products
+    # in the reference's order
+    M1, S1, g1 = Ms[0], Ss[0], gs[0]
+    wpT = wp * T
+    for i in range(n):
+        Mqd = 0.0
+        Spqd = 0.0
+        for k in range(n):
+            sp = S1[i, k] + d * M1[i, k]
+            F[i, k] = wk * M[i, k]
+            F[n + i, k] = wpT * sp
+            F[n + i, n + k] = wp * M1[i, k]
+            Mqd += M[i, k] * qd[k]
+            Spqd += sp * qd[k]
+        e[i] = wk * (nk[i] + d * Mqd)
+        e[n + i] = wp * (Spqd + g1[i])
     MP = np.zeros((n, n))
     if nsd != 0.0 or rest:
         MP = null_space_inertia(M, J)
@@ -763,17 +805,25 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
         lower[j * m:(j + 1) * m] = xdd[j - 1] - matvec(dJ, qd) / T
         prev = Jj
     upper[:tasks] = lower[:tasks]
-    C[tasks:tasks + n, :n] = M
-    lower[tasks:tasks + n] = tau_lo - nk
-    upper[tasks:tasks + n] = tau_hi - nk
+    for i in range(n):
+        for k in range(n):
+            C[tasks + i, k] = M[i, k]
+        lower[tasks + i] = tau_lo[i] - nk[i]
+        upper[tasks + i] = tau_hi[i] - nk[i]
     for j in range(1, count):
         r = tasks + j * n
-        for i in range(j):
-            C[r:r + n, i * n:(i + 1) * n] = T * Ss[j - 1]
-        C[r:r + n, j * n:(j + 1) * n] = Ms[j - 1]
-        offset = matvec(Ss[j - 1], qd) + gs[j - 1]
-        lower[r:r + n] = tau_lo - offset
-        upper[r:r + n] = tau_hi - offset
+        Mj, Sj, gj = Ms[j - 1], Ss[j - 1], gs[j - 1]
+        for i in range(n):
+            offset = 0.0
+            for k in range(n):
+                TS = T * Sj[i, k]
+                for b in range(j):
+                    C[r + i, b * n + k] = TS
+                C[r + i, j * n + k] = Mj[i, k]
+                offset += Sj[i, k] * qd[k]
+            offset += gj[i]
+            lower[r + i] = tau_lo[i] - offset
+            upper[r + i] = tau_hi[i] - offset
     if joints.size:
         a_lo, a_hi = limit_bounds(q, qd, c[BC_DT], c[base + 3 * n:base + 4 * n],
                                   c[base + 4 * n:base + 5 * n], c[base + 5 * n:base + 6 * n],
