@@ -712,7 +712,7 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
     base = BC_SCALARS
     tau_lo, tau_hi = c[base:base + n], c[base + n:base + 2 * n]
     q0 = c[base + 2 * n:base + 3 * n]
-    settings = c[:BC_SETTINGS]
+    settings = c[:BC_SETTINGS].copy()  # DAQP's own, per call (as daqp.solve builds it)
     joints = np.empty(int(c[BC_JOINTS]), dtype=np.int64)
     for k in range(joints.size):
         joints[k] = int(c[base + 6 * n + k])
