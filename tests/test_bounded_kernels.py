@@ -208,3 +208,34 @@ def test_any_robot_path_with_a_pose_task(rng):
     states = loop_states(problem, method, rng, 8, hold=0.2)
     statuses = compare(method, problem, states)
     assert sum(s != Status.INFEASIBLE_RELAXED for s in statuses) >= 4
+
+
+def test_bang_bang_timing_in_the_kernel_is_line_scalars(rng):
+    """The kernels' own bang-bang timing law gives ``line_scalars``' numbers bit for bit
+    (before, inside and after the motion, at the switch)."""
+    from torquemin.methods.fast import line_scalars
+
+    nb = kernels.compiled()
+    trajectory = tm.load_scenario("long").problem().trajectory
+    T = trajectory.duration
+    for t in [-0.1, 0.0, 0.5 * T, T, T + 0.2, *rng.uniform(-0.1, T + 0.3, size=300)]:
+        assert nb.bang_bang_scalars(T, float(t)) == line_scalars(trajectory, float(t))
+
+
+def test_a_line_whose_timing_comes_from_python(rng):
+    """A minimum-jerk line (its timing scalars computed in Python and passed in): the
+    same steps as the reference, fused and not."""
+    from torquemin.core.trajectories import QuinticLine
+
+    problem = tm.load_scenario("short").problem()
+    line = problem.trajectory
+    problem = dataclasses.replace(problem, trajectory=QuinticLine(
+        start=line.start, displacement=line.displacement, duration=line.duration))
+    method = tm.make_method("mbpbr", preview_samples=2)
+    compare(method, problem, loop_states(problem, method, rng, 8, hold=0.2))
+    fast = tm.simulate(problem, tm.make_method("mbpbr", preview_samples=2))
+    assert fast.meta["model_in_step"]
+    with kernels.reference_path():
+        ref = tm.simulate(problem, tm.make_method("mbpbr", preview_samples=2))
+    assert np.array_equal(fast.status, ref.status)
+    assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9)

@@ -575,7 +575,12 @@ BC_SETTINGS = 20
 BC_HORIZON, BC_WK, BC_WF, BC_DAMPING, BC_NSD, BC_BOUND_PREVIEW = 20, 21, 22, 23, 24, 25
 BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 26, 27, 28, 29, 30
 BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN, BC_JOINTS = 31, 32, 33, 34, 35
-BC_SCALARS = 36
+BC_SAMPLES, BC_LINE_TIMING = 36, 37
+BC_SCALARS = 38
+#: ``consts[BC_LINE_TIMING]``: the line's timing scalars come from Python in
+#: ``line_now`` (LINE_GIVEN), or are computed here from ``t = line_now[0]`` for a
+#: :class:`torquemin.core.trajectories.BangBangLine` of duration ``BC_DURATION``.
+LINE_GIVEN, LINE_BANG_BANG = 0.0, 1.0
 #: ``out``'s status when stage 1 does not apply (the caller relaxes in numpy).
 BOUNDED_FALLBACK = -2
 #: DAQP's equality sense (torquemin.methods.qp.EQUALITY) and
@@ -864,6 +869,41 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
 
 
 @njit(cache=True)
+def bang_bang_scalars(T, t):
+    """:func:`torquemin.methods.fast.line_scalars` of a
+    :class:`~torquemin.core.trajectories.BangBangLine` of duration ``T`` [s] at ``t``
+    [s]: ``(s, ds/dt, d2s/dt2)``, the same branches and arithmetic."""
+    if t < 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= T:
+        return 1.0, 0.0, 0.0
+    tau = t / T
+    if tau <= 0.5:
+        s, ds, dds = 2 * tau**2, 4 * tau, 4.0
+    else:
+        r = 1.0 - tau
+        s, ds, dds = 1 - 2 * r**2, 4 * r, -4.0
+    return s, ds / T, dds / T**2
+
+
+@njit(cache=True)
+def _line_inputs(consts, line_now):
+    """``(t, s, v, a, accel)``: the time [s], the line's timing scalars at ``t`` and its
+    ``d2s/dt2`` at ``t + j T`` (``j = 1 .. N``), from ``line_now`` or, for a bang-bang
+    line, computed here (``BC_LINE_TIMING``)."""
+    N = int(consts[BC_SAMPLES])
+    t = line_now[0]
+    if consts[BC_LINE_TIMING] == LINE_BANG_BANG:
+        T, horizon = consts[BC_DURATION], consts[BC_HORIZON]
+        s, v, a = bang_bang_scalars(T, t)
+        accel = np.empty(N)
+        for j in range(1, N + 1):
+            accel[j - 1] = bang_bang_scalars(T, t + j * horizon)[2]
+        return t, s, v, a, accel
+    return t, line_now[1], line_now[2], line_now[3], line_now[4:4 + N]
+
+
+@njit(cache=True)
 def _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy, T, N):
     """The planar model at ``(q + qd j T, qd)``, ``j = 1 .. N``: ``Ms, Ss, gs, Js``."""
     n = q.size
@@ -882,11 +922,11 @@ def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now,
     """:func:`bounded_preview_core` on the planar arm following a line (the packed
     ``arm`` and ``line`` of the whole-control-step kernels), from its snapshot
     ``M, S, g, J, h, x``; ``line_now`` = ``(t [s], s, ds/dt, d2s/dt2)`` at ``t``, then
-    the line's ``d2s/dt2`` at ``t + j T``, ``j = 1 .. N``."""
+    the line's ``d2s/dt2`` at ``t + j T``, ``j = 1 .. N`` (only ``t`` for a bang-bang
+    line, :func:`_line_inputs`)."""
     n = q.size
-    N = line_now.size - 4
-    t, s, v, a = line_now[0], line_now[1], line_now[2], line_now[3]
-    accel = line_now[4:]
+    t, s, v, a, accel = _line_inputs(consts, line_now)
+    N = accel.size
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
@@ -919,14 +959,14 @@ def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, 
     displacement (m), K_P (m*m), K_D (m*m)); ``line_now`` as for
     :func:`planar_bounded_preview`), the previewed models ``Ms, Ss, gs, Js`` given."""
     m = J.shape[0]
-    N = line_now.size - 4
+    t, s, v, a, accel = _line_inputs(consts, line_now)
+    N = accel.size
     start, disp = line[:m], line[m:2 * m]
     kp = line[2 * m:2 * m + m * m].reshape((m, m))
     kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
-    t, s, v, a = line_now[0], line_now[1], line_now[2], line_now[3]
     b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     xdd = np.empty((N, m))
     for j in range(N):
-        xdd[j] = disp * line_now[4 + j]
+        xdd[j] = disp * accel[j]
     bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
                          out)

@@ -19,7 +19,7 @@ from torquemin import kernels
 from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
-from torquemin.core.trajectories import Line
+from torquemin.core.trajectories import BangBangLine, Line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
 from torquemin.methods.qp import EQUALITY, PRIMAL_TOL, box_status, solve_qp
@@ -293,7 +293,9 @@ def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np
                          (nb.BC_DT, problem.dt), (nb.BC_DECELERATION, p.max_deceleration),
                          (nb.BC_VELOCITY_FRACTION, p.velocity_fraction),
                          (nb.BC_POSITION_MARGIN, p.position_margin),
-                         (nb.BC_JOINTS, float(joints.size))):
+                         (nb.BC_JOINTS, float(joints.size)), (nb.BC_SAMPLES, float(N)),
+                         (nb.BC_LINE_TIMING, nb.LINE_BANG_BANG
+                          if _bang_bang(problem.trajectory) else nb.LINE_GIVEN)):
         head[index] = value
     return np.concatenate([head, _contiguous(robot.torque_lower),
                            _contiguous(robot.torque_upper), _contiguous(robot.q0),
@@ -316,9 +318,25 @@ def _no_slack(m: int) -> np.ndarray:
     return zeros
 
 
+def _bang_bang(trajectory: Any) -> bool:
+    """Whether the kernels compute ``trajectory``'s timing scalars themselves
+    (:func:`torquemin.kernels._numba.bang_bang_scalars`): a plain
+    :class:`~torquemin.core.trajectories.BangBangLine` (its own ``timing``)."""
+    return type(trajectory) is BangBangLine and is_plain_line(trajectory)
+
+
 def _line_now(trajectory: Line, horizon: float, samples: int) -> Callable[[float], np.ndarray]:
     """``t -> (t, s, ds/dt, d2s/dt2 at t, d2s/dt2 at t + j T for j = 1 .. N)`` for the
-    planar bounded kernels (one array, filled anew at every call)."""
+    bounded kernels (one array, filled anew at every call); for a bang-bang line only
+    ``(t,)`` (the kernel computes the rest), in an array reused at every call."""
+    if _bang_bang(trajectory):
+        buffer = np.empty(1)
+
+        def time_only(t: float) -> np.ndarray:
+            buffer[0] = t
+            return buffer
+
+        return time_only
 
     def now(t: float) -> np.ndarray:
         out = np.empty(4 + samples)
