@@ -450,11 +450,9 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
             previews(snap)
             out = np.empty(3 * n + 3)
-            kernel(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
-                   f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
-                   f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
-                   f(snap.h, dtype=np.float64), f(snap.x, dtype=np.float64), Ms, Ss, gs, Js,
-                   line, consts, now(t), out, address)
+            # the snapshot's arrays as they are (float64; numba takes any layout)
+            kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, Ms, Ss,
+                   gs, Js, line, consts, now(t), out, address)
             return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
 
         return step
