@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels import scalar as ptr_scalar
+from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, SINGULAR_DAMPING, SINGULAR_RCOND,
                                          STATUS_BOUND_ACTIVE, STATUS_INFEASIBLE_RELAXED,
                                          STATUS_OK, STATUS_SINGULAR_DAMPED)
@@ -367,44 +368,6 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
     return F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp
 
 
-@njit(cache=True)
-def planar_bounded_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy,
-                              start, disp, s, v, a, a_preview, kp, kd, horizon, wk, wp,
-                              damping, lower, upper, bound_preview):
-    """The QP of :func:`torquemin.methods.mbpb.bounded_preview_qp` with one previewed
-    sample and no null-space damping, as DAQP takes it (stage 1 of
-    :func:`torquemin.methods.mbpb.solve_bounded_preview`): ``H = F^T F``, ``f = F^T e``,
-    the rows ``[A; C]`` and their bounds (task rows first, as equalities), and the
-    previewed ``M_+, S_+, g_+``."""
-    n = M.shape[0]
-    m = J.shape[0]
-    F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp = planar_preview_qp(
-        q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, start, disp, s, v, a,
-        a_preview, kp, kd, horizon, wk, wp, damping)
-    H = mm(F.T, F)
-    f = tmatvec(F, e)
-    count = 2 if bound_preview else 1
-    rows = 2 * m + n * count
-    C = np.zeros((rows, 2 * n))
-    lo = np.empty(rows)
-    hi = np.empty(rows)
-    C[:2 * m] = A
-    lo[:2 * m] = b
-    hi[:2 * m] = b
-    nk = matvec(S, qd) + g
-    C[2 * m:2 * m + n, :n] = M
-    lo[2 * m:2 * m + n] = lower - nk
-    hi[2 * m:2 * m + n] = upper - nk
-    if bound_preview:
-        r = 2 * m + n
-        C[r:, :n] = horizon * Sp
-        C[r:, n:] = Mp
-        offset = matvec(Sp, qd) + gp
-        lo[r:] = lower - offset
-        hi[r:] = upper - offset
-    return H, f, C, lo, hi, Mp, Sp, gp
-
-
 # ------------------------------------------------------------------ exact PTR
 #: The scalar solvers of :mod:`torquemin.methods.ptr_scalar`, compiled.
 minimise_on_interval = njit(cache=True)(ptr_scalar.minimise_on_interval)
@@ -590,3 +553,420 @@ def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
         q, qd, M, S, g, K, inertia, lengths, mu, gx, gy, dt, start, disp, s1, v1, a1, kp,
         velocity_feedback, lower, upper)
     _write(out, n, qdd, tau, tau_future, x, status)
+
+
+# ------------------------------------------------------------------ bounded preview
+# The bounded preview family (mbpb, mbpbd, mbpbr; torquemin.methods.mbpb): the QP of
+# bounded_preview_qp with every option (N previewed samples, momentum and null-space
+# damping, the terminal and posture rest terms, the joint-limit rows of
+# torquemin.methods.limits), built here in loops (the same arithmetic as the numpy
+# reference up to round-off; the null-space inertia with LU solves, as numpy's), and
+# stage 1 of solve_bounded_preview solved by DAQP's C function (torquemin.kernels._daqp).
+# Everything constant comes packed in one float64 array ``consts``
+# (torquemin.methods.fast.bounded_constants): DAQP's settings struct (BC_SETTINGS
+# words), the scalars (BC_* below, counted from there), six arrays of n (torque lower and
+# upper [N m], the rest anchor q0 [rad], position lower and upper [rad], velocity limits
+# [rad/s]), then the indices of the joints with a limit row (as floats; BC_JOINTS of
+# them). The step is written into ``out`` = (qdd, tau, tau_future (n each), x (2),
+# status): a status of BOUNDED_FALLBACK says stage 1 did not apply (the limits cannot all
+# hold, or DAQP did not return an optimum): the caller then runs the numpy path, which
+# relaxes.
+BC_SETTINGS = 20
+BC_HORIZON, BC_WK, BC_WF, BC_DAMPING, BC_NSD, BC_BOUND_PREVIEW = 20, 21, 22, 23, 24, 25
+BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 26, 27, 28, 29, 30
+BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN, BC_JOINTS = 31, 32, 33, 34, 35
+BC_SAMPLES, BC_LINE_TIMING = 36, 37
+BC_SCALARS = 38
+#: ``consts[BC_LINE_TIMING]``: the line's timing scalars come from Python in
+#: ``line_now`` (LINE_GIVEN), or are computed here from ``t = line_now[0]`` for a
+#: :class:`torquemin.core.trajectories.BangBangLine` of duration ``BC_DURATION``.
+LINE_GIVEN, LINE_BANG_BANG = 0.0, 1.0
+#: ``out``'s status when stage 1 does not apply (the caller relaxes in numpy).
+BOUNDED_FALLBACK = -2
+#: DAQP's equality sense (torquemin.methods.qp.EQUALITY) and
+#: torquemin.methods.qp.ACTIVE_MULTIPLIER.
+_DAQP_EQUALITY = 5
+_ACTIVE_MULTIPLIER = 1e-9
+
+
+@njit(cache=True)
+def _lu_solve_in_place(LU, X):
+    """``X <- A^-1 X`` with ``LU`` holding ``A`` (overwritten by its factors): LU with
+    partial pivoting, the algorithm of LAPACK's ``gesv`` that ``numpy.linalg.solve``
+    calls (the pivot the largest magnitude in its column, the column below it scaled by
+    the pivot's reciprocal), written out for small matrices (no copies to Fortran order,
+    no workspace). Raises ``LinAlgError`` on an exactly singular ``A``, as numpy."""
+    n = LU.shape[0]
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > abs(LU[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                tmp = LU[k, j]
+                LU[k, j] = LU[p, j]
+                LU[p, j] = tmp
+            for j in range(X.shape[1]):
+                tmp = X[k, j]
+                X[k, j] = X[p, j]
+                X[p, j] = tmp
+        if LU[k, k] == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        r = 1.0 / LU[k, k]
+        for i in range(k + 1, n):
+            LU[i, k] *= r
+            for j in range(k + 1, n):
+                LU[i, j] -= LU[i, k] * LU[k, j]
+    for j in range(X.shape[1]):
+        for i in range(n):
+            v = X[i, j]
+            for k in range(i):
+                v -= LU[i, k] * X[k, j]
+            X[i, j] = v
+        for i in range(n - 1, -1, -1):
+            v = X[i, j]
+            for k in range(i + 1, n):
+                v -= LU[i, k] * X[k, j]
+            X[i, j] = v / LU[i, i]
+
+
+@njit(cache=True)
+def lu_solve(A, B):
+    """``A^-1 B`` (:func:`_lu_solve_in_place` on copies)."""
+    X = B.copy()
+    _lu_solve_in_place(A.copy(), X)
+    return X
+
+
+@njit(cache=True)
+def null_space_inertia(M, J):
+    """:func:`torquemin.methods.mbpb.null_space_inertia`: ``M - J^T (J M^-1 J^T)^-1 J``
+    [kg m^2] (LU solves, as numpy's; the products summed in numpy's order)."""
+    n, m = M.shape[0], J.shape[0]
+    X = np.empty((n, m))  # M^-1 J^T
+    for i in range(n):
+        for r in range(m):
+            X[i, r] = J[r, i]
+    _lu_solve_in_place(M.copy(), X)
+    G = np.zeros((m, m))  # J M^-1 J^T
+    for a in range(m):
+        for k in range(n):
+            jak = J[a, k]
+            for b in range(m):
+                G[a, b] += jak * X[k, b]
+    Y = J.copy()  # (J M^-1 J^T)^-1 J
+    _lu_solve_in_place(G, Y)
+    out = np.zeros((n, n))  # J^T Y
+    for i in range(n):
+        for r in range(m):
+            jri = J[r, i]
+            for k in range(n):
+                out[i, k] += jri * Y[r, k]
+    for i in range(n):
+        for k in range(n):
+            out[i, k] = M[i, k] - out[i, k]
+    return out
+
+
+@njit(cache=True)
+def _viability_upper(q, qd, upper, dt, A):
+    """:func:`torquemin.methods.limits.viability_upper` for one joint."""
+    room = upper - q - 0.5 * dt * qd
+    vmax = (0.5 * (np.sqrt(A * A * dt * dt + 8.0 * A * max(room, 0.0)) - A * dt)
+            + (2.0 / dt) * min(room, 0.0))
+    return (vmax - qd) / dt
+
+
+@njit(cache=True)
+def limit_bounds(q, qd, dt, position_lower, position_upper, velocity, deceleration,
+                 velocity_fraction, position_margin, joints):
+    """:func:`torquemin.methods.limits.limit_rows`' bounds ``(lower, upper)``
+    [rad/s^2] on the accelerations of ``joints``."""
+    k = joints.size
+    lower = np.empty(k)
+    upper = np.empty(k)
+    for r in range(k):
+        i = joints[r]
+        lo = position_lower[i] + position_margin
+        hi = position_upper[i] - position_margin
+        if lo > hi:
+            mid = 0.5 * (position_lower[i] + position_upper[i])
+            lo, hi = mid, mid
+        v = velocity_fraction * velocity[i]
+        upper[r] = min((v - qd[i]) / dt, _viability_upper(q[i], qd[i], hi, dt,
+                                                          deceleration))
+        lower[r] = -min((v - (-qd[i])) / dt, _viability_upper(-q[i], -qd[i], -lo, dt,
+                                                               deceleration))
+    return lower, upper
+
+
+@njit(cache=True)
+def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out):
+    """The bounded preview step at ``(q, qd)`` [rad, rad/s], time ``t`` [s], from the
+    current model ``M, S, g, J``, the task row ``b0`` (``task_acceleration - h``), the
+    previewed models ``Ms, Ss, gs, Js`` (N, ...) at ``q + qd j T`` and the reference
+    accelerations ``xdd`` (N, m) at ``t + j T``, written into ``out`` (see above)."""
+    n = M.shape[0]
+    m = J.shape[0]
+    N = Ms.shape[0]
+    c = consts
+    T, wkr, wf, d, nsd = c[BC_HORIZON], c[BC_WK], c[BC_WF], c[BC_DAMPING], c[BC_NSD]
+    duration = c[BC_DURATION]
+    base = BC_SCALARS
+    tau_lo, tau_hi = c[base:base + n], c[base + n:base + 2 * n]
+    q0 = c[base + 2 * n:base + 3 * n]
+    settings = c[:BC_SETTINGS].copy()  # DAQP's own, per call (as daqp.solve builds it)
+    joints = np.empty(int(c[BC_JOINTS]), dtype=np.int64)
+    for k in range(joints.size):
+        joints[k] = int(c[base + 6 * n + k])
+    size = n * (N + 1)
+    nk = matvec(S, qd) + g
+    # ------------------------------------------------ the objective rows (F, e)
+    ramps = np.zeros(N + 2)
+    terminal_rows = 0
+    if c[BC_TERMINAL] != 0.0:
+        for j in range(1, N + 2):
+            ramps[j] = (t + j * T - duration) / T
+            if ramps[j] > 0:
+                terminal_rows += 1
+    rest = c[BC_REST] > 0 and t > duration
+    total = size + n * terminal_rows + (n if rest else 0)
+    F = np.zeros((total, size))
+    e = np.zeros(total)
+    wk, wp = np.sqrt(wkr), np.sqrt(wf)
+    # MBP's two samples (preview_qp), written in place: S_+ + d M_+ and the products
+    # in the reference's order
+    M1, S1, g1 = Ms[0], Ss[0], gs[0]
+    wpT = wp * T
+    for i in range(n):
+        Mqd = 0.0
+        Spqd = 0.0
+        for k in range(n):
+            sp = S1[i, k] + d * M1[i, k]
+            F[i, k] = wk * M[i, k]
+            F[n + i, k] = wpT * sp
+            F[n + i, n + k] = wp * M1[i, k]
+            Mqd += M[i, k] * qd[k]
+            Spqd += sp * qd[k]
+        e[i] = wk * (nk[i] + d * Mqd)
+        e[n + i] = wp * (Spqd + g1[i])
+    MP = np.zeros((n, n))
+    if nsd != 0.0 or rest:
+        MP = null_space_inertia(M, J)
+    if nsd != 0.0:
+        MPp = null_space_inertia(Ms[0], Js[0])
+        e[:n] += np.sqrt(wkr) * nsd * matvec(MP, qd)
+        F[n:2 * n, :n] += (np.sqrt(wf) * T * nsd) * MPp
+        e[n:2 * n] += np.sqrt(wf) * nsd * matvec(MPp, qd)
+    for j in range(2, N + 1):
+        Mj, Sj = Ms[j - 1], Ss[j - 1]
+        Sd = Sj + d * Mj
+        if nsd != 0.0:
+            Sd = Sd + nsd * null_space_inertia(Mj, Js[j - 1])
+        for i in range(j):
+            F[j * n:(j + 1) * n, i * n:(i + 1) * n] = (wp * T) * Sd
+        F[j * n:(j + 1) * n, j * n:(j + 1) * n] = wp * Mj
+        e[j * n:(j + 1) * n] = wp * (matvec(Sd, qd) + gs[j - 1])
+    row = size
+    if terminal_rows:
+        weight = c[BC_TERMINAL] * wf
+        for j in range(1, N + 2):
+            if not ramps[j] > 0:
+                continue
+            Mj = Ms[min(j, N) - 1]
+            sw = np.sqrt(weight * min(1.0, ramps[j]))
+            for i in range(j):
+                F[row:row + n, i * n:(i + 1) * n] = sw * Mj
+            e[row:row + n] = sw * matvec(Mj, qd) / T
+            row += n
+    if rest:
+        ramp = min(1.0, (t - duration) / T)
+        P = lu_solve(M, MP)
+        trace = 0.0
+        for i in range(n):
+            trace += M[i, i]
+        scaled = (np.sqrt(c[BC_REST] * ramp) * trace / n) * P
+        F[row:row + n, :n] = scaled
+        e[row:row + n] = matvec(scaled, c[BC_REST_DAMPING] * qd
+                                + c[BC_REST_STIFFNESS] * (q - q0))
+    # ------------------------------------------------ the rows (task; torque; limits)
+    tasks = m * (N + 1)
+    count = N + 1 if c[BC_BOUND_PREVIEW] != 0.0 else 1
+    rows = tasks + n * count + joints.size
+    C = np.zeros((rows, size))
+    lower = np.empty(rows)
+    upper = np.empty(rows)
+    C[:m, :n] = J
+    lower[:m] = b0
+    prev = J
+    for j in range(1, N + 1):
+        Jj = Js[j - 1]
+        dJ = Jj - prev
+        for i in range(j):
+            C[j * m:(j + 1) * m, i * n:(i + 1) * n] = dJ
+        C[j * m:(j + 1) * m, j * n:(j + 1) * n] = Jj
+        lower[j * m:(j + 1) * m] = xdd[j - 1] - matvec(dJ, qd) / T
+        prev = Jj
+    upper[:tasks] = lower[:tasks]
+    for i in range(n):
+        for k in range(n):
+            C[tasks + i, k] = M[i, k]
+        lower[tasks + i] = tau_lo[i] - nk[i]
+        upper[tasks + i] = tau_hi[i] - nk[i]
+    for j in range(1, count):
+        r = tasks + j * n
+        Mj, Sj, gj = Ms[j - 1], Ss[j - 1], gs[j - 1]
+        for i in range(n):
+            offset = 0.0
+            for k in range(n):
+                TS = T * Sj[i, k]
+                for b in range(j):
+                    C[r + i, b * n + k] = TS
+                C[r + i, j * n + k] = Mj[i, k]
+                offset += Sj[i, k] * qd[k]
+            offset += gj[i]
+            lower[r + i] = tau_lo[i] - offset
+            upper[r + i] = tau_hi[i] - offset
+    if joints.size:
+        a_lo, a_hi = limit_bounds(q, qd, c[BC_DT], c[base + 3 * n:base + 4 * n],
+                                  c[base + 4 * n:base + 5 * n], c[base + 5 * n:base + 6 * n],
+                                  c[BC_DECELERATION], c[BC_VELOCITY_FRACTION],
+                                  c[BC_POSITION_MARGIN], joints)
+        r = tasks + n * count
+        for k in range(joints.size):
+            if not a_lo[k] <= a_hi[k]:  # the limits cannot all hold: relax in numpy
+                out[3 * n + 2] = BOUNDED_FALLBACK
+                return
+            C[r + k, joints[k]] = 1.0
+            lower[r + k] = a_lo[k]
+            upper[r + k] = a_hi[k]
+    # ------------------------------------------------ stage 1: DAQP
+    H = mm(F.T, F)
+    f = tmatvec(F, e)
+    sense = np.zeros(rows, dtype=np.int32)
+    sense[:tasks] = _DAQP_EQUALITY
+    z = np.empty(size)
+    lam = np.empty(rows)
+    flag, _ = quadprog(address, settings, H, f, C, upper, lower, sense, z, lam,
+                       np.zeros(PROBLEM_WORDS, np.int64), np.zeros(RESULT_WORDS, np.int64))
+    if not (flag == 1 or flag == 2 or flag == 4):
+        out[3 * n + 2] = BOUNDED_FALLBACK
+        return
+    scale = 1.0
+    for i in range(rows):
+        scale = max(scale, abs(lam[i]))
+    status = STATUS_OK
+    for i in range(tasks, rows):
+        if abs(lam[i]) > _ACTIVE_MULTIPLIER * scale:
+            status = STATUS_BOUND_ACTIVE
+    qdd = z[:n].copy()
+    out[:n] = qdd
+    out[n:2 * n] = matvec(M, qdd) + nk
+    out[2 * n:3 * n] = matvec(Ms[0], z[n:2 * n]) + matvec(Ss[0], qd + T * qdd) + gs[0]
+    out[3 * n + 2] = status
+
+
+@njit(cache=True)
+def bang_bang_scalars(T, t):
+    """:func:`torquemin.methods.fast.line_scalars` of a
+    :class:`~torquemin.core.trajectories.BangBangLine` of duration ``T`` [s] at ``t``
+    [s]: ``(s, ds/dt, d2s/dt2)``, the same branches and arithmetic."""
+    if t < 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= T:
+        return 1.0, 0.0, 0.0
+    tau = t / T
+    if tau <= 0.5:
+        s, ds, dds = 2 * tau**2, 4 * tau, 4.0
+    else:
+        r = 1.0 - tau
+        s, ds, dds = 1 - 2 * r**2, 4 * r, -4.0
+    return s, ds / T, dds / T**2
+
+
+@njit(cache=True)
+def _line_inputs(consts, line_now):
+    """``(t, s, v, a, accel)``: the time [s], the line's timing scalars at ``t`` and its
+    ``d2s/dt2`` at ``t + j T`` (``j = 1 .. N``), from ``line_now`` or, for a bang-bang
+    line, computed here (``BC_LINE_TIMING``)."""
+    N = int(consts[BC_SAMPLES])
+    t = line_now[0]
+    if consts[BC_LINE_TIMING] == LINE_BANG_BANG:
+        T, horizon = consts[BC_DURATION], consts[BC_HORIZON]
+        s, v, a = bang_bang_scalars(T, t)
+        accel = np.empty(N)
+        for j in range(1, N + 1):
+            accel[j - 1] = bang_bang_scalars(T, t + j * horizon)[2]
+        return t, s, v, a, accel
+    return t, line_now[1], line_now[2], line_now[3], line_now[4:4 + N]
+
+
+@njit(cache=True)
+def _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy, T, N):
+    """The planar model at ``(q + qd j T, qd)``, ``j = 1 .. N``: ``Ms, Ss, gs, Js``."""
+    n = q.size
+    Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
+    gs, Js = np.empty((N, n)), np.empty((N, 2, n))
+    for j in range(1, N + 1):
+        Mj, Sj, gj, Jj, _, _ = planar_model(q + qd * (j * T), qd, K, inertia, lengths,
+                                            mu, gx, gy)
+        Ms[j - 1], Ss[j - 1], gs[j - 1], Js[j - 1] = Mj, Sj, gj, Jj
+    return Ms, Ss, gs, Js
+
+
+@njit(cache=True)
+def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now, out,
+                           address):
+    """:func:`bounded_preview_core` on the planar arm following a line (the packed
+    ``arm`` and ``line`` of the whole-control-step kernels), from its snapshot
+    ``M, S, g, J, h, x``; ``line_now`` = ``(t [s], s, ds/dt, d2s/dt2)`` at ``t``, then
+    the line's ``d2s/dt2`` at ``t + j T``, ``j = 1 .. N`` (only ``t`` for a bang-bang
+    line, :func:`_line_inputs`)."""
+    n = q.size
+    t, s, v, a, accel = _line_inputs(consts, line_now)
+    N = accel.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    Ms, Ss, gs, Js = _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy,
+                                      consts[BC_HORIZON], N)
+    xdd = np.empty((N, 2))
+    for j in range(N):
+        xdd[j] = disp * accel[j]
+    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out)
+    out[3 * n:3 * n + 2] = x
+
+
+@njit(cache=True)
+def control_bounded_preview(q, qd, arm, line, consts, line_now, out, address):
+    """:func:`planar_model` then :func:`planar_bounded_preview` (MBPB, MBPBD, MBPBR)."""
+    n = q.size
+    (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
+     upper) = _unpack(arm, line, n)
+    M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now, out,
+                           address)
+
+
+@njit(cache=True)
+def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, line_now,
+                         out, address):
+    """:func:`bounded_preview_core` on any robot whose task error is ``x_d - x``,
+    following a plain line: the task rows from the line here (``line`` = (start (m),
+    displacement (m), K_P (m*m), K_D (m*m)); ``line_now`` as for
+    :func:`planar_bounded_preview`), the previewed models ``Ms, Ss, gs, Js`` given."""
+    m = J.shape[0]
+    t, s, v, a, accel = _line_inputs(consts, line_now)
+    N = accel.size
+    start, disp = line[:m], line[m:2 * m]
+    kp = line[2 * m:2 * m + m * m].reshape((m, m))
+    kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
+    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    xdd = np.empty((N, m))
+    for j in range(N):
+        xdd[j] = disp * accel[j]
+    bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, address,
+                         out)

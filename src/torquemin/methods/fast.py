@@ -16,13 +16,14 @@ from typing import Any, Callable
 import numpy as np
 
 from torquemin import kernels
-from torquemin.core.model import Snapshot
+from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
-from torquemin.core.trajectories import Line
+from torquemin.core.trajectories import BangBangLine, Line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
-from torquemin.methods.qp import EQUALITY, box_status, solve_qp
+from torquemin.methods.qp import EQUALITY, PRIMAL_TOL, box_status, solve_qp
+from torquemin.robots.pinocchio import PinocchioRobot
 from torquemin.robots.planar import PlanarArm
 
 _STATUS = tuple(Status)
@@ -160,39 +161,6 @@ def preview_problem_builder(ctx: FastContext) -> Callable[..., PreviewQP]:
     return build
 
 
-def bounded_preview_step(ctx: FastContext, params: Any,
-                         fallback: StepFunction) -> StepFunction:
-    """MBPB and MBPBD with one previewed sample, no null-space damping and no terminal
-    rest penalty: the QP set up by one kernel, DAQP, the step. When the box and the
-    task cannot both hold (the relaxed stage 2), ``fallback`` runs instead."""
-    p = params
-    horizon = p.preview_steps * ctx.problem.dt
-    K, inertia, lengths, mu, gx, gy = ctx.arm
-    wk, wp = math.sqrt(p.weight_current), math.sqrt(p.weight_future)
-    kernel = kernels.compiled().planar_bounded_preview_qp
-
-    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-        s, v, a, a_preview = ctx.scalars(t, horizon)
-        H, f, C, lower, upper, Mp, Sp, gp = kernel(
-            snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
-            lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
-            ctx.kd, horizon, wk, wp, p.damping, ctx.lower, ctx.upper, p.bound_preview)
-        m = snap.J.shape[0]
-        sense = np.zeros(lower.size, dtype=np.intc)
-        sense[:2 * m] = EQUALITY
-        sol = solve_qp(H, f, C, lower, upper, sense)
-        if not sol.optimal:
-            return fallback(problem, snap, t)
-        n = snap.q.size
-        qdd = sol.z[:n]
-        tau_future = Mp @ sol.z[n:2 * n] + Sp @ (snap.qd + horizon * qdd) + gp
-        return Step(qdd=qdd, tau=snap.M @ qdd + snap.n,
-                    status=box_status(sol.multipliers, 2 * m),
-                    tau_future=tau_future, task_slack=np.zeros(m))
-
-    return step
-
-
 def preview_step_any_robot(preview_steps: int, weight_current: float, weight_future: float,
                            damping: float) -> StepFunction:
     """MBP and MBPD on any robot: the previewed model from ``robot.snapshot`` and the
@@ -290,3 +258,217 @@ def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
         kernel(q, qd, arm, line, out, dt, s, v, a, velocity_feedback)
 
     return _control(ctx, True, call)
+
+
+# ------------------------------------------------------------------ bounded preview
+def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np.ndarray:
+    """The bounded preview family's constants for the compiled step, packed as
+    :mod:`torquemin.kernels._numba` reads them (``consts`` of ``bounded_preview_core``):
+    DAQP's ``settings`` struct, the scalars, six arrays of n (torque lower and upper
+    [N m], the rest anchor ``q0`` [rad], position lower and upper [rad], velocity limits
+    [rad/s]) and the joints with a limit row (:func:`torquemin.methods.limits.limit_rows`'
+    finite ones; none without ``joint_limits`` or on a robot without limits)."""
+    p = params
+    nb = kernels.compiled()
+    robot = problem.robot
+    N = p.preview_samples
+    duration = getattr(problem.trajectory, "duration", None)
+    position_lower, position_upper, velocity = limits_of(robot)
+    joints = np.zeros(0)
+    if p.joint_limits and has_limits(robot):
+        finite = (np.isfinite(position_lower) | np.isfinite(position_upper)
+                  | np.isfinite(velocity))
+        joints = np.flatnonzero(finite).astype(float)
+    head = np.zeros(nb.BC_SCALARS)
+    head[:settings.size] = settings
+    for index, value in ((nb.BC_HORIZON, p.preview_steps * problem.dt),
+                         (nb.BC_WK, p.weight_current), (nb.BC_WF, p.weight_future / N),
+                         (nb.BC_DAMPING, p.damping), (nb.BC_NSD, p.null_space_damping),
+                         (nb.BC_BOUND_PREVIEW, 1.0 if p.bound_preview else 0.0),
+                         (nb.BC_TERMINAL, p.terminal_rest_weight),
+                         (nb.BC_REST, p.rest_weight * p.weight_current),
+                         (nb.BC_REST_DAMPING, p.rest_damping),
+                         (nb.BC_REST_STIFFNESS, p.rest_stiffness),
+                         (nb.BC_DURATION, math.inf if duration is None else float(duration)),
+                         (nb.BC_DT, problem.dt), (nb.BC_DECELERATION, p.max_deceleration),
+                         (nb.BC_VELOCITY_FRACTION, p.velocity_fraction),
+                         (nb.BC_POSITION_MARGIN, p.position_margin),
+                         (nb.BC_JOINTS, float(joints.size)), (nb.BC_SAMPLES, float(N)),
+                         (nb.BC_LINE_TIMING, nb.LINE_BANG_BANG
+                          if _bang_bang(problem.trajectory) else nb.LINE_GIVEN)):
+        head[index] = value
+    return np.concatenate([head, _contiguous(robot.torque_lower),
+                           _contiguous(robot.torque_upper), _contiguous(robot.q0),
+                           position_lower, position_upper, velocity, joints])
+
+
+def _bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
+    """The kernel's ``out`` as a :class:`Step` (``None``: the kernel fell back);
+    ``no_slack`` the (read-only) zero task slack of a step whose task held."""
+    code = int(out[3 * n + 2])
+    if code < 0:
+        return None
+    return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
+                tau_future=out[2 * n:3 * n], task_slack=no_slack)
+
+
+def _no_slack(m: int) -> np.ndarray:
+    zeros = np.zeros(m)
+    zeros.setflags(write=False)
+    return zeros
+
+
+def _bang_bang(trajectory: Any) -> bool:
+    """Whether the kernels compute ``trajectory``'s timing scalars themselves
+    (:func:`torquemin.kernels._numba.bang_bang_scalars`): a plain
+    :class:`~torquemin.core.trajectories.BangBangLine` (its own ``timing``)."""
+    return type(trajectory) is BangBangLine and is_plain_line(trajectory)
+
+
+def _line_now(trajectory: Line, horizon: float, samples: int) -> Callable[[float], np.ndarray]:
+    """``t -> (t, s, ds/dt, d2s/dt2 at t, d2s/dt2 at t + j T for j = 1 .. N)`` for the
+    bounded kernels (one array, filled anew at every call); for a bang-bang line only
+    ``(t,)`` (the kernel computes the rest), in an array reused at every call."""
+    if _bang_bang(trajectory):
+        buffer = np.empty(1)
+
+        def time_only(t: float) -> np.ndarray:
+            buffer[0] = t
+            return buffer
+
+        return time_only
+
+    def now(t: float) -> np.ndarray:
+        out = np.empty(4 + samples)
+        out[0] = t
+        out[1], out[2], out[3] = line_scalars(trajectory, t)
+        for j in range(1, samples + 1):
+            out[3 + j] = line_scalars(trajectory, t + j * horizon)[2]
+        return out
+
+    return now
+
+
+def bounded_preview_step(ctx: FastContext, params: Any,
+                         fallback: StepFunction) -> StepFunction | None:
+    """MBPB, MBPBD and MBPBR on the planar arm following a line, every option: the
+    previewed models, the QP and DAQP's solve in one kernel call
+    (:func:`torquemin.kernels._numba.planar_bounded_preview`). When the task and the
+    box (or the joint limits) cannot all hold, ``fallback`` (the numpy relaxation)
+    runs. ``None`` when DAQP's C solver cannot be called from the kernels."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts = bounded_constants(ctx.problem, params, binding.settings)
+    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+                    params.preview_samples)
+    kernel = kernels.compiled().planar_bounded_preview
+    arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
+    no_slack = _no_slack(2)
+
+    def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        out = np.empty(3 * n + 3)
+        kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, arm, line,
+               consts, now(t), out, address)
+        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+
+    return step
+
+
+def bounded_preview_control(ctx: FastContext, params: Any,
+                            fallback: StepFunction) -> ControlFunction | None:
+    """:func:`bounded_preview_step` with the planar model in the same kernel call
+    (:func:`torquemin.kernels._numba.control_bounded_preview`); on a fallback the
+    snapshot is taken and ``fallback`` runs."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts = bounded_constants(ctx.problem, params, binding.settings)
+    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+                    params.preview_samples)
+    kernel = kernels.compiled().control_bounded_preview
+    problem, robot = ctx.problem, ctx.problem.robot
+    arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
+    no_slack = _no_slack(2)
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
+        out = np.empty(3 * n + 3)
+        kernel(q, qd, arm, line, consts, now(t), out, address)
+        step = _bounded_step(out, n, no_slack)
+        if step is None:
+            snap = robot.snapshot(q, qd)
+            return fallback(problem, snap, t), snap.x
+        return step, out[3 * n:3 * n + 2]
+
+    return control
+
+
+def _subtracting_task(robot: Any) -> bool:
+    """Whether ``robot``'s task error is ``x_desired - x`` with ``x`` the task's (m,)
+    value (the planar arm; a Pinocchio robot's ``planar`` and ``position`` tasks)."""
+    return isinstance(robot, PlanarArm) or (isinstance(robot, PinocchioRobot)
+                                            and robot.task != "pose")
+
+
+def bounded_preview_step_any_robot(problem: Problem, params: Any,
+                                   fallback: StepFunction) -> StepFunction | None:
+    """MBPB, MBPBD and MBPBR on any robot: the previewed models from ``robot.snapshot``
+    in Python, the QP and DAQP's solve in one kernel call; the task rows computed in
+    the kernel for a plain line and a task error ``x_d - x``
+    (:func:`torquemin.kernels._numba.line_bounded_preview`), else from the problem in
+    Python (:func:`torquemin.kernels._numba.bounded_preview_core`). ``fallback`` when
+    stage 1 does not apply. ``None`` when DAQP's C solver cannot be called."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    consts = bounded_constants(problem, params, binding.settings)
+    horizon, N = params.preview_steps * problem.dt, params.preview_samples
+    nb = kernels.compiled()
+    address = binding.address
+    robot, trajectory = problem.robot, problem.trajectory
+    n, m = robot.n_joints, robot.task_dim
+    no_slack = _no_slack(m)
+    f = np.ascontiguousarray
+    # the previewed models: filled anew at every step (the kernel copies them)
+    Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
+    gs, Js, xdd = np.empty((N, n)), np.empty((N, m, n)), np.empty((N, m))
+
+    def previews(snap: Snapshot) -> None:
+        for j in range(1, N + 1):
+            p = robot.snapshot(snap.q + snap.qd * (j * horizon), snap.qd)
+            Ms[j - 1], Ss[j - 1], gs[j - 1], Js[j - 1] = p.M, p.S, p.g, p.J
+
+    if is_plain_line(trajectory) and _subtracting_task(robot) and m == len(trajectory.start):
+        line = np.concatenate([_contiguous(trajectory.start),
+                               _contiguous(trajectory.displacement),
+                               _contiguous(problem.kp).ravel(), _contiguous(problem.kd).ravel()])
+        now = _line_now(trajectory, horizon, N)
+        kernel = nb.line_bounded_preview
+
+        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            previews(snap)
+            out = np.empty(3 * n + 3)
+            # the snapshot's arrays as they are (float64; numba takes any layout)
+            kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, Ms, Ss,
+                   gs, Js, line, consts, now(t), out, address)
+            return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+
+        return step
+
+    core = nb.bounded_preview_core
+
+    def general_step(problem: Problem, snap: Snapshot, t: float) -> Step:
+        previews(snap)
+        for j in range(1, N + 1):
+            xdd[j - 1] = problem.reference(t + j * horizon)[2]
+        b0 = problem.task_acceleration(snap, t) - snap.h
+        out = np.empty(3 * n + 3)
+        core(f(snap.q, dtype=np.float64), f(snap.qd, dtype=np.float64),
+             f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
+             f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
+             f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
+        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+
+    return general_step
