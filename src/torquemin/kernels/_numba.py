@@ -590,3 +590,340 @@ def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
         q, qd, M, S, g, K, inertia, lengths, mu, gx, gy, dt, start, disp, s1, v1, a1, kp,
         velocity_feedback, lower, upper)
     _write(out, n, qdd, tau, tau_future, x, status)
+
+
+# ------------------------------------------------------------------ mpc
+# The per-step work of :mod:`torquemin.methods.mpc` on a planar arm following a plain
+# bang-bang or quintic line (``kind`` 0 or 1): knots, the shifted nominal and the
+# horizon QP, each the same arithmetic as its numpy reference (named in the docstring;
+# the tests compare them). The method's tolerances come in as arguments (``eps`` is
+# ``mpc.TIME_EPS``, ``growth`` ``mpc.KNOT_GROWTH``).
+@njit(cache=True)
+def mpc_knot_times(t, dt, duration, spacing, rest_knots, min_intervals, breakpoints,
+                   first_spacing, growth, eps):
+    """:func:`torquemin.methods.mpc.knot_times` [s]."""
+    first = t + dt
+    end = max(duration, first) + rest_knots * spacing
+    span = end - first
+    offsets = np.empty(16)
+    count = 0
+    total = 0.0
+    step = min(first_spacing, spacing)
+    while total < span - eps or count < min_intervals - 1:
+        if count == offsets.size:
+            grown = np.empty(2 * offsets.size)
+            grown[:count] = offsets[:count]
+            offsets = grown
+        total += step
+        offsets[count] = total
+        count += 1
+        step = min(step * growth, spacing)
+    sliding = first + offsets[:count]
+    if count >= min_intervals:
+        sliding = sliding[sliding <= end + eps]
+    candidates = np.empty(breakpoints.size + 2)
+    candidates[:breakpoints.size] = breakpoints
+    candidates[breakpoints.size] = duration
+    candidates[breakpoints.size + 1] = duration + rest_knots * spacing
+    fixed = candidates[candidates > first + 0.5 * dt]
+    if fixed.size:
+        keep = np.ones(sliding.size, dtype=np.bool_)
+        for i in range(sliding.size):
+            near = np.inf
+            for b in fixed:
+                near = min(near, abs(sliding[i] - b))
+            keep[i] = not near < 0.5 * dt
+        sliding = sliding[keep]
+    grid = np.unique(np.concatenate((sliding, fixed)))
+    out = np.empty(grid.size + 2)
+    out[0] = t
+    out[1] = first
+    out[2:] = grid
+    return out
+
+
+@njit(cache=True)
+def line_position(start, disp, duration, kind, t):
+    """``x_d(t)`` [m] of a plain line (``Line.sample``): ``kind`` 0 the bang-bang timing
+    law, 1 the quintic."""
+    if t < 0.0:
+        return start.copy()
+    if t >= duration:
+        return start + disp
+    tau = t / duration
+    if kind == 0:
+        if tau <= 0.5:
+            s = 2 * tau**2
+        else:
+            r = 1.0 - tau
+            s = 1 - 2 * r**2
+    else:
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    return start + disp * s
+
+
+@njit(cache=True)
+def mpc_condensed_maps(times):
+    """:func:`torquemin.methods.mpc.condensed_maps`: ``(Bv, Bp)`` (K + 1, K)."""
+    K = times.size - 1
+    Bv = np.zeros((K + 1, K))
+    Bp = np.zeros((K + 1, K))
+    for j in range(K + 1):
+        for i in range(min(j, K)):
+            D = times[i + 1] - times[i]
+            Bv[j, i] = D
+            Bp[j, i] = D * (times[j] - times[i] - 0.5 * D)
+    return Bv, Bp
+
+
+@njit(cache=True)
+def mpc_shifted_nominal(times, plan_times, plan_accelerations):
+    """:func:`torquemin.methods.mpc.shifted_nominal` (K, n) [rad/s^2]."""
+    P, n = plan_accelerations.shape
+    area = np.zeros((P + 1, n))
+    for k in range(P):
+        D = plan_times[k + 1] - plan_times[k]
+        for a in range(n):
+            area[k + 1, a] = area[k, a] + plan_accelerations[k, a] * D
+    K = times.size - 1
+    out = np.empty((K, n))
+    for a in range(n):
+        at = np.interp(times, plan_times, area[:, a].copy())
+        for i in range(K):
+            out[i, a] = (at[i + 1] - at[i]) / (times[i + 1] - times[i])
+    return out
+
+
+@njit(cache=True)
+def mpc_moved(times, z, nominal):
+    """``max |Bp (z - nominal)|`` [rad] (the trust test of ``MPC.reference_step``)."""
+    K, n = nominal.shape
+    Bv, Bp = mpc_condensed_maps(times)
+    moved = 0.0
+    for j in range(K + 1):
+        for a in range(n):
+            v = 0.0
+            for i in range(K):
+                v += Bp[j, i] * (z[i * n + a] - nominal[i, a])
+            moved = max(moved, abs(v))
+    return moved
+
+
+@njit(cache=True)
+def _crossing(a, b, jumps, eps):
+    for j in jumps:
+        if a + eps < j <= b + eps:
+            return True
+    return False
+
+
+@njit(cache=True)
+def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind,
+                   tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
+                   block_first, torque_rate, has_previous, previous, jumps, eps, equality):
+    """:func:`torquemin.methods.mpc.horizon_qp` (without the trust region) for a planar
+    arm and a plain line, the model at the knots by :func:`planar_model`, ``(M0, S0,
+    g0)`` the snapshot's. ``H`` and ``f`` from the block structure of ``G`` (``G_ji =
+    D_i S_j`` below the diagonal, ``M_j`` on it). Returns ``(H, f, C, lower, upper,
+    sense, G, w, E, e0, radius, block_rows, rest_rows, box_rows)``."""
+    n = q.size
+    m = 2
+    K = times.size - 1
+    size = K * n
+    nn = n * n
+    Karm = arm[:nn].reshape((n, n))
+    inertia = arm[nn:nn + n]
+    lengths = arm[nn + n:nn + 2 * n]
+    mu = arm[nn + 2 * n:nn + 3 * n]
+    gx = arm[nn + 3 * n]
+    gy = arm[nn + 3 * n + 1]
+    D = times[1:] - times[:-1]
+    Bv, Bp = mpc_condensed_maps(times)
+    # the linearisation point and the model along it
+    Ms = np.empty((K, n, n))
+    Ss = np.empty((K, n, n))
+    gs = np.empty((K, n))
+    Js = np.empty((K + 1, m, n))
+    xs = np.empty((K + 1, m))
+    Ms[0] = M0
+    Ss[0] = S0
+    gs[0] = g0
+    for j in range(1, K + 1):
+        qb = np.empty(n)
+        qdb = np.empty(n)
+        for a in range(n):
+            v = 0.0
+            p = 0.0
+            for i in range(K):
+                v += Bv[j, i] * nominal[i, a]
+                p += Bp[j, i] * nominal[i, a]
+            qdb[a] = qd[a] + v
+            qb[a] = q[a] + (times[j] - times[0]) * qd[a] + p
+        Mj, Sj, gj, Jj, hj, xj = planar_model(qb, qdb, Karm, inertia, lengths, mu, gx, gy)
+        if j < K:
+            Ms[j] = Mj
+            Ss[j] = Sj
+            gs[j] = gj
+        Js[j] = Jj
+        xs[j] = xj
+    # torques tau = G z + w
+    G = np.zeros((size, size))
+    w = np.empty(size)
+    for i in range(K):
+        for r in range(n):
+            v = 0.0
+            for c in range(n):
+                v += Ss[i, r, c] * qd[c]
+                G[i * n + r, i * n + c] = Ms[i, r, c]
+            w[i * n + r] = v + gs[i, r]
+            for l in range(i):
+                for c in range(n):
+                    G[i * n + r, l * n + c] = Ss[i, r, c] * D[l]
+    # H = G^T W G, f = G^T W w (W = D_i per block): with P_l = sum_{j>l} D_j S_j^T S_j,
+    # H_ll = D_l M_l^T M_l + D_l^2 P_l, H_il = D_i D_l (S_l^T M_l + P_l) for i < l
+    H = np.zeros((size, size))
+    f = np.zeros(size)
+    P = np.zeros((n, n))
+    p = np.zeros(n)  # sum_{j>l} D_j S_j^T w_j
+    for l in range(K - 1, -1, -1):
+        SM = np.zeros((n, n))
+        MM = np.zeros((n, n))
+        for r in range(n):
+            for c in range(n):
+                sm = 0.0
+                mmv = 0.0
+                for k in range(n):
+                    sm += Ss[l, k, r] * Ms[l, k, c]
+                    mmv += Ms[l, k, r] * Ms[l, k, c]
+                SM[r, c] = sm + P[r, c]
+                MM[r, c] = mmv
+        for r in range(n):
+            for c in range(n):
+                H[l * n + r, l * n + c] = D[l] * MM[r, c] + D[l] * D[l] * P[r, c]
+            mw = 0.0
+            for k in range(n):
+                mw += Ms[l, k, r] * w[l * n + k]
+            f[l * n + r] = D[l] * mw + D[l] * p[r]
+        for i in range(l):
+            for r in range(n):
+                for c in range(n):
+                    v = D[i] * D[l] * SM[r, c]
+                    H[i * n + r, l * n + c] = v
+                    H[l * n + c, i * n + r] = v
+        # fold interval l into the suffix sums for the intervals before it
+        for r in range(n):
+            for c in range(n):
+                v = 0.0
+                for k in range(n):
+                    v += Ss[l, k, r] * Ss[l, k, c]
+                P[r, c] += D[l] * v
+            v = 0.0
+            for k in range(n):
+                v += Ss[l, k, r] * w[l * n + k]
+            p[r] += D[l] * v
+    for r in range(size):  # the diagonal blocks exactly symmetric, as 0.5 (H + H^T)
+        for c in range(r + 1, size):
+            v = 0.5 * (H[r, c] + H[c, r])
+            H[r, c] = v
+            H[c, r] = v
+    # task errors e_j = E_j z + e0_j, knots 1..K
+    E = np.zeros((K * m, size))
+    e0 = np.empty(K * m)
+    for j in range(1, K + 1):
+        xd = line_position(start, disp, duration, kind, times[j])
+        for d in range(m):
+            row = (j - 1) * m + d
+            v = 0.0
+            for i in range(j):
+                for c in range(n):
+                    coefficient = Js[j, d, c] * Bp[j, i]
+                    E[row, i * n + c] = coefficient
+                    v += coefficient * nominal[i, c]
+            e0[row] = (xs[j, d] - xd[d]) - v
+    # the tube at knots 2..K
+    sides = Dt.shape[0]
+    radius = np.empty(K - 1)
+    for j in range(2, K + 1):
+        ramp = min(1.0, (times[j] - times[1]) / spacing)
+        if times[j] >= duration - eps:
+            ramp = 0.0
+        radius[j - 2] = apothem * tube * (1.0 - tube_margin * ramp)
+    # rest at the knots j >= 2 at or past the end of the motion
+    rest_count = 0
+    for j in range(2, K + 1):
+        if times[j] >= duration - eps:
+            rest_count += 1
+    nr = rest_count * n
+    nb = n if block_first else 0
+    # torque rows: the box (interval 1 dropped with block_first), then the rate rows
+    box_count = K - 1 if block_first else K
+    rate_free = np.zeros(max(K - 1, 0), dtype=np.bool_)
+    rate_count = 0
+    with_previous = False
+    if torque_rate > 0:
+        for i in range(K - 1):
+            rate_free[i] = _crossing(times[i], times[i + 1], jumps, eps)
+            if not rate_free[i]:
+                rate_count += 1
+        with_previous = has_previous and not _crossing(times[0] - D[0], times[0], jumps, eps)
+    ng = n * (box_count + rate_count + (1 if with_previous else 0))
+    nt = (K - 1) * sides
+    rows = nb + nr + ng + nt
+    C = np.zeros((rows, size))
+    lower = np.zeros(rows)
+    upper = np.zeros(rows)
+    sense = np.zeros(rows, dtype=np.intc)
+    for r in range(nb):
+        C[r, r] = 1.0
+        C[r, n + r] = -1.0
+    row = nb
+    for j in range(2, K + 1):
+        if times[j] >= duration - eps:
+            for a in range(n):
+                for i in range(K):
+                    C[row, i * n + a] = Bv[j, i]
+                lower[row] = -qd[a]
+                upper[row] = -qd[a]
+                row += 1
+    for r in range(nb + nr):
+        sense[r] = equality
+    for i in range(K):
+        if block_first and i == 1:
+            continue
+        for a in range(n):
+            C[row] = G[i * n + a]
+            lower[row] = tau_lower[a] - w[i * n + a]
+            upper[row] = tau_upper[a] - w[i * n + a]
+            row += 1
+    if torque_rate > 0:
+        if with_previous:
+            for a in range(n):
+                step = torque_rate * (0.5 * (tau_upper[a] - tau_lower[a])) * D[0]
+                C[row] = G[a]
+                lower[row] = previous[a] - step - w[a]
+                upper[row] = previous[a] + step - w[a]
+                row += 1
+        for i in range(K - 1):
+            if rate_free[i]:
+                continue
+            for a in range(n):
+                half = 0.5 * (tau_upper[a] - tau_lower[a])
+                width = torque_rate * (D[i] * half)
+                top = (i + 1) * n + a
+                offset = w[top] - w[i * n + a]
+                for c in range(size):
+                    C[row, c] = G[top, c] - G[i * n + a, c]
+                lower[row] = -width - offset
+                upper[row] = width - offset
+                row += 1
+    for j in range(2, K + 1):
+        for s in range(sides):
+            te0 = 0.0
+            for d in range(m):
+                te0 += e0[(j - 1) * m + d] * Dt[s, d]
+                for c in range(size):
+                    C[row, c] += Dt[s, d] * E[(j - 1) * m + d, c]
+            lower[row] = -radius[j - 2] - te0
+            upper[row] = radius[j - 2] - te0
+            row += 1
+    return H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng

@@ -76,12 +76,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin.errors import NumericalBreakdown
-from torquemin.methods.base import Method, require
+from torquemin.methods import fast
+from torquemin.methods.base import Method, StepFunction, require
 from torquemin.core.step import Status, Step
 from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot
+from torquemin.core.trajectories import BangBangLine, QuinticLine
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
 #: ``0.5 w sigma^2`` with ``w`` this times the mean diagonal of the torque Hessian
@@ -571,3 +574,134 @@ class MPC(Method):
         slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
         return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
                     task_slack=slack)
+
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """On a planar arm following a plain bang-bang or quintic line: the knots, the
+        shifted nominal and the horizon QP built by numba kernels
+        (:class:`CompiledHorizon`), the same QP as :func:`horizon_qp`, solved by the same
+        :func:`solve_horizon`; elsewhere ``None``."""
+        horizon = CompiledHorizon.of(problem, self.params)
+        if horizon is None:
+            return None
+
+        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            return self._compiled_step_at(horizon, problem, snap, t)
+
+        return step
+
+    def _compiled_step_at(self, horizon: "CompiledHorizon", problem: Problem,
+                          snap: Snapshot, t: float) -> Step:
+        """:meth:`reference_step` with the compiled pieces of ``horizon``."""
+        p = self.params
+        n = snap.q.size
+        mem = self._memory
+        if mem.problem is not problem:
+            mem.problem, mem.t = problem, -math.inf
+            mem.breakpoints = reference_breakpoints(problem)
+        times = horizon.knots(t, mem.breakpoints)
+        previous = None
+        iterations = p.iterations
+        if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+            nominal = horizon.shifted(times, mem.times, mem.accelerations)
+            previous = mem.torque
+        else:
+            nominal = following_nominal(problem, snap, times)
+            iterations = p.cold_iterations
+        jumps = np.array([*mem.breakpoints, problem.trajectory.duration])
+        for _ in range(iterations):
+            hqp = horizon.build(snap, times, nominal, previous, jumps)
+            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+            moved = horizon.moved(times, sol.z, nominal)
+            if p.trust > 0 and moved > p.trust:
+                hqp = with_trust(hqp, nominal, p.trust)
+                sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
+                moved = p.trust
+            nominal = sol.z.reshape(-1, n)
+            if moved < COLD_TOLERANCE:
+                break
+        qdd = nominal[0].copy()
+        tau = snap.M @ qdd + snap.n
+        mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
+        mem.torque = tau
+        torques = hqp.torques(sol.z)
+        slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
+                    task_slack=slack)
+
+
+#: The kernels' codes of the timing laws they cover (``line_position`` in the kernels).
+LINE_KINDS = ((BangBangLine, 0), (QuinticLine, 1))
+
+
+class CompiledHorizon:
+    """The compiled pieces of the mpc step for one problem on a planar arm following a
+    plain bang-bang or quintic line (:mod:`torquemin.kernels`): :meth:`knots` is
+    :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`, :meth:`build`
+    :func:`horizon_qp` (without the trust region) and :meth:`moved` the trust test of
+    :meth:`MPC.reference_step`, each to rounding."""
+
+    def __init__(self, problem: Problem, params: Any, kind: int) -> None:
+        ctx = fast.planar_line_context(problem)
+        assert ctx is not None
+        self.kernels = kernels.compiled()
+        self.problem, self.params, self.kind = problem, params, kind
+        self.arm = ctx.packed_arm
+        self.start, self.displacement = ctx.start, ctx.displacement
+        self.lower, self.upper = ctx.lower, ctx.upper
+        self.duration = float(problem.trajectory.duration)
+        self.dt = float(problem.dt)
+        self.tube_D, self.apothem = tube_directions(2, params.tube_sides)
+        self.tube_D = np.ascontiguousarray(self.tube_D)
+
+    @classmethod
+    def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
+        """The compiled pieces for ``problem``, or ``None`` where the kernels do not
+        cover it (no numba, not a planar arm, not a plain bang-bang or quintic line)."""
+        if fast.planar_line_context(problem) is None:
+            return None
+        trajectory = type(problem.trajectory)
+        for line, kind in LINE_KINDS:
+            if issubclass(trajectory, line) and trajectory.timing is line.timing:
+                return cls(problem, params, kind)
+        return None
+
+    def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
+        """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
+        p = self.params
+        return self.kernels.mpc_knot_times(
+            float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
+            p.min_intervals, np.asarray(breakpoints, dtype=np.float64), p.first_spacing,
+            KNOT_GROWTH, TIME_EPS)
+
+    def shifted(self, times: np.ndarray, plan_times: np.ndarray,
+                plan_accelerations: np.ndarray) -> np.ndarray:
+        """:func:`shifted_nominal` (K, n) [rad/s^2]."""
+        return self.kernels.mpc_shifted_nominal(times, plan_times,
+                                                np.ascontiguousarray(plan_accelerations))
+
+    def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
+        """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
+        return float(self.kernels.mpc_moved(times, np.ascontiguousarray(z),
+                                            np.ascontiguousarray(nominal)))
+
+    def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
+              previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
+        """:func:`horizon_qp` at ``snap`` with the method's parameters (trust 0),
+        ``previous_torque`` (n,) [N m] or ``None``, ``jumps`` [s]."""
+        p = self.params
+        has_previous = previous_torque is not None
+        previous = (np.ascontiguousarray(previous_torque, dtype=np.float64) if has_previous
+                    else np.zeros(snap.q.size))
+        (H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr,
+         ng) = self.kernels.mpc_horizon_qp(
+            np.ascontiguousarray(snap.q, dtype=np.float64),
+            np.ascontiguousarray(snap.qd, dtype=np.float64),
+            np.ascontiguousarray(snap.M), np.ascontiguousarray(snap.S),
+            np.ascontiguousarray(snap.g), np.ascontiguousarray(nominal, dtype=np.float64),
+            times, self.arm, self.start, self.displacement, self.duration, self.kind,
+            self.lower, self.upper, self.tube_D, self.apothem, p.tube, p.tube_margin,
+            p.knot_spacing, p.block_first, p.torque_rate, has_previous, previous,
+            np.asarray(jumps, dtype=np.float64), TIME_EPS, EQUALITY)
+        return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
+                         G=G, w=w, block_rows=int(nb), rest_rows=int(nr), box_rows=int(ng),
+                         tube_D=self.tube_D, tube_E=E, tube_e0=e0, tube_radius=radius)
