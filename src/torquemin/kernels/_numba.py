@@ -710,6 +710,56 @@ def mpc_moved(times, z, nominal):
 
 
 @njit(cache=True)
+def _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J, x):
+    """:func:`planar_model`'s ``M, S, g, J, x`` written into the given arrays, the same
+    arithmetic, no allocation (``work`` (2, n, n) and (4, n) scratch: ``work[0]``)."""
+    n = q.size
+    A = work[0]
+    B = work[1]
+    theta = work[2, 0]
+    c = work[2, 1]
+    s = work[2, 2]
+    thetad = work[2, 3]
+    acc = 0.0
+    accd = 0.0
+    for i in range(n):
+        acc += q[i]
+        accd += qd[i]
+        theta[i] = acc
+        thetad[i] = accd
+    for i in range(n):
+        c[i] = np.cos(theta[i])
+        s[i] = np.sin(theta[i])
+    for j in range(n):
+        for k in range(n):
+            A[j, k] = K[j, k] * (c[j] * c[k] + s[j] * s[k])
+            B[j, k] = K[j, k] * (s[j] * c[k] - c[j] * s[k]) * thetad[k]
+        A[j, j] += inertia[j]
+    for i in range(n - 2, -1, -1):
+        for j in range(n):
+            A[i, j] += A[i + 1, j]
+            B[i, j] += B[i + 1, j]
+    for j in range(n - 2, -1, -1):
+        for i in range(n):
+            A[i, j] += A[i, j + 1]
+            B[i, j] += B[i, j + 1]
+    x[0] = 0.0
+    x[1] = 0.0
+    for i in range(n):
+        M[i] = A[i]
+        S[i] = B[i]
+        g[i] = mu[i] * (gx * s[i] - gy * c[i])
+        x[0] += lengths[i] * c[i]
+        x[1] += lengths[i] * s[i]
+        J[0, i] = -(lengths[i] * s[i])
+        J[1, i] = lengths[i] * c[i]
+    for i in range(n - 2, -1, -1):
+        g[i] += g[i + 1]
+        J[0, i] += J[0, i + 1]
+        J[1, i] += J[1, i + 1]
+
+
+@njit(cache=True)
 def _crossing(a, b, jumps, eps):
     for j in jumps:
         if a + eps < j <= b + eps:
@@ -748,9 +798,13 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
     Ms[0] = M0
     Ss[0] = S0
     gs[0] = g0
+    qb = np.empty(n)
+    qdb = np.empty(n)
+    work = np.empty((3, max(n, 4), n))
+    Mj = np.empty((n, n))
+    Sj = np.empty((n, n))
+    gj = np.empty(n)
     for j in range(1, K + 1):
-        qb = np.empty(n)
-        qdb = np.empty(n)
         for a in range(n):
             v = 0.0
             p = 0.0
@@ -759,13 +813,12 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
                 p += Bp[j, i] * nominal[i, a]
             qdb[a] = qd[a] + v
             qb[a] = q[a] + (times[j] - times[0]) * qd[a] + p
-        Mj, Sj, gj, Jj, hj, xj = planar_model(qb, qdb, Karm, inertia, lengths, mu, gx, gy)
         if j < K:
-            Ms[j] = Mj
-            Ss[j] = Sj
-            gs[j] = gj
-        Js[j] = Jj
-        xs[j] = xj
+            _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Ms[j],
+                               Ss[j], gs[j], Js[j], xs[j])
+        else:
+            _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Mj, Sj,
+                               gj, Js[j], xs[j])
     # torques tau = G z + w
     G = np.zeros((size, size))
     w = np.empty(size)
@@ -785,9 +838,9 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
     f = np.zeros(size)
     P = np.zeros((n, n))
     p = np.zeros(n)  # sum_{j>l} D_j S_j^T w_j
+    SM = np.empty((n, n))
+    MM = np.empty((n, n))
     for l in range(K - 1, -1, -1):
-        SM = np.zeros((n, n))
-        MM = np.zeros((n, n))
         for r in range(n):
             for c in range(n):
                 sm = 0.0
@@ -821,11 +874,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
             for k in range(n):
                 v += Ss[l, k, r] * w[l * n + k]
             p[r] += D[l] * v
-    for r in range(size):  # the diagonal blocks exactly symmetric, as 0.5 (H + H^T)
-        for c in range(r + 1, size):
-            v = 0.5 * (H[r, c] + H[c, r])
-            H[r, c] = v
-            H[c, r] = v
+    # (H is symmetric as built: MM and P are, term by term)
     # task errors e_j = E_j z + e0_j, knots 1..K
     E = np.zeros((K * m, size))
     e0 = np.empty(K * m)
@@ -891,7 +940,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
         if block_first and i == 1:
             continue
         for a in range(n):
-            C[row] = G[i * n + a]
+            C[row, :(i + 1) * n] = G[i * n + a, :(i + 1) * n]
             lower[row] = tau_lower[a] - w[i * n + a]
             upper[row] = tau_upper[a] - w[i * n + a]
             row += 1
@@ -899,7 +948,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
         if with_previous:
             for a in range(n):
                 step = torque_rate * (0.5 * (tau_upper[a] - tau_lower[a])) * D[0]
-                C[row] = G[a]
+                C[row, :n] = G[a, :n]
                 lower[row] = previous[a] - step - w[a]
                 upper[row] = previous[a] + step - w[a]
                 row += 1
@@ -911,7 +960,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
                 width = torque_rate * (D[i] * half)
                 top = (i + 1) * n + a
                 offset = w[top] - w[i * n + a]
-                for c in range(size):
+                for c in range((i + 2) * n):
                     C[row, c] = G[top, c] - G[i * n + a, c]
                 lower[row] = -width - offset
                 upper[row] = width - offset
@@ -921,7 +970,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
             te0 = 0.0
             for d in range(m):
                 te0 += e0[(j - 1) * m + d] * Dt[s, d]
-                for c in range(size):
+                for c in range(j * n):
                     C[row, c] += Dt[s, d] * E[(j - 1) * m + d, c]
             lower[row] = -radius[j - 2] - te0
             upper[row] = radius[j - 2] - te0
