@@ -1,0 +1,147 @@
+"""Per-step wall time of ``mpc`` on the report's 3R arm, before and after its compiled
+path (issues 11 and 15: median step <= 150 us, control step <= 100 us), in one run.
+
+``before`` is the method as it was without a compiled step: :meth:`MPC.reference_step`
+(the numpy build of the horizon QP, the planar model through ``robot.snapshot``'s
+kernel); ``after`` is :meth:`MPC.compiled_step` (knots, shifted nominal and QP built by
+the numba kernels), the same DAQP call. Both run the same closed loops, alternating run
+by run, until at least ``--steps`` steps of each are timed, on ``short`` and ``long``,
+at the default ``knot_spacing`` and at 0.1 s. Printed: the load average before and
+after, the median and 90th percentile of the step (``step_time_us``) and of the whole
+control step (snapshot plus step, ``control_step_us``), the median time inside DAQP
+per step, and after / before. ``--check`` also compares the compiled and the plain
+numpy reference closed loops (``kernels.reference_path()``) on short, long and planar4r
+and prints their largest differences.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_step.py [--steps 1000] [--spacings 0.1]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_step.py --check
+
+A benchmark, not a test: it never fails on a timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+import torquemin as tm  # noqa: E402
+from torquemin import kernels  # noqa: E402
+from torquemin.methods import mpc  # noqa: E402
+
+TARGET_STEP_US = 150.0
+TARGET_CONTROL_US = 100.0
+
+
+class DaqpClock:
+    """Wraps ``mpc.solve_qp`` (the DAQP call of every horizon QP) and sums its wall time
+    [ns] per control step (the wrapper only times; the arguments pass unchanged)."""
+
+    def __init__(self) -> None:
+        self.total = 0
+        self.original = mpc.solve_qp
+
+    def __enter__(self) -> "DaqpClock":
+        def timed(*args, **kwargs):
+            start = time.perf_counter_ns()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.total += time.perf_counter_ns() - start
+
+        mpc.solve_qp = timed
+        return self
+
+    def __exit__(self, *exc) -> None:
+        mpc.solve_qp = self.original
+
+
+def one_run(problem, spacing: float | None, compiled: bool):
+    """One closed loop: ``(step_us, control_us, daqp_us_per_step)``."""
+    params = {} if spacing is None else {"knot_spacing": spacing}
+    method = tm.make_method("mpc", **params)
+    if not compiled:
+        method.compiled_step = lambda p: None  # type: ignore[method-assign]
+    with DaqpClock() as clock:
+        result = tm.simulate(problem, method)
+    if result.error is not None:
+        raise SystemExit(f"the run failed: {result.error}")
+    step = result.step_time_ns / 1e3
+    model = getattr(result, "model_time_ns", None)
+    control = step + model / 1e3 if model is not None else step
+    return step, control, clock.total / 1e3 / result.steps
+
+
+def measure(scenario: str, spacing: float | None, steps: int) -> dict[str, dict]:
+    problem = tm.load_scenario(scenario).problem()
+    pools: dict[str, dict[str, list]] = {label: {"step": [], "control": [], "daqp": []}
+                                         for label in ("before", "after")}
+    for label, compiled in (("before", False), ("after", True)):  # warm-up (compilation)
+        one_run(problem, spacing, compiled)
+    while min(len(pool["step"]) for pool in pools.values()) < steps:
+        for label, compiled in (("before", False), ("after", True)):
+            step, control, daqp = one_run(problem, spacing, compiled)
+            pools[label]["step"].extend(step)
+            pools[label]["control"].extend(control)
+            pools[label]["daqp"].append(daqp)
+    return pools
+
+
+def check(spacing: float | None) -> None:
+    params = {} if spacing is None else {"knot_spacing": spacing}
+    for scenario in ("short", "long", "planar4r"):
+        problem = tm.load_scenario(scenario).problem()
+        fast = tm.simulate(problem, tm.make_method("mpc", **params))
+        with kernels.reference_path():
+            ref = tm.simulate(problem, tm.make_method("mpc", **params))
+        limit = float(np.max(problem.robot.torque_upper))
+        dq = max(np.abs(fast.q - ref.q).max(), np.abs(fast.qd - ref.qd).max())
+        dtau = np.abs(fast.tau - ref.tau).max() / limit
+        print(f"check {scenario:8s} knot_spacing {spacing or 'default'}: {fast.steps} steps, "
+              f"max |dq|, |dqd| {dq:.1e}, max |dtau| / limit {dtau:.1e}, same status "
+              f"{np.array_equal(fast.status, ref.status)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1000, help="timed steps per path, at least")
+    parser.add_argument("--scenarios", nargs="+", default=["short", "long"])
+    parser.add_argument("--spacings", nargs="+", default=["default", "0.1"],
+                        help="knot_spacing values [s] ('default': the method's)")
+    parser.add_argument("--check", action="store_true",
+                        help="compare compiled and reference closed loops instead")
+    args = parser.parse_args()
+    spacings = [None if s == "default" else float(s) for s in args.spacings]
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if args.check:
+        for spacing in spacings:
+            check(spacing)
+    else:
+        print(f"{'scenario':8s} {'spacing':>7s} {'path':6s} {'steps':>6s} "
+              f"{'step med':>9s} {'p90':>8s} {'control med':>11s} {'p90':>8s} "
+              f"{'daqp/step':>9s}   [us]")
+        for scenario in args.scenarios:
+            for spacing in spacings:
+                pools = measure(scenario, spacing, args.steps)
+                label = "default" if spacing is None else f"{spacing:g}"
+                medians = {}
+                for path, pool in pools.items():
+                    step, control = np.asarray(pool["step"]), np.asarray(pool["control"])
+                    medians[path] = float(np.median(step)), float(np.median(control))
+                    print(f"{scenario:8s} {label:>7s} {path:6s} {step.size:6d} "
+                          f"{np.median(step):9.1f} {np.percentile(step, 90):8.1f} "
+                          f"{np.median(control):11.1f} {np.percentile(control, 90):8.1f} "
+                          f"{np.mean(pool['daqp']):9.1f}")
+                ratio = medians["after"][0] / medians["before"][0]
+                print(f"{scenario:8s} {label:>7s} after / before (median step) {ratio:.2f}; "
+                      f"targets: step {TARGET_STEP_US:.0f} us, control {TARGET_CONTROL_US:.0f} us")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()

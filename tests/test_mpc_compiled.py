@@ -1,0 +1,142 @@
+"""mpc's compiled path (:class:`torquemin.methods.mpc.CompiledHorizon`) against the numpy
+reference: the knots, the shifted nominal and every array of the horizon QP at random
+states, nominals and times (near the reference's switch, the end of the motion and past
+it), with and without ``block_first`` and the torque rate; then whole closed loops."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import torquemin as tm
+from torquemin import kernels
+
+pytest.importorskip("daqp")
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="no compiled kernels "
+                                "(numba missing or TORQUEMIN_NO_NUMBA)")
+
+from torquemin.methods.mpc import (MPC, CompiledHorizon, horizon_qp, knot_times,  # noqa: E402
+                                   reference_breakpoints, shifted_nominal)
+
+ARRAYS = ("H", "f", "C", "lower", "upper", "G", "w", "tube_E", "tube_e0", "tube_radius")
+
+
+def times_to_check(problem, rng):
+    T, dt = problem.trajectory.duration, problem.dt
+    fixed = [0.0, 0.5 * T - 1e-4, 0.5 * T - 0.5 * dt, 0.5 * T, 0.5 * T + 3e-4, T - 2 * dt,
+             T - dt, T - 1e-10, T, T + 0.05, T + 1.0]
+    return fixed + list(rng.uniform(0.0, T, size=3))
+
+
+@pytest.mark.parametrize("scenario", ["short", "planar4r", "quintic"])
+def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
+    if scenario == "quintic":
+        base = tm.load_scenario("short")
+        line = base.problem().trajectory
+        quintic = tm.QuinticLine(line.start, line.displacement, 0.8)
+        problem = tm.Problem(robot=base.robot, trajectory=quintic, dt=base.dt,
+                             kp=base.problem().kp, kd=base.problem().kd)
+    else:
+        problem = tm.load_scenario(scenario).problem()
+    robot = problem.robot
+    n, T = robot.n_joints, problem.trajectory.duration
+    breakpoints = reference_breakpoints(problem)
+    jumps = np.array([*breakpoints, T])
+    for spacing in (0.025, 0.1):
+        params = MPC.Params(knot_spacing=spacing)
+        horizon = CompiledHorizon.of(problem, params)
+        assert horizon is not None
+        for t in times_to_check(problem, rng):
+            times = horizon.knots(t, breakpoints)
+            reference = knot_times(t, problem.dt, T, spacing, params.rest_knots,
+                                   params.min_intervals, breakpoints, params.first_spacing)
+            assert np.array_equal(times, reference), t
+            K = times.size - 1
+            q = robot.q0 + rng.normal(scale=0.2, size=n)
+            qd = rng.normal(scale=0.5, size=n)
+            nominal = rng.normal(size=(K, n))
+            previous_plan = knot_times(max(t - problem.dt, 0.0), problem.dt, T, spacing,
+                                       params.rest_knots, params.min_intervals, breakpoints,
+                                       params.first_spacing)
+            plan = rng.normal(size=(previous_plan.size - 1, n))
+            np.testing.assert_allclose(horizon.shifted(times, previous_plan, plan),
+                                       shifted_nominal(times, previous_plan, plan),
+                                       rtol=1e-12, atol=1e-12 * np.abs(plan).max())
+            for block_first in (False, True):
+                for rate in (0.0, 40.0):
+                    for previous in (None, rng.normal(scale=5.0, size=n)):
+                        variant = dataclasses.replace(params, block_first=block_first,
+                                                      torque_rate=rate)
+                        fast = CompiledHorizon.of(problem, variant).build(
+                            robot.snapshot(q, qd), times, nominal, previous, jumps)
+                        with kernels.reference_path():
+                            ref = horizon_qp(problem, robot.snapshot(q, qd), times, nominal,
+                                             variant.tube, variant.tube_sides,
+                                             variant.tube_margin, spacing, block_first,
+                                             rate, previous, tuple(jumps))
+                        for name in ARRAYS:
+                            a, b = getattr(fast, name), getattr(ref, name)
+                            assert a.shape == b.shape, (name, t)
+                            scale = float(np.abs(b).max()) if b.size else 0.0
+                            assert np.allclose(a, b, rtol=0, atol=1e-12 * scale), (name, t)
+                        assert np.array_equal(fast.sense, ref.sense)
+                        assert (fast.block_rows, fast.rest_rows, fast.box_rows) == \
+                            (ref.block_rows, ref.rest_rows, ref.box_rows)
+                        z = rng.normal(size=K * n)
+                        moved = np.abs(horizon_bp(times) @ (z.reshape(-1, n) - nominal)).max()
+                        assert horizon.moved(times, z, nominal) == pytest.approx(moved,
+                                                                                 rel=1e-12)
+
+
+def horizon_bp(times):
+    from torquemin.methods.mpc import condensed_maps
+
+    return condensed_maps(times)[1]
+
+
+@pytest.mark.parametrize("scenario, params", [("short", {}),
+                                              ("planar4r", {"knot_spacing": 0.1}),
+                                              ("long", {"knot_spacing": 0.1})])
+def test_compiled_and_reference_closed_loops_agree(scenario, params):
+    """The whole run of the compiled path equals the numpy reference's to 1e-9 (joint
+    states [rad, rad/s]) and 1e-9 of the torque limits [N m], the same status at every
+    step (long and planar4r at ``knot_spacing`` 0.1: their reference runs at the default
+    take 5 to 20 s; benchmarks/mpc_step.py --check compares the defaults)."""
+    problem = tm.load_scenario(scenario).problem()
+    limit = float(np.max(problem.robot.torque_upper))
+    method = tm.make_method("mpc", **params)
+    assert method.compiled_step(problem) is not None
+    fast = tm.simulate(problem, method)
+    with kernels.reference_path():
+        ref = tm.simulate(problem, tm.make_method("mpc", **params))
+    assert fast.error is None and ref.error is None
+    assert np.array_equal(fast.status, ref.status)
+    for series, atol in (("q", 1e-9), ("qd", 1e-9), ("qdd", 1e-9 * limit), ("tau", 1e-9 * limit),
+                         ("tau_future", 1e-9 * limit)):
+        assert np.allclose(getattr(fast, series), getattr(ref, series), rtol=0,
+                           atol=atol), series
+
+
+def test_no_compiled_path_outside_plain_planar_lines():
+    """The reference path: inside ``kernels.reference_path()``, and for a line whose
+    timing law the kernels do not know."""
+    problem = tm.load_scenario("short").problem()
+    method = tm.make_method("mpc")
+    with kernels.reference_path():
+        snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
+        method.step(problem, snap, 0.0)
+        assert method._dispatch[2] == method.reference_step
+
+    class Eased(tm.QuinticLine):
+        def timing(self, tau):
+            s, ds, dds = super().timing(tau)
+            return s, ds, dds
+
+    line = problem.trajectory
+    eased = tm.Problem(robot=problem.robot, dt=problem.dt, kp=problem.kp, kd=problem.kd,
+                       trajectory=Eased(line.start, line.displacement, 0.8))
+    assert CompiledHorizon.of(eased, method.params) is None
+    assert method.compiled_step(eased) is None
+    assert method.compiled_step(problem) is not None
