@@ -607,7 +607,7 @@ class MPC(Method):
         else:
             nominal = following_nominal(problem, snap, times)
             iterations = p.cold_iterations
-        jumps = np.array([*mem.breakpoints, problem.trajectory.duration])
+        jumps = horizon.jumps(mem.breakpoints)
         for _ in range(iterations):
             hqp = horizon.build(snap, times, nominal, previous, jumps)
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing)
@@ -624,7 +624,10 @@ class MPC(Method):
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
         mem.torque = tau
         torques = hqp.torques(sol.z)
-        slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        if sol.status == Status.INFEASIBLE_RELAXED:
+            slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        else:  # no slack: the zeros of the first knot, as the argmax of zeros picks
+            slack = sol.task_slack[0]
         return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
                     task_slack=slack)
 
@@ -664,6 +667,14 @@ class CompiledHorizon:
             if issubclass(trajectory, line) and trajectory.timing is line.timing:
                 return cls(problem, params, kind)
         return None
+
+    def jumps(self, breakpoints: Sequence[float]) -> np.ndarray:
+        """The times [s] where the reference acceleration jumps: ``breakpoints`` and the
+        end of the motion (kept from the last call while ``breakpoints`` is the same)."""
+        if getattr(self, "_jumps_of", None) is not breakpoints:
+            self._jumps_of = breakpoints
+            self._jumps = np.array([*breakpoints, self.duration], dtype=np.float64)
+        return self._jumps
 
     def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
