@@ -8,8 +8,8 @@ the numba kernels), the same DAQP call. Both run the same closed loops, alternat
 by run, until at least ``--steps`` steps of each are timed, on ``short`` and ``long``,
 at the default ``knot_spacing`` and at 0.1 s. Printed: the load average before and
 after, the median and 90th percentile of the step (``step_time_us``) and of the whole
-control step (snapshot plus step, ``control_step_us``), the median time inside DAQP
-per step, and after / before. ``--check`` also compares the compiled and the plain
+control step (snapshot plus step, ``control_step_us``), the median time of one DAQP
+call (``solve_qp``: most steps make one), and after / before. ``--check`` also compares the compiled and the plain
 numpy reference closed loops (``kernels.reference_path()``) on short, long and planar4r
 and prints their largest differences.
 
@@ -39,11 +39,11 @@ TARGET_CONTROL_US = 100.0
 
 
 class DaqpClock:
-    """Wraps ``mpc.solve_qp`` (the DAQP call of every horizon QP) and sums its wall time
-    [ns] per control step (the wrapper only times; the arguments pass unchanged)."""
+    """Wraps ``mpc.solve_qp`` (the DAQP call of every horizon QP) and keeps the wall time
+    [ns] of every call (the wrapper only times; the arguments pass unchanged)."""
 
     def __init__(self) -> None:
-        self.total = 0
+        self.calls: list[int] = []
         self.original = mpc.solve_qp
 
     def __enter__(self) -> "DaqpClock":
@@ -52,7 +52,7 @@ class DaqpClock:
             try:
                 return self.original(*args, **kwargs)
             finally:
-                self.total += time.perf_counter_ns() - start
+                self.calls.append(time.perf_counter_ns() - start)
 
         mpc.solve_qp = timed
         return self
@@ -62,7 +62,7 @@ class DaqpClock:
 
 
 def one_run(problem, spacing: float | None, compiled: bool):
-    """One closed loop: ``(step_us, control_us, daqp_us_per_step)``."""
+    """One closed loop: ``(step_us, control_us, daqp_us)``, the last one per DAQP call."""
     params = {} if spacing is None else {"knot_spacing": spacing}
     method = tm.make_method("mpc", **params)
     if not compiled:
@@ -74,7 +74,7 @@ def one_run(problem, spacing: float | None, compiled: bool):
     step = result.step_time_ns / 1e3
     model = getattr(result, "model_time_ns", None)
     control = step + model / 1e3 if model is not None else step
-    return step, control, clock.total / 1e3 / result.steps
+    return step, control, np.asarray(clock.calls) / 1e3
 
 
 def measure(scenario: str, spacing: float | None, steps: int) -> dict[str, dict]:
@@ -88,7 +88,7 @@ def measure(scenario: str, spacing: float | None, steps: int) -> dict[str, dict]
             step, control, daqp = one_run(problem, spacing, compiled)
             pools[label]["step"].extend(step)
             pools[label]["control"].extend(control)
-            pools[label]["daqp"].append(daqp)
+            pools[label]["daqp"].extend(daqp)
     return pools
 
 
@@ -124,7 +124,7 @@ def main() -> None:
     else:
         print(f"{'scenario':8s} {'spacing':>7s} {'path':6s} {'steps':>6s} "
               f"{'step med':>9s} {'p90':>8s} {'control med':>11s} {'p90':>8s} "
-              f"{'daqp/step':>9s}   [us]")
+              f"{'daqp med/call':>13s}   [us]")
         for scenario in args.scenarios:
             for spacing in spacings:
                 pools = measure(scenario, spacing, args.steps)
@@ -136,7 +136,7 @@ def main() -> None:
                     print(f"{scenario:8s} {label:>7s} {path:6s} {step.size:6d} "
                           f"{np.median(step):9.1f} {np.percentile(step, 90):8.1f} "
                           f"{np.median(control):11.1f} {np.percentile(control, 90):8.1f} "
-                          f"{np.mean(pool['daqp']):9.1f}")
+                          f"{np.median(pool['daqp']):13.1f}")
                 ratio = medians["after"][0] / medians["before"][0]
                 print(f"{scenario:8s} {label:>7s} after / before (median step) {ratio:.2f}; "
                       f"targets: step {TARGET_STEP_US:.0f} us, control {TARGET_CONTROL_US:.0f} us")
