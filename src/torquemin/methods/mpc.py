@@ -83,12 +83,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin.errors import NumericalBreakdown
-from torquemin.methods.base import Method, require
+from torquemin.methods import fast
+from torquemin.methods.base import Method, StepFunction, require
 from torquemin.core.step import Status, Step
 from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot, limits_of
+from torquemin.core.trajectories import BangBangLine, QuinticLine
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
 #: ``0.5 w sigma^2`` with ``w`` this times the mean diagonal of the torque Hessian
@@ -575,58 +578,76 @@ class MPC(Method):
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
-        p = self.params
         mem = self._memory
         if mem.problem is not problem:
             mem.problem, mem.t = problem, -math.inf
             mem.breakpoints = reference_breakpoints(problem)
-        return knot_times(t, problem.dt, problem.trajectory.duration, p.knot_spacing,
-                          p.rest_knots, p.min_intervals, mem.breakpoints, p.first_spacing)
+        return NumpyHorizon(problem, self.params).knots(t, mem.breakpoints)
 
     def build(self, problem: Problem, snap: Snapshot, t: float,
               nominal: np.ndarray | None = None) -> HorizonQP:
         """The QP of the step at ``t`` linearised about ``nominal`` (K, n) [rad/s^2]
         (default: the shifted previous solution, or :func:`following_nominal`, as
-        reference_step)."""
+        reference_step), with the joint limits and the trust region."""
         times = self.knots(problem, t)
+        mem = self._memory
         if nominal is None:
-            shifted = self._nominal(problem, times, t)
-            nominal = following_nominal(problem, snap, times) if shifted is None else shifted
+            if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+                nominal = shifted_nominal(times, mem.times, mem.accelerations)
+            else:
+                nominal = following_nominal(problem, snap, times)
         p = self.params
         return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                           p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust,
                           joint_limits=p.joint_limits)
 
-    def _nominal(self, problem: Problem, times: np.ndarray, t: float) -> np.ndarray | None:
-        mem = self._memory
-        if mem.problem is problem and abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
-            return shifted_nominal(times, mem.times, mem.accelerations)
-        return None
-
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (module docstring), numpy and DAQP."""
+        return self._step(NumpyHorizon(problem, self.params), problem, snap, t)
+
+    def compiled_step(self, problem: Problem) -> StepFunction | None:
+        """On a planar arm following a plain bang-bang or quintic line: the knots, the
+        shifted nominal and the horizon QP built by numba kernels
+        (:class:`CompiledHorizon`), the same QP as :func:`horizon_qp`, solved by the same
+        :func:`solve_horizon`; elsewhere ``None``."""
+        horizon = CompiledHorizon.of(problem, self.params)
+        if horizon is None:
+            return None
+
+        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            return self._step(horizon, problem, snap, t)
+
+        return step
+
+    def _step(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
+              snap: Snapshot, t: float) -> Step:
+        """One step with the pieces of ``horizon`` (numpy or compiled, the same
+        arithmetic): the cold start or the shifted plan, the QP solves (the trust region
+        where a plan leaves it), the plan kept for the next step."""
         p = self.params
         n = snap.q.size
-        times = self.knots(problem, t)
-        nominal = self._nominal(problem, times, t)
         mem = self._memory
+        if mem.problem is not problem:
+            mem.problem, mem.t = problem, -math.inf
+            mem.breakpoints = reference_breakpoints(problem)
+        times = horizon.knots(t, mem.breakpoints)
         previous = None
         iterations = p.iterations
-        if nominal is None:
+        if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+            nominal = horizon.shifted(times, mem.times, mem.accelerations)
+            previous = mem.torque
+        else:
             nominal = following_nominal(problem, snap, times)
             iterations = p.cold_iterations
-        else:
-            previous = mem.torque
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
-        Bp = condensed_maps(times)[1]
+        jumps = horizon.jumps(mem.breakpoints)
         for _ in range(iterations):
-            hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
-                             p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
-                             previous, (*mem.breakpoints, problem.trajectory.duration),
-                             joint_limits=p.joint_limits)
+            hqp = horizon.build(snap, times, nominal, previous, jumps)
+            if p.joint_limits:
+                hqp = with_joint_limits(hqp, snap, problem.robot)
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
-            moved = float(np.abs(Bp @ (sol.z - nominal.ravel()).reshape(-1, n)).max())
+            moved = horizon.moved(times, sol.z, nominal)
             if p.trust > 0 and moved > p.trust:
                 # the plan left the region where its linearisation holds: again, inside
                 hqp = with_trust(hqp, nominal, p.trust)
@@ -641,6 +662,136 @@ class MPC(Method):
         mem.torque = tau
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
         torques = hqp.torques(sol.z)
-        slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        if sol.status == Status.INFEASIBLE_RELAXED:
+            slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
+        else:  # no slack: zeros
+            slack = sol.task_slack[0]
         return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
                     task_slack=slack)
+
+
+class NumpyHorizon:
+    """The numpy pieces of the mpc step for one problem (the reference path):
+    :meth:`knots` :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`,
+    :meth:`build` :func:`horizon_qp` (without the trust region and the joint limits)
+    and :meth:`moved` the largest joint move [rad] of a plan at the knots;
+    :class:`CompiledHorizon` has the same methods."""
+
+    def __init__(self, problem: Problem, params: Any) -> None:
+        self.problem, self.params = problem, params
+
+    def jumps(self, breakpoints: Sequence[float]) -> np.ndarray:
+        """The times [s] where the reference acceleration jumps: ``breakpoints`` and the
+        end of the motion."""
+        return np.array([*breakpoints, self.problem.trajectory.duration], dtype=float)
+
+    def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
+        """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
+        p, problem = self.params, self.problem
+        return knot_times(t, problem.dt, problem.trajectory.duration, p.knot_spacing,
+                          p.rest_knots, p.min_intervals, breakpoints, p.first_spacing)
+
+    def shifted(self, times: np.ndarray, plan_times: np.ndarray,
+                plan_accelerations: np.ndarray) -> np.ndarray:
+        """:func:`shifted_nominal` (K, n) [rad/s^2]."""
+        return shifted_nominal(times, plan_times, plan_accelerations)
+
+    def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
+        """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
+        n = nominal.shape[1]
+        Bp = condensed_maps(times)[1]
+        return float(np.abs(Bp @ (z - nominal.ravel()).reshape(-1, n)).max())
+
+    def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
+              previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
+        """:func:`horizon_qp` at ``snap`` with the method's parameters."""
+        p = self.params
+        return horizon_qp(self.problem, snap, times, nominal, p.tube, p.tube_sides,
+                          p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
+                          previous_torque, tuple(jumps))
+
+
+#: The kernels' codes of the timing laws they cover (``line_position`` in the kernels).
+LINE_KINDS = ((BangBangLine, 0), (QuinticLine, 1))
+
+
+class CompiledHorizon:
+    """The compiled pieces of the mpc step for one problem on a planar arm following a
+    plain bang-bang or quintic line (:mod:`torquemin.kernels`): :meth:`knots` is
+    :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`, :meth:`build`
+    :func:`horizon_qp` (without the trust region) and :meth:`moved` the trust test of
+    :meth:`MPC.reference_step`, each to rounding."""
+
+    def __init__(self, problem: Problem, params: Any, kind: int) -> None:
+        ctx = fast.planar_line_context(problem)
+        assert ctx is not None
+        self.kernels = kernels.compiled()
+        self.problem, self.params, self.kind = problem, params, kind
+        self.arm = ctx.packed_arm
+        self.start, self.displacement = ctx.start, ctx.displacement
+        self.lower, self.upper = ctx.lower, ctx.upper
+        self.duration = float(problem.trajectory.duration)
+        self.dt = float(problem.dt)
+        self.tube_D, self.apothem = tube_directions(2, params.tube_sides)
+        self.tube_D = np.ascontiguousarray(self.tube_D)
+
+    @classmethod
+    def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
+        """The compiled pieces for ``problem``, or ``None`` where the kernels do not
+        cover it (no numba, not a planar arm, not a plain bang-bang or quintic line)."""
+        if fast.planar_line_context(problem) is None:
+            return None
+        trajectory = type(problem.trajectory)
+        for line, kind in LINE_KINDS:
+            if issubclass(trajectory, line) and trajectory.timing is line.timing:
+                return cls(problem, params, kind)
+        return None
+
+    def jumps(self, breakpoints: Sequence[float]) -> np.ndarray:
+        """The times [s] where the reference acceleration jumps: ``breakpoints`` and the
+        end of the motion (kept from the last call while ``breakpoints`` is the same)."""
+        if getattr(self, "_jumps_of", None) is not breakpoints:
+            self._jumps_of = breakpoints
+            self._jumps = np.array([*breakpoints, self.duration], dtype=np.float64)
+        return self._jumps
+
+    def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
+        """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
+        p = self.params
+        return self.kernels.mpc_knot_times(
+            float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
+            p.min_intervals, np.asarray(breakpoints, dtype=np.float64), p.first_spacing,
+            KNOT_GROWTH, TIME_EPS)
+
+    def shifted(self, times: np.ndarray, plan_times: np.ndarray,
+                plan_accelerations: np.ndarray) -> np.ndarray:
+        """:func:`shifted_nominal` (K, n) [rad/s^2]."""
+        return self.kernels.mpc_shifted_nominal(times, plan_times,
+                                                np.ascontiguousarray(plan_accelerations))
+
+    def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
+        """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
+        return float(self.kernels.mpc_moved(times, np.ascontiguousarray(z),
+                                            np.ascontiguousarray(nominal)))
+
+    def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
+              previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
+        """:func:`horizon_qp` at ``snap`` with the method's parameters (trust 0),
+        ``previous_torque`` (n,) [N m] or ``None``, ``jumps`` [s]."""
+        p = self.params
+        has_previous = previous_torque is not None
+        previous = (np.ascontiguousarray(previous_torque, dtype=np.float64) if has_previous
+                    else np.zeros(snap.q.size))
+        (H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr,
+         ng) = self.kernels.mpc_horizon_qp(
+            np.ascontiguousarray(snap.q, dtype=np.float64),
+            np.ascontiguousarray(snap.qd, dtype=np.float64),
+            np.ascontiguousarray(snap.M), np.ascontiguousarray(snap.S),
+            np.ascontiguousarray(snap.g), np.ascontiguousarray(nominal, dtype=np.float64),
+            times, self.arm, self.start, self.displacement, self.duration, self.kind,
+            self.lower, self.upper, self.tube_D, self.apothem, p.tube, p.tube_margin,
+            p.knot_spacing, p.block_first, p.torque_rate, has_previous, previous,
+            np.asarray(jumps, dtype=np.float64), TIME_EPS, EQUALITY)
+        return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
+                         G=G, w=w, block_rows=int(nb), rest_rows=int(nr), box_rows=int(ng),
+                         tube_D=self.tube_D, tube_E=E, tube_e0=e0, tube_radius=radius)
