@@ -109,6 +109,20 @@ def test_trust_rows_are_the_knot_positions_about_the_nominal():
                                - trusted.lower[-trusted.trust_rows:], 0.2)
 
 
+@pytest.mark.parametrize("block_first", [False, True])
+def test_rate_rows_are_the_rows_the_rate_adds(block_first):
+    scenario = load_scenario("short")
+    problem = scenario.problem()
+    snap = scenario.robot.snapshot(scenario.robot.q0, np.array([0.3, -0.2, 0.1]))
+    times = knot_times(0.1, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
+    nominal = np.zeros((times.size - 1, 3))
+    plain = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025, block_first)
+    rated = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025, block_first,
+                       40.0, np.ones(3), (problem.trajectory.duration / 2,))
+    assert plain.rate_rows == 0
+    assert rated.rate_rows == rated.box_rows - plain.box_rows > 0
+
+
 def test_cold_start_follows_the_task():
     scenario = load_scenario("planar4r")
     problem = scenario.problem()

@@ -216,6 +216,12 @@ class HorizonQP:
     trust_rows: int = 0
     limit_rows: int = 0
 
+    @property
+    def rate_rows(self) -> int:
+        """How many of the ``box_rows`` are torque-rate rows (after the box's own: one
+        per joint and interval, but interval 1's where ``block_rows``)."""
+        return self.box_rows - (self.H.shape[0] - self.block_rows)
+
     def torques(self, z: np.ndarray) -> np.ndarray:
         """``(K, n)`` the linearised torques of ``z`` [N m] (row 0 exact)."""
         n = self.w.size // (self.times.size - 1)
@@ -445,6 +451,15 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
         rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows))
     if hqp.limit_rows:  # the joint limits go before the box (a state already past them)
         rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows))
+    if hqp.rate_rows or nb:
+        # last, the torque rate and a_0 = a_1 (with the box of the current interval and
+        # the rate from the last torque, they can leave no acceleration at all where the
+        # arm is fast: the Coriolis torque alone changes by more than the rate allows);
+        # the box rows stay (interval 1 has none then, a_0 = a_1 had made it redundant:
+        # its torque is the next step's to plan again; the applied one keeps its box)
+        box_end = nb + nr + hqp.box_rows
+        rows.append(np.r_[nb:box_end - hqp.rate_rows,
+                          box_end:hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows])
     sol2 = sol
     for keep in rows:
         # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
