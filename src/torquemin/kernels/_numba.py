@@ -220,8 +220,10 @@ def planar_model(q, qd, K, inertia, lengths, mu, gx, gy):
 
 # ------------------------------------------------------------------ closed forms
 @njit(cache=True)
-def _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
-    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference."""
+def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
+    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference ``x_d =
+    start + disp s`` (:meth:`torquemin.core.problem.Problem.task_acceleration` minus
+    ``h``)."""
     m = J.shape[0]
     vel = matvec(J, qd)
     ev = np.empty(m)
@@ -270,7 +272,7 @@ def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_s
                damping):
     """MTN, MTND and MTNB: :func:`torque_deviation` for the task acceleration with
     feedback and ``tau_ref = mid - damping M qd``. Returns ``(qdd, tau, status)``."""
-    b = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     tau_ref = mid - damping * matvec(M, qd)
     return torque_deviation(M, matvec(S, qd) + g, J, b, tau_ref, weight_sqrt)
 
@@ -330,7 +332,7 @@ def planar_preview(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, sta
                                           gx, gy)
     m = J.shape[0]
     b = np.empty(2 * m)
-    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     dJqd = matvec(Jp - J, qd)
     for i in range(m):
         b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
@@ -361,7 +363,7 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
     A[m:, :n] = Jp - J
     A[m:, n:] = Jp
     b = np.empty(2 * m)
-    b[:m] = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     dJqd = matvec(Jp - J, qd)
     for i in range(m):
         b[m + i] = disp[i] * a_preview - dJqd[i] / T
@@ -929,7 +931,7 @@ def planar_bounded_preview(q, qd, M, S, g, J, h, x, arm, line, consts, line_now,
     N = accel.size
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
-    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    b0 = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     Ms, Ss, gs, Js = _planar_previews(q, qd, K, inertia, lengths, mu, gx, gy,
                                       consts[BC_HORIZON], N)
     xdd = np.empty((N, 2))
@@ -964,7 +966,7 @@ def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, 
     start, disp = line[:m], line[m:2 * m]
     kp = line[2 * m:2 * m + m * m].reshape((m, m))
     kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
-    b0 = _task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    b0 = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     xdd = np.empty((N, m))
     for j in range(N):
         xdd[j] = disp * accel[j]

@@ -24,7 +24,8 @@ from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, matvec, mm, preview_solve,
-                                      spd_inverse_checked, tmatvec, torque_deviation)
+                                      spd_inverse_checked, task_rhs, tmatvec,
+                                      torque_deviation)
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
                                          STATUS_SOLVER_INEXACT)
@@ -333,24 +334,6 @@ def _unpack_line(line, n, m):
     kd = line[2 * m + m * m:2 * m + 2 * m * m].reshape((m, m))
     o = 2 * m + 2 * m * m
     return start, disp, kp, kd, line[o:o + n], line[o + n:o + 2 * n]
-
-
-@njit(cache=True)
-def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
-    """``xdd_d + K_D (xd_d - J qd) + K_P (x_d - x) - h`` for the line reference ``x_d =
-    start + disp s`` (:meth:`torquemin.core.problem.Problem.task_acceleration` minus
-    ``h``)."""
-    m = J.shape[0]
-    vel = matvec(J, qd)
-    ev = np.empty(m)
-    ep = np.empty(m)
-    for i in range(m):
-        ev[i] = disp[i] * v - vel[i]
-        ep[i] = (start[i] + disp[i] * s) - x[i]
-    b = matvec(kd, ev) + matvec(kp, ep)
-    for i in range(m):
-        b[i] = disp[i] * a + b[i] - h[i]
-    return b
 
 
 @njit(cache=True)
