@@ -488,14 +488,16 @@ def _suffix1_rows(A):
 # ``out`` = (qdd, tau, tau_future (n each), x (2), status): one array in, no tuple of
 # arrays out, so the call from Python costs little.
 @njit(cache=True)
-def _unpack(arm, line, n):
+def _unpack_arm(arm, n):
+    """``(K, inertia, lengths, mu, gx, gy)`` of the packed ``arm``."""
     nn = n * n
-    K = arm[:nn].reshape((n, n))
-    inertia = arm[nn:nn + n]
-    lengths = arm[nn + n:nn + 2 * n]
-    mu = arm[nn + 2 * n:nn + 3 * n]
-    gx = arm[nn + 3 * n]
-    gy = arm[nn + 3 * n + 1]
+    return (arm[:nn].reshape((n, n)), arm[nn:nn + n], arm[nn + n:nn + 2 * n],
+            arm[nn + 2 * n:nn + 3 * n], arm[nn + 3 * n], arm[nn + 3 * n + 1])
+
+
+@njit(cache=True)
+def _unpack(arm, line, n):
+    K, inertia, lengths, mu, gx, gy = _unpack_arm(arm, n)
     start = line[0:2]
     disp = line[2:4]
     kp = line[4:8].reshape((2, 2))
@@ -1162,13 +1164,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
     m = 2
     K = times.size - 1
     size = K * n
-    nn = n * n
-    Karm = arm[:nn].reshape((n, n))
-    inertia = arm[nn:nn + n]
-    lengths = arm[nn + n:nn + 2 * n]
-    mu = arm[nn + 2 * n:nn + 3 * n]
-    gx = arm[nn + 3 * n]
-    gy = arm[nn + 3 * n + 1]
+    Karm, inertia, lengths, mu, gx, gy = _unpack_arm(arm, n)
     D = times[1:] - times[:-1]
     Bv, Bp = mpc_condensed_maps(times)
     # the linearisation point and the model along it
