@@ -361,6 +361,8 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
     viability bound here, as the plan itself stops inside the limits by the end."""
     assert hqp.trust_rows == 0, "the joint limits go before the trust region"
     lo, hi, v = limits_of(robot)
+    if not (np.isfinite(v).any() or np.isfinite(lo).any() or np.isfinite(hi).any()):
+        return hqp  # none (the planar arms by default): nothing to build, every step
     n = snap.q.size
     Bv, Bp = condensed_maps(hqp.times)
     elapsed = (hqp.times - hqp.times[0])[1:]
