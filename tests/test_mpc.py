@@ -40,6 +40,25 @@ def test_knots(t):
             assert np.isclose(times, fixed).any()
 
 
+@pytest.mark.parametrize("t", [0.0, 0.4, 1.5, 1.79])
+def test_far_knots(t):
+    """Past ``near_span`` the spacing doubles from ``knot_spacing`` up to ``far_spacing``
+    and never beyond; before it, the knots are those of the uniform grid."""
+    duration, dt, spacing, far, near = 1.822, 1e-3, 0.025, 0.1, 0.25
+    uniform = knot_times(t, dt, duration, spacing, 1, 3, (duration / 2,), 0.005)
+    times = knot_times(t, dt, duration, spacing, 1, 3, (duration / 2,), 0.005, far, near)
+    cut = t + dt + near
+    np.testing.assert_array_equal(times[times <= cut], uniform[uniform <= cut])
+    gaps = np.diff(times)
+    assert gaps.max() <= far + 1e-12 and np.all(gaps > 0.5 * dt - 1e-12)
+    assert gaps[times[:-1] < cut].max() <= spacing + 1e-12
+    if duration - t > near + 4 * far:  # a long way to go: the far spacing is reached
+        assert np.isclose(gaps, far).any() and times.size < uniform.size
+    for fixed in (duration / 2, duration, duration + spacing):
+        if fixed > t + 1.5 * dt:
+            assert np.isclose(times, fixed).any()
+
+
 def test_condensed_maps_are_constant_acceleration_integration():
     rng = np.random.default_rng(3)
     times = np.array([0.0, 1e-3, 6e-3, 16e-3, 41e-3])
@@ -123,13 +142,15 @@ def test_rate_rows_are_the_rows_the_rate_adds(block_first):
     assert rated.rate_rows == rated.box_rows - plain.box_rows > 0
 
 
-def test_cold_start_follows_the_task():
+@pytest.mark.parametrize("cold_start", ["pinv", "mtnd", "mbpbr"])
+def test_cold_start_follows_the_task(cold_start):
     scenario = load_scenario("planar4r")
     problem = scenario.problem()
     robot = scenario.robot
     snap = robot.snapshot(robot.q0, np.zeros(4))
     times = knot_times(0.0, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
-    nominal = following_nominal(problem, snap, times)
+    nominal = following_nominal(problem, snap, times,
+                                MPC(cold_start=cold_start).follower())
     Bv, Bp = condensed_maps(times)
     q = robot.q0 + Bp @ nominal
     errors = [np.linalg.norm(robot.task_value(qj) - problem.reference(tj)[0])
@@ -185,6 +206,7 @@ def test_params_validated():
     from torquemin.errors import MethodError
 
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
-                {"knot_spacing": -1.0}, {"min_intervals": 1}, {"trust": -0.1}):
+                {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
+                {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)

@@ -44,14 +44,15 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
     n, T = robot.n_joints, problem.trajectory.duration
     breakpoints = reference_breakpoints(problem)
     jumps = np.array([*breakpoints, T])
-    for spacing in (0.025, 0.1):
-        params = MPC.Params(knot_spacing=spacing)
+    for spacing, far in ((0.025, 0.025), (0.1, 0.1), (0.025, 0.1)):
+        params = MPC.Params(knot_spacing=spacing, far_spacing=far)
         horizon = CompiledHorizon.of(problem, params)
         assert horizon is not None
         for t in times_to_check(problem, rng):
             times = horizon.knots(t, breakpoints)
             reference = knot_times(t, problem.dt, T, spacing, params.rest_knots,
-                                   params.min_intervals, breakpoints, params.first_spacing)
+                                   params.min_intervals, breakpoints, params.first_spacing,
+                                   far, params.near_span)
             assert np.array_equal(times, reference), t
             K = times.size - 1
             q = robot.q0 + rng.normal(scale=0.2, size=n)
@@ -59,7 +60,7 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
             nominal = rng.normal(size=(K, n))
             previous_plan = knot_times(max(t - problem.dt, 0.0), problem.dt, T, spacing,
                                        params.rest_knots, params.min_intervals, breakpoints,
-                                       params.first_spacing)
+                                       params.first_spacing, far, params.near_span)
             plan = rng.normal(size=(previous_plan.size - 1, n))
             np.testing.assert_allclose(horizon.shifted(times, previous_plan, plan),
                                        shifted_nominal(times, previous_plan, plan),

@@ -984,7 +984,7 @@ def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, 
 # ``mpc.TIME_EPS``, ``growth`` ``mpc.KNOT_GROWTH``).
 @njit(cache=True)
 def mpc_knot_times(t, dt, duration, spacing, rest_knots, min_intervals, breakpoints,
-                   first_spacing, growth, eps):
+                   first_spacing, far_spacing, near_span, growth, eps):
     """:func:`torquemin.methods.mpc.knot_times` [s]."""
     first = t + dt
     end = max(duration, first) + rest_knots * spacing
@@ -1001,7 +1001,7 @@ def mpc_knot_times(t, dt, duration, spacing, rest_knots, min_intervals, breakpoi
         total += step
         offsets[count] = total
         count += 1
-        step = min(step * growth, spacing)
+        step = min(step * growth, spacing if total < near_span - eps else far_spacing)
     sliding = first + offsets[:count]
     if count >= min_intervals:
         sliding = sliding[sliding <= end + eps]

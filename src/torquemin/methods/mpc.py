@@ -11,7 +11,10 @@ by up to 0.9 of a limit per step on ``short``). Fixed knots sit where the refere
 acceleration jumps (:func:`reference_breakpoints`, a bang-bang line's switch), at the end
 of the motion ``T_f`` and ``rest_knots`` spacings after it; a sliding knot within half a
 control step of a fixed one gives way to it. Once the motion is over the horizon keeps
-``rest_knots`` spacings, and always at least ``min_intervals`` intervals.
+``rest_knots`` spacings, and always at least ``min_intervals`` intervals. Beyond
+``near_span`` [s] after ``tau_1`` the spacing may double again up to ``far_spacing``
+(equal to ``knot_spacing`` by default: no far knots): the plan far ahead is re-planned
+many times before it is reached, and the QP's cost grows with the cube of its knots.
 
 The variables are the joint accelerations ``a_i`` [rad/s^2], constant over interval
 ``i`` (length ``D_i``). With them the knot states are linear (condensed, exact for
@@ -49,9 +52,16 @@ can hardly change any more.
 
 At the first step of a run (no previous solution) the QP is solved up to
 ``cold_iterations`` times, each re-linearised about the last solution (a few SQP
-iterations), starting from the arm following the task with the least joint acceleration
-(:func:`following_nominal`; starting from rest put the first linearisation a whole motion
-away from the tube); afterwards ``iterations`` times per step (default 1: real-time
+iterations), starting from the arm following the task (``cold_start``;
+:func:`following_nominal`; starting from rest put the first linearisation a whole
+motion away from the tube): by default with the least joint acceleration (``"pinv"``),
+or under a local method (``"mtnd"``, ``"mbpbr"``). Neither is better everywhere. On
+the vertical arm's study (175 feasible motions) ``"pinv"`` met the goal on 174 and
+``"mtnd"`` on 172 (median ratio to the optimum 1.15 and 1.19); but near a singularity
+(sigma_min(J) 0.2 m/rad) the least acceleration's rollout spun the joints by whole
+turns and put the first linearisation 0.27 m off the task, so that the cold start's QPs
+were all relaxed and the run cost 5.7 times the optimum, where ``"mtnd"`` stayed within
+a millimetre of the task and cost 2.2 times it; afterwards ``iterations`` times per step (default 1: real-time
 iteration). Where a solution moves some joint at some knot more than ``trust`` [rad] away
 from the linearisation point, the same QP is solved again inside that trust region
 (:func:`with_trust`): the linearisation only holds near its point. Without it, on the
@@ -87,6 +97,8 @@ from torquemin import kernels
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
 from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.mbpb import MBPBR
+from torquemin.methods.mtn import MTND
 from torquemin.core.step import Status, Step
 from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
 from torquemin.core.problem import Problem
@@ -110,25 +122,32 @@ KNOT_GROWTH = 2.0
 COLD_TOLERANCE = 1e-7
 #: Tolerance on knot times [s].
 TIME_EPS = 1e-9
+#: The local methods a cold start can follow (``MPC.Params.cold_start``); ``None``:
+#: the least joint acceleration (:func:`following_nominal`).
+COLD_STARTS: dict[str, type[Method] | None] = {"mtnd": MTND, "mbpbr": MBPBR, "pinv": None}
 
 
 def sliding_offsets(span: float, first_spacing: float, spacing: float,
-                    min_count: int) -> np.ndarray:
+                    min_count: int, far_spacing: float | None = None,
+                    near_span: float = math.inf) -> np.ndarray:
     """Offsets [s] of the sliding knots after ``tau_1``: spacings ``first_spacing``,
-    doubling (``KNOT_GROWTH``) up to ``spacing``, then ``spacing``, until past
-    ``span`` [s], at least ``min_count`` of them."""
+    doubling (``KNOT_GROWTH``) up to ``spacing``, then ``spacing`` up to ``near_span``
+    [s] after ``tau_1``, then doubling again up to ``far_spacing`` (default
+    ``spacing``), until past ``span`` [s], at least ``min_count`` of them."""
+    far = spacing if far_spacing is None else max(far_spacing, spacing)
     steps: list[float] = []
     total, step = 0.0, min(first_spacing, spacing)
     while total < span - TIME_EPS or len(steps) < min_count:
         steps.append(step)
         total += step
-        step = min(step * KNOT_GROWTH, spacing)
+        step = min(step * KNOT_GROWTH, spacing if total < near_span - TIME_EPS else far)
     return np.cumsum(steps)
 
 
 def knot_times(t: float, dt: float, duration: float, spacing: float, rest_knots: int,
                min_intervals: int, breakpoints: Sequence[float] = (),
-               first_spacing: float | None = None) -> np.ndarray:
+               first_spacing: float | None = None, far_spacing: float | None = None,
+               near_span: float = math.inf) -> np.ndarray:
     """The knots ``(tau_0 = t, tau_1 = t + dt, sliding...)`` [s] of the step at ``t``
     (module docstring; sliding knots at :func:`sliding_offsets` after ``tau_1``), with
     fixed knots at the reference's ``breakpoints`` [s], at the end of the motion
@@ -138,7 +157,7 @@ def knot_times(t: float, dt: float, duration: float, spacing: float, rest_knots:
     first = t + dt
     end = max(duration, first) + rest_knots * spacing
     sliding = first + sliding_offsets(end - first, first_spacing or spacing, spacing,
-                                      min_intervals - 1)
+                                      min_intervals - 1, far_spacing, near_span)
     sliding = sliding[sliding <= end + TIME_EPS] if sliding.size >= min_intervals else sliding
     fixed = np.array([b for b in (*breakpoints, duration, duration + rest_knots * spacing)
                       if b > first + 0.5 * dt])
@@ -504,12 +523,25 @@ def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
     return np.diff(at, axis=0) / np.diff(times)[:, None]
 
 
-def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray) -> np.ndarray:
-    """The accelerations (K, n) [rad/s^2] of the arm following the task from ``snap``
-    with the least joint acceleration, ``qdd = J^+ (xdd_c - h)`` with the task's PD
-    feedback (:meth:`Problem.task_acceleration`), rolled out in control steps over
-    ``times`` [s] and averaged over each interval: the cold start's first linearisation
-    point (rest would put it a whole motion away from the tube)."""
+def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
+                      follower: Method | None = None) -> np.ndarray:
+    """The accelerations (K, n) [rad/s^2] of the arm following the task from ``snap``,
+    rolled out in control steps over ``times`` [s] and averaged over each interval:
+    the cold start's first linearisation point (rest would put it a whole motion away
+    from the tube). The steps are those of the local method ``follower`` (a fresh
+    instance: its run from ``snap``), or, with ``None``, the least joint acceleration
+    ``qdd = J^+ (xdd_c - h)`` with the task's PD feedback
+    (:meth:`Problem.task_acceleration`). The least acceleration leaves the self-motion
+    undamped: near a singularity (sigma_min(J) 0.2 m/rad) its rollout spun the joints by
+    whole turns and put the first linearisation 0.27 m off the task, where MTND's
+    damped run stays within a millimetre of it (module docstring)."""
+    if follower is None:
+        def law(current: Snapshot, t: float) -> np.ndarray:
+            return np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
+                                   - current.h, rcond=None)[0]
+    else:
+        def law(current: Snapshot, t: float) -> np.ndarray:
+            return follower.step(problem, current, t).qdd
     dt = problem.dt
     count = max(1, int(math.ceil((times[-1] - times[0]) / dt - TIME_EPS)))
     q, qd = snap.q.copy(), snap.qd.copy()
@@ -519,8 +551,7 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray) -> np
         t = times[0] + k * dt
         if k:
             current = problem.robot.snapshot(q, qd)
-        acc[k] = np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
-                                 - current.h, rcond=None)[0]
+        acc[k] = law(current, t)
         qd = qd + dt * acc[k]
         q = q + dt * qd
     plan = times[0] + dt * np.arange(count + 1)
@@ -559,12 +590,19 @@ class MPC(Method):
         tube: float = 2e-3
         knot_spacing: float = 0.025  # [s]: spacing of the knots far ahead
         first_spacing: float = 0.005  # [s]: of the first sliding knots, doubling to the above
+        # [s]: past near_span [s] after the next step the spacing doubles again, from
+        # knot_spacing up to far_spacing (at most; one below knot_spacing: no doubling)
+        far_spacing: float = 0.025
+        near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
         min_intervals: int = 3  # intervals of the horizon, at least (near the end)
         tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
         tube_margin: float = 0.05  # shrink of the polygon after the first knot (0..1)
         iterations: int = 1  # QP solves per step (1: real-time iteration)
         cold_iterations: int = 10  # QP solves at a run's first step, at most
+        # the cold start's first linearisation point: the run of this local method from
+        # the state ("mtnd", "mbpbr"), or "pinv", the least joint acceleration J^+
+        cold_start: str = "pinv"
         # [rad]: trust region, |q_j - qbar_j| <= trust at every knot (0: none)
         trust: float = 0.1
         # the robot's joint position and velocity limits at every knot (where it has them)
@@ -582,8 +620,9 @@ class MPC(Method):
     def validate(self) -> None:
         p = self.params
         require(p.tube > 0, self.name, "tube must be > 0 [m]")
-        require(p.knot_spacing > 0 and p.first_spacing > 0, self.name,
-                "knot_spacing and first_spacing must be > 0 [s]")
+        require(p.knot_spacing > 0 and p.first_spacing > 0 and p.far_spacing > 0,
+                self.name, "knot_spacing, first_spacing and far_spacing must be > 0 [s]")
+        require(p.near_span >= 0, self.name, "near_span must be >= 0 [s]")
         require(p.rest_knots >= 1, self.name, "rest_knots must be >= 1")
         require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
         require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
@@ -592,6 +631,13 @@ class MPC(Method):
         require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
                 "iterations and cold_iterations must be >= 1")
         require(p.trust >= 0, self.name, "trust must be >= 0 [rad] (0: none)")
+        require(p.cold_start in COLD_STARTS, self.name,
+                f"cold_start must be one of {', '.join(COLD_STARTS)}")
+
+    def follower(self) -> Method | None:
+        """A fresh instance of the ``cold_start`` method (``None`` for "pinv")."""
+        kind = COLD_STARTS[self.params.cold_start]
+        return None if kind is None else kind()
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
@@ -612,7 +658,7 @@ class MPC(Method):
             if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
                 nominal = shifted_nominal(times, mem.times, mem.accelerations)
             else:
-                nominal = following_nominal(problem, snap, times)
+                nominal = following_nominal(problem, snap, times, self.follower())
         p = self.params
         return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                           p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust,
@@ -654,7 +700,7 @@ class MPC(Method):
             nominal = horizon.shifted(times, mem.times, mem.accelerations)
             previous = mem.torque
         else:
-            nominal = following_nominal(problem, snap, times)
+            nominal = following_nominal(problem, snap, times, self.follower())
             iterations = p.cold_iterations
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
@@ -706,7 +752,8 @@ class NumpyHorizon:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
         p, problem = self.params, self.problem
         return knot_times(t, problem.dt, problem.trajectory.duration, p.knot_spacing,
-                          p.rest_knots, p.min_intervals, breakpoints, p.first_spacing)
+                          p.rest_knots, p.min_intervals, breakpoints, p.first_spacing,
+                          p.far_spacing, p.near_span)
 
     def shifted(self, times: np.ndarray, plan_times: np.ndarray,
                 plan_accelerations: np.ndarray) -> np.ndarray:
@@ -778,7 +825,7 @@ class CompiledHorizon:
         return self.kernels.mpc_knot_times(
             float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
             p.min_intervals, np.asarray(breakpoints, dtype=np.float64), p.first_spacing,
-            KNOT_GROWTH, TIME_EPS)
+            max(p.far_spacing, p.knot_spacing), p.near_span, KNOT_GROWTH, TIME_EPS)
 
     def shifted(self, times: np.ndarray, plan_times: np.ndarray,
                 plan_accelerations: np.ndarray) -> np.ndarray:
