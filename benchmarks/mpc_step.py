@@ -6,14 +6,15 @@ path (issues 11 and 15: median step <= 150 us, control step <= 100 us), in one r
 kernel); ``after`` is :meth:`MPC.compiled_step` (knots, shifted nominal and QP built by
 the numba kernels), the same DAQP call. Both run the same closed loops, alternating run
 by run, until at least ``--steps`` steps of each are timed, on ``short`` and ``long``,
-at the default ``knot_spacing`` and at 0.1 s. Printed: the load average before and
+at the method's defaults and at each parameter set of ``--variants`` (``KEY=VALUE``
+pairs joined by commas, e.g. ``far_spacing=0.1``; ``default``: none). Printed: the load average before and
 after, the median and 90th percentile of the step (``step_time_us``) and of the whole
 control step (snapshot plus step, ``control_step_us``), the median time of one DAQP
 call (``solve_qp``: most steps make one), and after / before. ``--check`` also compares the compiled and the plain
 numpy reference closed loops (``kernels.reference_path()``) on short, long and planar4r
 and prints their largest differences.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_step.py [--steps 1000] [--spacings 0.1]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_step.py [--steps 1000] [--variants default far_spacing=0.1]
     OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_step.py --check
 
 A benchmark, not a test: it never fails on a timing.
@@ -61,9 +62,18 @@ class DaqpClock:
         mpc.solve_qp = self.original
 
 
-def one_run(problem, spacing: float | None, compiled: bool):
+def parse_variant(text: str) -> dict[str, float]:
+    """``"far_spacing=0.1,knot_spacing=0.05"`` -> its parameters (``"default"``: none)."""
+    if text == "default":
+        return {}
+    pairs = [item.split("=", 1) for item in text.split(",")]
+    if any(len(pair) != 2 for pair in pairs):
+        raise SystemExit(f"--variants: {text!r} is not KEY=VALUE[,KEY=VALUE...] or 'default'")
+    return {key.strip(): float(value) for key, value in pairs}
+
+
+def one_run(problem, params: dict, compiled: bool):
     """One closed loop: ``(step_us, control_us, daqp_us)``, the last one per DAQP call."""
-    params = {} if spacing is None else {"knot_spacing": spacing}
     method = tm.make_method("mpc", **params)
     if not compiled:
         method.compiled_step = lambda p: None  # type: ignore[method-assign]
@@ -77,23 +87,22 @@ def one_run(problem, spacing: float | None, compiled: bool):
     return step, control, np.asarray(clock.calls) / 1e3
 
 
-def measure(scenario: str, spacing: float | None, steps: int) -> dict[str, dict]:
+def measure(scenario: str, params: dict, steps: int) -> dict[str, dict]:
     problem = tm.load_scenario(scenario).problem()
     pools: dict[str, dict[str, list]] = {label: {"step": [], "control": [], "daqp": []}
                                          for label in ("before", "after")}
     for label, compiled in (("before", False), ("after", True)):  # warm-up (compilation)
-        one_run(problem, spacing, compiled)
+        one_run(problem, params, compiled)
     while min(len(pool["step"]) for pool in pools.values()) < steps:
         for label, compiled in (("before", False), ("after", True)):
-            step, control, daqp = one_run(problem, spacing, compiled)
+            step, control, daqp = one_run(problem, params, compiled)
             pools[label]["step"].extend(step)
             pools[label]["control"].extend(control)
             pools[label]["daqp"].extend(daqp)
     return pools
 
 
-def check(spacing: float | None) -> None:
-    params = {} if spacing is None else {"knot_spacing": spacing}
+def check(label: str, params: dict) -> None:
     for scenario in ("short", "long", "planar4r"):
         problem = tm.load_scenario(scenario).problem()
         fast = tm.simulate(problem, tm.make_method("mpc", **params))
@@ -102,7 +111,7 @@ def check(spacing: float | None) -> None:
         limit = float(np.max(problem.robot.torque_upper))
         dq = max(np.abs(fast.q - ref.q).max(), np.abs(fast.qd - ref.qd).max())
         dtau = np.abs(fast.tau - ref.tau).max() / limit
-        print(f"check {scenario:8s} knot_spacing {spacing or 'default'}: {fast.steps} steps, "
+        print(f"check {scenario:8s} {label}: {fast.steps} steps, "
               f"max |dq|, |dqd| {dq:.1e}, max |dtau| / limit {dtau:.1e}, same status "
               f"{np.array_equal(fast.status, ref.status)}")
 
@@ -111,34 +120,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000, help="timed steps per path, at least")
     parser.add_argument("--scenarios", nargs="+", default=["short", "long"])
-    parser.add_argument("--spacings", nargs="+", default=["default", "0.1"],
-                        help="knot_spacing values [s] ('default': the method's)")
+    parser.add_argument("--variants", nargs="+", default=["default", "knot_spacing=0.1"],
+                        help="parameter sets KEY=VALUE[,KEY=VALUE] ('default': the method's)")
     parser.add_argument("--check", action="store_true",
                         help="compare compiled and reference closed loops instead")
     args = parser.parse_args()
-    spacings = [None if s == "default" else float(s) for s in args.spacings]
+    variants = [(text, parse_variant(text)) for text in args.variants]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.check:
-        for spacing in spacings:
-            check(spacing)
+        for label, params in variants:
+            check(label, params)
     else:
-        print(f"{'scenario':8s} {'spacing':>7s} {'path':6s} {'steps':>6s} "
+        print(f"{'scenario':8s} {'variant':>16s} {'path':6s} {'steps':>6s} "
               f"{'step med':>9s} {'p90':>8s} {'control med':>11s} {'p90':>8s} "
               f"{'daqp med/call':>13s}   [us]")
         for scenario in args.scenarios:
-            for spacing in spacings:
-                pools = measure(scenario, spacing, args.steps)
-                label = "default" if spacing is None else f"{spacing:g}"
+            for label, params in variants:
+                pools = measure(scenario, params, args.steps)
                 medians = {}
                 for path, pool in pools.items():
                     step, control = np.asarray(pool["step"]), np.asarray(pool["control"])
                     medians[path] = float(np.median(step)), float(np.median(control))
-                    print(f"{scenario:8s} {label:>7s} {path:6s} {step.size:6d} "
+                    print(f"{scenario:8s} {label:>16s} {path:6s} {step.size:6d} "
                           f"{np.median(step):9.1f} {np.percentile(step, 90):8.1f} "
                           f"{np.median(control):11.1f} {np.percentile(control, 90):8.1f} "
                           f"{np.median(pool['daqp']):13.1f}")
                 ratio = medians["after"][0] / medians["before"][0]
-                print(f"{scenario:8s} {label:>7s} after / before (median step) {ratio:.2f}; "
+                print(f"{scenario:8s} {label:>16s} after / before (median step) {ratio:.2f}; "
                       f"targets: step {TARGET_STEP_US:.0f} us, control {TARGET_CONTROL_US:.0f} us")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -210,3 +210,42 @@ def test_params_validated():
                 {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
+
+
+@pytest.mark.parametrize("limit", ["velocity", "position"])
+def test_joint_limits_kept_with_their_margins(limit):
+    """Every step keeps ``velocity_fraction`` of a velocity limit and the position box
+    shrunk by ``position_margin`` (the knots' rows hold the plan inside them; the model
+    plant realises the plan's first interval exactly). The velocity limit is 0.9 of the
+    last joint's peak speed in the free run: the optimum finds that motion infeasible
+    (IPOPT Infeasible_Problem_Detected), so mpc relaxes the task but keeps the box, the
+    limit and rest; the position box (0.05 rad wider than the free run's range, which
+    then touches its margin) leaves the goal met."""
+    scenario = load_scenario("short")
+    problem = scenario.problem()
+    free = simulate(problem, make_method("mpc"))
+    q0 = np.asarray(scenario.robot.q0, float)
+    n = q0.size
+    velocity, positions = np.full(n, np.inf), None
+    if limit == "velocity":
+        velocity[-1] = 0.9 * np.abs(free.qd[:, -1]).max()
+    else:
+        span = np.abs(free.q - q0).max(axis=0) + 0.05
+        positions = np.column_stack([q0 - span, q0 + span])
+    robot = dataclasses.replace(scenario.robot, velocity_limits=velocity,
+                                position_limits=positions)
+    limited = dataclasses.replace(problem, robot=robot)
+    method = make_method("mpc")
+    result = simulate(limited, method)
+    assert result.error is None
+    assert not over_limit(result).any()
+    assert np.all(np.abs(result.qd) <= method.params.velocity_fraction * velocity + 1e-9)
+    values = metrics(result)
+    assert values["steps_over_any_limit"] == 0
+    assert values["final_joint_speed_norm"] < 0.05
+    if positions is not None:
+        margin = method.params.position_margin
+        assert np.all(result.q >= positions[:, 0] + margin - 1e-9)
+        assert np.all(result.q <= positions[:, 1] - margin + 1e-9)
+        report = goal(result, limited)
+        assert report["ok"], report

@@ -261,17 +261,15 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                tube: float, tube_sides: int, tube_margin: float,
                spacing: float, block_first: bool = False, torque_rate: float = 0.0,
                previous_torque: np.ndarray | None = None,
-               jumps: Sequence[float] = (), trust: float = 0.0,
-               joint_limits: bool = False) -> HorizonQP:
+               jumps: Sequence[float] = (), trust: float = 0.0) -> HorizonQP:
     """The QP of the module docstring at ``snap``, knots ``times`` [s], linearised about
     the accelerations ``nominal`` (K, n) [rad/s^2] rolled out from ``snap``;
     ``torque_rate`` [1/s] (0: none) the rate limit, ``previous_torque`` (n,) [N m] the
     torque applied at the step before (``None``: none, the first step), ``jumps`` [s]
     the times where the reference acceleration jumps (its breakpoints and the end of
     the motion), across which the rate is free; ``trust`` [rad] (0: none) the trust
-    region, ``|q_j - qbar_j| <= trust`` for every joint at every knot;
-    ``joint_limits`` the robot's joint position and velocity limits at every knot
-    (:func:`with_joint_limits`)."""
+    region, ``|q_j - qbar_j| <= trust`` for every joint at every knot (the joint limits
+    are :func:`with_joint_limits`, applied to the result)."""
     robot = problem.robot
     n, m = snap.q.size, snap.J.shape[0]
     D = np.diff(times)
@@ -365,15 +363,15 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                     G=G_all, w=w, block_rows=B.shape[0], rest_rows=R.shape[0],
                     box_rows=G.shape[0],
                     tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
-    if joint_limits:
-        hqp = with_joint_limits(hqp, snap, robot)
     return with_trust(hqp, nominal, trust) if trust > 0 else hqp
 
 
-def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
+def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any,
+                      velocity_fraction: float = 1.0,
+                      position_margin: float = 0.0) -> HorizonQP:
     """``hqp`` with the robot's joint limits at the knots 1..K as its last rows (before
-    the trust region's): ``|qd_j| <= v`` [rad/s] and ``lo <= q_j <= hi`` [rad] for the
-    joints with a finite limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j -
+    the trust region's): ``|qd_j| <= velocity_fraction v`` [rad/s] and ``lo + margin <=
+    q_j <= hi - margin`` [rad] (``position_margin``) for the joints with a finite limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j -
     t) + Bp[j] a`` (exact for constant accelerations). Knot 1 is the next control step:
     its rows are the discrete-time velocity and position boxes of
     :mod:`torquemin.methods.limits`; braking before a position limit needs no
@@ -382,6 +380,8 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
     lo, hi, v = limits_of(robot)
     if not (np.isfinite(v).any() or np.isfinite(lo).any() or np.isfinite(hi).any()):
         return hqp  # none (the planar arms by default): nothing to build, every step
+    v = velocity_fraction * v
+    lo, hi = lo + position_margin, hi - position_margin
     n = snap.q.size
     Bv, Bp = condensed_maps(hqp.times)
     elapsed = (hqp.times - hqp.times[0])[1:]
@@ -607,6 +607,10 @@ class MPC(Method):
         trust: float = 0.1
         # the robot's joint position and velocity limits at every knot (where it has them)
         joint_limits: bool = True
+        # of the velocity limits, kept at the knots (the bounded family's margin: on
+        # MuJoCo, with the full box, 440 steps of panda_line went over by 1e-4 of a limit)
+        velocity_fraction: float = 0.95
+        position_margin: float = 0.01  # [rad] the position box shrunk on each side
         block_first: bool = True  # the current acceleration held over the next interval
         # [1/s]: |dtau_i/dt| <= torque_rate * half range_i, at the current step (exact)
         # and between the planned intervals (linearised); 0: none. 40/s is 0.04 of a
@@ -631,6 +635,8 @@ class MPC(Method):
         require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
                 "iterations and cold_iterations must be >= 1")
         require(p.trust >= 0, self.name, "trust must be >= 0 [rad] (0: none)")
+        require(0 < p.velocity_fraction <= 1, self.name, "velocity_fraction must be in (0, 1]")
+        require(p.position_margin >= 0, self.name, "position_margin must be >= 0 [rad]")
         require(p.cold_start in COLD_STARTS, self.name,
                 f"cold_start must be one of {', '.join(COLD_STARTS)}")
 
@@ -660,9 +666,12 @@ class MPC(Method):
             else:
                 nominal = following_nominal(problem, snap, times, self.follower())
         p = self.params
-        return horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
-                          p.tube_margin, p.knot_spacing, p.block_first, trust=p.trust,
-                          joint_limits=p.joint_limits)
+        hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
+                         p.tube_margin, p.knot_spacing, p.block_first)
+        if p.joint_limits:
+            hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
+                                    p.position_margin)
+        return with_trust(hqp, nominal, p.trust) if p.trust > 0 else hqp
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (module docstring), numpy and DAQP."""
@@ -708,7 +717,8 @@ class MPC(Method):
         for _ in range(iterations):
             hqp = horizon.build(snap, times, nominal, previous, jumps)
             if p.joint_limits:
-                hqp = with_joint_limits(hqp, snap, problem.robot)
+                hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
+                                        p.position_margin)
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
             moved = horizon.moved(times, sol.z, nominal)
             if p.trust > 0 and moved > p.trust:
