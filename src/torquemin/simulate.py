@@ -101,7 +101,10 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
                     step_ns[k] = clock() - middle
                     model_ns[k] = middle - start
                     x = snap.x
-                if not (np.all(np.isfinite(step.qdd)) and np.all(np.isfinite(step.tau))):
+                # one sum per array: finite exactly when every entry is (an inf or a nan
+                # makes it non-finite; inf - inf raises inside the errstate, a breakdown
+                # too), and a few microseconds cheaper than isfinite().all() twice
+                if not math.isfinite(step.qdd.sum() + step.tau.sum()):
                     raise NumericalBreakdown("non-finite joint acceleration or torque")
             except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError,
                     ZeroDivisionError, OverflowError) as exc:
@@ -114,7 +117,8 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
             if task_slack is not None and step.task_slack is not None:
                 task_slack[k] = step.task_slack
             x_series[k], xd_series[k] = x, x_d
-            tracking[k] = np.linalg.norm(robot.task_error(x_d, x))
+            e = robot.task_error(x_d, x)
+            tracking[k] = math.sqrt(e.dot(e))  # np.linalg.norm's own arithmetic, 1-D
             status[k] = int(step.status)
             done = k + 1
             try:
