@@ -12,9 +12,13 @@ acceleration jumps (:func:`reference_breakpoints`, a bang-bang line's switch), a
 of the motion ``T_f`` and ``rest_knots`` spacings after it; a sliding knot within half a
 control step of a fixed one gives way to it. Once the motion is over the horizon keeps
 ``rest_knots`` spacings, and always at least ``min_intervals`` intervals. Beyond
-``near_span`` [s] after ``tau_1`` the spacing may double again up to ``far_spacing``
-(equal to ``knot_spacing`` by default: no far knots): the plan far ahead is re-planned
-many times before it is reached, and the QP's cost grows with the cube of its knots.
+``near_span`` [s] after ``tau_1`` the spacing doubles again up to ``far_spacing``: the
+plan far ahead is planned again many times before it is reached, and the QP's cost
+grows with the cube of its knots. On ``long`` (1.8 s) the first step's horizon has 31
+knots instead of 78 and a step takes 0.6 ms instead of 4.8; on the vertical arm's study
+(200 motions, 197 feasible ones) the goal was met on 196 at either spacing, at a median
+1.163 instead of 1.146 times the optimum's integral, and ``mpc``'s share of the
+study's time fell from 405 s to 144 s (``far_spacing = knot_spacing``: no far knots).
 
 The variables are the joint accelerations ``a_i`` [rad/s^2], constant over interval
 ``i`` (length ``D_i``). With them the knot states are linear (condensed, exact for
@@ -56,8 +60,8 @@ iterations), starting from the arm following the task (``cold_start``;
 :func:`following_nominal`; starting from rest put the first linearisation a whole
 motion away from the tube): by default with the least joint acceleration (``"pinv"``),
 or under a local method (``"mtnd"``, ``"mbpbr"``). Neither is better everywhere. On
-the vertical arm's study (175 feasible motions) ``"pinv"`` met the goal on 174 and
-``"mtnd"`` on 172 (median ratio to the optimum 1.15 and 1.19); but near a singularity
+the vertical arm's study (197 feasible motions) ``"pinv"`` met the goal on 196 and
+``"mtnd"`` on 194 (median ratio to the optimum 1.15 and 1.20); but near a singularity
 (sigma_min(J) 0.2 m/rad) the least acceleration's rollout spun the joints by whole
 turns and put the first linearisation 0.27 m off the task, so that the cold start's QPs
 were all relaxed and the run cost 5.7 times the optimum, where ``"mtnd"`` stayed within
@@ -592,7 +596,7 @@ class MPC(Method):
         first_spacing: float = 0.005  # [s]: of the first sliding knots, doubling to the above
         # [s]: past near_span [s] after the next step the spacing doubles again, from
         # knot_spacing up to far_spacing (at most; one below knot_spacing: no doubling)
-        far_spacing: float = 0.025
+        far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
         min_intervals: int = 3  # intervals of the horizon, at least (near the end)
