@@ -207,7 +207,8 @@ def test_params_validated():
 
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
                 {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
-                {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"}):
+                {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"},
+                {"acceleration_weight": -1.0}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
 
@@ -249,3 +250,39 @@ def test_joint_limits_kept_with_their_margins(limit):
         assert np.all(result.q <= positions[:, 1] - margin + 1e-9)
         report = goal(result, limited)
         assert report["ok"], report
+
+
+def test_regularised_adds_the_acceleration_term():
+    """``regularised`` adds ``eps D_i / mean(D)`` on each interval's accelerations, ``eps``
+    the weight times the mean diagonal of H; nothing else changes, and 0 leaves it."""
+    from torquemin.methods.mpc import regularised
+
+    problem = load_scenario("short").problem()
+    method = make_method("mpc", acceleration_weight=0.0)
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
+    hqp = method.build(problem, snap, 0.0)
+    assert regularised(hqp, 0.0) is hqp
+    out = regularised(hqp, 1e-3)
+    D = np.diff(hqp.times)
+    eps = 1e-3 * np.trace(hqp.H) / hqp.H.shape[0]
+    np.testing.assert_allclose(np.diag(out.H - hqp.H), np.repeat(D / D.mean(), 3) * eps,
+                               rtol=1e-12)
+    np.testing.assert_array_equal(out.H - hqp.H, np.diag(np.diag(out.H - hqp.H)))
+    np.testing.assert_array_equal(out.C, hqp.C)
+    np.testing.assert_array_equal(out.f, hqp.f)
+
+
+def test_a_nearly_free_joint_does_not_chatter():
+    """The xArm7's last joint costs almost no torque (1.4e-4 kg m^2): with
+    ``acceleration_weight = 0`` its acceleration flipped by about 1,000 rad/s^2 every step
+    of ``xarm7_line``; with the default the median flip is below 1 rad/s^2 and the arm
+    ends at rest."""
+    pytest.importorskip("pinocchio")
+    problem = load_scenario("xarm7_line").problem()
+    result = simulate(problem, make_method("mpc", tube=0.001), hold=0.5)
+    assert result.error is None
+    assert np.median(np.abs(np.diff(result.qdd[:, -1]))) < 1.0
+    values = metrics(result)
+    assert values["steps_over_any_limit"] == 0
+    assert values["final_joint_speed_norm"] < 1e-6
+    assert values["max_tracking_error"] < 1e-3

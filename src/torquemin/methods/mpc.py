@@ -37,10 +37,18 @@ The model is linearised about the previous step's solution shifted to the new kn
 
 The QP::
 
-    min   sum_i D_i ||tau_i||^2                                  [N^2 m^2 s]
+    min   sum_i D_i (||tau_i||^2 + eps ||a_i||^2)                 [N^2 m^2 s]
     s.t.  tau- <= tau_i <= tau+                 every interval i (hard)
           f(q_j) - x_d(tau_j) inside the tube   every knot j >= 1 (linearised)
           qd_j = 0                              every knot j >= 2 at or past T_f
+
+``eps`` (:func:`regularised`) is ``acceleration_weight`` times the mean curvature of the
+torque cost, so it is dimensionless and small: it only decides for joints whose torque
+costs nearly nothing. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
+the end effector within a millimetre of it) chattered at +-500 rad/s^2 along the whole
+line, and on MuJoCo it was still spinning at 3.0 rad/s after the 0.5 s hold: each step
+put the stop into the next, longer interval, where it was cheaper, and the tube, whose
+linearised rows that joint still moves, held it there.
 
 The tube ``||f(q) - x_d|| <= tube`` (a 2-norm, as in the optimum) is replaced by a polygon
 inside it, so the problem stays a QP: for a planar task (m = 2) the regular polygon with
@@ -437,6 +445,18 @@ class HorizonSolution:
     qp: QPSolution
 
 
+def regularised(hqp: HorizonQP, weight: float) -> HorizonQP:
+    """``hqp`` with ``weight`` times the mean diagonal of its torque Hessian added on
+    the accelerations, each interval's in proportion to its length: ``min sum_i D_i
+    (||tau_i||^2 + eps ||a_i||^2)`` (module docstring; ``weight`` 0: ``hqp`` itself)."""
+    if weight <= 0:
+        return hqp
+    D = np.diff(hqp.times)
+    n = hqp.H.shape[0] // D.size
+    diagonal = np.repeat(D / D.mean(), n) * (weight * float(np.trace(hqp.H)) / hqp.H.shape[0])
+    return replace(hqp, H=hqp.H + np.diag(diagonal))
+
+
 def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_first: bool = False) -> HorizonSolution:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
@@ -603,6 +623,10 @@ class MPC(Method):
         tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
         tube_margin: float = 0.05  # shrink of the polygon after the first knot (0..1)
         iterations: int = 1  # QP solves per step (1: real-time iteration)
+        # eps: sum_i D_i eps ||a_i||^2 added to the torque cost, eps this times the mean
+        # curvature of the torque cost (a joint whose torque costs nearly nothing, as
+        # the xArm7's wrist, otherwise chatters and spins; module docstring)
+        acceleration_weight: float = 1e-3
         cold_iterations: int = 10  # QP solves at a run's first step, at most
         # the cold start's first linearisation point: the run of this local method from
         # the state ("mtnd", "mbpbr"), or "pinv", the least joint acceleration J^+
@@ -639,6 +663,7 @@ class MPC(Method):
         require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
                 "iterations and cold_iterations must be >= 1")
         require(p.trust >= 0, self.name, "trust must be >= 0 [rad] (0: none)")
+        require(p.acceleration_weight >= 0, self.name, "acceleration_weight must be >= 0")
         require(0 < p.velocity_fraction <= 1, self.name, "velocity_fraction must be in (0, 1]")
         require(p.position_margin >= 0, self.name, "position_margin must be >= 0 [rad]")
         require(p.cold_start in COLD_STARTS, self.name,
@@ -672,6 +697,7 @@ class MPC(Method):
         p = self.params
         hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
                          p.tube_margin, p.knot_spacing, p.block_first)
+        hqp = regularised(hqp, p.acceleration_weight)
         if p.joint_limits:
             hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
                                     p.position_margin)
@@ -720,6 +746,7 @@ class MPC(Method):
         jumps = horizon.jumps(mem.breakpoints)
         for _ in range(iterations):
             hqp = horizon.build(snap, times, nominal, previous, jumps)
+            hqp = regularised(hqp, p.acceleration_weight)
             if p.joint_limits:
                 hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
                                         p.position_margin)
