@@ -383,8 +383,9 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any,
                       position_margin: float = 0.0) -> HorizonQP:
     """``hqp`` with the robot's joint limits at the knots 1..K as its last rows (before
     the trust region's): ``|qd_j| <= velocity_fraction v`` [rad/s] and ``lo + margin <=
-    q_j <= hi - margin`` [rad] (``position_margin``) for the joints with a finite limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j -
-    t) + Bp[j] a`` (exact for constant accelerations). Knot 1 is the next control step:
+    q_j <= hi - margin`` [rad] (``position_margin``) for the joints with a finite
+    limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j - t) + Bp[j] a``
+    (exact for constant accelerations). Knot 1 is the next control step:
     its rows are the discrete-time velocity and position boxes of
     :mod:`torquemin.methods.limits`; braking before a position limit needs no
     viability bound here, as the plan itself stops inside the limits by the end."""
@@ -612,7 +613,7 @@ class MPC(Method):
     class Params:
         # [m]: half-width of the task tube ||f(q) - x_d|| <= tube (the optimum's default)
         tube: float = 2e-3
-        knot_spacing: float = 0.025  # [s]: spacing of the knots far ahead
+        knot_spacing: float = 0.025  # [s]: spacing of the knots up to near_span ahead
         first_spacing: float = 0.005  # [s]: of the first sliding knots, doubling to the above
         # [s]: past near_span [s] after the next step the spacing doubles again, from
         # knot_spacing up to far_spacing (at most; one below knot_spacing: no doubling)
