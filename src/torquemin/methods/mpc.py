@@ -46,9 +46,10 @@ The QP::
 torque cost, so it is dimensionless and small: it only decides for joints whose torque
 costs nearly nothing. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
 the end effector within a millimetre of it) chattered at +-500 rad/s^2 along the whole
-line, and on MuJoCo it was still spinning at 3.0 rad/s after the 0.5 s hold: each step
-put the stop into the next, longer interval, where it was cheaper, and the tube, whose
-linearised rows that joint still moves, held it there.
+line, and on MuJoCo it was still spinning at 3.0 rad/s after the 0.5 s hold: at each
+step the plan stopped it in the next interval (596 rad/s^2) and left the current one
+nearly free (0.08 rad/s^2), with the joint's velocity row at 0.95 of its limit and one
+tube row active; its torque costs next to nothing, so nothing else decided where.
 
 The tube ``||f(q) - x_d|| <= tube`` (a 2-norm, as in the optimum) is replaced by a polygon
 inside it, so the problem stays a QP: for a planar task (m = 2) the regular polygon with
