@@ -44,7 +44,7 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
     n, T = robot.n_joints, problem.trajectory.duration
     breakpoints = reference_breakpoints(problem)
     jumps = np.array([*breakpoints, T])
-    for spacing, far in ((0.025, 0.025), (0.1, 0.1), (0.025, 0.1)):
+    for spacing, far in ((0.025, 0.025), (0.1, 0.1), (0.025, 0.1), (0.1, 0.025)):
         params = MPC.Params(knot_spacing=spacing, far_spacing=far)
         horizon = CompiledHorizon.of(problem, params)
         assert horizon is not None

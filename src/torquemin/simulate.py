@@ -101,9 +101,10 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
                     step_ns[k] = clock() - middle
                     model_ns[k] = middle - start
                     x = snap.x
-                # one sum per array: finite exactly when every entry is (an inf or a nan
-                # makes it non-finite; inf - inf raises inside the errstate, a breakdown
-                # too), and a few microseconds cheaper than isfinite().all() twice
+                # one sum per array: an inf or a nan makes it non-finite, and inf - inf
+                # or a sum past 1.8e308 raises inside the errstate (a breakdown too, where
+                # isfinite().all() let such a step through to the plant, which overflowed
+                # next); a few microseconds cheaper than isfinite().all() twice
                 if not math.isfinite(step.qdd.sum() + step.tau.sum()):
                     raise NumericalBreakdown("non-finite joint acceleration or torque")
             except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError,

@@ -985,7 +985,9 @@ def line_bounded_preview(q, qd, M, S, g, J, h, x, Ms, Ss, gs, Js, line, consts, 
 @njit(cache=True)
 def mpc_knot_times(t, dt, duration, spacing, rest_knots, min_intervals, breakpoints,
                    first_spacing, far_spacing, near_span, growth, eps):
-    """:func:`torquemin.methods.mpc.knot_times` [s]."""
+    """:func:`torquemin.methods.mpc.knot_times` [s] (a ``far_spacing`` below
+    ``spacing`` is read as ``spacing``, as there)."""
+    far_spacing = max(far_spacing, spacing)
     first = t + dt
     end = max(duration, first) + rest_knots * spacing
     span = end - first

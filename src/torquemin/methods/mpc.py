@@ -74,8 +74,8 @@ the vertical arm's study (197 feasible motions) ``"pinv"`` met the goal on 196 a
 (sigma_min(J) 0.2 m/rad) the least acceleration's rollout spun the joints by whole
 turns and put the first linearisation 0.27 m off the task, so that the cold start's QPs
 were all relaxed and the run cost 5.7 times the optimum, where ``"mtnd"`` stayed within
-a millimetre of the task and cost 2.2 times it; afterwards ``iterations`` times per step (default 1: real-time
-iteration). Where a solution moves some joint at some knot more than ``trust`` [rad] away
+a millimetre of the task and cost 2.2 times it; afterwards ``iterations`` times per
+step (default 1: real-time iteration). Where a solution moves some joint at some knot more than ``trust`` [rad] away
 from the linearisation point, the same QP is solved again inside that trust region
 (:func:`with_trust`): the linearisation only holds near its point. Without it, on the
 4-link arm (light distal links, two redundant joints) the first QP swung the joints by
@@ -697,13 +697,21 @@ class MPC(Method):
             else:
                 nominal = following_nominal(problem, snap, times, self.follower())
         p = self.params
-        hqp = horizon_qp(problem, snap, times, nominal, p.tube, p.tube_sides,
-                         p.tube_margin, p.knot_spacing, p.block_first)
+        hqp = self._completed(horizon_qp(problem, snap, times, nominal, p.tube,
+                                         p.tube_sides, p.tube_margin, p.knot_spacing,
+                                         p.block_first), snap, problem.robot)
+        return with_trust(hqp, nominal, p.trust) if p.trust > 0 else hqp
+
+    def _completed(self, hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
+        """The built QP as this method solves it: with the acceleration term
+        (:func:`regularised`) and, where asked, the joint limits with their margins
+        (:func:`with_joint_limits`); the trust region comes later, where needed."""
+        p = self.params
         hqp = regularised(hqp, p.acceleration_weight)
         if p.joint_limits:
-            hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
+            hqp = with_joint_limits(hqp, snap, robot, p.velocity_fraction,
                                     p.position_margin)
-        return with_trust(hqp, nominal, p.trust) if p.trust > 0 else hqp
+        return hqp
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (module docstring), numpy and DAQP."""
@@ -747,11 +755,8 @@ class MPC(Method):
         rest_first = previous is not None and mem.slack > p.tube
         jumps = horizon.jumps(mem.breakpoints)
         for _ in range(iterations):
-            hqp = horizon.build(snap, times, nominal, previous, jumps)
-            hqp = regularised(hqp, p.acceleration_weight)
-            if p.joint_limits:
-                hqp = with_joint_limits(hqp, snap, problem.robot, p.velocity_fraction,
-                                        p.position_margin)
+            hqp = self._completed(horizon.build(snap, times, nominal, previous, jumps),
+                                  snap, problem.robot)
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
             moved = horizon.moved(times, sol.z, nominal)
             if p.trust > 0 and moved > p.trust:
@@ -868,7 +873,7 @@ class CompiledHorizon:
         return self.kernels.mpc_knot_times(
             float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
             p.min_intervals, np.asarray(breakpoints, dtype=np.float64), p.first_spacing,
-            max(p.far_spacing, p.knot_spacing), p.near_span, KNOT_GROWTH, TIME_EPS)
+            p.far_spacing, p.near_span, KNOT_GROWTH, TIME_EPS)
 
     def shifted(self, times: np.ndarray, plan_times: np.ndarray,
                 plan_accelerations: np.ndarray) -> np.ndarray:
