@@ -16,6 +16,9 @@ CASES = {
     "own_urdf_robot.py": (("pinocchio",), ("mtn ", "mtnd ", "mbpbr ")),
     "mujoco_plant.py": (("mujoco",), ("model ", "mujoco ", "realised")),
     "read_sweep.py": (("pyarrow",), ("8 runs in",)),
+    # (one case of the docs' table, the quickest: 5 s)
+    "binding_position_limits.py": ((), ("short inset 0.020 rad: past the box  -10.00 mrad"
+                                        " on    0 steps",)),
 }
 
 
@@ -32,6 +35,8 @@ def test_example_runs(name, tmp_path):
     args = [sys.executable, str(EXAMPLES / name)]
     if name == "read_sweep.py":
         args.append(str(tmp_path / "smoke"))
+    if name == "binding_position_limits.py":
+        args += ["short", "0.02"]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     for text in expected:

@@ -208,7 +208,7 @@ def test_params_validated():
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
                 {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
                 {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"},
-                {"acceleration_weight": -1.0}):
+                {"acceleration_weight": -1.0}, {"braking": 0.0}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
 
@@ -250,6 +250,88 @@ def test_joint_limits_kept_with_their_margins(limit):
         assert np.all(result.q <= positions[:, 1] - margin + 1e-9)
         report = goal(result, limited)
         assert report["ok"], report
+
+
+def test_binding_position_limits_are_kept_on_a_motion_they_make_infeasible():
+    """A position box 0.02 rad inside the free run's range on each side the start leaves
+    room for (the optimum: IPOPT Infeasible_Problem_Detected, 97 s): every step relaxed,
+    yet no joint leaves the box shrunk by ``position_margin`` (0.1's mpc crossed the box
+    itself by 11 mrad: each step put the braking off to a later interval until no
+    torque could stop the joint; with_joint_limits' braking bound), the torque box kept,
+    the arm at rest after the hold."""
+    problem = load_scenario("short").problem()
+    free = simulate(problem, make_method("mpc"))
+    q0 = np.asarray(problem.robot.q0, float)
+    lo, hi, inset = free.q.min(axis=0), free.q.max(axis=0), 0.02
+    positions = np.column_stack([np.where(q0 - lo > 2 * inset, lo + inset, lo - 0.01),
+                                 np.where(hi - q0 > 2 * inset, hi - inset, hi + 0.01)])
+    limited = dataclasses.replace(problem, robot=dataclasses.replace(
+        problem.robot, position_limits=positions))
+    method = make_method("mpc")
+    result = simulate(limited, method, hold=0.5)
+    assert result.error is None
+    margin = method.params.position_margin
+    assert np.all(result.q >= positions[:, 0] + margin - 1e-6)
+    assert np.all(result.q <= positions[:, 1] - margin + 1e-6)
+    values = metrics(result)
+    assert values["status_counts"].get("infeasible_relaxed", 0) > 0.9 * result.steps
+    assert not over_limit(result).any()
+    assert values["final_joint_speed_norm"] < 0.05
+
+
+def test_braking_capacity_is_each_joints_reach_under_the_torque_box(rng):
+    """``braking_capacity`` equals, per joint, the smaller of its largest and its most
+    negative acceleration under the torque box (two linear programs each), on random
+    states of the report arm and of the vertical arm (gravity: an off-centre bias)."""
+    from scipy.optimize import linprog
+
+    from torquemin.methods.mpc import braking_capacity
+
+    flat = load_scenario("short").robot
+    vertical = dataclasses.replace(flat, gravity=np.array([0.0, -9.81]))
+    for robot in (flat, vertical):
+        for _ in range(5):
+            snap = robot.snapshot(rng.uniform(-3, 3, 3), rng.uniform(-2, 2, 3))
+            Minv = np.linalg.inv(snap.M)
+            bounds = list(zip(robot.torque_lower, robot.torque_upper))
+            expected = []
+            for i in range(3):
+                up = -linprog(-Minv[i], bounds=bounds).fun - Minv[i] @ snap.n
+                down = linprog(Minv[i], bounds=bounds).fun - Minv[i] @ snap.n
+                expected.append(min(up, -down))
+            assert np.allclose(braking_capacity(snap, robot), np.maximum(expected, 1e-6),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_build_is_the_qp_the_step_solves(monkeypatch):
+    """``MPC.build`` (for inspection) gives the QP the next step solves first: with the
+    torque-rate rows from the last step's torque, the acceleration term and the joint
+    limits (a velocity limit here), and the trust region after them."""
+    import torquemin.methods.mpc as mpc_module
+
+    scenario = load_scenario("short")
+    robot = dataclasses.replace(scenario.robot, velocity_limits=np.array([2.0, 2.0, 2.0]))
+    problem = dataclasses.replace(scenario.problem(), robot=robot)
+    method = make_method("mpc")
+    q0 = np.asarray(robot.q0, float)
+    method.reference_step(problem, robot.snapshot(q0, np.zeros(3)), 0.0)
+    snap = robot.snapshot(q0 + 1e-4, np.array([0.05, -0.02, 0.03]))
+    built = method.build(problem, snap, problem.dt)
+    solved = []
+    original = mpc_module.solve_horizon
+    monkeypatch.setattr(mpc_module, "solve_horizon",
+                        lambda hqp, *a, **k: solved.append(hqp) or original(hqp, *a, **k))
+    method.reference_step(problem, snap, problem.dt)
+    first = solved[0]
+    assert built.rate_rows > 0 and built.limit_rows > 0 and built.trust_rows > 0
+    rows = built.C.shape[0] - built.trust_rows
+    assert first.C.shape[0] == rows
+    for name in ("H", "f"):
+        np.testing.assert_allclose(getattr(built, name), getattr(first, name), rtol=1e-12,
+                                   atol=1e-12)
+    np.testing.assert_allclose(built.C[:rows], first.C, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(built.lower[:rows], first.lower, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(built.upper[:rows], first.upper, rtol=1e-12, atol=1e-12)
 
 
 def test_regularised_adds_the_acceleration_term():

@@ -95,7 +95,10 @@ the box allows (50-100 mm off) the task's penalty outweighed rest's and the arm 
 relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9). The
 relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
-largest knot slack [m] (a position, not an acceleration, for this method).
+largest knot slack [m] (a position, not an acceleration, for this method). The joint
+limits (:func:`with_joint_limits`: the next step's with a braking bound, the knots'
+ahead) go last, never the box, and in stages: the limits ahead soft before the next
+step's are given up (:func:`solve_horizon`, :data:`RELAXED_ROWS`).
 """
 
 from __future__ import annotations
@@ -110,6 +113,7 @@ from torquemin import kernels
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods import fast
 from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.limits import limit_rows, on_samples
 from torquemin.methods.mbpb import MBPBR
 from torquemin.methods.mtn import MTND
 from torquemin.core.step import Status, Step
@@ -127,6 +131,14 @@ TASK_SLACK_WEIGHT = 1e4
 REST_SLACK_WEIGHT = 1e6
 #: Scalings of both slack weights tried in turn when DAQP fails on the relaxed QP.
 SLACK_WEIGHT_FALLBACK = (1.0, 1e-2, 1e-4)
+#: The row sets the relaxed QP tries in turn (:func:`solve_horizon`), by name.
+RELAXED_ROWS = ("all", "no trust region", "no torque rate", "soft limits ahead",
+                "next step's boxes", "no next-step limits")
+#: Stage-2 penalty on the slack of a joint-limit row ahead, in units of
+#: :data:`LIMIT_UNIT` (rad, or rad/s on a velocity row), as the rest slack's: the last
+#: resort before a limit is given up (:func:`solve_horizon`).
+LIMIT_SLACK_WEIGHT = 1e6
+LIMIT_UNIT = 1e-3
 #: A box multiplier above this (relative to the largest multiplier) marks it active.
 ACTIVE_MULTIPLIER = 1e-9
 #: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
@@ -247,6 +259,10 @@ class HorizonQP:
     tube_radius: np.ndarray
     trust_rows: int = 0
     limit_rows: int = 0
+    #: the first of the ``limit_rows`` are on the current acceleration (knot 1, with
+    #: the braking bound); ``first_box``: their bounds without it (lower, upper)
+    first_limit_rows: int = 0
+    first_box: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def rate_rows(self) -> int:
@@ -379,27 +395,64 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     return with_trust(hqp, nominal, trust) if trust > 0 else hqp
 
 
-def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any,
-                      velocity_fraction: float = 1.0,
-                      position_margin: float = 0.0) -> HorizonQP:
-    """``hqp`` with the robot's joint limits at the knots 1..K as its last rows (before
-    the trust region's): ``|qd_j| <= velocity_fraction v`` [rad/s] and ``lo + margin <=
-    q_j <= hi - margin`` [rad] (``position_margin``) for the joints with a finite
-    limit, ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j - t) + Bp[j] a``
-    (exact for constant accelerations). Knot 1 is the next control step:
-    its rows are the discrete-time velocity and position boxes of
-    :mod:`torquemin.methods.limits`; braking before a position limit needs no
-    viability bound here, as the plan itself stops inside the limits by the end."""
+def braking_capacity(snap: Snapshot, robot: Any) -> np.ndarray:
+    """``(n,)`` [rad/s^2]: per joint the largest deceleration the torque box allows it at
+    ``snap`` whatever the other joints do, ``sum_j |M^-1_ij| r_j - |(M^-1 (n - c))_i|``
+    (``c`` the box's centre, ``r`` its half-width [N m]), at least 1e-6."""
+    lower = np.asarray(robot.torque_lower, float)
+    upper = np.asarray(robot.torque_upper, float)
+    Minv = np.linalg.inv(snap.M)
+    reach = np.abs(Minv) @ (0.5 * (upper - lower))
+    bias = np.abs(Minv @ (snap.n - 0.5 * (upper + lower)))
+    return np.maximum(reach - bias, 1e-6)
+
+
+def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
+                      velocity_fraction: float = 1.0, position_margin: float = 0.0,
+                      braking: float = 1.0) -> HorizonQP:
+    """``hqp`` with the robot's joint limits as its last rows (before the trust
+    region's), for the joints with a finite limit: at knot 1, the next control step
+    ``dt`` [s] after ``snap``, the rows of :func:`torquemin.methods.limits.limit_rows`
+    on the current acceleration ``a_0``: the discrete-time velocity box (of
+    ``velocity_fraction`` of the limits), the position box shrunk by ``position_margin``
+    [rad] and the braking (viability) bound with each joint's deceleration ``braking``
+    times :func:`braking_capacity` [rad/s^2]; at the knots
+    2..K ``|qd_j| <= velocity_fraction v`` [rad/s] and ``lo + margin <= q_j <= hi -
+    margin`` [rad], ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j - t) + Bp[j]
+    a`` (exact for constant accelerations).
+
+    The braking bound is needed although the plan stops inside the limits by the end:
+    the knots only see the plan's positions at the knots, and each step the plan put off
+    the braking to a later interval. On ``short`` with a position box 0.02 rad inside
+    the free run's range (a motion the optimum calls infeasible), joint 2 came to 1e-5
+    rad of its bound at 0.014 rad/s, where no torque in the box could stop it within the
+    next step; the QP with the limits was then infeasible on every later step and the
+    arm crossed the box by 11 mrad. Where the state is not viable any more (``a_lo >
+    a_hi``: a plant that did not do what was commanded, a start at a limit) the knot-1
+    rows of that joint keep their one-step boxes only."""
     assert hqp.trust_rows == 0, "the joint limits go before the trust region"
     lo, hi, v = limits_of(robot)
     if not (np.isfinite(v).any() or np.isfinite(lo).any() or np.isfinite(hi).any()):
         return hqp  # none (the planar arms by default): nothing to build, every step
+    n = snap.q.size
+    size = hqp.H.shape[0]
+    A = braking * braking_capacity(snap, robot)
+    first = limit_rows(snap, dt, lo, hi, v, A, velocity_fraction, position_margin)
+    # a joint no longer viable with A (its A fell along the motion) brakes with A, not
+    # with more than it has: the row stays one the box can meet
+    A = A[first.joints]
+    a_lo, a_hi = np.minimum(first.lower, A), np.maximum(first.upper, -A)
+    box_lo, box_hi = one_step_boxes(snap, dt, lo + position_margin, hi - position_margin,
+                                    velocity_fraction * v)
+    box_lo, box_hi = box_lo[first.joints], box_hi[first.joints]
+    bad = a_lo > a_hi
+    if bad.any():  # the one-step boxes alone, without the braking bound
+        a_lo, a_hi = np.where(bad, box_lo, a_lo), np.where(bad, box_hi, a_hi)
+    blocks, lower, upper = [on_samples(first, size)], [a_lo], [a_hi]
     v = velocity_fraction * v
     lo, hi = lo + position_margin, hi - position_margin
-    n = snap.q.size
     Bv, Bp = condensed_maps(hqp.times)
-    elapsed = (hqp.times - hqp.times[0])[1:]
-    blocks, lower, upper = [], [], []
+    elapsed = (hqp.times - hqp.times[0])[2:]
     for finite, B, low, high, start in (
             (np.isfinite(v), Bv, -v, v, np.tile(snap.qd, elapsed.size)),
             (np.isfinite(lo) | np.isfinite(hi), Bp, lo, hi,
@@ -407,17 +460,27 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any,
         keep = np.tile(finite, elapsed.size)
         if not keep.any():
             continue
-        blocks.append(np.kron(B[1:], np.eye(n))[keep])
+        blocks.append(np.kron(B[2:], np.eye(n))[keep])
         lower.append((np.tile(low, elapsed.size) - start)[keep])
         upper.append((np.tile(high, elapsed.size) - start)[keep])
-    if not blocks:
-        return hqp
     L = np.vstack(blocks)
     return replace(hqp, C=np.vstack([hqp.C, L]),
                    lower=np.concatenate([hqp.lower, *lower]),
                    upper=np.concatenate([hqp.upper, *upper]),
                    sense=np.concatenate([hqp.sense, np.zeros(L.shape[0], np.intc)]),
-                   limit_rows=L.shape[0])
+                   limit_rows=L.shape[0], first_limit_rows=first.count,
+                   first_box=(box_lo, box_hi))
+
+
+def one_step_boxes(snap: Snapshot, dt: float, lower: np.ndarray, upper: np.ndarray,
+                   velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(a_lo, a_hi)`` [rad/s^2]: the bounds on the current acceleration that put the
+    next state ``dt`` [s] on inside the velocity box ``|qd+| <= velocity`` [rad/s] and
+    the position box ``lower <= q+ <= upper`` [rad] (the report's eq. 9), without the
+    braking bound; infinite where a joint has no limit."""
+    base = snap.q + dt * snap.qd
+    return (np.maximum((-velocity - snap.qd) / dt, 2.0 * (lower - base) / dt ** 2),
+            np.minimum((velocity - snap.qd) / dt, 2.0 * (upper - base) / dt ** 2))
 
 
 def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
@@ -438,13 +501,15 @@ def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
 @dataclass(frozen=True)
 class HorizonSolution:
     """``z`` the accelerations (K n,), ``task_slack`` (K, m) [m] and ``rest_slack``
-    [rad/s] (zero unless relaxed), the status and the QP solution."""
+    [rad/s] (zero unless relaxed), the status and the QP solution; ``kept``: which rows
+    the relaxed QP kept (:data:`RELAXED_ROWS`; "" when not relaxed)."""
 
     z: np.ndarray
     task_slack: np.ndarray
     rest_slack: np.ndarray
     status: Status
     qp: QPSolution
+    kept: str = ""
 
 
 def regularised(hqp: HorizonQP, weight: float) -> HorizonQP:
@@ -484,43 +549,68 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     Dt = hqp.tube_D
     ns = (K - 1) * m
     total = size + ns + nr
-    f2 = np.concatenate([hqp.f, np.zeros(ns + nr)])
-    C2 = np.zeros((hqp.C.shape[0], total))
-    C2[:, :size] = hqp.C
-    C2[nb:nb + nr, size + ns:] = (tube / spacing) * np.eye(nr)
     tube_rows = slice(nb + nr + hqp.box_rows,
                       hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows)
-    C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
-    # the trust region stays unless DAQP finds no point with it (it can conflict with
-    # the box where the linearisation point breaks the box by more than it allows)
-    rows = [np.arange(hqp.C.shape[0])]
+    # the row sets tried in turn, (name, rows, their lower and upper bounds, whether the
+    # limits ahead are soft): all; then without the trust region (it can conflict with
+    # the box where the linearisation point breaks the box by more than it allows);
+    # then without the torque rate and a_0 = a_1 (with the box of the current interval
+    # and the rate from the last torque, they can leave no acceleration at all where
+    # the arm is fast: the Coriolis torque alone changes by more than the rate allows;
+    # the box rows stay: interval 1 has none then, a_0 = a_1 had made it redundant, its
+    # torque is the next step's to plan again, the applied one keeps its box); then the
+    # joint limits at the knots 2..K soft (:data:`LIMIT_SLACK_WEIGHT`), those of the
+    # next step hard (with the braking bound, then its one-step boxes alone, then none:
+    # a state already past them), never the box. Dropping all the limits at once let
+    # the joints run on through them: on long, with a position box 0.005 rad inside the
+    # free run's range, a joint went on at 0.25 rad/s and crossed by 23 mrad.
+    full = hqp.C.shape[0]
+    end = full - hqp.trust_rows
+    box_end = nb + nr + hqp.box_rows
+    sets = {"all": np.arange(full)}
     if hqp.trust_rows:
-        rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows))
-    if hqp.limit_rows:  # the joint limits go before the box (a state already past them)
-        rows.append(np.arange(hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows))
+        sets["no trust region"] = np.arange(end)
     if hqp.rate_rows or nb:
-        # last, the torque rate and a_0 = a_1 (with the box of the current interval and
-        # the rate from the last torque, they can leave no acceleration at all where the
-        # arm is fast: the Coriolis torque alone changes by more than the rate allows);
-        # the box rows stay (interval 1 has none then, a_0 = a_1 had made it redundant:
-        # its torque is the next step's to plan again; the applied one keeps its box)
-        box_end = nb + nr + hqp.box_rows
-        rows.append(np.r_[nb:box_end - hqp.rate_rows,
-                          box_end:hqp.C.shape[0] - hqp.trust_rows - hqp.limit_rows])
+        sets["no torque rate"] = np.r_[nb:box_end - hqp.rate_rows, box_end:end]
+    rows = [(name, keep, hqp.lower[keep], hqp.upper[keep], False)
+            for name, keep in sets.items()]
+    ahead = np.zeros(0, dtype=int)
+    if hqp.limit_rows:
+        start = end - hqp.limit_rows
+        last = rows[-1][1]
+        base = last[last < start]
+        first = np.arange(start, start + hqp.first_limit_rows)
+        ahead = np.arange(start + hqp.first_limit_rows, end)
+        keep = np.r_[base, first, ahead]
+        rows.append(("soft limits ahead", keep, hqp.lower[keep], hqp.upper[keep], True))
+        if hqp.first_box is not None:
+            rows.append(("next step's boxes", keep,
+                         np.r_[hqp.lower[base], hqp.first_box[0], hqp.lower[ahead]],
+                         np.r_[hqp.upper[base], hqp.first_box[1], hqp.upper[ahead]], True))
+        keep = np.r_[base, ahead]
+        rows.append(("no next-step limits", keep, hqp.lower[keep], hqp.upper[keep], True))
+    # the slack columns: the task's, rest's, then the limits' ahead (LIMIT_UNIT each)
+    nl = ahead.size
+    C2 = np.zeros((full, total + nl))
+    C2[:, :total] = np.hstack([hqp.C, np.zeros((full, ns + nr))])
+    C2[nb:nb + nr, size + ns:total] = (tube / spacing) * np.eye(nr)
+    C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
+    C2[ahead, total:] = LIMIT_UNIT * np.eye(nl)
+    f2 = np.concatenate([hqp.f, np.zeros(ns + nr + nl)])
+    weights = np.concatenate([np.full(ns, TASK_SLACK_WEIGHT), np.full(nr, REST_SLACK_WEIGHT),
+                              np.full(nl, LIMIT_SLACK_WEIGHT)]) * curvature
     sol2 = sol
-    for keep in rows:
+    for kept, keep, lower, upper, soft in rows:
         # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
         for rest_soft in ((False, True) if nr and rest_first else (True,)):
-            width = total if rest_soft else size + ns
+            cols = np.r_[0:size + ns, (size + ns if rest_soft else total):total,
+                         total:(total + nl if soft else total)]
             for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
-                H2 = np.zeros((width, width))
+                H2 = np.zeros((cols.size, cols.size))
                 H2[:size, :size] = hqp.H
-                H2[size:size + ns, size:size + ns] = (scale * TASK_SLACK_WEIGHT * curvature
-                                                      * np.eye(ns))
-                H2[size + ns:, size + ns:] = (scale * REST_SLACK_WEIGHT * curvature
-                                              * np.eye(width - size - ns))
-                sol2 = solve_qp(H2, f2[:width], C2[keep][:, :width], hqp.lower[keep],
-                                hqp.upper[keep], hqp.sense[keep])
+                H2[size:, size:] = np.diag(scale * weights[cols[size:] - size])
+                sol2 = solve_qp(H2, f2[cols], C2[np.ix_(keep, cols)], lower, upper,
+                                hqp.sense[keep])
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
             if sol2.optimal:
@@ -530,11 +620,12 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     if not sol2.optimal:
         raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
                                  f"{sol.exitflag}, relaxed {sol2.exitflag})")
-    rest_slack = sol2.z[size + ns:] if sol2.z.size > size + ns else np.zeros(nr)
-    return HorizonSolution(z=sol2.z[:size],
-                           task_slack=tube * sol2.z[size:size + ns].reshape(K - 1, m),
-                           rest_slack=(tube / spacing) * rest_slack,
-                           status=Status.INFEASIBLE_RELAXED, qp=sol2)
+    z = np.zeros(total + nl)
+    z[cols] = sol2.z
+    return HorizonSolution(z=z[:size],
+                           task_slack=tube * z[size:size + ns].reshape(K - 1, m),
+                           rest_slack=(tube / spacing) * z[size + ns:total],
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2, kept=kept)
 
 
 def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
@@ -641,6 +732,9 @@ class MPC(Method):
         # MuJoCo, with the full box, 440 steps of panda_line went over by 1e-4 of a limit)
         velocity_fraction: float = 0.95
         position_margin: float = 0.01  # [rad] the position box shrunk on each side
+        # of each joint's braking capacity (the deceleration the box allows it), the A
+        # of the braking (viability) bound on the current acceleration (with_joint_limits)
+        braking: float = 1.0
         block_first: bool = True  # the current acceleration held over the next interval
         # [1/s]: |dtau_i/dt| <= torque_rate * half range_i, at the current step (exact)
         # and between the planned intervals (linearised); 0: none. 40/s is 0.04 of a
@@ -668,6 +762,7 @@ class MPC(Method):
         require(p.acceleration_weight >= 0, self.name, "acceleration_weight must be >= 0")
         require(0 < p.velocity_fraction <= 1, self.name, "velocity_fraction must be in (0, 1]")
         require(p.position_margin >= 0, self.name, "position_margin must be >= 0 [rad]")
+        require(p.braking > 0, self.name, "braking must be > 0")
         require(p.cold_start in COLD_STARTS, self.name,
                 f"cold_start must be one of {', '.join(COLD_STARTS)}")
 
@@ -686,31 +781,48 @@ class MPC(Method):
 
     def build(self, problem: Problem, snap: Snapshot, t: float,
               nominal: np.ndarray | None = None) -> HorizonQP:
-        """The QP of the step at ``t`` linearised about ``nominal`` (K, n) [rad/s^2]
-        (default: the shifted previous solution, or :func:`following_nominal`, as
-        reference_step), with the joint limits and the trust region."""
-        times = self.knots(problem, t)
-        mem = self._memory
-        if nominal is None:
-            if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
-                nominal = shifted_nominal(times, mem.times, mem.accelerations)
-            else:
-                nominal = following_nominal(problem, snap, times, self.follower())
+        """The QP of the step at ``t`` [s] as :meth:`reference_step` builds it (the torque
+        rate from the last step's torque, the acceleration term, the joint limits),
+        linearised about ``nominal`` (K, n) [rad/s^2] (default: the shifted previous
+        solution, or the cold start's :func:`following_nominal`), with the trust region
+        the step adds where its first plan leaves it (for inspection: nothing is kept)."""
+        horizon = NumpyHorizon(problem, self.params)
+        times, shifted, previous, _ = self._linearisation(horizon, problem, snap, t)
+        nominal = shifted if nominal is None else nominal
+        hqp = self._completed(horizon.build(snap, times, nominal, previous,
+                                            horizon.jumps(self._memory.breakpoints)),
+                              snap, problem)
         p = self.params
-        hqp = self._completed(horizon_qp(problem, snap, times, nominal, p.tube,
-                                         p.tube_sides, p.tube_margin, p.knot_spacing,
-                                         p.block_first), snap, problem.robot)
         return with_trust(hqp, nominal, p.trust) if p.trust > 0 else hqp
 
-    def _completed(self, hqp: HorizonQP, snap: Snapshot, robot: Any) -> HorizonQP:
+    def _linearisation(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
+                       snap: Snapshot, t: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, int]:
+        """``(times, nominal, previous, iterations)`` of the step at ``t`` [s]: its knots
+        [s], the linearisation point (K, n) [rad/s^2] (the previous plan shifted, or the
+        cold start's), the torque applied at the step before [N m] (``None`` at a cold
+        start) and how many QP solves the step may take."""
+        mem = self._memory
+        if mem.problem is not problem:
+            mem.problem, mem.t = problem, -math.inf
+            mem.breakpoints = reference_breakpoints(problem)
+        times = horizon.knots(t, mem.breakpoints)
+        if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+            return (times, horizon.shifted(times, mem.times, mem.accelerations), mem.torque,
+                    self.params.iterations)
+        return (times, following_nominal(problem, snap, times, self.follower()), None,
+                self.params.cold_iterations)
+
+    def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem) -> HorizonQP:
         """The built QP as this method solves it: with the acceleration term
         (:func:`regularised`) and, where asked, the joint limits with their margins
         (:func:`with_joint_limits`); the trust region comes later, where needed."""
         p = self.params
         hqp = regularised(hqp, p.acceleration_weight)
         if p.joint_limits:
-            hqp = with_joint_limits(hqp, snap, robot, p.velocity_fraction,
-                                    p.position_margin)
+            hqp = with_joint_limits(hqp, snap, problem.robot, problem.dt,
+                                    p.velocity_fraction,
+                                    p.position_margin, p.braking)
         return hqp
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -739,24 +851,13 @@ class MPC(Method):
         p = self.params
         n = snap.q.size
         mem = self._memory
-        if mem.problem is not problem:
-            mem.problem, mem.t = problem, -math.inf
-            mem.breakpoints = reference_breakpoints(problem)
-        times = horizon.knots(t, mem.breakpoints)
-        previous = None
-        iterations = p.iterations
-        if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
-            nominal = horizon.shifted(times, mem.times, mem.accelerations)
-            previous = mem.torque
-        else:
-            nominal = following_nominal(problem, snap, times, self.follower())
-            iterations = p.cold_iterations
+        times, nominal, previous, iterations = self._linearisation(horizon, problem, snap, t)
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
         jumps = horizon.jumps(mem.breakpoints)
         for _ in range(iterations):
             hqp = self._completed(horizon.build(snap, times, nominal, previous, jumps),
-                                  snap, problem.robot)
+                                  snap, problem)
             sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
             moved = horizon.moved(times, sol.z, nominal)
             if p.trust > 0 and moved > p.trust:
