@@ -19,7 +19,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-import torquemin as tm  # noqa: E402
+from _timing import step_times_us  # noqa: E402
 
 #: (label, method, parameters)
 CANDIDATES = (
@@ -31,18 +31,6 @@ CANDIDATES = (
     ("mbpbd preview_samples=2", "mbpbd", {"preview_samples": 2}),
     ("mbpbr", "mbpbr", {}),
 )
-
-
-def step_times_us(scenario: str, method: str, params: dict, repeat: int) -> np.ndarray:
-    """Per-step times [us] of the least disturbed of ``repeat`` runs."""
-    problem = tm.load_scenario(scenario).problem()
-    best = None
-    for _ in range(repeat):
-        result = tm.simulate(problem, tm.make_method(method, **params))
-        times = result.step_time_ns / 1e3
-        if best is None or np.median(times) < np.median(best):
-            best = times
-    return best
 
 
 def main() -> None:

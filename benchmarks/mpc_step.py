@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 import torquemin as tm  # noqa: E402
 from torquemin import kernels  # noqa: E402
 from torquemin.methods import mpc  # noqa: E402
+from _timing import load_line  # noqa: E402
 
 TARGET_STEP_US = 150.0
 TARGET_CONTROL_US = 100.0
@@ -126,7 +127,7 @@ def main() -> None:
                         help="compare compiled and reference closed loops instead")
     args = parser.parse_args()
     variants = [(text, parse_variant(text)) for text in args.variants]
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("before"))
     if args.check:
         for label, params in variants:
             check(label, params)
@@ -148,7 +149,7 @@ def main() -> None:
                 ratio = medians["after"][0] / medians["before"][0]
                 print(f"{scenario:8s} {label:>16s} after / before (median step) {ratio:.2f}; "
                       f"targets: step {TARGET_STEP_US:.0f} us, control {TARGET_CONTROL_US:.0f} us")
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("after"))
 
 
 if __name__ == "__main__":

@@ -22,21 +22,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import torquemin as tm  # noqa: E402
-from torquemin.methods.mpc import knot_times  # noqa: E402
+from _timing import load_line, step_times_us  # noqa: E402
 
 BASELINE = "mbpbr"
-
-
-def step_times_us(scenario: str, method: str, repeat: int) -> np.ndarray:
-    """Per-step times [us] of the least disturbed of ``repeat`` runs."""
-    problem = tm.load_scenario(scenario).problem()
-    best = None
-    for _ in range(repeat):
-        result = tm.simulate(problem, tm.make_method(method))
-        times = result.step_time_ns / 1e3
-        if best is None or np.median(times) < np.median(best):
-            best = times
-    return best
 
 
 def main() -> None:
@@ -44,22 +32,20 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--long", action="store_true", help="also the long motion")
     args = parser.parse_args()
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("before"))
     for scenario in ("short", "long") if args.long else ("short",):
         problem = tm.load_scenario(scenario).problem()
-        p = tm.make_method("mpc").params
-        knots = knot_times(0.0, problem.dt, problem.trajectory.duration, p.knot_spacing,
-                           p.rest_knots, p.min_intervals, (), p.first_spacing)
+        knots = tm.make_method("mpc").knots(problem, 0.0)  # [s], the first step's
         medians = {}
         for method in (BASELINE, "mpc"):
-            times = step_times_us(scenario, method, args.repeat)
+            times = step_times_us(scenario, method, repeat=args.repeat)
             medians[method] = float(np.median(times))
             print(f"{scenario:6s} {method:7s} median {medians[method]:9.1f} us   "
                   f"p90 {np.percentile(times, 90):9.1f} us")
         print(f"{scenario:6s} mpc: {knots.size - 1} intervals at t = 0 "
               f"({3 * (knots.size - 1)} QP variables); mpc / {BASELINE} = "
               f"{medians['mpc'] / medians[BASELINE]:.1f}")
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("after"))
 
 
 if __name__ == "__main__":

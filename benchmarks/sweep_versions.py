@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import load_line
+
 HERE = Path(__file__).resolve().parents[1] / "src"
 
 
@@ -52,7 +54,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 0])
     args = parser.parse_args()
     trees = {"this": HERE, "other": args.other.resolve() / "src"}
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("before"))
     with tempfile.TemporaryDirectory() as tmp:
         for label, source in trees.items():  # numba's cache, per tree
             sweep(source, args.study, Path(tmp) / f"warm-{label}", min(args.runs, 30), 0)
@@ -70,7 +72,7 @@ def main() -> None:
         print(f"  workers {workers}: this {this:.2f} s ({args.runs / this:.1f} runs/s), "
               f"other {other:.2f} s ({args.runs / other:.1f} runs/s), this / other "
               f"{this / other:.2f}")
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(load_line("after"))
 
 
 if __name__ == "__main__":
