@@ -561,9 +561,10 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     # torque is the next step's to plan again, the applied one keeps its box); then the
     # joint limits at the knots 2..K soft (:data:`LIMIT_SLACK_WEIGHT`), those of the
     # next step hard (with the braking bound, then its one-step boxes alone, then none:
-    # a state already past them), never the box. Dropping all the limits at once let
-    # the joints run on through them: on long, with a position box 0.005 rad inside the
-    # free run's range, a joint went on at 0.25 rad/s and crossed by 23 mrad.
+    # a state already past them), never the box. Dropping all the limits at once left a
+    # joint that could no longer stop within the next step free, and it ran on through
+    # its limit: on long, with a position box 0.005 rad inside the free run's range, 13
+    # to 18 mrad past it (braking 0.5 and 1), where the soft limits ahead keep it inside.
     full = hqp.C.shape[0]
     end = full - hqp.trust_rows
     box_end = nb + nr + hqp.box_rows
