@@ -73,36 +73,41 @@ def viability_upper(q: np.ndarray, qd: np.ndarray, upper: np.ndarray, dt: float,
 
 def acceleration_bounds(q: np.ndarray, qd: np.ndarray, dt: float,
                         position_lower: np.ndarray, position_upper: np.ndarray,
-                        velocity_limits: np.ndarray, deceleration: float | np.ndarray,
+                        velocity_limits: np.ndarray, deceleration: float | np.ndarray | None,
                         ) -> tuple[np.ndarray, np.ndarray]:
     """``(a_lo, a_hi)`` [rad/s^2]: per joint the tightest of the velocity, position and
     viability bounds on the current acceleration (module docstring); infinite where a
     joint has no limit. ``a_lo > a_hi`` can occur only from a state that was not
     viable. Both sides in one pass: the lower limit is the upper one of the mirrored
     joint ``(-q, -qd, -lo)``. ``deceleration`` [rad/s^2]: one for all joints or one
-    per joint."""
+    per joint; ``None``: no braking bound, the one-step position box ``q+ <= hi`` alone
+    (``a <= 2 (hi - q - dt qd) / dt^2``)."""
     q, qd = np.asarray(q, float), np.asarray(qd, float)
     v = np.asarray(velocity_limits, float)
     both_q = np.concatenate([q, -q])
     both_qd = np.concatenate([qd, -qd])
     limit = np.concatenate([np.asarray(position_upper, float),
                             -np.asarray(position_lower, float)])
-    A = np.broadcast_to(np.asarray(deceleration, float), q.shape)
+    if deceleration is None:
+        position = 2.0 * (limit - both_q - dt * both_qd) / (dt * dt)
+    else:
+        A = np.broadcast_to(np.asarray(deceleration, float), q.shape)
+        position = viability_upper(both_q, both_qd, limit, dt, np.concatenate([A, A]))
     # (no inf - inf can occur: q and qd are finite, so infinite limits give +-inf)
-    bound = np.minimum((np.concatenate([v, v]) - both_qd) / dt,
-                       viability_upper(both_q, both_qd, limit, dt, np.concatenate([A, A])))
+    bound = np.minimum((np.concatenate([v, v]) - both_qd) / dt, position)
     n = q.size
     return -bound[n:], bound[:n]
 
 
 def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
                position_upper: np.ndarray, velocity_limits: np.ndarray,
-               deceleration: float | np.ndarray, velocity_fraction: float = 1.0,
+               deceleration: float | np.ndarray | None, velocity_fraction: float = 1.0,
                position_margin: float = 0.0) -> LimitRows:
     """The rows on the current acceleration at ``snap`` for one step ``dt`` [s]: the
     velocity box shrunk to ``velocity_fraction`` of the limits, the position box shrunk by
     ``position_margin`` [rad] on each side, the braking bound with ``deceleration``
-    [rad/s^2]. Joints without any finite bound get no row."""
+    [rad/s^2] (``None``: none, :func:`acceleration_bounds`). Joints without any finite
+    bound get no row."""
     n = snap.q.size
     lo = np.asarray(position_lower, float) + position_margin
     hi = np.asarray(position_upper, float) - position_margin

@@ -442,9 +442,8 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
     # with more than it has: the row stays one the box can meet
     A = A[first.joints]
     a_lo, a_hi = np.minimum(first.lower, A), np.maximum(first.upper, -A)
-    box_lo, box_hi = one_step_boxes(snap, dt, lo + position_margin, hi - position_margin,
-                                    velocity_fraction * v)
-    box_lo, box_hi = box_lo[first.joints], box_hi[first.joints]
+    box = limit_rows(snap, dt, lo, hi, v, None, velocity_fraction, position_margin)
+    box_lo, box_hi = box.lower, box.upper
     bad = a_lo > a_hi
     if bad.any():  # the one-step boxes alone, without the braking bound
         a_lo, a_hi = np.where(bad, box_lo, a_lo), np.where(bad, box_hi, a_hi)
@@ -470,17 +469,6 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
                    sense=np.concatenate([hqp.sense, np.zeros(L.shape[0], np.intc)]),
                    limit_rows=L.shape[0], first_limit_rows=first.count,
                    first_box=(box_lo, box_hi))
-
-
-def one_step_boxes(snap: Snapshot, dt: float, lower: np.ndarray, upper: np.ndarray,
-                   velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(a_lo, a_hi)`` [rad/s^2]: the bounds on the current acceleration that put the
-    next state ``dt`` [s] on inside the velocity box ``|qd+| <= velocity`` [rad/s] and
-    the position box ``lower <= q+ <= upper`` [rad] (the report's eq. 9), without the
-    braking bound; infinite where a joint has no limit."""
-    base = snap.q + dt * snap.qd
-    return (np.maximum((-velocity - snap.qd) / dt, 2.0 * (lower - base) / dt ** 2),
-            np.minimum((velocity - snap.qd) / dt, 2.0 * (upper - base) / dt ** 2))
 
 
 def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
@@ -568,11 +556,12 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     full = hqp.C.shape[0]
     end = full - hqp.trust_rows
     box_end = nb + nr + hqp.box_rows
-    sets = {"all": np.arange(full)}
+    every, no_trust, no_rate, soft_ahead, next_boxes, no_next = RELAXED_ROWS
+    sets = {every: np.arange(full)}
     if hqp.trust_rows:
-        sets["no trust region"] = np.arange(end)
+        sets[no_trust] = np.arange(end)
     if hqp.rate_rows or nb:
-        sets["no torque rate"] = np.r_[nb:box_end - hqp.rate_rows, box_end:end]
+        sets[no_rate] = np.r_[nb:box_end - hqp.rate_rows, box_end:end]
     rows = [(name, keep, hqp.lower[keep], hqp.upper[keep], False)
             for name, keep in sets.items()]
     ahead = np.zeros(0, dtype=int)
@@ -583,17 +572,17 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
         first = np.arange(start, start + hqp.first_limit_rows)
         ahead = np.arange(start + hqp.first_limit_rows, end)
         keep = np.r_[base, first, ahead]
-        rows.append(("soft limits ahead", keep, hqp.lower[keep], hqp.upper[keep], True))
+        rows.append((soft_ahead, keep, hqp.lower[keep], hqp.upper[keep], True))
         if hqp.first_box is not None:
-            rows.append(("next step's boxes", keep,
+            rows.append((next_boxes, keep,
                          np.r_[hqp.lower[base], hqp.first_box[0], hqp.lower[ahead]],
                          np.r_[hqp.upper[base], hqp.first_box[1], hqp.upper[ahead]], True))
         keep = np.r_[base, ahead]
-        rows.append(("no next-step limits", keep, hqp.lower[keep], hqp.upper[keep], True))
+        rows.append((no_next, keep, hqp.lower[keep], hqp.upper[keep], True))
     # the slack columns: the task's, rest's, then the limits' ahead (LIMIT_UNIT each)
     nl = ahead.size
     C2 = np.zeros((full, total + nl))
-    C2[:, :total] = np.hstack([hqp.C, np.zeros((full, ns + nr))])
+    C2[:, :size] = hqp.C
     C2[nb:nb + nr, size + ns:total] = (tube / spacing) * np.eye(nr)
     C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
     C2[ahead, total:] = LIMIT_UNIT * np.eye(nl)
@@ -774,11 +763,16 @@ class MPC(Method):
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
+        return NumpyHorizon(problem, self.params).knots(t, self._breakpoints(problem))
+
+    def _breakpoints(self, problem: Problem) -> tuple[float, ...]:
+        """:func:`reference_breakpoints` of ``problem`` [s]; a new problem starts a new
+        run (the memory forgets the last plan)."""
         mem = self._memory
         if mem.problem is not problem:
             mem.problem, mem.t = problem, -math.inf
             mem.breakpoints = reference_breakpoints(problem)
-        return NumpyHorizon(problem, self.params).knots(t, mem.breakpoints)
+        return mem.breakpoints
 
     def build(self, problem: Problem, snap: Snapshot, t: float,
               nominal: np.ndarray | None = None) -> HorizonQP:
@@ -803,11 +797,8 @@ class MPC(Method):
         [s], the linearisation point (K, n) [rad/s^2] (the previous plan shifted, or the
         cold start's), the torque applied at the step before [N m] (``None`` at a cold
         start) and how many QP solves the step may take."""
+        times = horizon.knots(t, self._breakpoints(problem))
         mem = self._memory
-        if mem.problem is not problem:
-            mem.problem, mem.t = problem, -math.inf
-            mem.breakpoints = reference_breakpoints(problem)
-        times = horizon.knots(t, mem.breakpoints)
         if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
             return (times, horizon.shifted(times, mem.times, mem.accelerations), mem.torque,
                     self.params.iterations)
