@@ -306,7 +306,7 @@ def test_braking_capacity_is_each_joints_reach_under_the_torque_box(rng):
 def test_build_is_the_qp_the_step_solves(monkeypatch):
     """``MPC.build`` (for inspection) gives the QP the next step solves first: with the
     torque-rate rows from the last step's torque, the acceleration term and the joint
-    limits (a velocity limit here), and the trust region after them."""
+    limits (a velocity limit here), and the trust region after them (in the one QP)."""
     import torquemin.methods.mpc as mpc_module
 
     scenario = load_scenario("short")
@@ -324,14 +324,11 @@ def test_build_is_the_qp_the_step_solves(monkeypatch):
     method.reference_step(problem, snap, problem.dt)
     first = solved[0]
     assert built.rate_rows > 0 and built.limit_rows > 0 and built.trust_rows > 0
-    rows = built.C.shape[0] - built.trust_rows
-    assert first.C.shape[0] == rows
-    for name in ("H", "f"):
+    assert first.C.shape == built.C.shape and first.trust_rows == built.trust_rows
+    for name in ("H", "f", "C", "lower", "upper"):
         np.testing.assert_allclose(getattr(built, name), getattr(first, name), rtol=1e-12,
                                    atol=1e-12)
-    np.testing.assert_allclose(built.C[:rows], first.C, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(built.lower[:rows], first.lower, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(built.upper[:rows], first.upper, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(built.sense, first.sense)
 
 
 def test_regularised_adds_the_acceleration_term():

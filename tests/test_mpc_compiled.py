@@ -18,7 +18,8 @@ pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="no compiled kerne
                                 "(numba missing or TORQUEMIN_NO_NUMBA)")
 
 from torquemin.methods.mpc import (MPC, CompiledHorizon, horizon_qp, knot_times,  # noqa: E402
-                                   reference_breakpoints, shifted_nominal)
+                                   reference_breakpoints, regularised, shifted_nominal,
+                                   trust_rows)
 
 ARRAYS = ("H", "f", "C", "lower", "upper", "G", "w", "tube_E", "tube_e0", "tube_radius")
 
@@ -30,14 +31,33 @@ def times_to_check(problem, rng):
     return fixed + list(rng.uniform(0.0, T, size=3))
 
 
-@pytest.mark.parametrize("scenario", ["short", "planar4r", "quintic"])
-def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
-    if scenario == "quintic":
-        base = tm.load_scenario("short")
-        line = base.problem().trajectory
-        quintic = tm.QuinticLine(line.start, line.displacement, 0.8)
-        problem = tm.Problem(robot=base.robot, trajectory=quintic, dt=base.dt,
-                             kp=base.problem().kp, kd=base.problem().kd)
+class Eased(tm.QuinticLine):
+    """A line whose timing law the planar kernels do not know (the same as its base)."""
+
+    def timing(self, tau):
+        s, ds, dds = super().timing(tau)
+        return s, ds, dds
+
+
+def on_line(kind, scenario="short"):
+    """``scenario``'s problem with its line timed by ``kind`` (0.8 s)."""
+    base = tm.load_scenario(scenario)
+    line = base.problem().trajectory
+    return tm.Problem(robot=base.robot, trajectory=kind(line.start, line.displacement, 0.8),
+                      dt=base.dt, kp=base.problem().kp, kd=base.problem().kd)
+
+
+#: (scenario, whether the planar kernels build the model along the plan too)
+BUILDS = [("short", True), ("planar4r", True), ("quintic", True), ("eased", False),
+          ("panda_line", False), ("panda_pose", False)]
+
+
+@pytest.mark.parametrize("scenario, planar", BUILDS)
+def test_compiled_horizon_equals_the_numpy_build(scenario, planar, rng):
+    """Every array of the QP, on the planar kernels' model and on the robot's own (the
+    Panda's position and pose tasks, an arm on a line the planar kernels do not know)."""
+    if scenario in ("quintic", "eased"):
+        problem = on_line(tm.QuinticLine if scenario == "quintic" else Eased)
     else:
         problem = tm.load_scenario(scenario).problem()
     robot = problem.robot
@@ -47,7 +67,7 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
     for spacing, far in ((0.025, 0.025), (0.1, 0.1), (0.025, 0.1), (0.1, 0.025)):
         params = MPC.Params(knot_spacing=spacing, far_spacing=far)
         horizon = CompiledHorizon.of(problem, params)
-        assert horizon is not None
+        assert horizon is not None and (horizon.kind is not None) == planar
         for t in times_to_check(problem, rng):
             times = horizon.knots(t, breakpoints)
             reference = knot_times(t, problem.dt, T, spacing, params.rest_knots,
@@ -73,10 +93,12 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
                         fast = CompiledHorizon.of(problem, variant).build(
                             robot.snapshot(q, qd), times, nominal, previous, jumps)
                         with kernels.reference_path():
-                            ref = horizon_qp(problem, robot.snapshot(q, qd), times, nominal,
-                                             variant.tube, variant.tube_sides,
-                                             variant.tube_margin, spacing, block_first,
-                                             rate, previous, tuple(jumps))
+                            ref = regularised(
+                                horizon_qp(problem, robot.snapshot(q, qd), times, nominal,
+                                           variant.tube, variant.tube_sides,
+                                           variant.tube_margin, spacing, block_first, rate,
+                                           previous, tuple(jumps)),
+                                variant.acceleration_weight)
                         for name in ARRAYS:
                             a, b = getattr(fast, name), getattr(ref, name)
                             assert a.shape == b.shape, (name, t)
@@ -89,6 +111,11 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, rng):
                         moved = np.abs(horizon_bp(times) @ (z.reshape(-1, n) - nominal)).max()
                         assert horizon.moved(times, z, nominal) == pytest.approx(moved,
                                                                                  rel=1e-12)
+                    P, centre = horizon.trust_rows(times, nominal)
+                    P_ref, centre_ref = trust_rows(times, nominal)
+                    assert np.array_equal(P, P_ref)
+                    np.testing.assert_allclose(centre, centre_ref, rtol=1e-12,
+                                               atol=1e-12 * np.abs(centre_ref).max())
 
 
 def horizon_bp(times):
@@ -99,12 +126,15 @@ def horizon_bp(times):
 
 @pytest.mark.parametrize("scenario, params", [("short", {}),
                                               ("planar4r", {"knot_spacing": 0.1}),
-                                              ("long", {"knot_spacing": 0.1})])
+                                              ("long", {"knot_spacing": 0.1}),
+                                              ("panda_line", {"knot_spacing": 0.1,
+                                                              "tube": 0.001})])
 def test_compiled_and_reference_closed_loops_agree(scenario, params):
     """The whole run of the compiled path equals the numpy reference's to 1e-9 (joint
     states [rad, rad/s]) and 1e-9 of the torque limits [N m], the same status at every
-    step (long and planar4r at ``knot_spacing`` 0.1: their reference runs at the default
-    take 5 to 20 s; benchmarks/mpc_step.py --check compares the defaults)."""
+    step (long, planar4r and the Panda, with its joint limits, at ``knot_spacing`` 0.1:
+    their reference runs at the default take 5 to 20 s; benchmarks/mpc_step.py --check
+    compares the defaults)."""
     problem = tm.load_scenario(scenario).problem()
     limit = float(np.max(problem.robot.torque_upper))
     method = tm.make_method("mpc", **params)
@@ -120,24 +150,18 @@ def test_compiled_and_reference_closed_loops_agree(scenario, params):
                            atol=atol), series
 
 
-def test_no_compiled_path_outside_plain_planar_lines():
-    """The reference path: inside ``kernels.reference_path()``, and for a line whose
-    timing law the kernels do not know."""
+def test_the_reference_path_and_which_compiled_build():
+    """Inside ``kernels.reference_path()`` the numpy reference runs; with the kernels, a
+    planar arm on a plain line has the planar model kernels and any other problem the
+    robot's own model with the compiled assembly."""
     problem = tm.load_scenario("short").problem()
     method = tm.make_method("mpc")
     with kernels.reference_path():
         snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
         method.step(problem, snap, 0.0)
         assert method._dispatch[2] == method.reference_step
-
-    class Eased(tm.QuinticLine):
-        def timing(self, tau):
-            s, ds, dds = super().timing(tau)
-            return s, ds, dds
-
-    line = problem.trajectory
-    eased = tm.Problem(robot=problem.robot, dt=problem.dt, kp=problem.kp, kd=problem.kd,
-                       trajectory=Eased(line.start, line.displacement, 0.8))
-    assert CompiledHorizon.of(eased, method.params) is None
-    assert method.compiled_step(eased) is None
-    assert method.compiled_step(problem) is not None
+        assert CompiledHorizon.of(problem, method.params) is None
+    eased = on_line(Eased)
+    assert CompiledHorizon.of(eased, method.params).kind is None
+    assert CompiledHorizon.of(problem, method.params).kind is not None
+    assert method.compiled_step(eased) is not None

@@ -93,6 +93,83 @@ def quadprog(address, settings, H, f, A, upper, lower, sense, x, lam, problem, r
     return flags[8], flags[9]
 
 
+@njit(cache=True)
+def solve(address, settings, H, f, A, upper, lower, sense, warm, equality, active, low):
+    """:func:`quadprog` as :func:`torquemin.methods.qp.solve_qp` makes it: ``sense`` is
+    left as it is (copied); with ``warm`` (the multipliers of an earlier solution of a
+    QP with the same rows; an empty array: none) its nonzero inequality rows start as
+    DAQP's working set (flag ``active``, plus ``low`` on a negative multiplier: the
+    lower bound), and where that does not end optimal (exit flag 1, 2 or 4) the cold
+    solve follows. Returns ``(x, lam, exitflag, iterations)``."""
+    n, rows = H.shape[0], A.shape[0]
+    x, lam = np.empty(n), np.empty(rows)
+    problem = np.zeros(PROBLEM_WORDS, np.int64)
+    result = np.zeros(RESULT_WORDS, np.int64)
+    flag, iterations = 0, 0
+    for attempt in range(2 if warm.size == rows else 1):
+        start = sense.copy()
+        if attempt == 0 and warm.size == rows:
+            for i in range(rows):
+                if start[i] != equality and warm[i] != 0.0:
+                    start[i] |= active
+                    if warm[i] < 0.0:
+                        start[i] |= low
+        flag, iterations = quadprog(address, settings, H, f, A, upper, lower, start, x, lam,
+                                    problem, result)
+        if flag == 1 or flag == 2 or flag == 4:
+            break
+    return x, lam, flag, iterations
+
+
+@njit(cache=True)
+def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, equality,
+                   active, low, tol):
+    """:func:`solve` on the rows ``keep`` (bool; the equality rows always) first, then
+    with the rows its solution breaks by more than ``tol`` added, until it breaks none
+    (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
+    the rows, or empty. Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all
+    the rows (zero on those left out)."""
+    rows, n = A.shape
+    keep = keep.copy()
+    for i in range(rows):
+        if sense[i] == equality:
+            keep[i] = True
+    lam_all = np.zeros(rows)
+    while True:
+        index = np.flatnonzero(keep)
+        k = index.size
+        sub = np.empty((k, n))
+        sub_upper, sub_lower = np.empty(k), np.empty(k)
+        sub_sense = np.empty(k, dtype=sense.dtype)
+        sub_warm = np.empty(k if warm.size == rows else 0)
+        for r in range(k):
+            i = index[r]
+            sub[r] = A[i]
+            sub_upper[r], sub_lower[r], sub_sense[r] = upper[i], lower[i], sense[i]
+            if warm.size == rows:
+                sub_warm[r] = warm[i]
+        x, lam, flag, iterations = solve(address, settings, H, f, sub, sub_upper,
+                                         sub_lower, sub_sense, sub_warm, equality, active,
+                                         low)
+        if not (flag == 1 or flag == 2 or flag == 4) or k == rows:
+            break
+        broken = False
+        for i in range(rows):
+            if keep[i]:
+                continue
+            v = 0.0
+            for c in range(n):
+                v += A[i, c] * x[c]
+            if v > upper[i] + tol or v < lower[i] - tol:
+                keep[i] = True
+                broken = True
+        if not broken:
+            break
+    for r in range(index.size):
+        lam_all[index[r]] = lam[r]
+    return x, lam_all, flag, iterations
+
+
 @dataclass(frozen=True)
 class Binding:
     """What the kernels need: ``address`` of ``daqp_quadprog`` and the ``settings``

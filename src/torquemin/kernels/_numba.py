@@ -1081,6 +1081,25 @@ def mpc_shifted_nominal(times, plan_times, plan_accelerations):
 
 
 @njit(cache=True)
+def mpc_trust_rows(times, nominal):
+    """:func:`torquemin.methods.mpc.trust_rows`: ``(P, centre)``, ``P = Bp[2:] (x) I``
+    ((K - 1) n, K n) and ``centre = P nominal`` [rad]."""
+    K, n = nominal.shape
+    Bv, Bp = mpc_condensed_maps(times)
+    P = np.zeros(((K - 1) * n, K * n))
+    centre = np.zeros((K - 1) * n)
+    for j in range(2, K + 1):
+        for a in range(n):
+            row = (j - 2) * n + a
+            v = 0.0
+            for i in range(j):
+                P[row, i * n + a] = Bp[j, i]
+                v += Bp[j, i] * nominal[i, a]
+            centre[row] = v
+    return P, centre
+
+
+@njit(cache=True)
 def mpc_moved(times, z, nominal):
     """``max |Bp (z - nominal)|`` [rad] (the trust test of ``MPC.reference_step``)."""
     K, n = nominal.shape
@@ -1156,25 +1175,24 @@ def _crossing(a, b, jumps, eps):
 @njit(cache=True)
 def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind,
                    tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
-                   block_first, torque_rate, has_previous, previous, jumps, eps, equality):
+                   block_first, torque_rate, has_previous, previous, jumps, eps, equality,
+                   acceleration_weight):
     """:func:`torquemin.methods.mpc.horizon_qp` (without the trust region) for a planar
     arm and a plain line, the model at the knots by :func:`planar_model`, ``(M0, S0,
-    g0)`` the snapshot's. ``H`` and ``f`` from the block structure of ``G`` (``G_ji =
-    D_i S_j`` below the diagonal, ``M_j`` on it). Returns ``(H, f, C, lower, upper,
-    sense, G, w, E, e0, radius, block_rows, rest_rows, box_rows)``."""
+    g0)`` the snapshot's, with the acceleration term of
+    :func:`torquemin.methods.mpc.regularised` (``acceleration_weight``; 0: none): the
+    model along the linearisation point here, the QP by :func:`mpc_assemble`."""
     n = q.size
     m = 2
     K = times.size - 1
-    size = K * n
     Karm, inertia, lengths, mu, gx, gy = _unpack_arm(arm, n)
-    D = times[1:] - times[:-1]
     Bv, Bp = mpc_condensed_maps(times)
     # the linearisation point and the model along it
     Ms = np.empty((K, n, n))
     Ss = np.empty((K, n, n))
     gs = np.empty((K, n))
-    Js = np.empty((K + 1, m, n))
-    xs = np.empty((K + 1, m))
+    Js = np.empty((K, m, n))
+    ebar = np.empty((K, m))
     Ms[0] = M0
     Ss[0] = S0
     gs[0] = g0
@@ -1184,6 +1202,7 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
     Mj = np.empty((n, n))
     Sj = np.empty((n, n))
     gj = np.empty(n)
+    x = np.empty(m)
     for j in range(1, K + 1):
         for a in range(n):
             v = 0.0
@@ -1195,10 +1214,38 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
             qb[a] = q[a] + (times[j] - times[0]) * qd[a] + p
         if j < K:
             _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Ms[j],
-                               Ss[j], gs[j], Js[j], xs[j])
+                               Ss[j], gs[j], Js[j - 1], x)
         else:
             _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Mj, Sj,
-                               gj, Js[j], xs[j])
+                               gj, Js[j - 1], x)
+        xd = line_position(start, disp, duration, kind, times[j])
+        for d in range(m):
+            ebar[j - 1, d] = x[d] - xd[d]
+    return mpc_assemble(qd, Ms, Ss, gs, Js, ebar, nominal, times, duration, tau_lower,
+                        tau_upper, Dt, apothem, tube, tube_margin, spacing, block_first,
+                        torque_rate, has_previous, previous, jumps, eps, equality,
+                        acceleration_weight)
+
+
+@njit(cache=True)
+def mpc_assemble(qd, Ms, Ss, gs, Js, ebar, nominal, times, duration, tau_lower,
+                 tau_upper, Dt, apothem, tube, tube_margin, spacing, block_first,
+                 torque_rate, has_previous, previous, jumps, eps, equality,
+                 acceleration_weight):
+    """The QP of :func:`torquemin.methods.mpc.horizon_qp` (without the trust region,
+    with the acceleration term ``acceleration_weight``) from the model along the
+    linearisation point, for any robot: ``Ms, Ss`` (K, n, n) and ``gs`` (K, n) at knots
+    0..K-1 (knot 0 the snapshot's), ``Js`` (K, m, n) the task Jacobians and ``ebar``
+    (K, m) the task errors ``x - x_d`` [m] at knots 1..K. ``H`` and ``f`` from the
+    block structure of ``G`` (``G_ji = D_i S_j`` below the diagonal, ``M_j`` on it).
+    Returns ``(H, f, C, lower, upper, sense, G, w, E, e0, radius, block_rows,
+    rest_rows, box_rows)``."""
+    n = qd.size
+    m = Js.shape[1]
+    K = times.size - 1
+    size = K * n
+    D = times[1:] - times[:-1]
+    Bv, Bp = mpc_condensed_maps(times)
     # torques tau = G z + w
     G = np.zeros((size, size))
     w = np.empty(size)
@@ -1255,20 +1302,28 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
                 v += Ss[l, k, r] * w[l * n + k]
             p[r] += D[l] * v
     # (H is symmetric as built: MM and P are, term by term)
+    if acceleration_weight > 0:  # regularised: eps D_i / mean(D) on interval i's
+        trace = 0.0
+        for k in range(size):
+            trace += H[k, k]
+        scale = acceleration_weight * trace / size
+        mean = np.mean(D)
+        for i in range(K):
+            for a in range(n):
+                H[i * n + a, i * n + a] += (D[i] / mean) * scale
     # task errors e_j = E_j z + e0_j, knots 1..K
     E = np.zeros((K * m, size))
     e0 = np.empty(K * m)
     for j in range(1, K + 1):
-        xd = line_position(start, disp, duration, kind, times[j])
         for d in range(m):
             row = (j - 1) * m + d
             v = 0.0
             for i in range(j):
                 for c in range(n):
-                    coefficient = Js[j, d, c] * Bp[j, i]
+                    coefficient = Js[j - 1, d, c] * Bp[j, i]
                     E[row, i * n + c] = coefficient
                     v += coefficient * nominal[i, c]
-            e0[row] = (xs[j, d] - xd[d]) - v
+            e0[row] = ebar[j - 1, d] - v
     # the tube at knots 2..K
     sides = Dt.shape[0]
     radius = np.empty(K - 1)

@@ -75,9 +75,12 @@ the vertical arm's study (197 feasible motions) ``"pinv"`` met the goal on 196 a
 turns and put the first linearisation 0.27 m off the task, so that the cold start's QPs
 were all relaxed and the run cost 5.7 times the optimum, where ``"mtnd"`` stayed within
 a millimetre of the task and cost 2.2 times it; afterwards ``iterations`` times per
-step (default 1: real-time iteration). Where a solution moves some joint at some knot more than ``trust`` [rad] away
-from the linearisation point, the same QP is solved again inside that trust region
-(:func:`with_trust`): the linearisation only holds near its point. Without it, on the
+step (default 1: real-time iteration). The QP keeps every joint at every knot within
+``trust`` [rad] of the linearisation point (:func:`with_trust`): the linearisation only
+holds near its point. (Until a135501 the QP was solved without these rows first and again
+with them where its plan left the region: the same minimiser, since rows a minimiser
+keeps do not move it, in two solves where one does; on the Panda every step made
+both.) Without it, on the
 4-link arm (light distal links, two redundant joints) the first QP swung the joints by
 radians where the torque was cheap, the next linearisation was 1.7 m off the task and
 every later QP was relaxed until DAQP broke down; with it the plan walks to the
@@ -117,9 +120,9 @@ from torquemin.methods.limits import limit_rows, on_samples
 from torquemin.methods.mbpb import MBPBR
 from torquemin.methods.mtn import MTND
 from torquemin.core.step import Status, Step
-from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp
+from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp, solve_qp_screened
 from torquemin.core.problem import Problem
-from torquemin.core.model import Snapshot, limits_of
+from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.trajectories import BangBangLine, QuinticLine
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
@@ -139,6 +142,10 @@ RELAXED_ROWS = ("all", "no trust region", "no torque rate", "soft limits ahead",
 #: resort before a limit is given up (:func:`solve_horizon`).
 LIMIT_SLACK_WEIGHT = 1e6
 LIMIT_UNIT = 1e-3
+#: The first QP solve of a step starts with the rows whose value at the linearisation
+#: point lies in this outer fraction of their range (and the last step's active ones);
+#: rows its solution breaks are added (:func:`screened_rows`).
+SCREEN_BAND = 0.5
 #: A box multiplier above this (relative to the largest multiplier) marks it active.
 ACTIVE_MULTIPLIER = 1e-9
 #: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
@@ -276,6 +283,16 @@ class HorizonQP:
         return (self.G @ z + self.w).reshape(-1, n)
 
 
+def per_joint(B: np.ndarray, n: int) -> np.ndarray:
+    """``B (x) I_n`` (``np.kron(B, np.eye(n))``): the map ``B`` applied to each of ``n``
+    joints, rows and columns ordered by knot then joint; built by ``n`` strided
+    assignments (``np.kron`` took 50 us of a 3R step)."""
+    out = np.zeros((B.shape[0] * n, B.shape[1] * n))
+    for a in range(n):
+        out[a::n, a::n] = B
+    return out
+
+
 def condensed_maps(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(Bv, Bp)`` (K + 1, K): ``qd_j = qd_k + sum_i Bv[j, i] a_i``, ``q_j = q_k + qd_k
     (tau_j - tau_0) + sum_i Bp[j, i] a_i`` (module docstring)."""
@@ -343,7 +360,7 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     r = np.repeat(radius, p)
     # rest at the knots j >= 2 at or past the end of the motion
     rest = [j for j in range(2, K + 1) if times[j] >= duration - TIME_EPS]
-    R = np.kron(Bv[rest], np.eye(n)) if rest else np.zeros((0, size))
+    R = per_joint(Bv[rest], n) if rest else np.zeros((0, size))
     rv = -np.tile(snap.qd, len(rest))
     if block_first and 2 not in rest:
         # (not once knot 2 is at rest: a_0 = a_1 then fixes the stop, and its position
@@ -459,7 +476,7 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
         keep = np.tile(finite, elapsed.size)
         if not keep.any():
             continue
-        blocks.append(np.kron(B[2:], np.eye(n))[keep])
+        blocks.append(per_joint(B[2:], n)[keep])
         lower.append((np.tile(low, elapsed.size) - start)[keep])
         upper.append((np.tile(high, elapsed.size) - start)[keep])
     L = np.vstack(blocks)
@@ -471,14 +488,22 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
                    first_box=(box_lo, box_hi))
 
 
-def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float) -> HorizonQP:
+def trust_rows(times: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, centre)``: the joint positions at the knots 2..K relative to the start's
+    free motion, ``P z`` [rad] (``Bp (x) I``), and their values at ``nominal`` (K, n)
+    [rad/s^2]: the rows of :func:`with_trust`."""
+    P = per_joint(condensed_maps(times)[1][2:], nominal.shape[1])
+    return P, P @ nominal.ravel()
+
+
+def with_trust(hqp: HorizonQP, nominal: np.ndarray, trust: float,
+               rows: tuple[np.ndarray, np.ndarray] | None = None) -> HorizonQP:
     """``hqp`` with the trust region ``|q_j - qbar_j| <= trust`` [rad] for every joint
     at the knots 2..K (knot 1 moves by ``Ts^2 / 2`` times ``a_0`` only) as its last
     rows, about the linearisation point's accelerations ``nominal`` (K, n)
-    [rad/s^2]: ``q_j - qbar_j = sum_i Bp[j, i] (a_i - abar_i)``."""
-    n = nominal.shape[1]
-    P = np.kron(condensed_maps(hqp.times)[1][2:], np.eye(n))
-    centre = P @ nominal.ravel()
+    [rad/s^2]: ``q_j - qbar_j = sum_i Bp[j, i] (a_i - abar_i)``; ``rows``:
+    :func:`trust_rows` of them where already computed (the compiled path's)."""
+    P, centre = trust_rows(hqp.times, nominal) if rows is None else rows
     return replace(hqp, C=np.vstack([hqp.C, P]),
                    lower=np.concatenate([hqp.lower, centre - trust]),
                    upper=np.concatenate([hqp.upper, centre + trust]),
@@ -512,17 +537,40 @@ def regularised(hqp: HorizonQP, weight: float) -> HorizonQP:
     return replace(hqp, H=hqp.H + np.diag(diagonal))
 
 
+def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
+    """The rows of ``hqp`` the first QP solve starts with (a bool mask,
+    :func:`~torquemin.methods.qp.solve_qp_screened`): those whose value at ``guess``
+    (the linearisation point's accelerations, (K n,) [rad/s^2]) lies in the outer
+    :data:`SCREEN_BAND` of their range, and those active in ``warm`` (the last step's
+    multipliers, where it had as many rows)."""
+    value = hqp.C @ guess
+    half = 0.5 * (hqp.upper - hqp.lower)
+    keep = np.abs(value - 0.5 * (hqp.upper + hqp.lower)) >= (1.0 - SCREEN_BAND) * half
+    if warm is not None and warm.shape == keep.shape:
+        keep |= warm != 0
+    return keep
+
+
 def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
-                  rest_first: bool = False) -> HorizonSolution:
+                  rest_first: bool = False, warm: np.ndarray | None = None,
+                  guess: np.ndarray | None = None) -> HorizonSolution:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
-    QP while it can (module docstring)."""
+    QP while it can (module docstring). ``warm``: the multipliers of the last step's
+    QP (its rows, where it had as many: :func:`~torquemin.methods.qp.solve_qp`);
+    ``guess``: the linearisation point's accelerations (K n,) [rad/s^2], from which the
+    first solve starts with the rows near binding only (:func:`screened_rows`; the
+    same minimiser, found faster); ``None``: every row."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
     nb, nr = hqp.block_rows, hqp.rest_rows
     first_box = slice(nb + nr, nb + nr + n)
-    sol = solve_qp(hqp.H, hqp.f, hqp.C, hqp.lower, hqp.upper, hqp.sense)
+    if guess is None:
+        sol = solve_qp(hqp.H, hqp.f, hqp.C, hqp.lower, hqp.upper, hqp.sense, warm)
+    else:
+        sol = solve_qp_screened(hqp.H, hqp.f, hqp.C, hqp.lower, hqp.upper, hqp.sense,
+                                screened_rows(hqp, guess, warm), warm)
     if sol.optimal:
         scale = max(float(np.abs(sol.multipliers).max()), 1.0)
         active = bool(np.any(np.abs(sol.multipliers[first_box]) > ACTIVE_MULTIPLIER * scale))
@@ -678,6 +726,10 @@ class _Memory:
     accelerations: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     torque: np.ndarray = field(default_factory=lambda: np.zeros(0))  # applied [N m]
     slack: float = 0.0  # the task slack at the plan's first tubed knot [m]
+    # the multipliers of the step's (last) QP, where it was solved as it stands (not
+    # relaxed): the next step's warm start
+    multipliers: np.ndarray | None = None
+    limited: bool = False  # whether the robot has a finite joint limit
 
 
 class MPC(Method):
@@ -772,6 +824,7 @@ class MPC(Method):
         if mem.problem is not problem:
             mem.problem, mem.t = problem, -math.inf
             mem.breakpoints = reference_breakpoints(problem)
+            mem.limited = has_limits(problem.robot)
         return mem.breakpoints
 
     def build(self, problem: Problem, snap: Snapshot, t: float,
@@ -780,7 +833,7 @@ class MPC(Method):
         rate from the last step's torque, the acceleration term, the joint limits),
         linearised about ``nominal`` (K, n) [rad/s^2] (default: the shifted previous
         solution, or the cold start's :func:`following_nominal`), with the trust region
-        the step adds where its first plan leaves it (for inspection: nothing is kept)."""
+        (for inspection: nothing is kept)."""
         horizon = NumpyHorizon(problem, self.params)
         times, shifted, previous, _ = self._linearisation(horizon, problem, snap, t)
         nominal = shifted if nominal is None else nominal
@@ -806,12 +859,12 @@ class MPC(Method):
                 self.params.cold_iterations)
 
     def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem) -> HorizonQP:
-        """The built QP as this method solves it: with the acceleration term
-        (:func:`regularised`) and, where asked, the joint limits with their margins
-        (:func:`with_joint_limits`); the trust region comes later, where needed."""
+        """The built QP (with its acceleration term, :func:`regularised`) as this method
+        solves it: where asked and where the robot has them, with the joint limits and
+        their margins (:func:`with_joint_limits`); the trust region (:func:`with_trust`)
+        goes after them."""
         p = self.params
-        hqp = regularised(hqp, p.acceleration_weight)
-        if p.joint_limits:
+        if p.joint_limits and self._memory.limited:
             hqp = with_joint_limits(hqp, snap, problem.robot, problem.dt,
                                     p.velocity_fraction,
                                     p.position_margin, p.braking)
@@ -822,10 +875,11 @@ class MPC(Method):
         return self._step(NumpyHorizon(problem, self.params), problem, snap, t)
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
-        """On a planar arm following a plain bang-bang or quintic line: the knots, the
-        shifted nominal and the horizon QP built by numba kernels
-        (:class:`CompiledHorizon`), the same QP as :func:`horizon_qp`, solved by the same
-        :func:`solve_horizon`; elsewhere ``None``."""
+        """With the compiled kernels: the knots, the shifted nominal and the horizon QP
+        built by numba kernels (:class:`CompiledHorizon`; the model along the plan by the
+        robot's own ``snapshot`` but on a planar arm following a plain line), the same
+        QP as :func:`horizon_qp`, solved by the same :func:`solve_horizon`; without
+        them ``None``."""
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None
@@ -838,8 +892,9 @@ class MPC(Method):
     def _step(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
               snap: Snapshot, t: float) -> Step:
         """One step with the pieces of ``horizon`` (numpy or compiled, the same
-        arithmetic): the cold start or the shifted plan, the QP solves (the trust region
-        where a plan leaves it), the plan kept for the next step."""
+        arithmetic): the cold start or the shifted plan, the QP solves (warm-started
+        from the last step's active set, the rows near binding first), the plan kept for
+        the next step."""
         p = self.params
         n = snap.q.size
         mem = self._memory
@@ -847,23 +902,28 @@ class MPC(Method):
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
         jumps = horizon.jumps(mem.breakpoints)
+        # the last step's active set starts this one's QP: its knots slide with t, so a
+        # row is the same one as before (where the rows' count is unchanged). On short
+        # DAQP then takes a median 1 iteration instead of 33.
+        warm = mem.multipliers if previous is not None else None
         for _ in range(iterations):
             hqp = self._completed(horizon.build(snap, times, nominal, previous, jumps),
                                   snap, problem)
-            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
+            if p.trust > 0:
+                # the trust region in the one QP: where the plan stays inside it, its
+                # rows are inactive and the minimiser is the one without them
+                hqp = with_trust(hqp, nominal, p.trust, horizon.trust_rows(times, nominal))
+            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
+                                nominal.ravel() if SCREEN_BAND < 1 else None)
+            warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
             moved = horizon.moved(times, sol.z, nominal)
-            if p.trust > 0 and moved > p.trust:
-                # the plan left the region where its linearisation holds: again, inside
-                hqp = with_trust(hqp, nominal, p.trust)
-                sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first)
-                moved = p.trust
             nominal = sol.z.reshape(-1, n)
             if moved < COLD_TOLERANCE:
                 break
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
-        mem.torque = tau
+        mem.torque, mem.multipliers = tau, warm
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
         torques = hqp.torques(sol.z)
         if sol.status == Status.INFEASIBLE_RELAXED:
@@ -901,6 +961,11 @@ class NumpyHorizon:
         """:func:`shifted_nominal` (K, n) [rad/s^2]."""
         return shifted_nominal(times, plan_times, plan_accelerations)
 
+    def trust_rows(self, times: np.ndarray, nominal: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`trust_rows`."""
+        return trust_rows(times, nominal)
+
     def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
         """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
         n = nominal.shape[1]
@@ -909,11 +974,13 @@ class NumpyHorizon:
 
     def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
               previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
-        """:func:`horizon_qp` at ``snap`` with the method's parameters."""
+        """:func:`horizon_qp` at ``snap`` with the method's parameters and the
+        acceleration term (:func:`regularised`)."""
         p = self.params
-        return horizon_qp(self.problem, snap, times, nominal, p.tube, p.tube_sides,
-                          p.tube_margin, p.knot_spacing, p.block_first, p.torque_rate,
-                          previous_torque, tuple(jumps))
+        return regularised(horizon_qp(self.problem, snap, times, nominal, p.tube,
+                                      p.tube_sides, p.tube_margin, p.knot_spacing,
+                                      p.block_first, p.torque_rate, previous_torque,
+                                      tuple(jumps)), p.acceleration_weight)
 
 
 #: The kernels' codes of the timing laws they cover (``line_position`` in the kernels).
@@ -921,36 +988,51 @@ LINE_KINDS = ((BangBangLine, 0), (QuinticLine, 1))
 
 
 class CompiledHorizon:
-    """The compiled pieces of the mpc step for one problem on a planar arm following a
-    plain bang-bang or quintic line (:mod:`torquemin.kernels`): :meth:`knots` is
-    :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`, :meth:`build`
-    :func:`horizon_qp` (without the trust region) and :meth:`moved` the trust test of
-    :meth:`MPC.reference_step`, each to rounding."""
+    """The compiled pieces of the mpc step for one problem (:mod:`torquemin.kernels`):
+    :meth:`knots` is :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`,
+    :meth:`build` :func:`horizon_qp` with its acceleration term (:func:`regularised`;
+    without the trust region) and :meth:`moved` the largest joint move, each to
+    rounding. On a planar arm following a plain bang-bang or quintic line (``kind``
+    the line's code) the model along the linearisation point is compiled too; on any
+    other robot or reference (``kind`` ``None``) the robot's own ``snapshot`` gives it at
+    the knots and a compiled kernel assembles the QP from it (on ``panda_line`` the
+    numpy assembly took 2.6 of a step's 6.8 ms)."""
 
-    def __init__(self, problem: Problem, params: Any, kind: int) -> None:
-        ctx = fast.planar_line_context(problem)
-        assert ctx is not None
+    def __init__(self, problem: Problem, params: Any, kind: int | None) -> None:
         self.kernels = kernels.compiled()
         self.problem, self.params, self.kind = problem, params, kind
-        self.arm = ctx.packed_arm
-        self.start, self.displacement = ctx.start, ctx.displacement
-        self.lower, self.upper = ctx.lower, ctx.upper
+        robot = problem.robot
+        self.lower = np.ascontiguousarray(robot.torque_lower, dtype=np.float64)
+        self.upper = np.ascontiguousarray(robot.torque_upper, dtype=np.float64)
         self.duration = float(problem.trajectory.duration)
         self.dt = float(problem.dt)
-        self.tube_D, self.apothem = tube_directions(2, params.tube_sides)
-        self.tube_D = np.ascontiguousarray(self.tube_D)
+        if kind is not None:
+            ctx = fast.planar_line_context(problem)
+            assert ctx is not None
+            self.arm = ctx.packed_arm
+            self.start, self.displacement = ctx.start, ctx.displacement
+        self.tube_D = np.zeros((0, 0))
+        self.apothem = 0.0
 
     @classmethod
     def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
-        """The compiled pieces for ``problem``, or ``None`` where the kernels do not
-        cover it (no numba, not a planar arm, not a plain bang-bang or quintic line)."""
-        if fast.planar_line_context(problem) is None:
+        """The compiled pieces for ``problem``, or ``None`` without the compiled kernels
+        (no numba, or the reference path asked for)."""
+        if not kernels.enabled():
             return None
-        trajectory = type(problem.trajectory)
-        for line, kind in LINE_KINDS:
-            if issubclass(trajectory, line) and trajectory.timing is line.timing:
-                return cls(problem, params, kind)
-        return None
+        if fast.planar_line_context(problem) is not None:
+            trajectory = type(problem.trajectory)
+            for line, kind in LINE_KINDS:
+                if issubclass(trajectory, line) and trajectory.timing is line.timing:
+                    return cls(problem, params, kind)
+        return cls(problem, params, None)
+
+    def _tube(self, m: int) -> tuple[np.ndarray, float]:
+        """The tube polygon's directions and apothem for a task of dimension ``m``."""
+        if self.tube_D.shape[1] != m:
+            D, self.apothem = tube_directions(m, self.params.tube_sides)
+            self.tube_D = np.ascontiguousarray(D)
+        return self.tube_D, self.apothem
 
     def jumps(self, breakpoints: Sequence[float]) -> np.ndarray:
         """The times [s] where the reference acceleration jumps: ``breakpoints`` and the
@@ -974,6 +1056,12 @@ class CompiledHorizon:
         return self.kernels.mpc_shifted_nominal(times, plan_times,
                                                 np.ascontiguousarray(plan_accelerations))
 
+    def trust_rows(self, times: np.ndarray, nominal: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`trust_rows`."""
+        return self.kernels.mpc_trust_rows(times, np.ascontiguousarray(nominal,
+                                                                       dtype=np.float64))
+
     def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
         """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
         return float(self.kernels.mpc_moved(times, np.ascontiguousarray(z),
@@ -981,22 +1069,53 @@ class CompiledHorizon:
 
     def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
               previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
-        """:func:`horizon_qp` at ``snap`` with the method's parameters (trust 0),
-        ``previous_torque`` (n,) [N m] or ``None``, ``jumps`` [s]."""
+        """:func:`horizon_qp` at ``snap`` with the method's parameters (trust 0) and the
+        acceleration term (:func:`regularised`), ``previous_torque`` (n,) [N m] or
+        ``None``, ``jumps`` [s]."""
         p = self.params
         has_previous = previous_torque is not None
         previous = (np.ascontiguousarray(previous_torque, dtype=np.float64) if has_previous
                     else np.zeros(snap.q.size))
-        (H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr,
-         ng) = self.kernels.mpc_horizon_qp(
-            np.ascontiguousarray(snap.q, dtype=np.float64),
-            np.ascontiguousarray(snap.qd, dtype=np.float64),
-            np.ascontiguousarray(snap.M), np.ascontiguousarray(snap.S),
-            np.ascontiguousarray(snap.g), np.ascontiguousarray(nominal, dtype=np.float64),
-            times, self.arm, self.start, self.displacement, self.duration, self.kind,
-            self.lower, self.upper, self.tube_D, self.apothem, p.tube, p.tube_margin,
-            p.knot_spacing, p.block_first, p.torque_rate, has_previous, previous,
-            np.asarray(jumps, dtype=np.float64), TIME_EPS, EQUALITY)
+        Dt, apothem = self._tube(snap.J.shape[0])
+        nominal = np.ascontiguousarray(nominal, dtype=np.float64)
+        qd = np.ascontiguousarray(snap.qd, dtype=np.float64)
+        jumps = np.asarray(jumps, dtype=np.float64)
+        if self.kind is not None:
+            built = self.kernels.mpc_horizon_qp(
+                np.ascontiguousarray(snap.q, dtype=np.float64), qd,
+                np.ascontiguousarray(snap.M), np.ascontiguousarray(snap.S),
+                np.ascontiguousarray(snap.g), nominal, times, self.arm, self.start,
+                self.displacement, self.duration, self.kind, self.lower, self.upper, Dt,
+                apothem, p.tube, p.tube_margin, p.knot_spacing, p.block_first,
+                p.torque_rate, has_previous, previous, jumps, TIME_EPS, EQUALITY,
+                p.acceleration_weight)
+        else:
+            Ms, Ss, gs, Js, ebar = self._model_along(snap, times, nominal)
+            built = self.kernels.mpc_assemble(
+                qd, Ms, Ss, gs, Js, ebar, nominal, times, self.duration, self.lower,
+                self.upper, Dt, apothem, p.tube, p.tube_margin, p.knot_spacing,
+                p.block_first, p.torque_rate, has_previous, previous, jumps, TIME_EPS,
+                EQUALITY, p.acceleration_weight)
+        H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = built
         return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
                          G=G, w=w, block_rows=int(nb), rest_rows=int(nr), box_rows=int(ng),
-                         tube_D=self.tube_D, tube_E=E, tube_e0=e0, tube_radius=radius)
+                         tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
+
+    def _model_along(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray
+                     ) -> tuple[np.ndarray, ...]:
+        """The robot's model along the linearisation point (:func:`horizon_qp`'s): ``Ms,
+        Ss`` (K, n, n), ``gs`` (K, n) at knots 0..K-1 (knot 0: ``snap``), ``Js`` (K, m,
+        n) and the task errors ``ebar`` (K, m) [m] at knots 1..K."""
+        robot, problem = self.problem.robot, self.problem
+        K = times.size - 1
+        Bv, Bp = self.kernels.mpc_condensed_maps(times)
+        qd_bar = snap.qd + Bv @ nominal
+        q_bar = snap.q + np.outer(times - times[0], snap.qd) + Bp @ nominal
+        snaps = [snap] + [robot.snapshot(q_bar[j], qd_bar[j]) for j in range(1, K + 1)]
+        Ms = np.stack([s.M for s in snaps[:K]])
+        Ss = np.stack([s.S for s in snaps[:K]])
+        gs = np.stack([s.g for s in snaps[:K]])
+        Js = np.ascontiguousarray(np.stack([s.J for s in snaps[1:]]), dtype=np.float64)
+        ebar = np.array([-robot.task_error(problem.reference(tj)[0], s.x)
+                         for tj, s in zip(times[1:], snaps[1:])], dtype=np.float64)
+        return Ms, Ss, gs, Js, ebar

@@ -10,16 +10,21 @@ bound of row ``i`` is active and ``lam_i < 0`` only where the lower one is.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import ModuleType
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin._optional import require
 from torquemin.core.step import Status
 
 #: DAQP's ``sense`` code of an equality row.
 EQUALITY = 5
+#: DAQP's ``sense`` bits of a row in the starting working set (active), and of its
+#: lower bound being the active one (``csrc/include/constants.h``: DAQP_ACTIVE,
+#: DAQP_LOWER).
+ACTIVE, LOWER = 1, 2
 #: DAQP's exit flags that mean "optimal" (plain, with a soft slack, inexact).
 OPTIMAL_FLAGS = (1, 2, 4)
 #: Primal feasibility tolerance passed to DAQP (its default, 1e-6, is the goal's own
@@ -57,14 +62,102 @@ class QPSolution:
 
 
 def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
-             upper: np.ndarray, sense: np.ndarray) -> QPSolution:
+             upper: np.ndarray, sense: np.ndarray,
+             warm: np.ndarray | None = None) -> QPSolution:
     """Solve the dense QP above with DAQP. ``sense`` is an int array, ``EQUALITY`` for
-    equality rows and 0 for two-sided inequalities. ``H`` must be positive definite."""
+    equality rows and 0 for two-sided inequalities. ``H`` must be positive definite.
+
+    ``warm``: the multipliers of an earlier solution of a QP with the same rows (say, the
+    last control step's); DAQP then starts from its active set (each nonzero
+    inequality row in the working set, on the bound its multiplier's sign says) instead
+    of the empty one. The minimiser is the same (``H`` is positive definite), only the
+    way there is shorter; where the warm start does not end optimal, the cold solve is
+    made. With the compiled kernels DAQP's C solver is called from compiled code
+    (:mod:`torquemin.kernels._daqp`, the same bits as the Python wrapper), else
+    through ``daqp.solve``."""
     daqp = require_daqp()
-    z, _, exitflag, info = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(C),
-                                      upper, lower, sense, primal_tol=PRIMAL_TOL)
+    H, C = np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(C, dtype=float)
+    sense = np.asarray(sense, dtype=np.intc)
+    if warm is not None and warm.shape != sense.shape:
+        warm = None
+    binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
+    if binding is not None:
+        from torquemin.kernels import _daqp
+
+        z, lam, exitflag, iterations = _daqp.solve(
+            binding.address, binding.settings, H, np.ascontiguousarray(f, dtype=float), C,
+            np.ascontiguousarray(upper, dtype=float),
+            np.ascontiguousarray(lower, dtype=float), sense,
+            np.zeros(0) if warm is None else np.ascontiguousarray(warm, dtype=float),
+            EQUALITY, ACTIVE, LOWER)
+        return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
+                          iterations=int(iterations))
+    starts = [sense] if warm is None else [warm_sense(sense, warm), sense]
+    for start in starts:
+        z, _, exitflag, info = daqp.solve(H, f, C, upper, lower, start,
+                                          primal_tol=PRIMAL_TOL)
+        if exitflag in OPTIMAL_FLAGS:
+            break
     return QPSolution(z=np.asarray(z), multipliers=np.asarray(info["lam"]),
                       exitflag=int(exitflag), iterations=int(info["iterations"]))
+
+
+def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+                      upper: np.ndarray, sense: np.ndarray, keep: np.ndarray,
+                      warm: np.ndarray | None = None) -> QPSolution:
+    """:func:`solve_qp` on the same QP, first with only the rows ``keep`` (a bool mask;
+    the equality rows are always kept): the rows its solution breaks (by more than
+    :data:`PRIMAL_TOL`) are added and it is solved again, until it breaks none. That
+    solution is then the QP's own (it is optimal on a larger set that it does not
+    leave), with the multipliers of the rows left out zero. DAQP's set-up costs
+    ``rows n^2 / 2`` (its ``A R^-1``), so where most rows are far from binding, as the
+    joint limits, the torque box and the trust region are on most steps of ``mpc``,
+    this is the faster way to the same minimiser. An empty reduced set (the QP itself
+    infeasible) is reported as such: a subset of the rows is infeasible only if the
+    whole is. ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`."""
+    rows = sense.size
+    if warm is not None and warm.shape != sense.shape:
+        warm = None
+    binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
+    if binding is not None:
+        from torquemin.kernels import _daqp
+
+        z, lam, exitflag, iterations = _daqp.solve_screened(
+            binding.address, binding.settings, np.ascontiguousarray(H, dtype=float),
+            np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(C, dtype=float),
+            np.ascontiguousarray(upper, dtype=float),
+            np.ascontiguousarray(lower, dtype=float), np.asarray(sense, dtype=np.intc),
+            np.asarray(keep, dtype=np.bool_),
+            np.zeros(0) if warm is None else np.ascontiguousarray(warm, dtype=float),
+            EQUALITY, ACTIVE, LOWER, PRIMAL_TOL)
+        return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
+                          iterations=int(iterations))
+    keep = keep | (sense == EQUALITY)
+    while True:
+        index = np.flatnonzero(keep)
+        sol = solve_qp(H, f, C[index], lower[index], upper[index], sense[index],
+                       None if warm is None else warm[index])
+        if not sol.optimal or index.size == rows:
+            break
+        value = C @ sol.z
+        broken = ~keep & ((value > upper + PRIMAL_TOL) | (value < lower - PRIMAL_TOL))
+        if not broken.any():
+            break
+        keep = keep | broken
+    multipliers = np.zeros(rows)
+    multipliers[index] = sol.multipliers
+    return replace(sol, multipliers=multipliers)
+
+
+def warm_sense(sense: np.ndarray, multipliers: np.ndarray) -> np.ndarray:
+    """``sense`` with the inequality rows whose ``multipliers`` (a solution's of a QP with
+    the same rows, sign convention above) are nonzero marked as DAQP's starting working
+    set, on the bound they were active at (what the compiled call does too)."""
+    active = (multipliers != 0) & (sense != EQUALITY)
+    warm = sense.copy()
+    warm[active] |= ACTIVE
+    warm[active & (multipliers < 0)] |= LOWER
+    return warm
 
 
 def box_status(multipliers: np.ndarray, tasks: int) -> Status:

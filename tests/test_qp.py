@@ -1,0 +1,75 @@
+"""The QP shim (:mod:`torquemin.methods.qp`): the warm start and the screened solve give
+the minimiser of the plain cold solve, through the compiled DAQP call and through the
+Python wrapper alike."""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+import pytest
+
+pytest.importorskip("daqp")
+
+from torquemin import kernels  # noqa: E402
+from torquemin.methods.qp import EQUALITY, solve_qp, solve_qp_screened  # noqa: E402
+
+
+def random_qp(rng, n=12, rows=40, equalities=2, feasible=True):
+    F = rng.normal(size=(n, n))
+    H = F.T @ F + 0.1 * np.eye(n)
+    f = rng.normal(size=n) * 5.0
+    C = rng.normal(size=(rows, n))
+    centre = C @ rng.normal(size=n)
+    lower = centre - rng.uniform(0.0, 1.0, size=rows)
+    upper = centre + rng.uniform(0.0, 1.0, size=rows)
+    lower[:equalities] = upper[:equalities] = centre[:equalities]
+    if not feasible:  # two rows that exclude each other
+        C[-1] = C[-2]
+        lower[-1], upper[-1] = upper[-2] + 1.0, upper[-2] + 2.0
+    sense = np.zeros(rows, dtype=np.intc)
+    sense[:equalities] = EQUALITY
+    return H, f, C, lower, upper, sense
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_warm_and_screened_solves_find_the_cold_minimiser(compiled, rng):
+    if compiled and kernels.daqp_binding(1e-10) is None:
+        pytest.skip("no compiled DAQP call (numba missing or an unchecked daqp)")
+    solved = 0
+    for _ in range(60):
+        H, f, C, lower, upper, sense = random_qp(rng)
+        if compiled:
+            cold = solve_qp(H, f, C, lower, upper, sense)
+        else:
+            with kernels.reference_path():
+                cold = solve_qp(H, f, C, lower, upper, sense)
+        if not cold.optimal:
+            continue
+        solved += 1
+        # the warm start from the solution of a nearby QP (bounds moved a little)
+        nearby = solve_qp(H, f + 0.05 * rng.normal(size=f.size), C, lower, upper, sense)
+        keep = rng.uniform(size=sense.size) < 0.3  # most rows left out at first
+        for warm in (None, nearby.multipliers):
+            context = kernels.reference_path() if not compiled else contextlib.nullcontext()
+            with context:
+                warmed = solve_qp(H, f, C, lower, upper, sense, warm)
+                screened = solve_qp_screened(H, f, C, lower, upper, sense, keep, warm)
+            for sol in (warmed, screened):
+                assert sol.optimal
+                np.testing.assert_allclose(sol.z, cold.z, rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose(sol.multipliers, cold.multipliers, rtol=1e-7,
+                                           atol=1e-7 * np.abs(cold.multipliers).max())
+            # rows left out and never added carry no multiplier
+            assert screened.multipliers.shape == sense.shape
+    assert solved > 40
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_screened_solve_reports_an_infeasible_qp(compiled, rng):
+    H, f, C, lower, upper, sense = random_qp(rng, feasible=False)
+    keep = np.zeros(sense.size, dtype=bool)
+    context = kernels.reference_path() if not compiled else contextlib.nullcontext()
+    with context:
+        assert solve_qp(H, f, C, lower, upper, sense).infeasible
+        assert solve_qp_screened(H, f, C, lower, upper, sense, keep).infeasible
