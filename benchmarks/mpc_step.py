@@ -1,5 +1,6 @@
-"""Per-step wall time of ``mpc`` on the report's 3R arm, before and after its compiled
-path (issues 11 and 15: median step <= 150 us, control step <= 100 us), in one run.
+"""Per-step wall time of ``mpc`` on the report's 3R arm (or any scenario, ``--scenarios``),
+before and after its compiled path (issues 11 and 15: median step <= 150 us, control
+step <= 100 us on the 3R arm; issue 12: 1 ms on the Panda), in one run.
 
 ``before`` is the method as it was without a compiled step: :meth:`MPC.reference_step`
 (the numpy build of the horizon QP, the planar model through ``robot.snapshot``'s
@@ -10,7 +11,7 @@ at the method's defaults and at each parameter set of ``--variants`` (``KEY=VALU
 pairs joined by commas, e.g. ``far_spacing=0.1``; ``default``: none). Printed: the load average before and
 after, the median and 90th percentile of the step (``step_time_us``) and of the whole
 control step (snapshot plus step, ``control_step_us``), the median time of one DAQP
-call (``solve_qp``: most steps make one), and after / before. ``--check`` also compares the compiled and the plain
+call (``solve_qp`` or ``solve_qp_screened``: most steps make one), and after / before. ``--check`` also compares the compiled and the plain
 numpy reference closed loops (``kernels.reference_path()``) on short, long and planar4r
 and prints their largest differences.
 
@@ -41,26 +42,33 @@ TARGET_CONTROL_US = 100.0
 
 
 class DaqpClock:
-    """Wraps ``mpc.solve_qp`` (the DAQP call of every horizon QP) and keeps the wall time
+    """Wraps ``mpc.solve_qp`` and ``mpc.solve_qp_screened`` (the DAQP calls of every
+    horizon QP; a screened one may solve its QP more than once) and keeps the wall time
     [ns] of every call (the wrapper only times; the arguments pass unchanged)."""
+
+    NAMES = ("solve_qp", "solve_qp_screened")
 
     def __init__(self) -> None:
         self.calls: list[int] = []
-        self.original = mpc.solve_qp
+        self.originals = {name: getattr(mpc, name) for name in self.NAMES}
 
     def __enter__(self) -> "DaqpClock":
-        def timed(*args, **kwargs):
-            start = time.perf_counter_ns()
-            try:
-                return self.original(*args, **kwargs)
-            finally:
-                self.calls.append(time.perf_counter_ns() - start)
+        def timed(original):
+            def call(*args, **kwargs):
+                start = time.perf_counter_ns()
+                try:
+                    return original(*args, **kwargs)
+                finally:
+                    self.calls.append(time.perf_counter_ns() - start)
+            return call
 
-        mpc.solve_qp = timed
+        for name, original in self.originals.items():
+            setattr(mpc, name, timed(original))
         return self
 
     def __exit__(self, *exc) -> None:
-        mpc.solve_qp = self.original
+        for name, original in self.originals.items():
+            setattr(mpc, name, original)
 
 
 def parse_variant(text: str) -> dict[str, float]:

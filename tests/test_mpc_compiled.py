@@ -17,9 +17,10 @@ pytest.importorskip("daqp")
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="no compiled kernels "
                                 "(numba missing or TORQUEMIN_NO_NUMBA)")
 
-from torquemin.methods.mpc import (MPC, CompiledHorizon, horizon_qp, knot_times,  # noqa: E402
-                                   reference_breakpoints, regularised, shifted_nominal,
-                                   trust_rows)
+from torquemin.core.model import limits_of  # noqa: E402
+from torquemin.methods.mpc import (MPC, CompiledHorizon, ahead_limit_rows,  # noqa: E402
+                                   horizon_qp, knot_times, reference_breakpoints,
+                                   regularised, shifted_nominal, trust_rows)
 
 ARRAYS = ("H", "f", "C", "lower", "upper", "G", "w", "tube_E", "tube_e0", "tube_radius")
 
@@ -111,6 +112,18 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, planar, rng):
                         moved = np.abs(horizon_bp(times) @ (z.reshape(-1, n) - nominal)).max()
                         assert horizon.moved(times, z, nominal) == pytest.approx(moved,
                                                                                  rel=1e-12)
+                    lo, hi, v = limits_of(robot)
+                    if not (np.isfinite(lo).any() or np.isfinite(v).any()):
+                        lo, hi = robot.q0 - 1.0, robot.q0 + np.r_[np.inf, np.ones(n - 1)]
+                        v = np.r_[2.0, np.full(n - 1, np.inf)]  # some joints limited
+                    for a, b in zip(horizon.ahead_limit_rows(times, q, qd, lo, hi, v),
+                                    ahead_limit_rows(times, q, qd, lo, hi, v)):
+                        assert a.shape == b.shape and a.size
+                        finite = np.isfinite(b)
+                        assert np.array_equal(np.isfinite(a), finite)
+                        assert np.array_equal(a[~finite], b[~finite])  # the same infinities
+                        scale = float(np.abs(b[finite]).max())
+                        assert np.allclose(a[finite], b[finite], rtol=0, atol=1e-12 * scale)
                     P, centre = horizon.trust_rows(times, nominal)
                     P_ref, centre_ref = trust_rows(times, nominal)
                     assert np.array_equal(P, P_ref)

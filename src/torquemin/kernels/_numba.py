@@ -1100,6 +1100,42 @@ def mpc_trust_rows(times, nominal):
 
 
 @njit(cache=True)
+def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
+    """:func:`torquemin.methods.mpc.ahead_limit_rows`: ``(L, lo, hi)``, the velocity
+    rows then the position rows of the knots 2..K, knot by knot, joints with a finite
+    limit only."""
+    K, n = times.size - 1, q.size
+    Bv, Bp = mpc_condensed_maps(times)
+    vrows, prows = 0, 0
+    for a in range(n):
+        if np.isfinite(velocity[a]):
+            vrows += 1
+        if np.isfinite(lower[a]) or np.isfinite(upper[a]):
+            prows += 1
+    count = (K - 1) * (vrows + prows)
+    L = np.zeros((count, K * n))
+    lo, hi = np.empty(count), np.empty(count)
+    row = 0
+    for j in range(2, K + 1):
+        for a in range(n):
+            if np.isfinite(velocity[a]):
+                for i in range(j):
+                    L[row, i * n + a] = Bv[j, i]
+                lo[row], hi[row] = -velocity[a] - qd[a], velocity[a] - qd[a]
+                row += 1
+    for j in range(2, K + 1):
+        elapsed = times[j] - times[0]
+        for a in range(n):
+            if np.isfinite(lower[a]) or np.isfinite(upper[a]):
+                for i in range(j):
+                    L[row, i * n + a] = Bp[j, i]
+                start = q[a] + elapsed * qd[a]
+                lo[row], hi[row] = lower[a] - start, upper[a] - start
+                row += 1
+    return L, lo, hi
+
+
+@njit(cache=True)
 def mpc_moved(times, z, nominal):
     """``max |Bp (z - nominal)|`` [rad] (the trust test of ``MPC.reference_step``)."""
     K, n = nominal.shape

@@ -424,9 +424,32 @@ def braking_capacity(snap: Snapshot, robot: Any) -> np.ndarray:
     return np.maximum(reach - bias, 1e-6)
 
 
+def ahead_limit_rows(times: np.ndarray, q: np.ndarray, qd: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, velocity: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(L, lo, hi)``: the joint limits at the knots 2..K as rows ``lo <= L a <= hi``
+    on the accelerations, from the state ``(q, qd)`` [rad, rad/s] at ``times[0]``:
+    first ``|qd_j| <= velocity`` [rad/s] (``qd_j = qd + Bv[j] a``), then ``lower <= q_j
+    <= upper`` [rad] (``q_j = q + qd (tau_j - t) + Bp[j] a``), knot by knot, for the
+    joints with a finite limit (:func:`with_joint_limits`)."""
+    n = q.size
+    Bv, Bp = condensed_maps(times)
+    elapsed = (times - times[0])[2:]
+    blocks, lows, highs = [], [], []
+    for finite, B, low, high, start in (
+            (np.isfinite(velocity), Bv, -velocity, velocity, np.tile(qd, elapsed.size)),
+            (np.isfinite(lower) | np.isfinite(upper), Bp, lower, upper,
+             (q + np.outer(elapsed, qd)).ravel())):
+        keep = np.tile(finite, elapsed.size)
+        blocks.append(per_joint(B[2:], n)[keep])
+        lows.append((np.tile(low, elapsed.size) - start)[keep])
+        highs.append((np.tile(high, elapsed.size) - start)[keep])
+    return np.vstack(blocks), np.concatenate(lows), np.concatenate(highs)
+
+
 def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
                       velocity_fraction: float = 1.0, position_margin: float = 0.0,
-                      braking: float = 1.0) -> HorizonQP:
+                      braking: float = 1.0, rows: Any = None) -> HorizonQP:
     """``hqp`` with the robot's joint limits as its last rows (before the trust
     region's), for the joints with a finite limit: at knot 1, the next control step
     ``dt`` [s] after ``snap``, the rows of :func:`torquemin.methods.limits.limit_rows`
@@ -436,7 +459,8 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
     times :func:`braking_capacity` [rad/s^2]; at the knots
     2..K ``|qd_j| <= velocity_fraction v`` [rad/s] and ``lo + margin <= q_j <= hi -
     margin`` [rad], ``qd_j = qd_k + Bv[j] a`` and ``q_j = q_k + qd_k (tau_j - t) + Bp[j]
-    a`` (exact for constant accelerations).
+    a`` (exact for constant accelerations: :func:`ahead_limit_rows`, or ``rows``, a
+    function of its arguments that gives the same, the compiled path's).
 
     The braking bound is needed although the plan stops inside the limits by the end:
     the knots only see the plan's positions at the knots, and each step the plan put off
@@ -451,7 +475,6 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
     lo, hi, v = limits_of(robot)
     if not (np.isfinite(v).any() or np.isfinite(lo).any() or np.isfinite(hi).any()):
         return hqp  # none (the planar arms by default): nothing to build, every step
-    n = snap.q.size
     size = hqp.H.shape[0]
     A = braking * braking_capacity(snap, robot)
     first = limit_rows(snap, dt, lo, hi, v, A, velocity_fraction, position_margin)
@@ -464,25 +487,13 @@ def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
     bad = a_lo > a_hi
     if bad.any():  # the one-step boxes alone, without the braking bound
         a_lo, a_hi = np.where(bad, box_lo, a_lo), np.where(bad, box_hi, a_hi)
-    blocks, lower, upper = [on_samples(first, size)], [a_lo], [a_hi]
-    v = velocity_fraction * v
-    lo, hi = lo + position_margin, hi - position_margin
-    Bv, Bp = condensed_maps(hqp.times)
-    elapsed = (hqp.times - hqp.times[0])[2:]
-    for finite, B, low, high, start in (
-            (np.isfinite(v), Bv, -v, v, np.tile(snap.qd, elapsed.size)),
-            (np.isfinite(lo) | np.isfinite(hi), Bp, lo, hi,
-             (snap.q + np.outer(elapsed, snap.qd)).ravel())):
-        keep = np.tile(finite, elapsed.size)
-        if not keep.any():
-            continue
-        blocks.append(per_joint(B[2:], n)[keep])
-        lower.append((np.tile(low, elapsed.size) - start)[keep])
-        upper.append((np.tile(high, elapsed.size) - start)[keep])
-    L = np.vstack(blocks)
+    ahead, ahead_lo, ahead_hi = (ahead_limit_rows if rows is None else rows)(
+        hqp.times, snap.q, snap.qd, lo + position_margin, hi - position_margin,
+        velocity_fraction * v)
+    L = np.vstack([on_samples(first, size), ahead])
     return replace(hqp, C=np.vstack([hqp.C, L]),
-                   lower=np.concatenate([hqp.lower, *lower]),
-                   upper=np.concatenate([hqp.upper, *upper]),
+                   lower=np.concatenate([hqp.lower, a_lo, ahead_lo]),
+                   upper=np.concatenate([hqp.upper, a_hi, ahead_hi]),
                    sense=np.concatenate([hqp.sense, np.zeros(L.shape[0], np.intc)]),
                    limit_rows=L.shape[0], first_limit_rows=first.count,
                    first_box=(box_lo, box_hi))
@@ -858,7 +869,8 @@ class MPC(Method):
         return (times, following_nominal(problem, snap, times, self.follower()), None,
                 self.params.cold_iterations)
 
-    def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem) -> HorizonQP:
+    def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem,
+                   horizon: "NumpyHorizon | CompiledHorizon | None" = None) -> HorizonQP:
         """The built QP (with its acceleration term, :func:`regularised`) as this method
         solves it: where asked and where the robot has them, with the joint limits and
         their margins (:func:`with_joint_limits`); the trust region (:func:`with_trust`)
@@ -866,8 +878,8 @@ class MPC(Method):
         p = self.params
         if p.joint_limits and self._memory.limited:
             hqp = with_joint_limits(hqp, snap, problem.robot, problem.dt,
-                                    p.velocity_fraction,
-                                    p.position_margin, p.braking)
+                                    p.velocity_fraction, p.position_margin, p.braking,
+                                    None if horizon is None else horizon.ahead_limit_rows)
         return hqp
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -908,7 +920,7 @@ class MPC(Method):
         warm = mem.multipliers if previous is not None else None
         for _ in range(iterations):
             hqp = self._completed(horizon.build(snap, times, nominal, previous, jumps),
-                                  snap, problem)
+                                  snap, problem, horizon)
             if p.trust > 0:
                 # the trust region in the one QP: where the plan stays inside it, its
                 # rows are inactive and the minimiser is the one without them
@@ -965,6 +977,10 @@ class NumpyHorizon:
                    ) -> tuple[np.ndarray, np.ndarray]:
         """:func:`trust_rows`."""
         return trust_rows(times, nominal)
+
+    def ahead_limit_rows(self, *args: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:func:`ahead_limit_rows`."""
+        return ahead_limit_rows(*args)
 
     def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
         """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
@@ -1061,6 +1077,15 @@ class CompiledHorizon:
         """:func:`trust_rows`."""
         return self.kernels.mpc_trust_rows(times, np.ascontiguousarray(nominal,
                                                                        dtype=np.float64))
+
+    def ahead_limit_rows(self, times: np.ndarray, q: np.ndarray, qd: np.ndarray,
+                         lower: np.ndarray, upper: np.ndarray, velocity: np.ndarray
+                         ) -> tuple[np.ndarray, ...]:
+        """:func:`ahead_limit_rows`."""
+        def f64(x: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(x, dtype=np.float64)
+        return self.kernels.mpc_ahead_limit_rows(times, f64(q), f64(qd), f64(lower),
+                                                 f64(upper), f64(velocity))
 
     def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
         """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
