@@ -178,3 +178,18 @@ def test_the_reference_path_and_which_compiled_build():
     assert CompiledHorizon.of(eased, method.params).kind is None
     assert CompiledHorizon.of(problem, method.params).kind is not None
     assert method.compiled_step(eased) is not None
+
+
+def test_the_fused_step_makes_the_warm_steps(monkeypatch):
+    """On a planar line the warm steps go through the one-call kernel (``_fused_step``);
+    only the first step and the relaxed ones take the long way (the closed loops above
+    hold it to the reference)."""
+    problem = tm.load_scenario("short").problem()
+    method = tm.make_method("mpc")
+    long_way = []
+    original = MPC._step
+    monkeypatch.setattr(MPC, "_step", lambda self, *a: long_way.append(a[-1]) or
+                        original(self, *a))
+    result = tm.simulate(problem, method)
+    relaxed = int(np.sum(result.status == tm.Status.INFEASIBLE_RELAXED))
+    assert long_way[0] == 0.0 and len(long_way) == 1 + relaxed, (len(long_way), relaxed)

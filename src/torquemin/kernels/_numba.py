@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels import scalar as ptr_scalar
-from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
+from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog, solve_screened
 from torquemin.kernels.constants import (ACTIVE_TOL, SINGULAR_DAMPING, SINGULAR_RCOND,
                                          STATUS_BOUND_ACTIVE, STATUS_INFEASIBLE_RELAXED,
                                          STATUS_OK, STATUS_SINGULAR_DAMPED)
@@ -1078,6 +1078,65 @@ def mpc_shifted_nominal(times, plan_times, plan_accelerations):
         for i in range(K):
             out[i, a] = (at[i + 1] - at[i]) / (times[i + 1] - times[i])
     return out
+
+
+@njit(cache=True)
+def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_args, arm,
+                    start, disp, kind, tau_lower, tau_upper, Dt, apothem, tube_args,
+                    block_first, has_previous, previous, jumps, breakpoints, equality,
+                    trust, band, warm, address, settings, active, low, tol,
+                    active_multiplier):
+    """One warm step of :meth:`torquemin.methods.mpc.MPC` on a planar arm following a
+    plain line, from the knots to DAQP's answer in one call, as the method's step makes
+    it with the kernels above (:func:`mpc_knot_times`, :func:`mpc_shifted_nominal`,
+    :func:`mpc_horizon_qp`, :func:`mpc_trust_rows`, the rows near binding as
+    ``mpc.screened_rows``, :func:`torquemin.kernels._daqp.solve_screened`).
+    ``knot_args`` = (dt, duration, knot_spacing, rest_knots, min_intervals,
+    first_spacing, far_spacing, near_span, growth, eps); ``tube_args`` = (tube,
+    tube_margin, knot_spacing, torque_rate, acceleration_weight). Returns ``(times, z,
+    lam, exitflag, first_active, G, w, nominal)``; the caller takes the step only where
+    ``exitflag`` is optimal (1, 2 or 4) and else makes it the long way (relaxed QP)."""
+    dt, duration, spacing, rest_knots, min_intervals = (knot_args[0], knot_args[1],
+                                                        knot_args[2], knot_args[3],
+                                                        int(knot_args[4]))
+    times = mpc_knot_times(t, dt, duration, spacing, rest_knots, min_intervals,
+                           breakpoints, knot_args[5], knot_args[6], knot_args[7],
+                           knot_args[8], knot_args[9])
+    nominal = mpc_shifted_nominal(times, plan_times, plan_accelerations)
+    H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = mpc_horizon_qp(
+        q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind, tau_lower,
+        tau_upper, Dt, apothem, tube_args[0], tube_args[1], tube_args[2], block_first,
+        tube_args[3], has_previous, previous, jumps, knot_args[9], equality, tube_args[4])
+    rows, size = C.shape
+    if trust > 0:
+        P, centre = mpc_trust_rows(times, nominal)
+        extra = P.shape[0]
+        C2 = np.empty((rows + extra, size))
+        C2[:rows] = C
+        C2[rows:] = P
+        lower2, upper2 = np.empty(rows + extra), np.empty(rows + extra)
+        lower2[:rows], upper2[:rows] = lower, upper
+        lower2[rows:], upper2[rows:] = centre - trust, centre + trust
+        sense2 = np.zeros(rows + extra, dtype=sense.dtype)
+        sense2[:rows] = sense
+        C, lower, upper, sense = C2, lower2, upper2, sense2
+    guess = nominal.ravel()
+    value = C @ guess
+    keep = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - band) * (0.5 * (upper - lower))
+    if warm.size == keep.size:
+        for i in range(keep.size):
+            if warm[i] != 0.0:
+                keep[i] = True
+    z, lam, flag, iterations = solve_screened(address, settings, H, f, C, upper, lower,
+                                              sense, keep, warm, equality, active, low,
+                                              tol)
+    n = q.size
+    scale = max(np.abs(lam).max(), 1.0)
+    first_active = False
+    for i in range(nb + nr, nb + nr + n):
+        if abs(lam[i]) > active_multiplier * scale:
+            first_active = True
+    return times, z, lam, flag, first_active, G, w, nominal
 
 
 @njit(cache=True)

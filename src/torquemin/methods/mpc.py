@@ -120,7 +120,8 @@ from torquemin.methods.limits import limit_rows, on_samples
 from torquemin.methods.mbpb import MBPBR
 from torquemin.methods.mtn import MTND
 from torquemin.core.step import Status, Step
-from torquemin.methods.qp import EQUALITY, QPSolution, solve_qp, solve_qp_screened
+from torquemin.methods.qp import (ACTIVE, EQUALITY, LOWER, OPTIMAL_FLAGS, PRIMAL_TOL,
+                                  QPSolution, solve_qp, solve_qp_screened)
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.trajectories import BangBangLine, QuinticLine
@@ -144,8 +145,10 @@ LIMIT_SLACK_WEIGHT = 1e6
 LIMIT_UNIT = 1e-3
 #: The first QP solve of a step starts with the rows whose value at the linearisation
 #: point lies in this outer fraction of their range (and the last step's active ones);
-#: rows its solution breaks are added (:func:`screened_rows`).
-SCREEN_BAND = 0.5
+#: rows its solution breaks are added (:func:`screened_rows`). Only the speed depends on
+#: it: median step on short 158, 159, 168, 185 us at 0.15, 0.25, 0.5, 0.75 (long 224,
+#: 227, 244, 274; panda_line 1.94 ms at 0.1, 2.00 at 0.25, 2.04 at 0.5), the same runs.
+SCREEN_BAND = 0.25
 #: A box multiplier above this (relative to the largest multiplier) marks it active.
 ACTIVE_MULTIPLIER = 1e-9
 #: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
@@ -897,9 +900,46 @@ class MPC(Method):
             return None
 
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-            return self._step(horizon, problem, snap, t)
+            fused = self._fused_step(horizon, problem, snap, t)
+            return fused if fused is not None else self._step(horizon, problem, snap, t)
 
         return step
+
+    def _fused_step(self, horizon: "CompiledHorizon", problem: Problem, snap: Snapshot,
+                    t: float) -> Step | None:
+        """The step of :meth:`_step` in one kernel call (``mpc_planar_step``: the same
+        kernels in the same order), where it can be: a planar arm on a plain line without
+        joint limits, one QP per step, a warm step (not a run's first), and the QP solved
+        as it stands. ``None`` elsewhere (then :meth:`_step` makes it; on a relaxed QP,
+        from the start). On short the median step took 282 us through the pieces and 169
+        us in one call, on long 357 and 246 (SCREEN_BAND 0.5)."""
+        p, mem = self.params, self._memory
+        breakpoints = self._breakpoints(problem)
+        binding = kernels.daqp_binding(PRIMAL_TOL)
+        if (horizon.kind is None or mem.limited or p.iterations != 1 or SCREEN_BAND >= 1
+                or binding is None or not abs(t - mem.t - problem.dt) < 0.5 * problem.dt):
+            return None
+        n = snap.q.size
+        Dt, apothem = horizon._tube(2)
+        warm = mem.multipliers if mem.multipliers is not None else np.zeros(0)
+        times, z, lam, flag, first_active, G, w, _ = horizon.kernels.mpc_planar_step(
+            float(t), np.ascontiguousarray(snap.q, dtype=np.float64),
+            np.ascontiguousarray(snap.qd, dtype=np.float64), np.ascontiguousarray(snap.M),
+            np.ascontiguousarray(snap.S), np.ascontiguousarray(snap.g), mem.times,
+            np.ascontiguousarray(mem.accelerations), horizon.knot_args, horizon.arm,
+            horizon.start, horizon.displacement, horizon.kind, horizon.lower,
+            horizon.upper, Dt, apothem, horizon.tube_args, p.block_first, True,
+            np.ascontiguousarray(mem.torque, dtype=np.float64), horizon.jumps(breakpoints),
+            np.asarray(breakpoints, dtype=np.float64), EQUALITY, p.trust, SCREEN_BAND, warm,
+            binding.address, binding.settings, ACTIVE, LOWER, PRIMAL_TOL, ACTIVE_MULTIPLIER)
+        if flag not in OPTIMAL_FLAGS:
+            return None
+        qdd = z[:n].copy()
+        tau = snap.M @ qdd + snap.n
+        mem.t, mem.times, mem.accelerations = t, times, z.reshape(-1, n)
+        mem.torque, mem.multipliers, mem.slack = tau, lam, 0.0
+        return Step(qdd=qdd, tau=tau, status=Status.BOUND_ACTIVE if first_active else Status.OK,
+                    tau_future=G[n:2 * n] @ z + w[n:2 * n], task_slack=np.zeros(2))
 
     def _step(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
               snap: Snapshot, t: float) -> Step:
@@ -1029,6 +1069,13 @@ class CompiledHorizon:
             self.start, self.displacement = ctx.start, ctx.displacement
         self.tube_D = np.zeros((0, 0))
         self.apothem = 0.0
+        p = params
+        # the fused step's parameters (MPC._fused_step), packed once
+        self.knot_args = np.array([self.dt, self.duration, p.knot_spacing, p.rest_knots,
+                                   p.min_intervals, p.first_spacing, p.far_spacing,
+                                   p.near_span, KNOT_GROWTH, TIME_EPS])
+        self.tube_args = np.array([p.tube, p.tube_margin, p.knot_spacing, p.torque_rate,
+                                   p.acceleration_weight])
 
     @classmethod
     def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
