@@ -11,7 +11,10 @@ at the method's defaults and at each parameter set of ``--variants`` (``KEY=VALU
 pairs joined by commas, e.g. ``far_spacing=0.1``; ``default``: none). Printed: the load average before and
 after, the median and 90th percentile of the step (``step_time_us``) and of the whole
 control step (snapshot plus step, ``control_step_us``), the median time of one DAQP
-call (``solve_qp`` or ``solve_qp_screened``: most steps make one), and after / before. ``--check`` also compares the compiled and the plain
+call (``solve_qp`` or ``solve_qp_screened``: most steps make one; on a planar line the
+warm steps of ``after`` call DAQP inside the one-call kernel, ``mpc_planar_step``, so
+there the column counts only the others: the first step and the relaxed ones), and
+after / before. ``--check`` also compares the compiled and the plain
 numpy reference closed loops (``kernels.reference_path()``) on short, long and planar4r
 and prints their largest differences.
 
