@@ -108,7 +108,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -427,6 +427,10 @@ def braking_capacity(snap: Snapshot, robot: Any) -> np.ndarray:
     return np.maximum(reach - bias, 1e-6)
 
 
+#: :func:`ahead_limit_rows`' signature (its compiled twin is passed where it runs).
+AheadRows = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
 def ahead_limit_rows(times: np.ndarray, q: np.ndarray, qd: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray, velocity: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -452,7 +456,7 @@ def ahead_limit_rows(times: np.ndarray, q: np.ndarray, qd: np.ndarray, lower: np
 
 def with_joint_limits(hqp: HorizonQP, snap: Snapshot, robot: Any, dt: float,
                       velocity_fraction: float = 1.0, position_margin: float = 0.0,
-                      braking: float = 1.0, rows: Any = None) -> HorizonQP:
+                      braking: float = 1.0, rows: AheadRows | None = None) -> HorizonQP:
     """``hqp`` with the robot's joint limits as its last rows (before the trust
     region's), for the joints with a finite limit: at knot 1, the next control step
     ``dt`` [s] after ``snap``, the rows of :func:`torquemin.methods.limits.limit_rows`
@@ -920,7 +924,7 @@ class MPC(Method):
                 or binding is None or not abs(t - mem.t - problem.dt) < 0.5 * problem.dt):
             return None
         n = snap.q.size
-        Dt, apothem = horizon._tube(2)
+        Dt, apothem = horizon.tube(2)
         warm = mem.multipliers if mem.multipliers is not None else np.zeros(0)
         times, z, lam, flag, first_active, G, w, _ = horizon.kernels.mpc_planar_step(
             float(t), np.ascontiguousarray(snap.q, dtype=np.float64),
@@ -1090,7 +1094,7 @@ class CompiledHorizon:
                     return cls(problem, params, kind)
         return cls(problem, params, None)
 
-    def _tube(self, m: int) -> tuple[np.ndarray, float]:
+    def tube(self, m: int) -> tuple[np.ndarray, float]:
         """The tube polygon's directions and apothem for a task of dimension ``m``."""
         if self.tube_D.shape[1] != m:
             D, self.apothem = tube_directions(m, self.params.tube_sides)
@@ -1148,7 +1152,7 @@ class CompiledHorizon:
         has_previous = previous_torque is not None
         previous = (np.ascontiguousarray(previous_torque, dtype=np.float64) if has_previous
                     else np.zeros(snap.q.size))
-        Dt, apothem = self._tube(snap.J.shape[0])
+        Dt, apothem = self.tube(snap.J.shape[0])
         nominal = np.ascontiguousarray(nominal, dtype=np.float64)
         qd = np.ascontiguousarray(snap.qd, dtype=np.float64)
         jumps = np.asarray(jumps, dtype=np.float64)

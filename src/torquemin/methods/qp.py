@@ -76,20 +76,14 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
     (:mod:`torquemin.kernels._daqp`, the same bits as the Python wrapper), else
     through ``daqp.solve``."""
     daqp = require_daqp()
-    H, C = np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(C, dtype=float)
-    sense = np.asarray(sense, dtype=np.intc)
-    if warm is not None and warm.shape != sense.shape:
-        warm = None
+    H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
     if binding is not None:
         from torquemin.kernels import _daqp
 
         z, lam, exitflag, iterations = _daqp.solve(
-            binding.address, binding.settings, H, np.ascontiguousarray(f, dtype=float), C,
-            np.ascontiguousarray(upper, dtype=float),
-            np.ascontiguousarray(lower, dtype=float), sense,
-            np.zeros(0) if warm is None else np.ascontiguousarray(warm, dtype=float),
-            EQUALITY, ACTIVE, LOWER)
+            binding.address, binding.settings, H, f, C, upper, lower, sense,
+            np.zeros(0) if warm is None else warm, EQUALITY, ACTIVE, LOWER)
         return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
                           iterations=int(iterations))
     starts = [sense] if warm is None else [warm_sense(sense, warm), sense]
@@ -112,23 +106,18 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     leave), with the multipliers of the rows left out zero. DAQP's set-up costs
     ``rows n^2 / 2`` (its ``A R^-1``), so where most rows are far from binding, as the
     joint limits, the torque box and the trust region are on most steps of ``mpc``,
-    this is the faster way to the same minimiser. An empty reduced set (the QP itself
-    infeasible) is reported as such: a subset of the rows is infeasible only if the
-    whole is. ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`."""
+    this is the faster way to the same minimiser. Where a reduced QP is infeasible, so
+    is the whole (it has the same rows and more), and that is what is reported.
+    ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`."""
+    H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     rows = sense.size
-    if warm is not None and warm.shape != sense.shape:
-        warm = None
     binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
     if binding is not None:
         from torquemin.kernels import _daqp
 
         z, lam, exitflag, iterations = _daqp.solve_screened(
-            binding.address, binding.settings, np.ascontiguousarray(H, dtype=float),
-            np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(C, dtype=float),
-            np.ascontiguousarray(upper, dtype=float),
-            np.ascontiguousarray(lower, dtype=float), np.asarray(sense, dtype=np.intc),
-            np.asarray(keep, dtype=np.bool_),
-            np.zeros(0) if warm is None else np.ascontiguousarray(warm, dtype=float),
+            binding.address, binding.settings, H, f, C, upper, lower, sense,
+            np.asarray(keep, dtype=np.bool_), np.zeros(0) if warm is None else warm,
             EQUALITY, ACTIVE, LOWER, PRIMAL_TOL)
         return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
                           iterations=int(iterations))
@@ -147,6 +136,19 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     multipliers = np.zeros(rows)
     multipliers[index] = sol.multipliers
     return replace(sol, multipliers=multipliers)
+
+
+def _arrays(H, f, C, lower, upper, sense, warm):  # type: ignore[no-untyped-def]
+    """The QP's arrays as DAQP takes them (C-contiguous float64, ``sense`` int32), and
+    ``warm`` (float64) or ``None`` where it has not one entry per row."""
+    def f64(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    sense = np.ascontiguousarray(sense, dtype=np.intc)
+    if warm is not None and np.shape(warm) != sense.shape:
+        warm = None
+    return (f64(H), f64(f), f64(C), f64(lower), f64(upper), sense,
+            None if warm is None else f64(warm))
 
 
 def warm_sense(sense: np.ndarray, multipliers: np.ndarray) -> np.ndarray:
