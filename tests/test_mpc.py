@@ -142,6 +142,45 @@ def test_rate_rows_are_the_rows_the_rate_adds(block_first):
     assert rated.rate_rows == rated.box_rows - plain.box_rows > 0
 
 
+def test_a_cold_start_rollout_that_runs_away_gives_way_to_mbpbrs():
+    """Motion 5 of studies/panda_reach.toml: the least-acceleration rollout drives the
+    Panda into a singularity and on to NaN (the run used to stop at its first step), and
+    so does MTND's; the cold start then follows MBPBR's rollout (its torques in the box),
+    finite, and the step is made."""
+    from pathlib import Path
+
+    from torquemin.methods.mpc import NumpyHorizon
+    from torquemin.methods.mbpb import MBPBR
+    from torquemin.methods.mtn import MTND
+    from torquemin.sweeps.study import load_study
+    from torquemin.sweeps.sweep import _robot
+
+    study = Path(__file__).resolve().parents[1] / "studies" / "panda_reach.toml"
+    motion = load_study(study).motions[5]
+    robot = _robot(motion.robot)
+    problem = tm_problem(robot, motion)
+    snap = robot.snapshot(np.array(motion.q0), np.zeros(robot.n_joints))
+    method = MPC(tube=0.001)
+    times = method.knots(problem, 0.0)
+    assert following_nominal(problem, snap, times) is None
+    _, nominal, previous, _ = method._linearisation(NumpyHorizon(problem, method.params),
+                                                    problem, snap, 0.0)
+    assert previous is None and np.isfinite(nominal).all()
+    assert following_nominal(problem, snap, times, MTND()) is None
+    np.testing.assert_array_equal(nominal, following_nominal(problem, snap, times, MBPBR()))
+    step = method.step(problem, snap, 0.0)
+    assert np.isfinite(step.tau).all()
+    assert np.all(step.tau <= robot.torque_upper + 1e-9)
+    assert np.all(step.tau >= robot.torque_lower - 1e-9)
+
+
+def tm_problem(robot, motion):
+    from torquemin.core.problem import Problem
+
+    return Problem(robot=robot, trajectory=motion.trajectory(), dt=motion.dt,
+                   kp=np.array(motion.kp), kd=np.array(motion.kd))
+
+
 @pytest.mark.parametrize("cold_start", ["pinv", "mtnd", "mbpbr"])
 def test_cold_start_follows_the_task(cold_start):
     scenario = load_scenario("planar4r")

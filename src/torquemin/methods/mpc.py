@@ -697,7 +697,7 @@ def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
 
 
 def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
-                      follower: Method | None = None) -> np.ndarray:
+                      follower: Method | None = None) -> np.ndarray | None:
     """The accelerations (K, n) [rad/s^2] of the arm following the task from ``snap``,
     rolled out in control steps over ``times`` [s] and averaged over each interval:
     the cold start's first linearisation point (rest would put it a whole motion away
@@ -707,7 +707,12 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
     (:meth:`Problem.task_acceleration`). The least acceleration leaves the self-motion
     undamped: near a singularity (sigma_min(J) 0.2 m/rad) its rollout spun the joints by
     whole turns and put the first linearisation 0.27 m off the task, where MTND's
-    damped run stays within a millimetre of it (module docstring)."""
+    damped run stays within a millimetre of it (module docstring). ``None`` where the
+    rollout leaves the finite numbers: on 3 of the 201 motions of
+    ``studies/panda_reach.toml`` the least acceleration drove the arm into a singularity
+    (sigma_min(J) 0.18 -> 0.002 m/rad, 1e5 rad/s^2) and on to NaN, and the run stopped
+    at its first step (:meth:`MPC._linearisation` then follows MBPBR; MTND's damped
+    rollout ran away on that motion too)."""
     if follower is None:
         def law(current: Snapshot, t: float) -> np.ndarray:
             return np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
@@ -724,9 +729,14 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
         t = times[0] + k * dt
         if k:
             current = problem.robot.snapshot(q, qd)
-        acc[k] = law(current, t)
+        try:
+            acc[k] = law(current, t)
+        except np.linalg.LinAlgError:
+            return None
         qd = qd + dt * acc[k]
         q = q + dt * qd
+        if not (np.isfinite(qd).all() and np.isfinite(q).all()):
+            return None  # the rollout ran away (into a singularity: the caller's to mend)
     plan = times[0] + dt * np.arange(count + 1)
     plan[-1] = max(plan[-1], times[-1])
     return shifted_nominal(times, plan, acc)
@@ -873,8 +883,13 @@ class MPC(Method):
         if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
             return (times, horizon.shifted(times, mem.times, mem.accelerations), mem.torque,
                     self.params.iterations)
-        return (times, following_nominal(problem, snap, times, self.follower()), None,
-                self.params.cold_iterations)
+        nominal = following_nominal(problem, snap, times, self.follower())
+        if nominal is None:  # the rollout ran away: the bounded preview's (its torques
+            # stay in the box, so its run stays finite; MTND's ran away too, on the Panda)
+            nominal = following_nominal(problem, snap, times, MBPBR())
+        if nominal is None:
+            nominal = np.zeros((times.size - 1, snap.q.size))
+        return times, nominal, None, self.params.cold_iterations
 
     def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem,
                    horizon: "NumpyHorizon | CompiledHorizon | None" = None) -> HorizonQP:
