@@ -1037,9 +1037,11 @@ class NumpyHorizon:
         """:func:`trust_rows`."""
         return trust_rows(times, nominal)
 
-    def ahead_limit_rows(self, *args: np.ndarray) -> tuple[np.ndarray, ...]:
+    def ahead_limit_rows(self, times: np.ndarray, q: np.ndarray, qd: np.ndarray,
+                         lower: np.ndarray, upper: np.ndarray, velocity: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`ahead_limit_rows`."""
-        return ahead_limit_rows(*args)
+        return ahead_limit_rows(times, q, qd, lower, upper, velocity)
 
     def moved(self, times: np.ndarray, z: np.ndarray, nominal: np.ndarray) -> float:
         """The largest joint move [rad] of ``z`` from ``nominal`` at the knots."""
@@ -1146,7 +1148,7 @@ class CompiledHorizon:
 
     def ahead_limit_rows(self, times: np.ndarray, q: np.ndarray, qd: np.ndarray,
                          lower: np.ndarray, upper: np.ndarray, velocity: np.ndarray
-                         ) -> tuple[np.ndarray, ...]:
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`ahead_limit_rows`."""
         def f64(x: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(x, dtype=np.float64)

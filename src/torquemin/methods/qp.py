@@ -138,7 +138,10 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     return replace(sol, multipliers=multipliers)
 
 
-def _arrays(H, f, C, lower, upper, sense, warm):  # type: ignore[no-untyped-def]
+def _arrays(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+            upper: np.ndarray, sense: np.ndarray, warm: np.ndarray | None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                       np.ndarray, np.ndarray | None]:
     """The QP's arrays as DAQP takes them (C-contiguous float64, ``sense`` int32), and
     ``warm`` (float64) or ``None`` where it has not one entry per row."""
     def f64(a: np.ndarray) -> np.ndarray:
