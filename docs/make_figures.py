@@ -72,25 +72,31 @@ def panda(path: Path) -> Path:
     return real_robots_figure.main("panda_line", out=path.parent)
 
 
-def panda_page(path: Path) -> Path:
+def panda_page(path: Path) -> Path | None:
     """The screenshot of the Panda's 3-D page (``docs/make_screenshots.py``: headless
     Chromium, the same check as the tests)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import make_screenshots
 
+    from torquemin.viz.pagecheck import find_chromium
+
+    if find_chromium() is None:  # keep the committed screenshot; the site still builds
+        print(f"kept {path}: no chromium to take it again (apt-get install chromium, or "
+              f"set TORQUEMIN_CHROMIUM)")
+        return None
     if make_screenshots.main(["--png", str(path)]) != 0:
         raise SystemExit("the Panda page failed the browser check")
     return path
 
 
 #: Every figure of the README and the pages: file name in img/ -> what draws it.
-FIGURES: dict[str, Callable[[Path], Path]] = {
+FIGURES: dict[str, Callable[[Path], Path | None]] = {
     "why.png": why,
     "short_torque_profiles.png": report_profiles("short"),
     "long_torque_profiles.png": report_profiles("long"),
 }
 #: The figures that need the pinocchio extra (``--robots``).
-ROBOT_FIGURES: dict[str, Callable[[Path], Path]] = {"panda_line_torque.png": panda,
+ROBOT_FIGURES: dict[str, Callable[[Path], Path | None]] = {"panda_line_torque.png": panda,
                                                     "panda_3d.png": panda_page}
 
 
@@ -104,7 +110,9 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     todo = dict(FIGURES, **(ROBOT_FIGURES if args.robots else {}))
     for name, draw in todo.items():
-        print(f"wrote {draw(args.out / name)}")
+        written = draw(args.out / name)
+        if written is not None:
+            print(f"wrote {written}")
 
 
 if __name__ == "__main__":

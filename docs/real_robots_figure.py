@@ -21,20 +21,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import torquemin as tm  # noqa: E402
-from torquemin.viz.plotting import method_color, method_label, save_figure  # noqa: E402
+from torquemin.viz.plotting import (METHOD_COLORS, method_color, method_label,  # noqa: E402
+                                    save_figure)
 from torquemin.scenarios.run import run_scenario  # noqa: E402
 
 #: The y range of a panel ends at this multiple of the joint's limit.
 CLIP = 3.0
-#: Colours for methods that plotting.METHOD_COLORS does not know (it gives grey).
-SPARE_COLORS = ("tab:olive", "tab:cyan", "tab:pink", "tab:gray")
+#: Colours for methods that plotting.METHOD_COLORS does not know.
+SPARE_COLORS = ("k", "gold", "navy", "lime")
 
 
 def colors(names):
-    """One distinct colour per method name."""
+    """One distinct colour per method name: its own (``METHOD_COLORS``; mpc's is grey,
+    which the last version took for "unknown" and gave mbpbd's olive), else a spare."""
     spare = iter(SPARE_COLORS)
-    return {n: method_color(n) if method_color(n) != "tab:gray" else next(spare, "k")
-            for n in names}
+    return {n: method_color(n) if n in METHOD_COLORS else next(spare, "k") for n in names}
 
 
 def torque_grid(results, title: str, columns: int = 4):
