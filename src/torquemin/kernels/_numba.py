@@ -1094,7 +1094,7 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     ``knot_args`` = (dt, duration, knot_spacing, rest_knots, min_intervals,
     first_spacing, far_spacing, near_span, growth, eps); ``tube_args`` = (tube,
     tube_margin, knot_spacing, torque_rate, acceleration_weight). Returns ``(times, z,
-    lam, exitflag, first_active, G, w, nominal)``; the caller takes the step only where
+    lam, exitflag, first_active, G, w)``; the caller takes the step only where
     ``exitflag`` is optimal (1, 2 or 4) and else makes it the long way (relaxed QP)."""
     dt, duration, spacing, rest_knots, min_intervals = (knot_args[0], knot_args[1],
                                                         knot_args[2], knot_args[3],
@@ -1136,7 +1136,7 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     for i in range(nb + nr, nb + nr + n):
         if abs(lam[i]) > active_multiplier * scale:
             first_active = True
-    return times, z, lam, flag, first_active, G, w, nominal
+    return times, z, lam, flag, first_active, G, w
 
 
 @njit(cache=True)

@@ -145,9 +145,12 @@ LIMIT_SLACK_WEIGHT = 1e6
 LIMIT_UNIT = 1e-3
 #: The first QP solve of a step starts with the rows whose value at the linearisation
 #: point lies in this outer fraction of their range (and the last step's active ones);
-#: rows its solution breaks are added (:func:`screened_rows`). Only the speed depends on
-#: it: median step on short 158, 159, 168, 185 us at 0.15, 0.25, 0.5, 0.75 (long 224,
-#: 227, 244, 274; panda_line 1.94 ms at 0.1, 2.00 at 0.25, 2.04 at 0.5), the same runs.
+#: rows its solution breaks are added (:func:`screened_rows`). In exact arithmetic only
+#: the speed depends on it: median step on short 158, 159, 168, 185 us at 0.15, 0.25,
+#: 0.5, 0.75 (long 224, 227, 244, 274; panda_line 1.94 ms at 0.1, 2.00 at 0.25, 2.04 at
+#: 0.5), the same runs to the digit, and on panda_line, panda_pose and ur5_line. The
+#: xArm7, whose run is sensitive to the order of summation, moved from 539.331 to 538.948
+#: (0.07 %, tracking 0.972 -> 0.980 mm) between 0.5 and 0.25.
 SCREEN_BAND = 0.25
 #: A box multiplier above this (relative to the largest multiplier) marks it active.
 ACTIVE_MULTIPLIER = 1e-9
@@ -867,9 +870,14 @@ class MPC(Method):
         nominal = shifted if nominal is None else nominal
         hqp = self._completed(horizon.build(snap, times, nominal, previous,
                                             horizon.jumps(self._memory.breakpoints)),
-                              snap, problem)
+                              snap, problem, horizon)
         p = self.params
         return with_trust(hqp, nominal, p.trust) if p.trust > 0 else hqp
+
+    def _continues(self, problem: Problem, t: float) -> bool:
+        """Whether the step at ``t`` [s] follows the last one by one control step (a
+        warm step, from the last plan) rather than starting a run (a cold start)."""
+        return abs(t - self._memory.t - problem.dt) < 0.5 * problem.dt
 
     def _linearisation(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
                        snap: Snapshot, t: float
@@ -880,7 +888,7 @@ class MPC(Method):
         start) and how many QP solves the step may take."""
         times = horizon.knots(t, self._breakpoints(problem))
         mem = self._memory
-        if abs(t - mem.t - problem.dt) < 0.5 * problem.dt:
+        if self._continues(problem, t):
             return (times, horizon.shifted(times, mem.times, mem.accelerations), mem.torque,
                     self.params.iterations)
         nominal = following_nominal(problem, snap, times, self.follower())
@@ -892,7 +900,7 @@ class MPC(Method):
         return times, nominal, None, self.params.cold_iterations
 
     def _completed(self, hqp: HorizonQP, snap: Snapshot, problem: Problem,
-                   horizon: "NumpyHorizon | CompiledHorizon | None" = None) -> HorizonQP:
+                   horizon: "NumpyHorizon | CompiledHorizon") -> HorizonQP:
         """The built QP (with its acceleration term, :func:`regularised`) as this method
         solves it: where asked and where the robot has them, with the joint limits and
         their margins (:func:`with_joint_limits`); the trust region (:func:`with_trust`)
@@ -901,7 +909,7 @@ class MPC(Method):
         if p.joint_limits and self._memory.limited:
             hqp = with_joint_limits(hqp, snap, problem.robot, problem.dt,
                                     p.velocity_fraction, p.position_margin, p.braking,
-                                    None if horizon is None else horizon.ahead_limit_rows)
+                                    horizon.ahead_limit_rows)
         return hqp
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -936,12 +944,12 @@ class MPC(Method):
         breakpoints = self._breakpoints(problem)
         binding = kernels.daqp_binding(PRIMAL_TOL)
         if (horizon.kind is None or mem.limited or p.iterations != 1 or SCREEN_BAND >= 1
-                or binding is None or not abs(t - mem.t - problem.dt) < 0.5 * problem.dt):
+                or binding is None or not self._continues(problem, t)):
             return None
         n = snap.q.size
         Dt, apothem = horizon.tube(2)
         warm = mem.multipliers if mem.multipliers is not None else np.zeros(0)
-        times, z, lam, flag, first_active, G, w, _ = horizon.kernels.mpc_planar_step(
+        times, z, lam, flag, first_active, G, w = horizon.kernels.mpc_planar_step(
             float(t), np.ascontiguousarray(snap.q, dtype=np.float64),
             np.ascontiguousarray(snap.qd, dtype=np.float64), np.ascontiguousarray(snap.M),
             np.ascontiguousarray(snap.S), np.ascontiguousarray(snap.g), mem.times,

@@ -12,12 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from torquemin import kernels
 from torquemin._optional import require
 from torquemin.core.step import Status
+
+if TYPE_CHECKING:  # (the module loads numba: only where the compiled kernels run)
+    from torquemin.kernels._daqp import Binding
 
 #: DAQP's ``sense`` code of an equality row.
 EQUALITY = 5
@@ -77,7 +81,7 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
     through ``daqp.solve``."""
     daqp = require_daqp()
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
-    binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
+    binding = _compiled_binding()
     if binding is not None:
         from torquemin.kernels import _daqp
 
@@ -111,7 +115,7 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`."""
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     rows = sense.size
-    binding = kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
+    binding = _compiled_binding()
     if binding is not None:
         from torquemin.kernels import _daqp
 
@@ -136,6 +140,12 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     multipliers = np.zeros(rows)
     multipliers[index] = sol.multipliers
     return replace(sol, multipliers=multipliers)
+
+
+def _compiled_binding() -> Binding | None:
+    """DAQP's C solver for a call from compiled code, where the kernels run (``None``:
+    the Python wrapper, as on the reference path)."""
+    return kernels.daqp_binding(PRIMAL_TOL) if kernels.enabled() else None
 
 
 def _arrays(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
