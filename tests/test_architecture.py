@@ -25,7 +25,7 @@ PACKAGE = Path(torquemin.__file__).parent
 LAYERS: list[set[str]] = [
     {"errors", "_version"},
     {"kernels"},
-    {"_optional", "_files"},
+    {"_optional", "_files", "_threads"},
     {"core"},
     {"robots", "plants", "viz"},
     {"methods"},

@@ -9,10 +9,13 @@ True
 
 import os as _os
 
-# Every matrix here is tiny (n <= 7 or so): BLAS threads only add overhead, and two
-# processes with threaded BLAS on two cores run several times slower than with one
-# thread each. Set these variables yourself (before importing numpy) to override.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+from torquemin import _threads  # noqa: E402  (reads the user's thread settings first)
+
+# Every matrix here is tiny (n <= 7 or so): BLAS threads only add overhead. Where numpy
+# is not imported yet this sets its threads for the whole process; every run is limited
+# to torquemin._threads.RUN_THREADS whatever the import order (set the variables
+# yourself to choose another number).
+for _var in _threads.THREAD_VARIABLES:
     _os.environ.setdefault(_var, "1")
 
 from torquemin import methods, plants, robots  # noqa: E402

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from torquemin._threads import run_threads
 from torquemin._version import __version__
 from torquemin.errors import NumericalBreakdown, UserInputError
 from torquemin.methods.base import Method
@@ -85,7 +86,9 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     # a breakdown with its one line, never printed (underflow stays silent, as numpy's
     # default). One errstate for the whole loop: entering one per step costs more than
     # a compiled step.
-    with np.errstate(all="raise", under="ignore"):
+    # BLAS on RUN_THREADS threads whatever the import order (torquemin._threads: the
+    # number of threads changes the runs of the 7-joint robots in their 4th digit).
+    with np.errstate(all="raise", under="ignore"), run_threads():
         for k in range(N):
             t = k * dt
             try:
