@@ -329,11 +329,14 @@ def rerun(
 @app.command()
 def optimal(
     scenario: str = typer.Option(..., "--scenario", "-s",
-                                 help="Shipped scenario name or a TOML path (planar arm)."),
-    bounds: bool = typer.Option(False, "--bounds", help="Keep every torque in its limits."),
+                                 help="Shipped scenario name or a TOML path (the planar arm or a "
+                                      "URDF robot)."),
+    bounds: bool = typer.Option(False, "--bounds", help="Keep every torque in its limits, "
+                                "and each joint in its position and velocity limits."),
     rest: bool = typer.Option(False, "--rest", help="End at rest (qd = 0 at the last sample)."),
     tube: Optional[float] = typer.Option(None, "--tube",
-                                         help="Task tube half-width, in m [default: 2e-3]."),
+                                         help="Task tube half-width, in m (default 2e-3; a "
+                                              "pose's error is in m and rad)."),
     exact: bool = typer.Option(False, "--exact",
                                help="Exact task f(q_k) = x_d(t_k) instead of the tube."),
     objective: str = typer.Option("energy", "--objective",
@@ -398,7 +401,7 @@ def optimal_table(
                                        help="Scenarios (repeatable)."),
     tube: Optional[float] = typer.Option(None, "--tube",
                                          help="Task tube half-width of the optima, in m "
-                                              "[default: 2e-3]."),
+                                              "(default 2e-3)."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
     study: Optional[Path] = typer.Option(
         None, "--study", help="A `reproduce` folder: solve its scenarios' optima into its "
