@@ -85,7 +85,72 @@ def test_joint_limits_are_bounds_of_the_optimum(scenarios):
     assert solver.warm_method == "mbpbr"  # a warm start that keeps the limits
 
 
-def test_pose_tasks_are_refused_naming_the_task():
-    with pytest.raises(UserInputError) as err:
-        optimal.check_robot(tm.load_scenario("panda_pose").robot)
-    assert str(err.value).startswith("robot.task:")
+def test_the_rotation_error_is_pinocchios_log3_for_small_angles():
+    """The transcription's smooth log3 (no singularity at zero) against Pinocchio's,
+    relative error theta^4 / 30 (2e-7 at 0.05 rad, 5e-13 at the 2 mm tube's 2 mrad)."""
+    import casadi as ca
+    import pinocchio as pin
+
+    rng = np.random.default_rng(7)
+    for angle in (1e-9, 2e-3, 0.05):
+        for _ in range(20):
+            R = pin.exp3(rng.normal(size=3))
+            axis = rng.normal(size=3)
+            R_d = pin.exp3(angle * axis / np.linalg.norm(axis)) @ R
+            ours = np.array(ca.DM(optimal.transcription.rotation_error(
+                ca.DM(R_d), ca.DM(R), ca))).ravel()
+            exact = pin.log3(R_d @ R.T)
+            np.testing.assert_allclose(ours, exact, rtol=max(angle**4 / 20, 1e-12),
+                                       atol=1e-15)
+
+
+def test_the_pose_error_is_the_robots_own():
+    """The NLP's task error of a pose task is ``robot.task_error`` [m, rad], and its
+    angle row the cosine of the orientation error."""
+    import casadi as ca
+
+    robot = tm.load_scenario("panda_pose").robot
+    optimal.check_robot(robot)  # pose tasks are transcribed
+    _, error, angle_cos = optimal.transcription.robot_functions(robot, ca, 1e-3)
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        q = np.asarray(robot.q0) + rng.uniform(-0.5, 0.5, robot.n_joints)
+        q_d = q + rng.uniform(-2e-3, 2e-3, robot.n_joints)
+        x, x_d = robot.task_value(q), robot.task_value(q_d)
+        ours = np.array(error(q, x_d)).ravel()
+        np.testing.assert_allclose(ours, robot.task_error(x_d, x), rtol=1e-9, atol=1e-13)
+        theta = np.linalg.norm(robot.task_error(x_d, x)[3:])
+        assert float(angle_cos(q, x_d)) == pytest.approx(np.cos(theta), abs=1e-12)
+
+
+@pytest.mark.slow
+def test_a_pose_optimum_is_solved_and_bounds_the_methods_in_its_tube():
+    """The Panda's pose task on a short line (0.03 m in 0.16 s, 0.1 s hold; about 20 s
+    of IPOPT): Solve_Succeeded, the robot's own 6-vector error inside the tube at every
+    sample, every limit kept, at rest; and at most every local run that keeps the
+    limits inside the same tube (mpc, 158.5 against 157.0 N^2 m^2 s)."""
+    from torquemin.core.trajectories import BangBangLine
+
+    scenario = tm.load_scenario("panda_pose")
+    robot = scenario.robot
+    line = BangBangLine.from_acceleration(robot.line_start(), [0.01, 0.02, -0.02],
+                                          [1.6, 3.2, 3.2])
+    short = replace(scenario, trajectory=robot.trajectory_from_line(line), hold=0.1)
+    result = optimal.solve_optimal(short, bounds=True, rest=True, tube=TUBE)
+    assert result.meta["ipopt_status"] == "Solve_Succeeded"
+    values = tm.metrics(result)
+    errors = [np.linalg.norm(robot.task_error(xd, x))
+              for xd, x in zip(result.x_desired, result.x)]
+    np.testing.assert_allclose(result.tracking_error, errors, rtol=1e-12)
+    assert max(errors) <= TUBE * (1 + 1e-6)
+    assert values["steps_over_any_limit"] == 0
+    assert values["final_joint_speed_norm"] < 1e-9
+    checked = 0
+    for name, params in (("mpc", {"tube": TUBE}), ("mbpbr", {}), ("mtnd", {})):
+        run = tm.metrics(tm.simulate(short.problem(), tm.make_method(name, **params),
+                                     hold=short.hold))
+        if run["max_tracking_error"] > TUBE or run["steps_over_any_limit"]:
+            continue
+        checked += 1
+        assert values["torque_norm_sq_integral"] <= run["torque_norm_sq_integral"] * (1 + 1e-9)
+    assert checked >= 1

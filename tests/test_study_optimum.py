@@ -225,15 +225,23 @@ def test_a_robot_the_optimum_refuses_refuses_the_study(monkeypatch):
 
 
 def test_a_robot_the_optimum_does_not_support_is_refused_at_load(tmp_path, capsys):
-    """The optimum transcribes planar and position tasks (check_robot refuses a pose
-    task); a study of a robot the optimum refuses, or of a pose scenario (not a line), is
-    refused when it loads, in one line, with exit 2."""
+    """The optimum transcribes the planar arm and URDF robots (check_robot refuses a
+    robot of another kind, naming robot.kind); a study of a robot the optimum refuses,
+    or of a pose scenario (not a line), is refused when it loads, in one line, with
+    exit 2."""
     pytest.importorskip("pinocchio")
     from torquemin.cli import main
     from torquemin.scenarios import load_scenario
 
-    with pytest.raises(optimum.UserInputError):
-        check_robot(load_scenario("panda_pose").robot)
+    check_robot(load_scenario("panda_pose").robot)  # a URDF pose task: transcribed
+
+    class Custom:  # a user's own Robot: no CasADi dynamics
+        name = "custom"
+        task = "position"
+
+    with pytest.raises(optimum.UserInputError) as err:
+        check_robot(Custom())
+    assert err.value.field == "robot.kind"
     path = tmp_path / "pose.toml"
     path.write_text('name = "pose"\n[motions]\nscenarios = ["panda_pose"]\n'
                     '[[methods]]\nname = "optimal"\n')

@@ -204,7 +204,8 @@ class OptimalSolver:
             x = np.array([robot.task_value(qk) for qk in q])
         t = np.arange(N) * dt
         x_desired = np.array([self.scenario.trajectory.sample(tk)[0] for tk in t])
-        tracking = np.linalg.norm(x_desired - x, axis=1)
+        tracking = np.array([np.linalg.norm(robot.task_error(xd, xk))
+                             for xd, xk in zip(x_desired, x)])  # a pose's own error
         # Eq. 9 residual of the stored series (the simulation's own integration).
         residual = max(
             float(np.abs(sol.q[1:] - (sol.q[:-1] + sol.qd[:-1] * dt + 0.5 * qdd * dt * dt)).max()),

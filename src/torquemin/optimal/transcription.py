@@ -48,10 +48,11 @@ With the box (``bounds``), a robot's joint limits are bounds too: ``|qd_k| <= v`
 
 Scope: the planar arm (:class:`~torquemin.robots.planar.PlanarArm`), whose dynamics
 :mod:`torquemin.robots.planar_expr` writes once for numpy and CasADi, and URDF robots
-(:class:`~torquemin.robots.pinocchio.PinocchioRobot`) with a planar or position task,
-through :mod:`torquemin.robots.casadi_dynamics` (a recursive Newton-Euler on CasADi
-symbols from the Pinocchio model; the PyPI wheel has no ``pinocchio.casadi``). Pose
-tasks are not transcribed yet.
+(:class:`~torquemin.robots.pinocchio.PinocchioRobot`) with a planar, position or pose
+task, through :mod:`torquemin.robots.casadi_dynamics` (a recursive Newton-Euler on CasADi
+symbols from the Pinocchio model; the PyPI wheel has no ``pinocchio.casadi``). A pose's
+tube is on the robot's own 6-vector error ``(p_d - p, log3(R_d R^T))`` [m, rad], the
+error the simulation's tracking measures (:func:`rotation_error`).
 """
 
 from __future__ import annotations
@@ -89,36 +90,70 @@ def check_robot(robot: Any) -> None:
         return
     task = getattr(robot, "task", None)
     if hasattr(robot, "model") and hasattr(robot, "frame_id") and task in ("planar",
-                                                                            "position"):
+                                                                            "position",
+                                                                            "pose"):
         return
-    if task == "pose":
-        raise UserInputError("the whole-motion optimum transcribes planar and position "
-                             "tasks, not a pose task (its orientation error is not "
-                             "written yet)", field="robot.task")
     raise UserInputError(
         f"the whole-motion optimum supports the planar arm and URDF robots, not "
         f"{getattr(robot, 'name', type(robot).__name__)!r}", field="robot.kind")
 
 
-def robot_functions(robot: Any, ca: Any, dt: float) -> tuple[Any, Any]:
+def rotation_error(R_d: Any, R: Any, ca: Any) -> Any:
+    """``log3(R_d R^T)`` [rad] (3, 1), the orientation error of a pose task
+    (:meth:`torquemin.robots.pinocchio.PinocchioRobot.task_error`), as a smooth CasADi
+    expression for the small angles a tube admits: with ``E = R_d R^T``, ``A = (E -
+    E^T) / 2`` and ``c = (tr E - 1) / 2 = cos(theta)``, ``log3(E) = vee(A) theta /
+    sin(theta)`` and ``theta / sin(theta) = 1 + (1 - c) / 3 + O(theta^4)``: the
+    expression's relative error is below 1e-11 at 2 mrad, and it has no singularity at
+    ``theta = 0``, where the exact formula has one. It vanishes at ``theta = pi`` too:
+    the transcription keeps ``c >= 0`` (:data:`MAX_POSE_ANGLE_COS`) to exclude that
+    branch."""
+    E = ca.mtimes(R_d, R.T)
+    A = 0.5 * (E - E.T)
+    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    return ca.vertcat(A[2, 1], A[0, 2], A[1, 0]) * (1.0 + (1.0 - c) / 3.0)
+
+
+#: The pose tasks' rows ``cos(theta) >= this`` (theta the orientation error's angle):
+#: keeps the rotation error away from its second zero at pi (:func:`rotation_error`).
+MAX_POSE_ANGLE_COS = 0.0
+
+
+def robot_functions(robot: Any, ca: Any, dt: float) -> tuple[Any, Any, Any]:
     """CasADi functions ``torque(q_k, qd_k, qd_{k+1})`` [N m] (with ``qdd_k = (qd_{k+1} -
-    qd_k) / dt``) and ``position(q)`` (the task value [m]) of ``robot``: the planar arm's
-    closed form, or a URDF robot's recursive Newton-Euler and frame placement."""
+    qd_k) / dt``), ``error(q, x_d)``, the task error ``x_d - x(q)`` of the robot's own
+    :meth:`task_error` (m,) [m; rad for a pose's orientation, :func:`rotation_error`],
+    with ``x_d`` the trajectory's task value (a pose: the origin and the rotation row by
+    row, 12 numbers), and ``angle_cos(q, x_d)``, the cosine of a pose's orientation
+    error (``None`` for other tasks): the planar arm's closed form, or a URDF robot's
+    recursive Newton-Euler and frame placement."""
     n = robot.n_joints
     qk, qdk, qdn = (ca.SX.sym(name, n) for name in ("q", "qd", "qd_next"))
     qdd = (qdn - qdk) / dt
+    angle_cos = None
     if isinstance(robot, PlanarArm):
         ops = expr.casadi_ops()
         tau = ca.vertcat(*expr.inverse_dynamics(robot, qk, qdk, qdd, ops))
-        x = ca.vertcat(*expr.task_position(robot, qk, ops))
+        xd = ca.SX.sym("x_d", robot.task_dim)
+        error = xd - ca.vertcat(*expr.task_position(robot, qk, ops))
     else:
         from torquemin.robots.casadi_dynamics import CasadiDynamics
 
         dyn = CasadiDynamics.from_model(robot.model, robot.frame_id)
         tau = dyn.rnea_expr(qk, qdk, qdd)
-        x = dyn.frame_placement_expr(qk)[1][:robot.task_dim]
+        R, p = dyn.frame_placement_expr(qk)
+        if robot.task == "pose":
+            xd = ca.SX.sym("x_d", 12)
+            R_d = ca.reshape(xd[3:], 3, 3).T  # row by row
+            error = ca.vertcat(xd[:3] - p, rotation_error(R_d, R, ca))
+            E = ca.mtimes(R_d, R.T)
+            angle_cos = ca.Function("angle_cos", [qk, xd],
+                                    [0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)])
+        else:
+            xd = ca.SX.sym("x_d", robot.task_dim)
+            error = xd - p[:robot.task_dim]
     return (ca.Function("torque", [qk, qdk, qdn], [tau]),
-            ca.Function("position", [qk], [x]))
+            ca.Function("error", [qk, xd], [error]), angle_cos)
 
 
 @dataclass(frozen=True)
@@ -256,7 +291,7 @@ class Transcription:
         self.rest_from = int(math.ceil(scenario.trajectory.duration / dt - 1e-9))
 
         # Per-sample functions, mapped over the grid.
-        torque, position = robot_functions(robot, ca, dt)
+        torque, task_error, angle_cos = robot_functions(robot, ca, dt)
 
         # Variables: w = [q_1, qd_1, ..., q_N, qd_N]; q_0 = q0 and qd_0 = 0 are fixed.
         W = ca.MX.sym("w", 2 * n, N)  # MX over mapped SX functions: fast to build
@@ -290,9 +325,13 @@ class Transcription:
         # records no sample there (and with rest q_N = q_{N-1}, a dependent constraint).
         task_samples = N
         times = grid.times[1:task_samples]
-        x_desired = np.array([scenario.trajectory.sample(t)[0] for t in times]).T  # (m, K)
-        X = position.map(times.size)(Q[:, 1:task_samples])
-        err = X - ca.DM(x_desired)
+        x_desired = ca.DM(np.array([scenario.trajectory.sample(t)[0]
+                                    for t in times]).T)  # (task value size, K)
+        err = task_error.map(times.size)(Q[:, 1:task_samples], x_desired)  # (m, K)
+        if angle_cos is not None:  # a pose: the orientation error's first branch only
+            blocks.append(angle_cos.map(times.size)(Q[:, 1:task_samples], x_desired).T)
+            lower.append(np.full(times.size, MAX_POSE_ANGLE_COS))
+            upper.append(np.full(times.size, np.inf))
         if options.tube is None:
             blocks.append(ca.vec(err))
             lower.append(np.zeros(err.numel()))
