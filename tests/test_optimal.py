@@ -206,3 +206,25 @@ def test_cli_optimal(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "--exact or --tube" in err
     assert saved.meta["params"]["tube"] == optimal.DEFAULT_TUBE  # the default, not exact
     assert values["step_time_us_median"] is None  # one NLP solve: nothing was timed
+
+
+@pytest.mark.slow
+def test_a_compiled_nlp_gives_the_same_optimum(monkeypatch):
+    """``SolverSettings(jit=True)`` compiles the fine grid's NLP (gcc) and IPOPT takes
+    the same steps: the same status, iterations and integral; without a compiler it is
+    refused in one line naming ``jit``."""
+    import shutil
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc on the PATH for CasADi's jit")
+    plain, compiled = (optimal.solve_optimal("short", tube=2e-3, settings=optimal.SolverSettings(
+        coarse_factor=0, jit=jit)) for jit in (False, True))
+    assert plain.meta["ipopt_status"] == compiled.meta["ipopt_status"] == "Solve_Succeeded"
+    assert plain.meta["ipopt_iterations"] == compiled.meta["ipopt_iterations"]
+    a, b = (tm.metrics(r)["torque_norm_sq_integral"] for r in (plain, compiled))
+    assert b == pytest.approx(a, rel=1e-9)
+    np.testing.assert_allclose(compiled.tau, plain.tau, atol=1e-7)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(UserInputError) as err:
+        optimal.solve_optimal("short", settings=optimal.SolverSettings(jit=True))
+    assert err.value.field == "jit"

@@ -345,6 +345,10 @@ def optimal(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object of metrics."),
     out: Optional[Path] = typer.Option(None, "--out", "-o",
                                        help="Save result.npz and a torque figure here."),
+    jit: bool = typer.Option(False, "--jit",
+                             help="Compile the NLP to C with gcc first (about a minute "
+                                  "on a 7-joint robot; its solve then runs several times "
+                                  "faster)."),
 ) -> None:
     """The whole-motion optimum (CasADi + IPOPT): print its metrics and IPOPT's status."""
     from torquemin.core.metrics import metrics
@@ -360,8 +364,11 @@ def optimal(
     load_scenario(scenario)  # refuse a bad scenario before anything is written
     if out is not None:
         out = _check_out(out, create=False)  # created when the result is saved
+    from torquemin.optimal import SolverSettings
+
     result = solve_optimal(scenario, bounds=bounds, rest=rest, objective=objective,
-                           tube=None if exact else (DEFAULT_TUBE if tube is None else tube))
+                           tube=None if exact else (DEFAULT_TUBE if tube is None else tube),
+                           settings=SolverSettings(jit=jit))
     values = metrics(result)
     summary = {key: result.meta[key] for key in (
         "label", "ipopt_status", "optimal", "objective", "constraint_violation",

@@ -96,7 +96,8 @@ class OptimalSolver:
     def fine(self) -> Transcription:
         if self._fine is None:
             start = time.perf_counter()
-            self._fine = Transcription(self.scenario, self.grid, self.options, self.settings)
+            self._fine = Transcription(self.scenario, self.grid, self.options, self.settings,
+                                       jit=self.settings.jit)
             self._build_seconds += time.perf_counter() - start
         return self._fine
 

@@ -58,6 +58,7 @@ error the simulation's tracking measures (:func:`rotation_error`).
 from __future__ import annotations
 
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -215,6 +216,14 @@ class SolverSettings:
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
     max_seconds : IPOPT's ``max_cpu_time`` [s of CPU] per call (0: none); a call that
         reaches it ends ``Maximum_CpuTime_Exceeded``.
+    jit : compile the fine grid's NLP functions (objective, constraints, their
+        Jacobian and the Lagrangian's Hessian) to C with the system's C compiler
+        (CasADi's ``jit``, ``gcc -O1``: :data:`JIT_OPTIONS`) before its first IPOPT
+        call, instead of evaluating them in CasADi's virtual machine. Worth it where
+        those evaluations dominate, on URDF robots: on ``panda_line`` (bounds, rest,
+        1 mm) IPOPT's fine solve took 27.5 s instead of 215.3 s (the Hessian 13.2 s
+        instead of 156.1 s), the same iterates (467.656218 either way), for about 66 s
+        of compiling. On the 3R arm compiling (about 7 s) costs more than it saves.
     """
 
     tol: float = 1e-10
@@ -224,6 +233,12 @@ class SolverSettings:
     box_stages: tuple[float, ...] = ()
     print_level: int = 0
     max_seconds: float = 0.0
+    jit: bool = False
+
+
+#: CasADi's options for :attr:`SolverSettings.jit` (``compiler = "shell"`` runs ``gcc``).
+JIT_OPTIONS = {"jit": True, "compiler": "shell",
+               "jit_options": {"flags": ["-O1"], "verbose": False}}
 
 
 @dataclass
@@ -276,8 +291,14 @@ class Transcription:
     scalings and warm starts (the bisection does)."""
 
     def __init__(self, scenario: Scenario, grid: Grid, options: OptimalOptions,
-                 settings: SolverSettings = SolverSettings()) -> None:
+                 settings: SolverSettings = SolverSettings(), *, jit: bool = False) -> None:
+        """``jit``: compile the NLP's functions (:attr:`SolverSettings.jit`; the
+        solver asks for it on the fine grid only)."""
         ca = import_casadi()
+        if jit and shutil.which("gcc") is None:
+            raise UserInputError("compiling the optimum (jit) needs a C compiler, gcc, "
+                                 "on the PATH; install one or solve without jit",
+                                 field="jit")
 
         robot = scenario.robot
         check_robot(robot)
@@ -363,6 +384,7 @@ class Transcription:
         }
         if settings.max_seconds > 0:
             opts["ipopt.max_cpu_time"] = float(settings.max_seconds)
+        self._jit = jit
         self._ipopt_opts = opts
         self._nlp = nlp
         self._solvers: dict = {}
@@ -379,6 +401,10 @@ class Transcription:
             opts = dict(self._ipopt_opts)
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
+            if self._jit and not warm and max_iter is None:
+                # the cold instance only: every stage of a solve but its retry (each
+                # instance compiles on its own, about a minute on the Panda)
+                opts.update(JIT_OPTIONS)
             if warm:
                 opts.update({"ipopt.warm_start_init_point": "yes",
                              "ipopt.warm_start_bound_push": 1e-9,
