@@ -215,10 +215,17 @@ def test_a_compiled_nlp_gives_the_same_optimum(monkeypatch):
     refused in one line naming ``jit``."""
     import shutil
 
+    import casadi
+
     if shutil.which("gcc") is None:
         pytest.skip("no gcc on the PATH for CasADi's jit")
+    made = []  # the options of every IPOPT instance made
+    nlpsol = casadi.nlpsol
+    monkeypatch.setattr(casadi, "nlpsol",
+                        lambda *args: made.append(args[3]) or nlpsol(*args))
     plain, compiled = (optimal.solve_optimal("short", tube=2e-3, settings=optimal.SolverSettings(
         coarse_factor=0, jit=jit)) for jit in (False, True))
+    assert [bool(opts.get("jit")) for opts in made] == [False, True]  # compiled: the second
     assert plain.meta["ipopt_status"] == compiled.meta["ipopt_status"] == "Solve_Succeeded"
     assert plain.meta["ipopt_iterations"] == compiled.meta["ipopt_iterations"]
     a, b = (tm.metrics(r)["torque_norm_sq_integral"] for r in (plain, compiled))

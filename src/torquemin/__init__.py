@@ -13,7 +13,7 @@ from torquemin import _threads  # noqa: E402  (reads the user's thread settings 
 
 # Every matrix here is tiny (n <= 7 or so): BLAS threads only add overhead. Where numpy
 # is not imported yet this sets its threads for the whole process; every run is limited
-# to torquemin._threads.RUN_THREADS whatever the import order (set the variables
+# to torquemin._threads.RUN_LIMITS whatever the import order (set the variables
 # yourself to choose another number).
 for _var in _threads.THREAD_VARIABLES:
     _os.environ.setdefault(_var, "1")

@@ -86,7 +86,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     # a breakdown with its one line, never printed (underflow stays silent, as numpy's
     # default). One errstate for the whole loop: entering one per step costs more than
     # a compiled step.
-    # BLAS on RUN_THREADS threads whatever the import order (torquemin._threads: the
+    # BLAS on RUN_LIMITS threads whatever the import order (torquemin._threads: the
     # number of threads changes the runs of the 7-joint robots in their 4th digit).
     with np.errstate(all="raise", under="ignore"), run_threads():
         for k in range(N):

@@ -58,6 +58,7 @@ error the simulation's tracking measures (:func:`rotation_error`).
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -99,6 +100,13 @@ def check_robot(robot: Any) -> None:
         f"{getattr(robot, 'name', type(robot).__name__)!r}", field="robot.kind")
 
 
+def rotation_cos(R_d: Any, R: Any, ca: Any) -> tuple[Any, Any]:
+    """``(E, cos(theta))`` of the rotation ``E = R_d R^T`` from ``R`` to ``R_d``
+    (``cos(theta) = (tr E - 1) / 2``), as CasADi expressions."""
+    E = ca.mtimes(R_d, R.T)
+    return E, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+
+
 def rotation_error(R_d: Any, R: Any, ca: Any) -> Any:
     """``log3(R_d R^T)`` [rad] (3, 1), the orientation error of a pose task
     (:meth:`torquemin.robots.pinocchio.PinocchioRobot.task_error`), as a smooth CasADi
@@ -109,9 +117,8 @@ def rotation_error(R_d: Any, R: Any, ca: Any) -> Any:
     ``theta = 0``, where the exact formula has one. It vanishes at ``theta = pi`` too:
     the transcription keeps ``c >= 0`` (:data:`MAX_POSE_ANGLE_COS`) to exclude that
     branch."""
-    E = ca.mtimes(R_d, R.T)
+    E, c = rotation_cos(R_d, R, ca)
     A = 0.5 * (E - E.T)
-    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
     return ca.vertcat(A[2, 1], A[0, 2], A[1, 0]) * (1.0 + (1.0 - c) / 3.0)
 
 
@@ -147,9 +154,7 @@ def robot_functions(robot: Any, ca: Any, dt: float) -> tuple[Any, Any, Any]:
             xd = ca.SX.sym("x_d", 12)
             R_d = ca.reshape(xd[3:], 3, 3).T  # row by row
             error = ca.vertcat(xd[:3] - p, rotation_error(R_d, R, ca))
-            E = ca.mtimes(R_d, R.T)
-            angle_cos = ca.Function("angle_cos", [qk, xd],
-                                    [0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)])
+            angle_cos = ca.Function("angle_cos", [qk, xd], [rotation_cos(R_d, R, ca)[1]])
         else:
             xd = ca.SX.sym("x_d", robot.task_dim)
             error = xd - p[:robot.task_dim]
@@ -218,8 +223,12 @@ class SolverSettings:
         reaches it ends ``Maximum_CpuTime_Exceeded``.
     jit : compile the fine grid's NLP functions (objective, constraints, their
         Jacobian and the Lagrangian's Hessian) to C with the system's C compiler
-        (CasADi's ``jit``, ``gcc -O1``: :data:`JIT_OPTIONS`) before its first IPOPT
-        call, instead of evaluating them in CasADi's virtual machine. Worth it where
+        (CasADi's ``jit``, ``gcc -O1``: :data:`JIT_OPTIONS`) before its first cold
+        IPOPT call, instead of evaluating them in CasADi's virtual machine. Only that
+        instance is compiled (every stage of a solve but the warm-started retry;
+        not the trial solves of the ``peak`` bisection, nor a solve warm-started from
+        a :class:`Solution`): each instance compiles on its own. CasADi writes the C
+        file and the library into the working directory while the instance lives. Worth it where
         those evaluations dominate, on URDF robots: on ``panda_line`` (bounds, rest,
         1 mm) IPOPT's fine solve took 27.5 s instead of 215.3 s (the Hessian 13.2 s
         instead of 156.1 s), the same iterates (467.656218 either way), for about 66 s
@@ -411,7 +420,15 @@ class Transcription:
                              "ipopt.warm_start_mult_bound_push": 1e-9,
                              "ipopt.mu_init": 1e-6})
             start = time.perf_counter()
-            self._solvers[key] = ca.nlpsol("optimal", "ipopt", self._nlp, opts)
+            try:
+                self._solvers[key] = ca.nlpsol("optimal", "ipopt", self._nlp, opts)
+            except RuntimeError as exc:
+                if "jit" not in opts:
+                    raise
+                raise UserInputError(
+                    "compiling the optimum (jit) failed: CasADi writes its C file and "
+                    f"library into the working directory ({os.getcwd()}), which must be "
+                    f"writable; {str(exc).strip().splitlines()[-1]}", field="jit") from None
             self.setup_seconds += time.perf_counter() - start
         return self._solvers[key]
 

@@ -64,6 +64,10 @@ def _init_worker(parent: int | None = None) -> None:
     # cores is several times slower).
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+    # a forked worker keeps the parent's run limits: every run in it on one thread too
+    from torquemin import _threads
+
+    _threads.RUN_LIMITS = {library: 1 for library in _threads.RUN_LIMITS}
     if parent is not None:  # a killed reproduce leaves no worker behind
         from torquemin.sweeps.sweep import die_with_parent
 
