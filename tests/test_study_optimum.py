@@ -249,3 +249,34 @@ def test_a_robot_the_optimum_does_not_support_is_refused_at_load(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert "motions.scenarios" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_sweep_jit_compiles_each_optimum_and_says_so(tmp_path, monkeypatch):
+    """``run_sweep(..., jit=True)`` (``torquemin sweep --jit``) hands the optimum runs
+    settings with ``jit``; their rows record it; without gcc the sweep is refused
+    before anything is written."""
+    import shutil
+
+    from torquemin.optimal import Transcription
+
+    data = tiny(methods=[{"name": "optimal"}, {"name": "mtnd"}])
+    data["motions"] = dict(data["motions"], count=1)
+    monkeypatch.setattr(optimum, "SETTINGS", SolverSettings(max_iter=2, coarse_factor=0))
+    asked = []
+    made = Transcription.__init__
+
+    def recording(self, *args, jit=False, **kwargs):
+        asked.append(jit)
+        made(self, *args, jit=False, **kwargs)  # the flag seen, no compiler run
+
+    monkeypatch.setattr(Transcription, "__init__", recording)
+    run_sweep(study_from_dict(data, name="tiny"), tmp_path / "a", workers=0,
+              progress=False, jit=True)
+    rows = {r["method"]: r for r in load_table(tmp_path / "a").to_pylist()}
+    assert asked == [True]
+    assert json.loads(rows["optimal"]["solver_settings"])["jit"] is True
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(optimum.UserInputError) as err:
+        run_sweep(study_from_dict(data, name="tiny"), tmp_path / "b", workers=0,
+                  progress=False, jit=True)
+    assert err.value.field == "--jit" and not (tmp_path / "b").exists()

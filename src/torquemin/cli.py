@@ -253,6 +253,9 @@ def sweep(
                                            help="Stop after this many new runs."),
     yes: bool = typer.Option(False, "--yes", help="Run a study larger than the cap of "
                              "runs (see the error that names it)."),
+    jit: bool = typer.Option(False, "--jit", help="Compile each optimum's NLP to C with "
+                             "gcc first (about a minute a motion on a 7-joint robot; a "
+                             "hard motion's solve then runs several times faster)."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
     from torquemin.sweeps.study import load_study
@@ -263,7 +266,7 @@ def sweep(
                f"motions x {len(loaded.method_sets)} method sets)", err=True)
     report = run_sweep(loaded, out, workers=workers, scheduler=scheduler,
                        keep_series=keep_series, max_runs=max_runs,
-                       progress=sys.stderr.isatty(), confirm=yes)
+                       progress=sys.stderr.isatty(), confirm=yes, jit=jit)
     typer.echo(report.summary())
     if report.interrupted:
         raise typer.Exit(130)

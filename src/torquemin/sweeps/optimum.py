@@ -176,11 +176,14 @@ SETTINGS = SolverSettings(coarse_factor=20, max_seconds=60.0)
 
 
 def solve_motion(motion: Any, robot: Any, params: dict,
-                 settings: SolverSettings | None = None) -> Result:
+                 settings: SolverSettings | None = None, *, jit: bool = False) -> Result:
     """The optimum of ``motion`` with the options ``params`` (bounds, rest, tube [m]):
     a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status. ``settings``
-    default to :data:`SETTINGS`."""
+    default to :data:`SETTINGS`; ``jit``: those with the fine grid's NLP compiled
+    (``torquemin sweep --jit``)."""
     settings = settings or SETTINGS
+    if jit:
+        settings = dataclasses.replace(settings, jit=True)
     solver = OptimalSolver(motion_scenario(motion, robot), tube=float(params["tube"]),
                            hold=motion.hold, settings=settings)
     result = solver.solve(bounds=bool(params["bounds"]), rest=bool(params["rest"]))

@@ -103,11 +103,12 @@ def _robot(table: dict):
     return _ROBOTS[key]
 
 
-def task_of(run: Run, study: Study, keep_series: bool) -> dict:
-    """A run as plain data (what is sent to a worker)."""
+def task_of(run: Run, study: Study, keep_series: bool, jit: bool = False) -> dict:
+    """A run as plain data (what is sent to a worker); ``jit``: the optimum's NLP
+    compiled (:attr:`torquemin.optimal.SolverSettings.jit`)."""
     return {"run_id": run.run_id, "motion": dataclasses.asdict(run.motion),
             "method": run.method, "params": run.params, "keep_series": keep_series,
-            "study": study.name, "fingerprint": study.fingerprint}
+            "study": study.name, "fingerprint": study.fingerprint, "jit": jit}
 
 
 def simulate_motion(motion: Motion, method: str, params: dict) -> Result:
@@ -129,7 +130,8 @@ def execute_run(task: dict) -> dict:
     try:
         if task["method"] == OPTIMUM:  # one NLP solve; IPOPT's status is in the row
             row["feasibility"] = "unknown"  # until IPOPT says otherwise
-            result = solve_motion(motion, _robot(motion.robot), task["params"])
+            result = solve_motion(motion, _robot(motion.robot), task["params"],
+                                  jit=bool(task.get("jit")))
             row.update(optimum_columns(result))
         else:
             result = simulate_motion(motion, task["method"], task["params"])
@@ -563,7 +565,8 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
               scheduler: str | None = None, keep_series: bool = False,
               max_runs: int | None = None, progress: bool = True,
               backend_factory: Callable[[], Any] | None = None,
-              max_total: int | None = MAX_RUNS, confirm: bool = False) -> SweepReport:
+              max_total: int | None = MAX_RUNS, confirm: bool = False,
+              jit: bool = False) -> SweepReport:
     """Run every combination of ``study`` not yet in ``out``.
 
     ``workers`` local processes (default: the CPUs available; 0 runs in this process),
@@ -573,6 +576,10 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     runs is refused unless ``confirm``. The folder is locked for the sweep's life (a
     second sweep on it is refused); a damaged part is moved to ``quarantine/`` and its
     runs computed again. Runs are drawn as they are submitted, so work starts at once.
+    ``jit``: every optimum run compiles its fine grid's NLP first
+    (:attr:`torquemin.optimal.SolverSettings.jit`; each row's ``solver_settings`` says
+    so): about a minute a motion on a 7-joint robot, where a hard motion's solve then
+    gets several times the iterations within the same CPU cap; refused without gcc.
     """
     require_extra("pyarrow")
     if not isinstance(study, Study):
@@ -588,6 +595,9 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     if max_runs is not None and max_runs < 0:
         raise UserInputError(f"must be >= 0, got {max_runs}", field="--max-runs")
     total = study.run_count
+    if jit and shutil.which("gcc") is None:
+        raise UserInputError("compiling the optimum needs a C compiler, gcc, on the PATH",
+                             field="--jit")
     if max_total is not None and total > max_total and not confirm:
         raise UserInputError(f"the study has {total} runs ({len(study.motions)} motions x "
                              f"{len(study.method_sets)} method sets), more than {max_total}; "
@@ -667,7 +677,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
                     skipped += 1
                     continue
                 by_id[run.run_id] = (index, run)
-                pending.add(backend.submit(task_of(run, study, keep_series)))
+                pending.add(backend.submit(task_of(run, study, keep_series, jit)))
                 submitted += 1
             if not pending:
                 break
