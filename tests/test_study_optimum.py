@@ -6,6 +6,7 @@ refused when the study loads."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -265,9 +266,10 @@ def test_sweep_jit_compiles_each_optimum_and_says_so(tmp_path, monkeypatch):
     asked = []
     made = Transcription.__init__
 
-    def recording(self, *args, jit=False, **kwargs):
-        asked.append(jit)
-        made(self, *args, jit=False, **kwargs)  # the flag seen, no compiler run
+    def recording(self, scenario, grid, options, settings):
+        asked.append(settings.jit)
+        made(self, scenario, grid, options,  # the flag seen, no compiler run
+             dataclasses.replace(settings, jit=False))
 
     monkeypatch.setattr(Transcription, "__init__", recording)
     run_sweep(study_from_dict(data, name="tiny"), tmp_path / "a", workers=0,

@@ -96,8 +96,7 @@ class OptimalSolver:
     def fine(self) -> Transcription:
         if self._fine is None:
             start = time.perf_counter()
-            self._fine = Transcription(self.scenario, self.grid, self.options, self.settings,
-                                       jit=self.settings.jit)
+            self._fine = Transcription(self.scenario, self.grid, self.options, self.settings)
             self._build_seconds += time.perf_counter() - start
         return self._fine
 
@@ -110,8 +109,9 @@ class OptimalSolver:
             start = time.perf_counter()
             steps = int(math.ceil(self.grid.steps / factor))
             coarse_scenario = replace(self.scenario, dt=self.grid.dt * factor)
+            # never compiled: on the Panda it solves in less time than its compile
             self._coarse = Transcription(coarse_scenario, Grid(self.grid.dt * factor, steps),
-                                         self.options, self.settings)
+                                         self.options, replace(self.settings, jit=False))
             self._build_seconds += time.perf_counter() - start
         return self._coarse
 

@@ -227,9 +227,10 @@ class SolverSettings:
         IPOPT call, instead of evaluating them in CasADi's virtual machine. Only that
         instance is compiled (every stage of a solve but the warm-started retry;
         not the trial solves of the ``peak`` bisection, nor a solve warm-started from
-        a :class:`Solution`): each instance compiles on its own. CasADi writes the C
-        file and the library into the working directory while the instance lives. Worth it where
-        those evaluations dominate, on URDF robots: on ``panda_line`` (bounds, rest,
+        a :class:`Solution`): each instance compiles on its own; the coarse grid is
+        never compiled. CasADi writes the C file and the library into the working
+        directory while the instance lives. Worth it where those evaluations dominate,
+        on URDF robots: on ``panda_line`` (bounds, rest,
         1 mm) IPOPT's fine solve took 27.5 s instead of 215.3 s (the Hessian 13.2 s
         instead of 156.1 s), the same iterates (467.656218 either way), for about 66 s
         of compiling. On the 3R arm compiling (about 7 s) costs more than it saves.
@@ -248,6 +249,14 @@ class SolverSettings:
 #: CasADi's options for :attr:`SolverSettings.jit` (``compiler = "shell"`` runs ``gcc``).
 JIT_OPTIONS = {"jit": True, "compiler": "shell",
                "jit_options": {"flags": ["-O1"], "verbose": False}}
+
+
+def require_compiler(field: str) -> None:
+    """Refuse :attr:`SolverSettings.jit` where no ``gcc`` is on the PATH (a
+    :class:`UserInputError` for ``field``)."""
+    if shutil.which("gcc") is None:
+        raise UserInputError("compiling the optimum (jit) needs a C compiler, gcc, on "
+                             "the PATH; install one or solve without jit", field=field)
 
 
 @dataclass
@@ -300,14 +309,10 @@ class Transcription:
     scalings and warm starts (the bisection does)."""
 
     def __init__(self, scenario: Scenario, grid: Grid, options: OptimalOptions,
-                 settings: SolverSettings = SolverSettings(), *, jit: bool = False) -> None:
-        """``jit``: compile the NLP's functions (:attr:`SolverSettings.jit`; the
-        solver asks for it on the fine grid only)."""
+                 settings: SolverSettings = SolverSettings()) -> None:
         ca = import_casadi()
-        if jit and shutil.which("gcc") is None:
-            raise UserInputError("compiling the optimum (jit) needs a C compiler, gcc, "
-                                 "on the PATH; install one or solve without jit",
-                                 field="jit")
+        if settings.jit:
+            require_compiler("jit")
 
         robot = scenario.robot
         check_robot(robot)
@@ -393,7 +398,6 @@ class Transcription:
         }
         if settings.max_seconds > 0:
             opts["ipopt.max_cpu_time"] = float(settings.max_seconds)
-        self._jit = jit
         self._ipopt_opts = opts
         self._nlp = nlp
         self._solvers: dict = {}
@@ -410,7 +414,7 @@ class Transcription:
             opts = dict(self._ipopt_opts)
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
-            if self._jit and not warm and max_iter is None:
+            if self.settings.jit and not warm and max_iter is None:
                 # the cold instance only: every stage of a solve but its retry (each
                 # instance compiles on its own, about a minute on the Panda)
                 opts.update(JIT_OPTIONS)

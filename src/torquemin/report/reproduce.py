@@ -62,11 +62,11 @@ def _page3d_job(root: str, scenario: str) -> str | None:
 def _init_worker(parent: int | None = None) -> None:
     # Tiny matrices: one BLAS thread per worker (threaded BLAS in two processes on two
     # cores is several times slower).
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    # a forked worker keeps the parent's run limits: every run in it on one thread too
     from torquemin import _threads
 
+    for var in _threads.THREAD_VARIABLES:
+        os.environ[var] = "1"
+    # a forked worker keeps the parent's run limits: every run in it on one thread too
     _threads.RUN_LIMITS = {library: 1 for library in _threads.RUN_LIMITS}
     if parent is not None:  # a killed reproduce leaves no worker behind
         from torquemin.sweeps.sweep import die_with_parent

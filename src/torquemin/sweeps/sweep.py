@@ -47,6 +47,7 @@ from typing import Any, Callable
 import numpy as np
 
 from torquemin._files import atomic_output, read_text, write_atomic
+from torquemin._threads import THREAD_VARIABLES
 from torquemin._optional import require
 from torquemin._version import __version__
 from torquemin.core.metrics import metrics
@@ -58,6 +59,7 @@ from torquemin.methods.registry import make_method
 from torquemin.simulate import simulate
 from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
                                     load_study)
+from torquemin.optimal.transcription import require_compiler
 from torquemin.sweeps.optimum import (OPTIMUM, goal_columns, motion_problem,
                                       optimum_columns, solve_motion)
 
@@ -457,8 +459,7 @@ class ProcessBackend:
     """``workers`` local processes (spawned, one BLAS thread each)."""
 
     def __init__(self, workers: int):
-        self._saved = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                                       "MKL_NUM_THREADS")}
+        self._saved = {v: os.environ.get(v) for v in THREAD_VARIABLES}
         for var in self._saved:  # inherited by the spawned workers
             os.environ[var] = "1"
         self.pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
@@ -595,9 +596,8 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     if max_runs is not None and max_runs < 0:
         raise UserInputError(f"must be >= 0, got {max_runs}", field="--max-runs")
     total = study.run_count
-    if jit and shutil.which("gcc") is None:
-        raise UserInputError("compiling the optimum needs a C compiler, gcc, on the PATH",
-                             field="--jit")
+    if jit:
+        require_compiler("--jit")
     if max_total is not None and total > max_total and not confirm:
         raise UserInputError(f"the study has {total} runs ({len(study.motions)} motions x "
                              f"{len(study.method_sets)} method sets), more than {max_total}; "
