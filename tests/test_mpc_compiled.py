@@ -193,3 +193,53 @@ def test_the_fused_step_makes_the_warm_steps(monkeypatch):
     result = tm.simulate(problem, method)
     relaxed = int(np.sum(result.status == tm.Status.INFEASIBLE_RELAXED))
     assert long_way[0] == 0.0 and len(long_way) == 1 + relaxed, (len(long_way), relaxed)
+
+
+@pytest.mark.parametrize("scenario", ["panda_line", "short"])
+def test_compiled_completion_equals_the_numpy_one(scenario, rng):
+    """The joint-limit and trust rows that complete a QP (``complete``): the compiled
+    kernels' equal :func:`with_joint_limits` and :func:`with_trust`'s, at random states,
+    on the Panda's own limits, on limits some joints lack, on a box narrower than twice
+    the margin and from states past a limit (where the braking bound gives way)."""
+    from torquemin.methods.mpc import NumpyHorizon
+
+    problem = tm.load_scenario(scenario).problem()
+    robot = problem.robot
+    n, T = robot.n_joints, problem.trajectory.duration
+    breakpoints = reference_breakpoints(problem)
+    jumps = np.array([*breakpoints, T])
+    lo, hi, v = limits_of(robot)
+    if not np.isfinite(lo).any():  # the planar arm: some joints limited
+        lo = robot.q0 - np.r_[np.inf, 0.5, 1e-3]
+        hi = robot.q0 + np.r_[np.inf, 0.5, 1e-3]
+        v = np.r_[2.0, np.inf, 3.0]
+        robot = dataclasses.replace(robot, position_limits=np.column_stack([lo, hi]),
+                                    velocity_limits=v)
+        problem = dataclasses.replace(problem, robot=robot)
+    for params in (MPC.Params(), MPC.Params(position_margin=0.01, velocity_fraction=0.9,
+                                            braking=0.5, trust=0.0)):
+        compiled = CompiledHorizon.of(problem, params)
+        numpy_horizon = NumpyHorizon(problem, params)
+        for t in times_to_check(problem, rng):
+            times = compiled.knots(t, breakpoints)
+            K = times.size - 1
+            for spread in (0.1, 2.0):  # inside the limits, and past them
+                q = np.clip(robot.q0 + rng.normal(scale=spread, size=n), -10, 10)
+                qd = rng.normal(scale=spread, size=n)
+                snap = robot.snapshot(q, qd)
+                nominal = rng.normal(size=(K, n))
+                hqp = compiled.build(snap, times, nominal, None, jumps)
+                fast = compiled.complete(hqp, snap, True, nominal)
+                with kernels.reference_path():
+                    ref = numpy_horizon.complete(hqp, snap, True, nominal)
+                assert (fast.limit_rows, fast.first_limit_rows, fast.trust_rows) == \
+                    (ref.limit_rows, ref.first_limit_rows, ref.trust_rows)
+                assert fast.limit_rows > 0 and np.array_equal(fast.sense, ref.sense)
+                assert np.array_equal(fast.C, ref.C)
+                for a, b in ((fast.lower, ref.lower), (fast.upper, ref.upper),
+                             *zip(fast.first_box, ref.first_box)):
+                    finite = np.isfinite(b)
+                    assert np.array_equal(np.isfinite(a), finite)
+                    assert np.array_equal(a[~finite], b[~finite])
+                    scale = max(1.0, float(np.abs(b[finite]).max()))
+                    assert np.allclose(a[finite], b[finite], rtol=0, atol=1e-12 * scale)

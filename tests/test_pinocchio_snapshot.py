@@ -81,3 +81,24 @@ def test_velocity_terms_compiled_equal_reference(task, rng):
             S_ref, Jdot_ref = robot.velocity_quadratic_terms(q, V)
         np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-12 * np.abs(S_ref).max())
         np.testing.assert_allclose(Jdot, Jdot_ref, rtol=0, atol=1e-12 * np.abs(Jdot_ref).max())
+
+
+@pytest.mark.parametrize("task", ["planar", "position", "pose"])
+def test_models_along_are_the_snapshots_arrays(task, rng):
+    """``models_along`` (mpc's model at its knots) gives the bits of ``snapshot``'s M, S,
+    g on the first ``dynamics`` rows and its J, x on every row."""
+    from torquemin.robots.pinocchio import installed_robot
+
+    robot = installed_robot("panda", task=task)
+    pairs = list(states(robot, rng, 6))
+    q = np.array([a for a, _ in pairs])
+    qd = np.array([b for _, b in pairs])
+    M, S, g, J, x = robot.models_along(q, qd, 4)
+    assert M.shape == (4, 7, 7) and S.shape == (4, 7, 7) and g.shape == (4, 7)
+    assert J.shape[0] == x.shape[0] == 6
+    for k, (qk, qdk) in enumerate(pairs):
+        snap = robot.snapshot(qk, qdk)
+        assert np.array_equal(J[k], snap.J) and np.array_equal(x[k], snap.x), k
+        if k < 4:
+            assert np.array_equal(M[k], snap.M) and np.array_equal(S[k], snap.S), k
+            assert np.array_equal(g[k], snap.g), k

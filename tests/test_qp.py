@@ -73,3 +73,43 @@ def test_screened_solve_reports_an_infeasible_qp(compiled, rng):
     with context:
         assert solve_qp(H, f, C, lower, upper, sense).infeasible
         assert solve_qp_screened(H, f, C, lower, upper, sense, keep).infeasible
+
+
+def test_the_factored_form_finds_the_same_minimiser_on_both_paths(rng):
+    """``factored=True`` (LAPACK's Cholesky, DAQP on the least-distance problem) gives
+    DAQP's own minimiser and multipliers, through the compiled call and the Python
+    wrapper alike, and the two factored paths agree to rounding; an ``H`` LAPACK cannot
+    factor goes to DAQP's own set-up (the same answer as without ``factored``)."""
+    compiled = kernels.daqp_binding(1e-10) is not None
+    solved = 0
+    for size, rows in ((12, 40), (60, 150)):
+        for _ in range(15):
+            H, f, C, lower, upper, sense = random_qp(rng, n=size, rows=rows)
+            with kernels.reference_path():
+                plain = solve_qp(H, f, C, lower, upper, sense)
+                reference = solve_qp(H, f, C, lower, upper, sense, factored=True)
+            assert reference.exitflag == plain.exitflag
+            if not plain.optimal:
+                continue
+            solved += 1
+            scale = np.abs(plain.multipliers).max()
+            others = [reference]
+            if compiled:
+                fast = solve_qp(H, f, C, lower, upper, sense, factored=True)
+                assert fast.exitflag == plain.exitflag
+                np.testing.assert_allclose(fast.z, reference.z, rtol=0,
+                                           atol=1e-12 * np.abs(reference.z).max())
+                others.append(fast)
+            for sol in others:
+                np.testing.assert_allclose(sol.z, plain.z, rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose(sol.multipliers, plain.multipliers, rtol=1e-7,
+                                           atol=1e-7 * scale)
+    assert solved > 20
+    H, f, C, lower, upper, sense = random_qp(rng)
+    H[0, :] = H[:, 0] = 0.0  # positive semidefinite only: no Cholesky
+    for context in ((kernels.reference_path(),) + ((contextlib.nullcontext(),)
+                                                    if compiled else ())):
+        with context:
+            a = solve_qp(H, f, C, lower, upper, sense, factored=True)
+            b = solve_qp(H, f, C, lower, upper, sense)
+        assert a.exitflag == b.exitflag and np.array_equal(a.z, b.z)

@@ -64,6 +64,111 @@ def call3(typingctx, fn, a, b, c):  # pragma: no cover - compiled
     return sig, codegen
 
 
+@intrinsic
+def call_pointers(typingctx, fn, args):  # pragma: no cover - compiled
+    """Call the C function at address ``fn`` with the pointer arguments ``args`` (a
+    tuple of integers: addresses), returning nothing (the Fortran-style BLAS and LAPACK
+    routines of ``scipy.linalg.cython_blas`` / ``cython_lapack`` take every argument by
+    pointer)."""
+    if not (isinstance(fn, types.Integer) and isinstance(args, types.BaseTuple)
+            and all(isinstance(a, types.Integer) for a in args.types)):
+        return None
+    sig = types.void(fn, args)
+    count = len(args.types)
+
+    def codegen(context, builder, signature, call_args):
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p] * count)
+        target = builder.inttoptr(call_args[0], fnty.as_pointer())
+        values = [builder.inttoptr(builder.extract_value(call_args[1], i), i8p)
+                  for i in range(count)]
+        builder.call(target, values)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+#: The BLAS/LAPACK routines :func:`least_distance` calls, in the order of
+#: :attr:`Binding.linalg`: (module, name) of SciPy's Cython wrappers.
+LINALG = (("scipy.linalg.cython_lapack", "dpotrf"), ("scipy.linalg.cython_blas", "dtrsm"),
+          ("scipy.linalg.cython_blas", "dtrsv"), ("scipy.linalg.cython_blas", "dgemv"))
+#: The int32 word of DAQP's settings struct that holds ``eq_reduction`` (after 16
+#: float64 words and the int ``eq_reduction``: ``csrc/include/types.h``), and its value
+#: ``DAQP_EQ_REDUCTION_OFF``.
+EQ_REDUCTION_WORD = 32
+EQ_REDUCTION_OFF = -1
+#: Character codes of the BLAS arguments (uplo, trans, side, diag).
+_L, _N, _T = ord("L"), ord("N"), ord("T")
+
+
+@njit(cache=True)
+def factor(linalg, H, f):
+    """The least-distance form's factor (:func:`least_distance_rows`): ``(ok, R, v)``
+    with ``H = R^T R`` (LAPACK's Cholesky; ``R`` in the upper triangle of a row-major
+    (n, n) array, below it what LAPACK leaves) and ``v = R^-T f``; ``ok`` False where
+    ``H`` is not positive definite (LAPACK's ``info > 0``). ``linalg``: the addresses
+    of :data:`LINALG`."""
+    n = H.shape[0]
+    R = H.copy()  # row-major H is column-major H^T = H: 'L' leaves L = R^T, i.e. R above
+    v = f.copy()
+    ints = np.empty(3, dtype=np.int32)  # n, lda, info
+    ints[0], ints[1], ints[2] = n, n, 0
+    chars = np.empty(2, dtype=np.uint8)
+    chars[0], chars[1] = _L, _N
+    one = np.ones(1, dtype=np.int32)
+    c, i = chars.ctypes.data, ints.ctypes.data
+    call_pointers(linalg[0], (c, i, R.ctypes.data, i + 4, i + 8))  # dpotrf('L')
+    if ints[2] != 0:
+        return False, R, v
+    call_pointers(linalg[2], (c, c + 1, c + 1, i, R.ctypes.data, i + 4, v.ctypes.data,
+                              one.ctypes.data))  # L v = f
+    return True, R, v
+
+
+@njit(cache=True)
+def least_distance_rows(linalg, R, v, A, upper, lower):
+    """The QP ``min 0.5 z^T H z + f^T z``, ``lower <= A z <= upper`` as the least-distance
+    problem DAQP solves, DAQP's own transformation made with BLAS's triangular solve
+    instead of DAQP's scalar loops: with ``R, v`` of :func:`factor`, ``u = R z + v``
+    makes the cost ``0.5 ||u||^2`` (less a constant) and the rows ``lower + M v <= M u
+    <= upper + M v`` with ``M = A R^-1``; the multipliers are the QP's. Returns ``(M,
+    upper_u, lower_u)``."""
+    n, rows = R.shape[0], A.shape[0]
+    M = A.copy()  # row-major (rows, n) is column-major A^T (n, rows)
+    shift = np.zeros(rows)
+    if rows > 0:
+        ints = np.empty(3, dtype=np.int32)  # n, rows, 1
+        ints[0], ints[1], ints[2] = n, rows, 1
+        chars = np.empty(3, dtype=np.uint8)
+        chars[0], chars[1], chars[2] = _L, _N, _T
+        scalars = np.array([1.0, 0.0])  # alpha, beta
+        c, i, a = chars.ctypes.data, ints.ctypes.data, scalars.ctypes.data
+        # L Y = A^T (column-major): Y = M^T, i.e. M row-major
+        call_pointers(linalg[1], (c, c, c + 1, c + 1, i, i + 4, a, R.ctypes.data, i,
+                                  M.ctypes.data, i))
+        # shift = M v = (M^T)^T v
+        call_pointers(linalg[3], (c + 2, i, i + 4, a, M.ctypes.data, i, v.ctypes.data,
+                                  i + 8, a + 8, shift.ctypes.data, i + 8))
+    return M, upper + shift, lower + shift
+
+
+@njit(cache=True)
+def from_least_distance(linalg, R, v, u):
+    """``z = R^-1 (u - v)`` [the QP's variables] from the least-distance solution ``u``
+    (:func:`factor`'s ``R`` and ``v``)."""
+    n = u.size
+    z = u - v
+    ints = np.empty(2, dtype=np.int32)
+    ints[0], ints[1] = n, n
+    chars = np.empty(3, dtype=np.uint8)
+    chars[0], chars[1], chars[2] = _L, _T, _N
+    one = np.ones(1, dtype=np.int32)
+    c, i = chars.ctypes.data, ints.ctypes.data
+    call_pointers(linalg[2], (c, c + 1, c + 2, i, R.ctypes.data, i + 4, z.ctypes.data,
+                              one.ctypes.data))  # L^T z = u - v
+    return z
+
+
 @njit(cache=True)
 def quadprog(address, settings, H, f, A, upper, lower, sense, x, lam, problem, result):
     """``daqp_quadprog`` on ``min 0.5 x^T H x + f^T x`` s.t. ``lower <= A x <= upper``
@@ -73,14 +178,14 @@ def quadprog(address, settings, H, f, A, upper, lower, sense, x, lam, problem, r
     ``result`` (:data:`RESULT_WORDS`,) int64 scratch for the structs. The arrays are
     arguments so that the caller holds them while the C code runs. Returns ``(exitflag,
     iterations)``."""
-    n, rows = H.shape[0], A.shape[0]
+    n, rows = A.shape[1], A.shape[0]  # (H may be empty: a least-distance problem)
     words = problem.view(np.int32)
     problem[:] = 0
     words[0] = n
     words[1] = rows
     words[2] = 0  # no simple bounds: every row is one of A's
-    problem[2] = H.ctypes.data
-    problem[3] = f.ctypes.data
+    problem[2] = H.ctypes.data if H.size else 0  # none: a least-distance problem
+    problem[3] = f.ctypes.data if f.size else 0
     problem[4] = A.ctypes.data
     problem[5] = upper.ctypes.data
     problem[6] = lower.ctypes.data
@@ -94,14 +199,45 @@ def quadprog(address, settings, H, f, A, upper, lower, sense, x, lam, problem, r
 
 
 @njit(cache=True)
-def solve(address, settings, H, f, A, upper, lower, sense, warm, equality, active, low):
+def solve(address, settings, H, f, A, upper, lower, sense, warm, equality, active, low,
+          linalg):
     """:func:`quadprog` as :func:`torquemin.methods.qp.solve_qp` makes it: ``sense`` is
     left as it is (copied); with ``warm`` (the multipliers of an earlier solution of a
     QP with the same rows; an empty array: none) its nonzero inequality rows start as
     DAQP's working set (flag ``active``, plus ``low`` on a negative multiplier: the
     lower bound), and where that does not end optimal (exit flag 1, 2 or 4) the cold
-    solve follows. Returns ``(x, lam, exitflag, iterations)``."""
-    n, rows = H.shape[0], A.shape[0]
+    solve follows. With ``linalg`` (the addresses of :data:`LINALG`; empty: none) the
+    QP goes to DAQP as :func:`least_distance` makes it (DAQP's own equality reduction
+    off: it costs more set-up than it saves here), where ``H`` is positive definite.
+    Returns ``(x, lam, exitflag, iterations)``."""
+    if linalg.size:
+        ok, R, v = factor(linalg, H, f)
+        if ok:
+            return _solve_least_distance(address, settings, R, v, A, upper, lower, sense,
+                                         warm, equality, active, low, linalg)
+    return _solve_direct(address, settings, H, f, A, upper, lower, sense, warm, equality,
+                         active, low)
+
+
+@njit(cache=True)
+def _solve_least_distance(address, settings, R, v, A, upper, lower, sense, warm, equality,
+                          active, low, linalg):
+    """:func:`solve` through :func:`least_distance_rows` (``R, v`` of :func:`factor`)."""
+    M, upper_u, lower_u = least_distance_rows(linalg, R, v, A, upper, lower)
+    ldp_settings = settings.copy()
+    ldp_settings.view(np.int32)[EQ_REDUCTION_WORD] = EQ_REDUCTION_OFF
+    u, lam, flag, iterations = _solve_direct(address, ldp_settings, np.empty((0, 0)),
+                                             np.empty(0), M, upper_u, lower_u, sense,
+                                             warm, equality, active, low)
+    return from_least_distance(linalg, R, v, u), lam, flag, iterations
+
+
+@njit(cache=True)
+def _solve_direct(address, settings, H, f, A, upper, lower, sense, warm, equality, active,
+                  low):
+    """:func:`solve` without ``linalg``; ``H`` and ``f`` empty: a least-distance problem
+    (DAQP's ``H = NULL``, ``f = NULL``)."""
+    n, rows = A.shape[1], A.shape[0]
     x, lam = np.empty(n), np.empty(rows)
     problem = np.zeros(PROBLEM_WORDS, np.int64)
     result = np.zeros(RESULT_WORDS, np.int64)
@@ -123,13 +259,17 @@ def solve(address, settings, H, f, A, upper, lower, sense, warm, equality, activ
 
 @njit(cache=True)
 def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, equality,
-                   active, low, tol):
+                   active, low, tol, linalg):
     """:func:`solve` on the rows ``keep`` (bool; the equality rows always) first, then
     with the rows its solution breaks by more than ``tol`` added, until it breaks none
     (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
-    the rows, or empty. Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all
-    the rows (zero on those left out)."""
+    the rows, or empty; ``linalg`` as for :func:`solve` (``H`` factored once for every
+    round). Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
+    on those left out)."""
     rows, n = A.shape
+    ok, R, shift = False, H, f
+    if linalg.size:
+        ok, R, shift = factor(linalg, H, f)
     keep = keep.copy()
     for i in range(rows):
         if sense[i] == equality:
@@ -148,9 +288,14 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
             sub_upper[r], sub_lower[r], sub_sense[r] = upper[i], lower[i], sense[i]
             if warm.size == rows:
                 sub_warm[r] = warm[i]
-        x, lam, flag, iterations = solve(address, settings, H, f, sub, sub_upper,
-                                         sub_lower, sub_sense, sub_warm, equality, active,
-                                         low)
+        if ok:
+            x, lam, flag, iterations = _solve_least_distance(
+                address, settings, R, shift, sub, sub_upper, sub_lower, sub_sense, sub_warm,
+                equality, active, low, linalg)
+        else:
+            x, lam, flag, iterations = _solve_direct(address, settings, H, f, sub,
+                                                     sub_upper, sub_lower, sub_sense,
+                                                     sub_warm, equality, active, low)
         if not (flag == 1 or flag == 2 or flag == 4) or k == rows:
             break
         broken = False
@@ -172,11 +317,15 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
 
 @dataclass(frozen=True)
 class Binding:
-    """What the kernels need: ``address`` of ``daqp_quadprog`` and the ``settings``
-    struct (float64 words, read-only) for ``primal_tol``."""
+    """What the kernels need: ``address`` of ``daqp_quadprog``, the ``settings``
+    struct (float64 words, read-only) for ``primal_tol``, and ``linalg`` the addresses of
+    :data:`LINALG` (int64; empty where SciPy's Cython BLAS or LAPACK could not be
+    found, or the least-distance path did not agree with DAQP's own set-up: then
+    :func:`solve` ignores it)."""
 
     address: int
     settings: np.ndarray
+    linalg: np.ndarray
 
 
 def _load(primal_tol: float) -> Binding | None:
@@ -202,8 +351,55 @@ def _load(primal_tol: float) -> Binding | None:
     address = ctypes.cast(solve, ctypes.c_void_p).value
     if address is None:
         return None
-    binding = Binding(address=int(address), settings=settings)
-    return binding if _agrees(binding, primal_tol) else None
+    binding = Binding(address=int(address), settings=settings,
+                      linalg=np.zeros(0, dtype=np.int64))
+    if not _agrees(binding, primal_tol):
+        return None
+    linalg = _linalg_addresses()
+    if linalg.size and _least_distance_agrees(binding, linalg):
+        binding = Binding(address=binding.address, settings=settings, linalg=linalg)
+    return binding
+
+
+def _linalg_addresses() -> np.ndarray:
+    """The addresses of :data:`LINALG` (int64, read-only), or an empty array."""
+    from numba.extending import get_cython_function_address
+
+    try:
+        found = [get_cython_function_address(module, name) for module, name in LINALG]
+    except (ImportError, ValueError, AttributeError):
+        return np.zeros(0, dtype=np.int64)
+    out = np.array(found, dtype=np.int64)
+    out.setflags(write=False)
+    return out
+
+
+def _least_distance_agrees(binding: Binding, linalg: np.ndarray) -> bool:
+    """Random QPs with equality rows solved with and without ``linalg`` (DAQP's own set-up,
+    bit-checked by :func:`_agrees`): the same exit flag and the same solution and
+    multipliers to 1e-9 (the two differ in rounding only)."""
+    rng = np.random.default_rng(11)
+    none = np.zeros(0, dtype=np.int64)
+    for n, rows in ((6, 10), (30, 50)):
+        for _ in range(5):
+            F = rng.normal(size=(n, n))
+            H = F.T @ F + 0.1 * np.eye(n)
+            f = rng.normal(size=n)
+            A = rng.normal(size=(rows, n))
+            centre = A @ rng.normal(size=n)
+            lower = centre - rng.uniform(0.0, 1.0, size=rows)
+            upper = centre + rng.uniform(0.0, 1.0, size=rows)
+            lower[:2] = upper[:2] = centre[:2]
+            sense = np.zeros(rows, dtype=np.intc)
+            sense[:2] = 5
+            out = [solve(binding.address, binding.settings, H, f, A, upper, lower, sense,
+                         np.zeros(0), 5, 1, 2, way) for way in (none, linalg)]
+            (x0, lam0, flag0, _), (x1, lam1, flag1, _) = out
+            scale = max(1.0, float(np.abs(lam0).max()))
+            if not (flag0 == flag1 == 1 and np.allclose(x0, x1, rtol=0, atol=1e-9)
+                    and np.allclose(lam0, lam1, rtol=0, atol=1e-9 * scale)):
+                return False
+    return True
 
 
 def _agrees(binding: Binding, primal_tol: float) -> bool:

@@ -1085,7 +1085,7 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
                     start, disp, kind, tau_lower, tau_upper, Dt, apothem, tube_args,
                     block_first, has_previous, previous, jumps, breakpoints, equality,
                     trust, band, warm, address, settings, active, low, tol,
-                    active_multiplier):
+                    active_multiplier, linalg):
     """One warm step of :meth:`torquemin.methods.mpc.MPC` on a planar arm following a
     plain line, from the knots to DAQP's answer in one call, as the method's step makes
     it with the kernels above (:func:`mpc_knot_times`, :func:`mpc_shifted_nominal`,
@@ -1129,7 +1129,7 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
                 keep[i] = True
     z, lam, flag, iterations = solve_screened(address, settings, H, f, C, upper, lower,
                                               sense, keep, warm, equality, active, low,
-                                              tol)
+                                              tol, linalg)
     n = q.size
     scale = max(np.abs(lam).max(), 1.0)
     first_active = False
@@ -1192,6 +1192,67 @@ def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
                 lo[row], hi[row] = lower[a] - start, upper[a] - start
                 row += 1
     return L, lo, hi
+
+
+@njit(cache=True)
+def _bound_pair(q, qd, dt, lo, hi, v, A, braking):
+    """:func:`torquemin.methods.limits.acceleration_bounds` for one joint: ``(a_lo,
+    a_hi)`` [rad/s^2], with the braking bound of deceleration ``A`` where ``braking``,
+    else the one-step position box."""
+    if braking:
+        up = _viability_upper(q, qd, hi, dt, A)
+        down = _viability_upper(-q, -qd, -lo, dt, A)
+    else:
+        up = 2.0 * (hi - q - dt * qd) / (dt * dt)
+        down = 2.0 * (-lo + q + dt * qd) / (dt * dt)
+    return -min((v + qd) / dt, down), min((v - qd) / dt, up)
+
+
+@njit(cache=True)
+def mpc_first_limit_rows(q, qd, M, nvec, tau_lower, tau_upper, dt, lower, upper, velocity,
+                         velocity_fraction, position_margin, braking):
+    """The knot-1 rows of :func:`torquemin.methods.mpc.with_joint_limits` on the current
+    acceleration: ``(joints, a_lo, a_hi, box_lo, box_hi)``, the joints with a finite
+    limit, their bounds [rad/s^2] with the braking bound (deceleration ``braking``
+    times :func:`torquemin.methods.mpc.braking_capacity`; where a joint is no longer
+    viable, its one-step boxes) and the one-step boxes alone, the arithmetic of
+    :func:`torquemin.methods.limits.limit_rows`."""
+    n = q.size
+    Minv = np.linalg.inv(M)
+    capacity = np.empty(n)
+    for i in range(n):
+        reach, bias = 0.0, 0.0
+        for j in range(n):
+            reach += abs(Minv[i, j]) * (0.5 * (tau_upper[j] - tau_lower[j]))
+            bias += Minv[i, j] * (nvec[j] - 0.5 * (tau_upper[j] + tau_lower[j]))
+        capacity[i] = max(reach - abs(bias), 1e-6)
+    count = 0
+    for i in range(n):
+        if np.isfinite(lower[i]) or np.isfinite(upper[i]) or np.isfinite(velocity[i]):
+            count += 1
+    joints = np.empty(count, dtype=np.int64)
+    a_lo, a_hi = np.empty(count), np.empty(count)
+    box_lo, box_hi = np.empty(count), np.empty(count)
+    r = 0
+    for i in range(n):
+        if not (np.isfinite(lower[i]) or np.isfinite(upper[i]) or np.isfinite(velocity[i])):
+            continue
+        lo = lower[i] + position_margin
+        hi = upper[i] - position_margin
+        if lo > hi:  # a box narrower than twice the margin: its middle
+            lo = hi = 0.5 * (lower[i] + upper[i])
+        v = velocity_fraction * velocity[i]
+        A = braking * capacity[i]
+        first_lo, first_hi = _bound_pair(q[i], qd[i], dt, lo, hi, v, A, True)
+        b_lo, b_hi = _bound_pair(q[i], qd[i], dt, lo, hi, v, A, False)
+        # a joint no longer viable with A brakes with A, not with more than it has
+        first_lo, first_hi = min(first_lo, A), max(first_hi, -A)
+        if first_lo > first_hi:  # the one-step boxes alone
+            first_lo, first_hi = b_lo, b_hi
+        joints[r] = i
+        a_lo[r], a_hi[r], box_lo[r], box_hi[r] = first_lo, first_hi, b_lo, b_hi
+        r += 1
+    return joints, a_lo, a_hi, box_lo, box_hi
 
 
 @njit(cache=True)

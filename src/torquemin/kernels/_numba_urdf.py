@@ -135,6 +135,34 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
             x[i] = p[i]
 
 
+@njit(cache=True)
+def knot_terms(Mu, C, g, J6, p, R, dynamics, M, S, gv, J, x):
+    """One knot of a horizon's model (:meth:`torquemin.robots.pinocchio.PinocchioRobot.
+    models_along`) from Pinocchio's ``Data`` after the four calls of
+    :func:`snapshot_terms`, written into ``J`` (m, n) and ``x`` (the task value, as
+    :func:`snapshot_terms` writes it), and with ``dynamics`` into ``M`` (n, n, the
+    inertia symmetrised) [kg m^2], ``S`` (n, n) the Coriolis matrix [N m s/rad] and
+    ``gv`` (n,) the gravity torque [N m]: the arrays of a snapshot without its
+    ``h`` (a horizon QP does not need it)."""
+    n = J6.shape[1]
+    m = J.shape[0]
+    if dynamics:
+        for i in range(n):
+            gv[i] = g[i]
+            for j in range(n):
+                S[i, j] = C[i, j]
+            for j in range(i, n):
+                M[i, j] = Mu[i, j]
+                M[j, i] = Mu[i, j]
+    J[:, :] = frame_jacobian(J6, p, m)
+    for i in range(3 if m == 6 else m):
+        x[i] = p[i]
+    if m == 6:
+        for i in range(3):
+            for j in range(3):
+                x[3 + 3 * i + j] = R[i, j]
+
+
 # ------------------------------------------------------------------ exact PTR, any robot
 # The step of torquemin.methods.ptr.PTR._solve_exact for n - m > 1 (its set-up
 # ptr_problem, the polynomial ptr_exact.ptr_quartic and the active-set Newton method)

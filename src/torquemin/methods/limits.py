@@ -113,7 +113,9 @@ def limit_rows(snap: Snapshot, dt: float, position_lower: np.ndarray,
     hi = np.asarray(position_upper, float) - position_margin
     narrow = lo > hi  # a box narrower than twice the margin: its middle
     if narrow.any():
-        mid = 0.5 * (np.asarray(position_lower, float) + np.asarray(position_upper, float))
+        with np.errstate(invalid="ignore"):  # (inf - inf on the joints not narrow)
+            mid = 0.5 * (np.asarray(position_lower, float)
+                         + np.asarray(position_upper, float))
         lo, hi = np.where(narrow, mid, lo), np.where(narrow, mid, hi)
     v = velocity_fraction * np.asarray(velocity_limits, float)
     a_lo, a_hi = acceleration_bounds(snap.q, snap.qd, dt, lo, hi, v, deceleration)

@@ -67,7 +67,7 @@ class QPSolution:
 
 def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
              upper: np.ndarray, sense: np.ndarray,
-             warm: np.ndarray | None = None) -> QPSolution:
+             warm: np.ndarray | None = None, *, factored: bool = False) -> QPSolution:
     """Solve the dense QP above with DAQP. ``sense`` is an int array, ``EQUALITY`` for
     equality rows and 0 for two-sided inequalities. ``H`` must be positive definite.
 
@@ -78,8 +78,17 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
     way there is shorter; where the warm start does not end optimal, the cold solve is
     made. With the compiled kernels DAQP's C solver is called from compiled code
     (:mod:`torquemin.kernels._daqp`, the same bits as the Python wrapper), else
-    through ``daqp.solve``."""
-    daqp = require_daqp()
+    through ``daqp.solve``.
+
+    ``factored``: ``H`` is factored by LAPACK (``H = R^T R``) and DAQP gets the
+    least-distance problem it would otherwise form itself, ``min 0.5 ||u||^2`` with
+    ``u = R z + R^-T f`` and the rows ``C R^-1`` (:class:`Factored`; in compiled code
+    :func:`torquemin.kernels._daqp.least_distance_rows`): the same minimiser and
+    multipliers to rounding, and on ``mpc``'s QPs of about 100 variables half of
+    DAQP's time or less (its own set-up is scalar loops of ``n^3 / 3 + rows n^2 /
+    2``); the bounded family's QPs of a dozen variables keep DAQP's own. Where ``H``
+    is not positive definite (to LAPACK), DAQP's own set-up is made."""
+    require_daqp()
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     binding = _compiled_binding()
     if binding is not None:
@@ -87,16 +96,78 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
 
         z, lam, exitflag, iterations = _daqp.solve(
             binding.address, binding.settings, H, f, C, upper, lower, sense,
-            np.zeros(0) if warm is None else warm, EQUALITY, ACTIVE, LOWER)
+            np.zeros(0) if warm is None else warm, EQUALITY, ACTIVE, LOWER,
+            binding.linalg if factored else binding.linalg[:0])
         return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
                           iterations=int(iterations))
+    return _solve_wrapped(H, f, C, lower, upper, sense, warm,
+                          Factored.of(H, f) if factored else None)
+
+
+@dataclass(frozen=True)
+class Factored:
+    """The least-distance form's factor of a QP's ``H, f`` on the Python path: ``L``
+    lower triangular (column-major) with ``H = L L^T`` (so ``R = L^T``) and ``v = L^-1
+    f``, made by the LAPACK and BLAS routines that
+    :func:`torquemin.kernels._daqp.factor` and ``least_distance_rows`` call in compiled
+    code, on the same data (SciPy's wrappers of the same library), so that the two
+    paths give the same bits."""
+
+    L: np.ndarray
+    v: np.ndarray
+
+    @classmethod
+    def of(cls, H: np.ndarray, f: np.ndarray) -> "Factored | None":
+        """The factor, or ``None`` where ``H`` is not positive definite."""
+        from scipy.linalg import blas, lapack
+
+        L, info = lapack.dpotrf(H, lower=1, clean=0)
+        if info != 0:
+            return None
+        return cls(L=L, v=blas.dtrsv(L, f, lower=1))
+
+    def rows(self, C: np.ndarray, lower: np.ndarray, upper: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(M, lower + M v, upper + M v)`` with ``M = C R^-1``: the rows in ``u``."""
+        from scipy.linalg import blas
+
+        if C.shape[0] == 0:
+            return np.zeros((0, C.shape[1])), lower, upper
+        MT = blas.dtrsm(1.0, self.L, np.asfortranarray(C.T), lower=1)  # L M^T = C^T
+        shift = blas.dgemv(1.0, MT, self.v, trans=1)
+        return np.ascontiguousarray(MT.T), lower + shift, upper + shift
+
+    def solution(self, u: np.ndarray) -> np.ndarray:
+        """``z = R^-1 (u - v)`` (``L^T z = u - v``)."""
+        from scipy.linalg import blas
+
+        return blas.dtrsv(self.L, u - self.v, lower=1, trans=1)
+
+
+#: DAQP's ``eq_reduction`` setting that turns its equality reduction off (the
+#: least-distance problems: it costs them more set-up than it saves).
+EQ_REDUCTION_OFF = -1
+
+
+def _solve_wrapped(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+                   upper: np.ndarray, sense: np.ndarray, warm: np.ndarray | None,
+                   factored: Factored | None) -> QPSolution:
+    """:func:`solve_qp` through ``daqp.solve`` (the Python wrapper); with ``factored``,
+    its least-distance form."""
+    daqp = require_daqp()
+    options: dict = {"primal_tol": PRIMAL_TOL}
+    cost: tuple[np.ndarray | None, np.ndarray | None] = (H, f)
+    if factored is not None:
+        C, lower, upper = factored.rows(C, lower, upper)
+        cost = (None, None)  # DAQP's least-distance problem
+        options["eq_reduction"] = EQ_REDUCTION_OFF
     starts = [sense] if warm is None else [warm_sense(sense, warm), sense]
     for start in starts:
-        z, _, exitflag, info = daqp.solve(H, f, C, upper, lower, start,
-                                          primal_tol=PRIMAL_TOL)
+        z, _, exitflag, info = daqp.solve(*cost, C, upper, lower, start, **options)
         if exitflag in OPTIMAL_FLAGS:
             break
-    return QPSolution(z=np.asarray(z), multipliers=np.asarray(info["lam"]),
+    z = np.asarray(z) if factored is None else factored.solution(np.asarray(z))
+    return QPSolution(z=z, multipliers=np.asarray(info["lam"]),
                       exitflag=int(exitflag), iterations=int(info["iterations"]))
 
 
@@ -107,7 +178,9 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     the equality rows are always kept): the rows its solution breaks (by more than
     :data:`PRIMAL_TOL`) are added and it is solved again, until it breaks none. That
     solution is then the QP's own (it is optimal on a larger set that it does not
-    leave), with the multipliers of the rows left out zero. DAQP's set-up costs
+    leave), with the multipliers of the rows left out zero; with the compiled kernels
+    ``H`` is factored once for every round (as ``solve_qp(..., factored=True)``). DAQP's
+    set-up costs
     ``rows n^2 / 2`` (its ``A R^-1``), so where most rows are far from binding, as the
     joint limits, the torque box and the trust region are on most steps of ``mpc``,
     this is the faster way to the same minimiser. Where a reduced QP is infeasible, so
@@ -122,14 +195,15 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
         z, lam, exitflag, iterations = _daqp.solve_screened(
             binding.address, binding.settings, H, f, C, upper, lower, sense,
             np.asarray(keep, dtype=np.bool_), np.zeros(0) if warm is None else warm,
-            EQUALITY, ACTIVE, LOWER, PRIMAL_TOL)
+            EQUALITY, ACTIVE, LOWER, PRIMAL_TOL, binding.linalg)
         return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
                           iterations=int(iterations))
     keep = keep | (sense == EQUALITY)
+    factored = Factored.of(H, f)
     while True:
         index = np.flatnonzero(keep)
-        sol = solve_qp(H, f, C[index], lower[index], upper[index], sense[index],
-                       None if warm is None else warm[index])
+        sol = _solve_wrapped(H, f, C[index], lower[index], upper[index], sense[index],
+                             None if warm is None else warm[index], factored)
         if not sol.optimal or index.size == rows:
             break
         value = C @ sol.z

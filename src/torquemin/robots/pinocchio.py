@@ -479,6 +479,35 @@ class PinocchioRobot:
         views.kernel(views.M, views.J, views.dJ, views.p, views.R, qd, M, J, h, x)
         return Snapshot(q, qd, M, views.C.copy(), views.g.copy(), J, h, x)
 
+    def models_along(self, q: np.ndarray, qd: np.ndarray, dynamics: int
+                     ) -> tuple[np.ndarray, ...]:
+        """The model at each row of ``q``, ``qd`` (r, n) [rad, rad/s] as a horizon QP
+        needs it (``mpc`` at its knots): ``(M, S, g, J, x)``, the inertia [kg m^2], the
+        Coriolis matrix [N m s/rad] and the gravity torque [N m] of the first
+        ``dynamics`` rows ((dynamics, n, n), (dynamics, n, n), (dynamics, n)), the task
+        Jacobian (r, m, n) and the task value (r, m, or 12 for a pose) of every row: the
+        arrays of :meth:`snapshot` (the same Pinocchio calls, the same bits), without
+        its ``h`` and without a :class:`Snapshot` per row. Needs the compiled kernels
+        (:func:`torquemin.kernels.enabled`)."""
+        pin, model, data, views, fid = self._pin, self._model, self._data, self._views, \
+            self._frame_id
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        rows, n, m = q.shape[0], views.n, views.m
+        M, S = np.empty((dynamics, n, n)), np.empty((dynamics, n, n))
+        g = np.empty((dynamics, n))
+        J, x = np.empty((rows, m, n)), np.empty((rows, views.mx))
+        kernel = kernels.compiled_urdf().knot_terms
+        for k in range(rows):
+            pin.computeCoriolisMatrix(model, data, q[k], qd[k])
+            pin.crba(model, data, q[k])
+            pin.computeGeneralizedGravity(model, data, q[k])
+            pin.updateFramePlacement(model, data, fid)
+            j = min(k, dynamics - 1)  # (rows past ``dynamics`` write no dynamics)
+            kernel(views.M, views.C, views.g, views.J, views.p, views.R, k < dynamics,
+                   M[j], S[j], g[j], J[k], x[k])
+        return M, S, g, J, x
+
     def reference_snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """:meth:`snapshot` through Pinocchio's own frame functions (the reference):
         ``crba``, ``computeCoriolisMatrix``, ``computeGeneralizedGravity``,
