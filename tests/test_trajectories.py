@@ -38,3 +38,20 @@ def test_report_durations():
 def test_non_straight_accelerations_are_refused():
     with pytest.raises(UserInputError, match="proportional"):
         BangBangLine.from_acceleration([0, 0], [0.2, 0.1], [2.0, 2.0])
+
+
+def test_positions_are_the_samples_positions():
+    """``positions(times)`` (mpc's reference at its knots) gives the bits of
+    ``sample(t)[0]`` at every time, before the start, inside, at and after the end."""
+    from torquemin.core.trajectories import ConstantOrientationLine
+
+    times = np.array([-0.1, 0.0, 1e-9, 0.13, 0.5, 0.77, 1.0 - 1e-12, 1.0, 1.4])
+    lines = [BangBangLine(np.array([1.0, -0.5]), np.array([0.3, 0.2]), 1.0),
+             QuinticLine(np.array([0.2, 0.1, 0.4]), np.array([-0.1, 0.3, 0.05]), 1.0)]
+    rotation = np.linalg.qr(np.arange(1.0, 10.0).reshape(3, 3) + np.eye(3))[0]
+    lines.append(ConstantOrientationLine(position=lines[1], rotation=rotation))
+    for line in lines:
+        got = line.positions(times)
+        assert got.shape == (times.size, line.sample(0.0)[0].size)
+        for k, t in enumerate(times):
+            assert np.array_equal(got[k], line.sample(t)[0]), (type(line).__name__, t)

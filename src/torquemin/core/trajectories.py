@@ -65,6 +65,20 @@ class Line:
         d = self.displacement
         return self.start + d * s, d * (ds / T), d * (dds / T**2)
 
+    def positions(self, times: np.ndarray) -> np.ndarray:
+        """(k, m) the positions ``x_d`` [m] of :meth:`sample` at each of ``times`` [s]
+        (the same arithmetic, without the velocities and accelerations)."""
+        T, start, d = self.duration, self.start, self.displacement
+        out = np.empty((len(times), start.size))
+        for k, t in enumerate(times):
+            if t < 0.0:
+                out[k] = start
+            elif t >= T:
+                out[k] = self.end
+            else:
+                out[k] = start + d * self.timing(t / T)[0]
+        return out
+
     def path_points(self, count: int = 201) -> np.ndarray:
         """(count, m) points along the line (for workspace checks and plots) [m]."""
         s = np.linspace(0.0, 1.0, count)[:, None]
@@ -158,6 +172,11 @@ class ConstantOrientationLine:
         zero = np.zeros(3)
         return (np.concatenate([p, self.rotation.reshape(-1)]), np.concatenate([v, zero]),
                 np.concatenate([a, zero]))
+
+    def positions(self, times: np.ndarray) -> np.ndarray:
+        """(k, 12) the poses ``x_d`` of :meth:`sample` at each of ``times`` [s]."""
+        p = self.position.positions(times)
+        return np.hstack([p, np.tile(self.rotation.reshape(-1), (p.shape[0], 1))])
 
     def path_points(self, count: int = 201) -> np.ndarray:
         """(count, 3) positions along the line [m]."""

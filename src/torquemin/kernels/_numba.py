@@ -1140,41 +1140,50 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
 
 
 @njit(cache=True)
+def _fill_trust_rows(P, lower, upper, row0, Bp, nominal, trust):
+    """The rows of :func:`mpc_trust_rows` written into ``P`` from row ``row0`` on (``P``
+    zero there), with ``centre -+ trust`` into ``lower``, ``upper``."""
+    K, n = nominal.shape
+    for j in range(2, K + 1):
+        for a in range(n):
+            row = row0 + (j - 2) * n + a
+            v = 0.0
+            for i in range(j):
+                P[row, i * n + a] = Bp[j, i]
+                v += Bp[j, i] * nominal[i, a]
+            lower[row], upper[row] = v - trust, v + trust
+
+
+@njit(cache=True)
 def mpc_trust_rows(times, nominal):
     """:func:`torquemin.methods.mpc.trust_rows`: ``(P, centre)``, ``P = Bp[2:] (x) I``
     ((K - 1) n, K n) and ``centre = P nominal`` [rad]."""
     K, n = nominal.shape
     Bv, Bp = mpc_condensed_maps(times)
     P = np.zeros(((K - 1) * n, K * n))
-    centre = np.zeros((K - 1) * n)
-    for j in range(2, K + 1):
-        for a in range(n):
-            row = (j - 2) * n + a
-            v = 0.0
-            for i in range(j):
-                P[row, i * n + a] = Bp[j, i]
-                v += Bp[j, i] * nominal[i, a]
-            centre[row] = v
+    centre, spare = np.zeros((K - 1) * n), np.zeros((K - 1) * n)
+    _fill_trust_rows(P, centre, spare, 0, Bp, nominal, 0.0)
     return P, centre
 
 
 @njit(cache=True)
-def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
-    """:func:`torquemin.methods.mpc.ahead_limit_rows`: ``(L, lo, hi)``, the velocity
-    rows then the position rows of the knots 2..K, knot by knot, joints with a finite
-    limit only."""
-    K, n = times.size - 1, q.size
-    Bv, Bp = mpc_condensed_maps(times)
-    vrows, prows = 0, 0
-    for a in range(n):
+def _ahead_rows_count(K, lower, upper, velocity):
+    """How many rows :func:`mpc_ahead_limit_rows` has at ``K`` intervals."""
+    rows = 0
+    for a in range(lower.size):
         if np.isfinite(velocity[a]):
-            vrows += 1
+            rows += 1
         if np.isfinite(lower[a]) or np.isfinite(upper[a]):
-            prows += 1
-    count = (K - 1) * (vrows + prows)
-    L = np.zeros((count, K * n))
-    lo, hi = np.empty(count), np.empty(count)
-    row = 0
+            rows += 1
+    return (K - 1) * rows
+
+
+@njit(cache=True)
+def _fill_ahead_rows(L, lo, hi, row0, times, Bv, Bp, q, qd, lower, upper, velocity):
+    """The rows of :func:`mpc_ahead_limit_rows` written into ``L``, ``lo``, ``hi`` from row
+    ``row0`` on (``L`` zero there)."""
+    K, n = times.size - 1, q.size
+    row = row0
     for j in range(2, K + 1):
         for a in range(n):
             if np.isfinite(velocity[a]):
@@ -1191,6 +1200,19 @@ def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
                 start = q[a] + elapsed * qd[a]
                 lo[row], hi[row] = lower[a] - start, upper[a] - start
                 row += 1
+
+
+@njit(cache=True)
+def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
+    """:func:`torquemin.methods.mpc.ahead_limit_rows`: ``(L, lo, hi)``, the velocity
+    rows then the position rows of the knots 2..K, knot by knot, joints with a finite
+    limit only."""
+    K, n = times.size - 1, q.size
+    Bv, Bp = mpc_condensed_maps(times)
+    count = _ahead_rows_count(K, lower, upper, velocity)
+    L = np.zeros((count, K * n))
+    lo, hi = np.empty(count), np.empty(count)
+    _fill_ahead_rows(L, lo, hi, 0, times, Bv, Bp, q, qd, lower, upper, velocity)
     return L, lo, hi
 
 
@@ -1253,6 +1275,51 @@ def mpc_first_limit_rows(q, qd, M, nvec, tau_lower, tau_upper, dt, lower, upper,
         a_lo[r], a_hi[r], box_lo[r], box_hi[r] = first_lo, first_hi, b_lo, b_hi
         r += 1
     return joints, a_lo, a_hi, box_lo, box_hi
+
+
+@njit(cache=True)
+def mpc_complete(C, lower, upper, sense, times, q, qd, M, nvec, tau_lower, tau_upper, dt,
+                 position_lower, position_upper, velocity, velocity_fraction,
+                 position_margin, braking, limits, nominal, trust):
+    """:meth:`torquemin.methods.mpc.CompiledHorizon.complete` in one allocation: the QP's
+    rows ``C`` with, where ``limits``, the joint-limit rows of
+    :func:`torquemin.methods.mpc.with_joint_limits` (knot 1's from
+    :func:`mpc_first_limit_rows`, then :func:`mpc_ahead_limit_rows`' with the margins)
+    and, where ``trust > 0`` [rad], the trust region's (:func:`mpc_trust_rows`) after
+    them. Returns ``(C, lower, upper, sense, first_rows, limit_rows, trust_rows, box_lo,
+    box_hi)``."""
+    K, n = times.size - 1, q.size
+    rows, size = C.shape
+    Bv, Bp = mpc_condensed_maps(times)
+    joints = np.zeros(0, dtype=np.int64)
+    a_lo, a_hi = np.zeros(0), np.zeros(0)
+    box_lo, box_hi = np.zeros(0), np.zeros(0)
+    lo = position_lower + position_margin
+    hi = position_upper - position_margin
+    v = velocity_fraction * velocity
+    ahead = 0
+    if limits:
+        joints, a_lo, a_hi, box_lo, box_hi = mpc_first_limit_rows(
+            q, qd, M, nvec, tau_lower, tau_upper, dt, position_lower, position_upper,
+            velocity, velocity_fraction, position_margin, braking)
+        ahead = _ahead_rows_count(K, lo, hi, v)
+    first = joints.size
+    trusted = (K - 1) * n if trust > 0 else 0
+    total = rows + first + ahead + trusted
+    C2 = np.zeros((total, size))
+    C2[:rows] = C
+    lower2, upper2 = np.empty(total), np.empty(total)
+    lower2[:rows], upper2[:rows] = lower, upper
+    sense2 = np.zeros(total, dtype=sense.dtype)
+    sense2[:rows] = sense
+    for r in range(first):
+        C2[rows + r, joints[r]] = 1.0
+        lower2[rows + r], upper2[rows + r] = a_lo[r], a_hi[r]
+    if ahead:
+        _fill_ahead_rows(C2, lower2, upper2, rows + first, times, Bv, Bp, q, qd, lo, hi, v)
+    if trusted:
+        _fill_trust_rows(C2, lower2, upper2, rows + first + ahead, Bp, nominal, trust)
+    return (C2, lower2, upper2, sense2, first, first + ahead, trusted, box_lo, box_hi)
 
 
 @njit(cache=True)

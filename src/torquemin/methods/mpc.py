@@ -1180,43 +1180,29 @@ class CompiledHorizon:
 
     def complete(self, hqp: HorizonQP, snap: Snapshot, limits: bool,
                  nominal: np.ndarray) -> HorizonQP:
-        """:meth:`NumpyHorizon.complete` (the same rows and bounds, to rounding), the
-        rows built by kernels and appended in one copy of the QP's matrix (on
-        ``panda_line`` at t = 0.3 s, 21 intervals, 781 rows: 161 us; the numpy pieces,
-        which copied the matrix twice, 2,435 us)."""
+        """:meth:`NumpyHorizon.complete` (the same rows and bounds, to rounding) in one
+        kernel call that writes the QP's matrix once (``mpc_complete``; on
+        ``panda_line`` at t = 0.3 s, 21 intervals, 781 rows: 120 us, the numpy pieces,
+        which copy the matrix twice, 976 us in the same run)."""
         p = self.params
-        blocks: list[np.ndarray] = []
-        lows: list[np.ndarray] = []
-        highs: list[np.ndarray] = []
-        counts: dict[str, Any] = {}
-        if limits and any(np.isfinite(a).any() for a in self.limits):
-            lo, hi, v = self.limits
-            q = np.ascontiguousarray(snap.q, dtype=np.float64)
-            qd = np.ascontiguousarray(snap.qd, dtype=np.float64)
-            joints, a_lo, a_hi, box_lo, box_hi = self.kernels.mpc_first_limit_rows(
-                q, qd, np.ascontiguousarray(snap.M, dtype=np.float64),
-                np.ascontiguousarray(snap.n, dtype=np.float64), self.lower, self.upper,
-                self.dt, lo, hi, v, p.velocity_fraction, p.position_margin, p.braking)
-            ahead, ahead_lo, ahead_hi = self.ahead_limit_rows(
-                hqp.times, q, qd, lo + p.position_margin, hi - p.position_margin,
-                p.velocity_fraction * v)
-            first = np.zeros((joints.size, hqp.H.shape[0]))
-            first[np.arange(joints.size), joints] = 1.0
-            blocks += [first, ahead]
-            lows += [a_lo, ahead_lo]
-            highs += [a_hi, ahead_hi]
-            counts.update(limit_rows=joints.size + ahead.shape[0],
-                          first_limit_rows=joints.size, first_box=(box_lo, box_hi))
-        if p.trust > 0:
-            P, centre = self.trust_rows(hqp.times, nominal)
-            blocks.append(P)
-            lows.append(centre - p.trust)
-            highs.append(centre + p.trust)
-            counts["trust_rows"] = P.shape[0]
-        if not blocks:
+        limits = limits and any(np.isfinite(a).any() for a in self.limits)
+        if not limits and p.trust <= 0:
             return hqp
-        return appended(hqp, np.vstack(blocks), np.concatenate(lows),
-                        np.concatenate(highs), **counts)
+        lo, hi, v = self.limits
+        C, lower, upper, sense, first, limit_rows, trust_rows, box_lo, box_hi = \
+            self.kernels.mpc_complete(
+                hqp.C, hqp.lower, hqp.upper, hqp.sense, hqp.times,
+                np.ascontiguousarray(snap.q, dtype=np.float64),
+                np.ascontiguousarray(snap.qd, dtype=np.float64),
+                np.ascontiguousarray(snap.M, dtype=np.float64),
+                np.ascontiguousarray(snap.n, dtype=np.float64), self.lower, self.upper,
+                self.dt, lo, hi, v, p.velocity_fraction, p.position_margin, p.braking,
+                limits, np.ascontiguousarray(nominal, dtype=np.float64), p.trust)
+        counts: dict[str, Any] = {"trust_rows": int(trust_rows)}
+        if limits:
+            counts.update(limit_rows=int(limit_rows), first_limit_rows=int(first),
+                          first_box=(box_lo, box_hi))
+        return replace(hqp, C=C, lower=lower, upper=upper, sense=sense, **counts)
 
     def build(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
               previous_torque: np.ndarray | None, jumps: np.ndarray) -> HorizonQP:
@@ -1276,6 +1262,9 @@ class CompiledHorizon:
             gs = np.stack([snap.g] + [s.g for s in snaps[:K - 1]])
             Js = np.ascontiguousarray(np.stack([s.J for s in snaps]), dtype=np.float64)
             xs = [s.x for s in snaps]
-        ebar = np.array([-robot.task_error(problem.reference(tj)[0], x)
-                         for tj, x in zip(times[1:], xs)], dtype=np.float64)
+        positions = getattr(problem.trajectory, "positions", None)
+        desired = (positions(times[1:]) if positions is not None
+                   else [problem.reference(tj)[0] for tj in times[1:]])
+        ebar = np.array([-robot.task_error(xd, x) for xd, x in zip(desired, xs)],
+                        dtype=np.float64)
         return Ms, Ss, gs, Js, ebar
