@@ -673,8 +673,12 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                 H2 = np.zeros((cols.size, cols.size))
                 H2[:size, :size] = hqp.H
                 H2[size:, size:] = np.diag(scale * weights[cols[size:] - size])
+                # (DAQP's own set-up: on 101 relaxed QPs of 157 variables, captured
+                # from a study motion, the factored form was slower at the median,
+                # 7.0 against 5.8 ms, and their Hessians, with the slacks' weights,
+                # have condition numbers up to 1e10)
                 sol2 = solve_qp(H2, f2[cols], C2[np.ix_(keep, cols)], lower, upper,
-                                hqp.sense[keep], factored=True)
+                                hqp.sense[keep])
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
             if sol2.optimal:

@@ -86,8 +86,9 @@ def solve_qp(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
     :func:`torquemin.kernels._daqp.least_distance_rows`): the same minimiser and
     multipliers to rounding, and on ``mpc``'s QPs of about 100 variables half of
     DAQP's time or less (its own set-up is scalar loops of ``n^3 / 3 + rows n^2 /
-    2``); the bounded family's QPs of a dozen variables keep DAQP's own. Where ``H``
-    is not positive definite (to LAPACK), DAQP's own set-up is made."""
+    2``); the bounded family's QPs of a dozen variables and ``mpc``'s relaxed QPs
+    keep DAQP's own. Where ``H`` is not positive definite (to LAPACK), DAQP's own
+    set-up is made."""
     require_daqp()
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     binding = _compiled_binding()
