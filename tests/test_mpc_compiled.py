@@ -147,7 +147,10 @@ def test_compiled_and_reference_closed_loops_agree(scenario, params):
     states [rad, rad/s]) and 1e-9 of the torque limits [N m], the same status at every
     step (long, planar4r and the Panda, with its joint limits, at ``knot_spacing`` 0.1:
     their reference runs at the default take 5 to 20 s; benchmarks/mpc_step.py --check
-    compares the defaults)."""
+    compares the defaults). The accelerations, the QP's variables, to 1e-8 of their
+    largest value: along a joint whose torque costs little only the small acceleration
+    term fixes them, and the two paths' rounding differs there (on the Panda by 2e-9 of
+    the largest, 1.1e-7 rad/s^2, where the torques differ by 4e-11 of the limits)."""
     problem = tm.load_scenario(scenario).problem()
     limit = float(np.max(problem.robot.torque_upper))
     method = tm.make_method("mpc", **params)
@@ -157,8 +160,9 @@ def test_compiled_and_reference_closed_loops_agree(scenario, params):
         ref = tm.simulate(problem, tm.make_method("mpc", **params))
     assert fast.error is None and ref.error is None
     assert np.array_equal(fast.status, ref.status)
-    for series, atol in (("q", 1e-9), ("qd", 1e-9), ("qdd", 1e-9 * limit), ("tau", 1e-9 * limit),
-                         ("tau_future", 1e-9 * limit)):
+    accelerations = max(1e-9 * limit, 1e-8 * float(np.abs(ref.qdd).max()))
+    for series, atol in (("q", 1e-9), ("qd", 1e-9), ("qdd", accelerations),
+                         ("tau", 1e-9 * limit), ("tau_future", 1e-9 * limit)):
         assert np.allclose(getattr(fast, series), getattr(ref, series), rtol=0,
                            atol=atol), series
 

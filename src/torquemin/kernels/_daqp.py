@@ -263,9 +263,10 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
     """:func:`solve` on the rows ``keep`` (bool; the equality rows always) first, then
     with the rows its solution breaks by more than ``tol`` added, until it breaks none
     (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
-    the rows, or empty; ``linalg`` as for :func:`solve` (``H`` factored once for every
+    the rows, or empty: the first round's working set; each later round starts from
+    the last one's; ``linalg`` as for :func:`solve` (``H`` factored once for every
     round). Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
-    on those left out)."""
+    on those left out), ``iterations`` over all the rounds."""
     rows, n = A.shape
     ok, R, shift = False, H, f
     if linalg.size:
@@ -275,19 +276,21 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
         if sense[i] == equality:
             keep[i] = True
     lam_all = np.zeros(rows)
+    start = warm.copy()
+    total = 0
     while True:
         index = np.flatnonzero(keep)
         k = index.size
         sub = np.empty((k, n))
         sub_upper, sub_lower = np.empty(k), np.empty(k)
         sub_sense = np.empty(k, dtype=sense.dtype)
-        sub_warm = np.empty(k if warm.size == rows else 0)
+        sub_warm = np.empty(k if start.size == rows else 0)
         for r in range(k):
             i = index[r]
             sub[r] = A[i]
             sub_upper[r], sub_lower[r], sub_sense[r] = upper[i], lower[i], sense[i]
-            if warm.size == rows:
-                sub_warm[r] = warm[i]
+            if start.size == rows:
+                sub_warm[r] = start[i]
         if ok:
             x, lam, flag, iterations = _solve_least_distance(
                 address, settings, R, shift, sub, sub_upper, sub_lower, sub_sense, sub_warm,
@@ -296,6 +299,7 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
             x, lam, flag, iterations = _solve_direct(address, settings, H, f, sub,
                                                      sub_upper, sub_lower, sub_sense,
                                                      sub_warm, equality, active, low)
+        total += iterations
         if not (flag == 1 or flag == 2 or flag == 4) or k == rows:
             break
         broken = False
@@ -310,9 +314,12 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
                 broken = True
         if not broken:
             break
+        start = np.zeros(rows)  # the next round from this one's working set
+        for r in range(k):
+            start[index[r]] = lam[r]
     for r in range(index.size):
         lam_all[index[r]] = lam[r]
-    return x, lam_all, flag, iterations
+    return x, lam_all, flag, total
 
 
 @dataclass(frozen=True)

@@ -186,7 +186,9 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     joint limits, the torque box and the trust region are on most steps of ``mpc``,
     this is the faster way to the same minimiser. Where a reduced QP is infeasible, so
     is the whole (it has the same rows and more), and that is what is reported.
-    ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`."""
+    ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`: the first
+    round's working set; each later round starts from the last one's. ``iterations``
+    counts every round's."""
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     rows = sense.size
     binding = _compiled_binding()
@@ -201,10 +203,12 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
                           iterations=int(iterations))
     keep = keep | (sense == EQUALITY)
     factored = Factored.of(H, f)
+    start, total = warm, 0
     while True:
         index = np.flatnonzero(keep)
         sol = _solve_wrapped(H, f, C[index], lower[index], upper[index], sense[index],
-                             None if warm is None else warm[index], factored)
+                             None if start is None else start[index], factored)
+        total += sol.iterations
         if not sol.optimal or index.size == rows:
             break
         value = C @ sol.z
@@ -212,9 +216,11 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
         if not broken.any():
             break
         keep = keep | broken
+        start = np.zeros(rows)  # the next round from this one's working set
+        start[index] = sol.multipliers
     multipliers = np.zeros(rows)
     multipliers[index] = sol.multipliers
-    return replace(sol, multipliers=multipliers)
+    return replace(sol, multipliers=multipliers, iterations=total)
 
 
 def _compiled_binding() -> Binding | None:
