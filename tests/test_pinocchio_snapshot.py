@@ -102,3 +102,14 @@ def test_models_along_are_the_snapshots_arrays(task, rng):
         if k < 4:
             assert np.array_equal(M[k], snap.M) and np.array_equal(S[k], snap.S), k
             assert np.array_equal(g[k], snap.g), k
+
+
+def test_models_along_refuses_a_dynamics_count_out_of_range(rng):
+    from torquemin.robots.pinocchio import installed_robot
+
+    robot = installed_robot("panda")
+    q = np.tile(robot.q0, (3, 1))
+    assert robot.models_along(q, np.zeros_like(q), 0)[0].shape == (0, 7, 7)
+    for bad in (-1, 4):
+        with pytest.raises(ValueError, match="dynamics"):
+            robot.models_along(q, np.zeros_like(q), bad)

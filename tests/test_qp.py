@@ -113,3 +113,55 @@ def test_the_factored_form_finds_the_same_minimiser_on_both_paths(rng):
             a = solve_qp(H, f, C, lower, upper, sense, factored=True)
             b = solve_qp(H, f, C, lower, upper, sense)
         assert a.exitflag == b.exitflag and np.array_equal(a.z, b.z)
+
+
+def test_the_factored_path_is_the_one_in_use():
+    """With the compiled DAQP call and SciPy's Cython BLAS and LAPACK, the binding carries
+    their four addresses (an empty ``linalg`` would silently mean DAQP's own set-up)."""
+    import importlib.util
+
+    binding = kernels.daqp_binding(1e-10)
+    if binding is None or importlib.util.find_spec("scipy.linalg.cython_blas") is None:
+        pytest.skip("no compiled DAQP call or no SciPy Cython BLAS")
+    assert binding.linalg.size == 4 and np.all(binding.linalg != 0)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_later_screening_rounds_start_from_the_round_before(compiled, rng):
+    """Where the first round breaks rows, the next starts from the last round's working
+    set: over QPs that take two rounds or more, screened as ``mpc`` screens them (the
+    warm start's active rows always in the first round), fewer DAQP iterations in all
+    than rounds that each start from the warm start again (the replica below), and the
+    same minimiser."""
+    if compiled and kernels.daqp_binding(1e-10) is None:
+        pytest.skip("no compiled DAQP call (numba missing or an unchecked daqp)")
+    from torquemin.methods.qp import PRIMAL_TOL
+
+    context = kernels.reference_path() if not compiled else contextlib.nullcontext()
+    ours = replica = rounds_seen = 0
+    with context:
+        for _ in range(120):
+            H, f, C, lower, upper, sense = random_qp(rng, n=20, rows=80)
+            warm = solve_qp(H, f + rng.normal(size=f.size), C, lower, upper,
+                            sense).multipliers
+            # as mpc screens them: a few rows, and those active in the warm start
+            keep = (rng.uniform(size=sense.size) < 0.15) | (warm != 0)
+            sol = solve_qp_screened(H, f, C, lower, upper, sense, keep, warm)
+            if not sol.optimal:
+                continue
+            kept, total, rounds = keep | (sense == EQUALITY), 0, 0
+            while True:  # every round from ``warm`` (the way before)
+                index = np.flatnonzero(kept)
+                part = solve_qp(H, f, C[index], lower[index], upper[index], sense[index],
+                                warm[index], factored=True)
+                total, rounds = total + part.iterations, rounds + 1
+                value = C @ part.z
+                broken = ~kept & ((value > upper + PRIMAL_TOL) | (value < lower - PRIMAL_TOL))
+                if not broken.any():
+                    break
+                kept |= broken
+            np.testing.assert_allclose(sol.z, part.z, rtol=1e-9, atol=1e-9)
+            if rounds >= 2:
+                rounds_seen += 1
+                ours, replica = ours + sol.iterations, replica + total
+    assert rounds_seen >= 10 and ours < replica, (rounds_seen, ours, replica)

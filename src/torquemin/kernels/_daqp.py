@@ -34,6 +34,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from torquemin.kernels.constants import EQ_REDUCTION_OFF
+
 #: ``daqp`` (PyPI) versions whose ``DAQPProblem``/``DAQPResult``/``DAQPSettings``
 #: layouts are the ones written below (DAQPProblem: ``int n, m, ms; double *H, *f, *A,
 #: *bupper, *blower; int *sense, *break_points; int nh, problem_type`` = 80 bytes;
@@ -88,17 +90,26 @@ def call_pointers(typingctx, fn, args):  # pragma: no cover - compiled
     return sig, codegen
 
 
-#: The BLAS/LAPACK routines :func:`least_distance` calls, in the order of
+#: The BLAS/LAPACK routines :func:`factor`, :func:`least_distance_rows` and
+#: :func:`from_least_distance` call, in the order of
 #: :attr:`Binding.linalg`: (module, name) of SciPy's Cython wrappers.
 LINALG = (("scipy.linalg.cython_lapack", "dpotrf"), ("scipy.linalg.cython_blas", "dtrsm"),
           ("scipy.linalg.cython_blas", "dtrsv"), ("scipy.linalg.cython_blas", "dgemv"))
-#: The int32 word of DAQP's settings struct that holds ``eq_reduction`` (after 16
-#: float64 words and the int ``eq_reduction``: ``csrc/include/types.h``), and its value
-#: ``DAQP_EQ_REDUCTION_OFF``.
+#: The int32 word of DAQP's settings struct that holds ``eq_reduction``
+#: (``csrc/include/types.h``: 15 float64 fields and the int32 ``cycle_tol`` and
+#: ``iter_limit`` before it, 128 bytes).
 EQ_REDUCTION_WORD = 32
-EQ_REDUCTION_OFF = -1
 #: Character codes of the BLAS arguments (uplo, trans, side, diag).
 _L, _N, _T = ord("L"), ord("N"), ord("T")
+
+
+@njit(cache=True)
+def keep_alive(arrays):
+    """Nothing. Called after the C calls that read ``arrays`` (a tuple) through addresses
+    taken from them: numba frees a local array after its last use in the code, and
+    taking its address is not a use that lasts, so without this call a scratch array
+    of arguments could be freed (and its memory reused) before the C code reads it."""
+    return None
 
 
 @njit(cache=True)
@@ -122,6 +133,7 @@ def factor(linalg, H, f):
         return False, R, v
     call_pointers(linalg[2], (c, c + 1, c + 1, i, R.ctypes.data, i + 4, v.ctypes.data,
                               one.ctypes.data))  # L v = f
+    keep_alive((ints, chars, one))
     return True, R, v
 
 
@@ -149,6 +161,7 @@ def least_distance_rows(linalg, R, v, A, upper, lower):
         # shift = M v = (M^T)^T v
         call_pointers(linalg[3], (c + 2, i, i + 4, a, M.ctypes.data, i, v.ctypes.data,
                                   i + 8, a + 8, shift.ctypes.data, i + 8))
+        keep_alive((ints, chars, scalars))
     return M, upper + shift, lower + shift
 
 
@@ -166,6 +179,7 @@ def from_least_distance(linalg, R, v, u):
     c, i = chars.ctypes.data, ints.ctypes.data
     call_pointers(linalg[2], (c, c + 1, c + 2, i, R.ctypes.data, i + 4, z.ctypes.data,
                               one.ctypes.data))  # L^T z = u - v
+    keep_alive((ints, chars, one))
     return z
 
 
@@ -207,7 +221,7 @@ def solve(address, settings, H, f, A, upper, lower, sense, warm, equality, activ
     DAQP's working set (flag ``active``, plus ``low`` on a negative multiplier: the
     lower bound), and where that does not end optimal (exit flag 1, 2 or 4) the cold
     solve follows. With ``linalg`` (the addresses of :data:`LINALG`; empty: none) the
-    QP goes to DAQP as :func:`least_distance` makes it (DAQP's own equality reduction
+    QP goes to DAQP as :func:`factor` and :func:`least_distance_rows` make it (DAQP's own equality reduction
     off: it costs more set-up than it saves here), where ``H`` is positive definite.
     Returns ``(x, lam, exitflag, iterations)``."""
     if linalg.size:
@@ -250,8 +264,9 @@ def _solve_direct(address, settings, H, f, A, upper, lower, sense, warm, equalit
                     start[i] |= active
                     if warm[i] < 0.0:
                         start[i] |= low
-        flag, iterations = quadprog(address, settings, H, f, A, upper, lower, start, x, lam,
-                                    problem, result)
+        flag, done = quadprog(address, settings, H, f, A, upper, lower, start, x, lam,
+                              problem, result)
+        iterations += done  # (a warm attempt that failed counts too)
         if flag == 1 or flag == 2 or flag == 4:
             break
     return x, lam, flag, iterations
@@ -264,13 +279,14 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
     with the rows its solution breaks by more than ``tol`` added, until it breaks none
     (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
     the rows, or empty: the first round's working set; each later round starts from
-    the last one's; ``linalg`` as for :func:`solve` (``H`` factored once for every
+    the last one's on its rows and from ``warm`` on the rows added; ``linalg`` as for
+    :func:`solve` (``H`` factored once for every
     round). Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
     on those left out), ``iterations`` over all the rounds."""
     rows, n = A.shape
-    ok, R, shift = False, H, f
+    ok, R, v = False, H, f
     if linalg.size:
-        ok, R, shift = factor(linalg, H, f)
+        ok, R, v = factor(linalg, H, f)
     keep = keep.copy()
     for i in range(rows):
         if sense[i] == equality:
@@ -293,7 +309,7 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
                 sub_warm[r] = start[i]
         if ok:
             x, lam, flag, iterations = _solve_least_distance(
-                address, settings, R, shift, sub, sub_upper, sub_lower, sub_sense, sub_warm,
+                address, settings, R, v, sub, sub_upper, sub_lower, sub_sense, sub_warm,
                 equality, active, low, linalg)
         else:
             x, lam, flag, iterations = _solve_direct(address, settings, H, f, sub,
@@ -306,17 +322,18 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
         for i in range(rows):
             if keep[i]:
                 continue
-            v = 0.0
+            value = 0.0
             for c in range(n):
-                v += A[i, c] * x[c]
-            if v > upper[i] + tol or v < lower[i] - tol:
+                value += A[i, c] * x[c]
+            if value > upper[i] + tol or value < lower[i] - tol:
                 keep[i] = True
                 broken = True
         if not broken:
             break
-        start = np.zeros(rows)  # the next round from this one's working set
-        for r in range(k):
-            start[index[r]] = lam[r]
+        if start.size != rows:
+            start = np.zeros(rows)
+        for r in range(k):  # the next round: this one's working set on its rows, the
+            start[index[r]] = lam[r]  # warm start's on the rows just added
     for r in range(index.size):
         lam_all[index[r]] = lam[r]
     return x, lam_all, flag, total

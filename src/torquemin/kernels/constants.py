@@ -13,6 +13,11 @@ SINGULAR_DAMPING = 1e-8
 #: PTR: a torque within this fraction of its range from a limit counts as on it.
 ACTIVE_TOL = 1e-9
 
+#: DAQP's ``eq_reduction`` setting that turns its equality reduction off
+#: (``DAQP_EQ_REDUCTION_OFF``): the least-distance problems of ``qp.solve_qp(...,
+#: factored=True)`` are given with it (it cost them more set-up than it saved).
+EQ_REDUCTION_OFF = -1
+
 STATUS_OK = 0
 STATUS_BOUND_ACTIVE = 1
 STATUS_INFEASIBLE_RELAXED = 2

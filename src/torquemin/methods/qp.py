@@ -19,6 +19,7 @@ import numpy as np
 from torquemin import kernels
 from torquemin._optional import require
 from torquemin.core.step import Status
+from torquemin.kernels.constants import EQ_REDUCTION_OFF
 
 if TYPE_CHECKING:  # (the module loads numba: only where the compiled kernels run)
     from torquemin.kernels._daqp import Binding
@@ -49,7 +50,8 @@ def require_daqp() -> ModuleType:
 @dataclass(frozen=True, slots=True)
 class QPSolution:
     """``z`` the minimiser, ``multipliers`` one per row of ``C`` (sign convention above),
-    ``exitflag`` DAQP's, ``iterations`` its active-set iterations."""
+    ``exitflag`` DAQP's, ``iterations`` its active-set iterations (over every DAQP call
+    the solve made: a warm start that failed, the screening rounds)."""
 
     z: np.ndarray
     multipliers: np.ndarray
@@ -145,11 +147,6 @@ class Factored:
         return blas.dtrsv(self.L, u - self.v, lower=1, trans=1)
 
 
-#: DAQP's ``eq_reduction`` setting that turns its equality reduction off (the
-#: least-distance problems: it costs them more set-up than it saves).
-EQ_REDUCTION_OFF = -1
-
-
 def _solve_wrapped(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
                    upper: np.ndarray, sense: np.ndarray, warm: np.ndarray | None,
                    factored: Factored | None) -> QPSolution:
@@ -163,13 +160,15 @@ def _solve_wrapped(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarra
         cost = (None, None)  # DAQP's least-distance problem
         options["eq_reduction"] = EQ_REDUCTION_OFF
     starts = [sense] if warm is None else [warm_sense(sense, warm), sense]
+    iterations = 0
     for start in starts:
         z, _, exitflag, info = daqp.solve(*cost, C, upper, lower, start, **options)
+        iterations += int(info["iterations"])  # (a warm attempt that failed counts too)
         if exitflag in OPTIMAL_FLAGS:
             break
     z = np.asarray(z) if factored is None else factored.solution(np.asarray(z))
     return QPSolution(z=z, multipliers=np.asarray(info["lam"]),
-                      exitflag=int(exitflag), iterations=int(info["iterations"]))
+                      exitflag=int(exitflag), iterations=iterations)
 
 
 def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
@@ -187,8 +186,8 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     this is the faster way to the same minimiser. Where a reduced QP is infeasible, so
     is the whole (it has the same rows and more), and that is what is reported.
     ``warm``: multipliers of the whole QP's rows, as for :func:`solve_qp`: the first
-    round's working set; each later round starts from the last one's. ``iterations``
-    counts every round's."""
+    round's working set; each later round starts from the last one's on its rows and
+    from ``warm`` on the rows added. ``iterations`` counts every round's."""
     H, f, C, lower, upper, sense, warm = _arrays(H, f, C, lower, upper, sense, warm)
     rows = sense.size
     binding = _compiled_binding()
@@ -216,7 +215,9 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
         if not broken.any():
             break
         keep = keep | broken
-        start = np.zeros(rows)  # the next round from this one's working set
+        # the next round: this one's working set on its rows, the warm start's on the
+        # rows just added
+        start = np.zeros(rows) if start is None else start.copy()
         start[index] = sol.multipliers
     multipliers = np.zeros(rows)
     multipliers[index] = sol.multipliers

@@ -488,7 +488,9 @@ class PinocchioRobot:
         Jacobian (r, m, n) and the task value (r, m, or 12 for a pose) of every row: the
         arrays of :meth:`snapshot` (the same Pinocchio calls, the same bits), without
         its ``h`` and without a :class:`Snapshot` per row. Needs the compiled kernels
-        (:func:`torquemin.kernels.enabled`)."""
+        (:func:`torquemin.kernels.enabled`); ``0 <= dynamics <= r``."""
+        if not 0 <= dynamics <= len(q):
+            raise ValueError(f"dynamics must lie in [0, {len(q)}], got {dynamics}")
         pin, model, data, views, fid = self._pin, self._model, self._data, self._views, \
             self._frame_id
         q = np.ascontiguousarray(q, dtype=float)
@@ -496,6 +498,7 @@ class PinocchioRobot:
         rows, n, m = q.shape[0], views.n, views.m
         M, S = np.empty((dynamics, n, n)), np.empty((dynamics, n, n))
         g = np.empty((dynamics, n))
+        spare = (np.empty((n, n)), np.empty((n, n)), np.empty(n))  # rows past dynamics
         J, x = np.empty((rows, m, n)), np.empty((rows, views.mx))
         kernel = kernels.compiled_urdf().knot_terms
         for k in range(rows):
@@ -503,9 +506,9 @@ class PinocchioRobot:
             pin.crba(model, data, q[k])
             pin.computeGeneralizedGravity(model, data, q[k])
             pin.updateFramePlacement(model, data, fid)
-            j = min(k, dynamics - 1)  # (rows past ``dynamics`` write no dynamics)
+            Mk, Sk, gk = (M[k], S[k], g[k]) if k < dynamics else spare  # (not written)
             kernel(views.M, views.C, views.g, views.J, views.p, views.R, k < dynamics,
-                   M[j], S[j], g[j], J[k], x[k])
+                   Mk, Sk, gk, J[k], x[k])
         return M, S, g, J, x
 
     def reference_snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
