@@ -430,7 +430,8 @@ def braking_capacity(snap: Snapshot, robot: Any) -> np.ndarray:
     return np.maximum(reach - bias, 1e-6)
 
 
-#: :func:`ahead_limit_rows`' signature (its compiled twin is passed where it runs).
+#: :func:`ahead_limit_rows`' signature (a horizon's own may be passed; the compiled
+#: path builds these rows inside ``mpc_complete`` instead).
 AheadRows = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
