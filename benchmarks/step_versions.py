@@ -8,7 +8,9 @@ a git worktree), alternating run by run, with the same Python.
 Each timed run is a fresh process with one source tree first on ``PYTHONPATH`` that
 simulates the scenario with the method at its defaults (plus the hold [s]) and reports
 ``metrics()``' ``step_time_us_median`` and ``control_step_us_median`` (the snapshot
-plus the step); one untimed run per tree first fills numba's cache. Printed per
+plus the step); one untimed run per tree first fills numba's cache, and the tree that
+runs first alternates from pair to pair (the first of a pair ran 5-12 % slower,
+whichever tree it was). Printed per
 scenario and method: the median over the ``--repeat`` runs of each tree, this / other,
 and the two runs' integrals of ||tau||^2 [N^2 m^2 s] (a change that should not move
 the result shows it here), with the load average before and after. A benchmark, not a
@@ -69,9 +71,13 @@ def main(argv: list[str] | None = None) -> int:
             for source in trees.values():  # numba's cache, untimed
                 one_run(source, scenario, method, args.hold)
             runs: dict[str, list[dict]] = {name: [] for name in trees}
+            order = list(trees)
             for _ in range(args.repeat):
-                for name, source in trees.items():
-                    runs[name].append(one_run(source, scenario, method, args.hold))
+                # the tree that runs first alternates: the first of a pair ran 5-12 %
+                # slower, whichever tree it was (one run each way on the same code)
+                for name in order:
+                    runs[name].append(one_run(trees[name], scenario, method, args.hold))
+                order.reverse()
 
             def median(name: str, key: str) -> float:
                 return statistics.median(r[key] for r in runs[name])

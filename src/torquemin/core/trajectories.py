@@ -68,16 +68,12 @@ class Line:
     def positions(self, times: np.ndarray) -> np.ndarray:
         """(k, m) the positions ``x_d`` [m] of :meth:`sample` at each of ``times`` [s]
         (the same arithmetic, without the velocities and accelerations)."""
-        T, start, d = self.duration, self.start, self.displacement
-        out = np.empty((len(times), start.size))
-        for k, t in enumerate(times):
-            if t < 0.0:
-                out[k] = start
-            elif t >= T:
-                out[k] = self.end
-            else:
-                out[k] = start + d * self.timing(t / T)[0]
-        return out
+        T = self.duration
+        # s = 0 before the start and 1 after the end: start + d * 0 and start + d * 1
+        # are start and end to the bit
+        s = np.array([0.0 if t < 0.0 else 1.0 if t >= T else self.timing(t / T)[0]
+                      for t in times])
+        return self.start + s[:, None] * self.displacement
 
     def path_points(self, count: int = 201) -> np.ndarray:
         """(count, m) points along the line (for workspace checks and plots) [m]."""

@@ -1120,6 +1120,7 @@ class CompiledHorizon:
                                    p.acceleration_weight])
         self.limits = tuple(np.ascontiguousarray(a, dtype=np.float64)
                             for a in limits_of(robot))
+        self.any_limit = any(bool(np.isfinite(a).any()) for a in self.limits)
 
     @classmethod
     def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
@@ -1190,7 +1191,7 @@ class CompiledHorizon:
         ``panda_line`` at t = 0.3 s, 21 intervals, 781 rows: 120 us, the numpy pieces,
         which copy the matrix twice, 976 us in the same run)."""
         p = self.params
-        limits = limits and any(np.isfinite(a).any() for a in self.limits)
+        limits = limits and self.any_limit
         if not limits and p.trust <= 0:
             return hqp
         lo, hi, v = self.limits
