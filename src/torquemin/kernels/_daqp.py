@@ -406,16 +406,7 @@ def _least_distance_agrees(binding: Binding, linalg: np.ndarray) -> bool:
     none = np.zeros(0, dtype=np.int64)
     for n, rows in ((6, 10), (30, 50)):
         for _ in range(5):
-            F = rng.normal(size=(n, n))
-            H = F.T @ F + 0.1 * np.eye(n)
-            f = rng.normal(size=n)
-            A = rng.normal(size=(rows, n))
-            centre = A @ rng.normal(size=n)
-            lower = centre - rng.uniform(0.0, 1.0, size=rows)
-            upper = centre + rng.uniform(0.0, 1.0, size=rows)
-            lower[:2] = upper[:2] = centre[:2]
-            sense = np.zeros(rows, dtype=np.intc)
-            sense[:2] = 5
+            H, f, A, lower, upper, sense = _check_qp(rng, n, rows)
             out = [solve(binding.address, binding.settings, H, f, A, upper, lower, sense,
                          np.zeros(0), 5, 1, 2, way) for way in (none, linalg)]
             (x0, lam0, flag0, _), (x1, lam1, flag1, _) = out
@@ -426,6 +417,22 @@ def _least_distance_agrees(binding: Binding, linalg: np.ndarray) -> bool:
     return True
 
 
+def _check_qp(rng: np.random.Generator, n: int, rows: int) -> tuple[np.ndarray, ...]:
+    """A random feasible QP of the binding's checks: ``(H, f, A, lower, upper, sense)``,
+    ``H`` positive definite, the rows a box around ``A x0``, the first two equalities."""
+    F = rng.normal(size=(n, n))
+    H = F.T @ F + 0.1 * np.eye(n)
+    f = rng.normal(size=n)
+    A = rng.normal(size=(rows, n))
+    centre = A @ rng.normal(size=n)  # feasible: a box around A x0
+    lower = centre - rng.uniform(0.0, 1.0, size=rows)
+    upper = centre + rng.uniform(0.0, 1.0, size=rows)
+    lower[:2] = upper[:2] = centre[:2]
+    sense = np.zeros(rows, dtype=np.intc)
+    sense[:2] = 5
+    return H, f, A, lower, upper, sense
+
+
 def _agrees(binding: Binding, primal_tol: float) -> bool:
     """The same QPs through the Python wrapper and through :func:`quadprog`: the same
     bits (solution, multipliers, exit flag, iterations)."""
@@ -434,16 +441,7 @@ def _agrees(binding: Binding, primal_tol: float) -> bool:
     rng = np.random.default_rng(7)
     for _ in range(20):
         n, rows = 6, 10
-        F = rng.normal(size=(n, n))
-        H = F.T @ F + 0.1 * np.eye(n)
-        f = rng.normal(size=n)
-        A = rng.normal(size=(rows, n))
-        centre = A @ rng.normal(size=n)  # feasible: a box around A x0
-        lower = centre - rng.uniform(0.0, 1.0, size=rows)
-        upper = centre + rng.uniform(0.0, 1.0, size=rows)
-        lower[:2] = upper[:2] = centre[:2]
-        sense = np.zeros(rows, dtype=np.intc)
-        sense[:2] = 5
+        H, f, A, lower, upper, sense = _check_qp(rng, n, rows)
         z, _, flag, info = daqp.solve(H.copy(), f.copy(), A.copy(), upper.copy(),
                                       lower.copy(), sense.copy(), primal_tol=primal_tol)
         x, lam = np.empty(n), np.empty(rows)

@@ -692,17 +692,32 @@ def limit_bounds(q, qd, dt, position_lower, position_upper, velocity, decelerati
     upper = np.empty(k)
     for r in range(k):
         i = joints[r]
-        lo = position_lower[i] + position_margin
-        hi = position_upper[i] - position_margin
-        if lo > hi:
-            mid = 0.5 * (position_lower[i] + position_upper[i])
-            lo, hi = mid, mid
-        v = velocity_fraction * velocity[i]
-        upper[r] = min((v - qd[i]) / dt, _viability_upper(q[i], qd[i], hi, dt,
-                                                          deceleration))
-        lower[r] = -min((v - (-qd[i])) / dt, _viability_upper(-q[i], -qd[i], -lo, dt,
-                                                               deceleration))
+        lower[r], upper[r] = joint_bounds(q[i], qd[i], dt, position_lower[i],
+                                          position_upper[i], velocity[i], deceleration,
+                                          True, velocity_fraction, position_margin)
     return lower, upper
+
+
+@njit(cache=True)
+def joint_bounds(q, qd, dt, position_lower, position_upper, velocity, A, braking,
+                 velocity_fraction, position_margin):
+    """One joint's ``(a_lo, a_hi)`` [rad/s^2] of
+    :func:`torquemin.methods.limits.limit_rows`: the position box shrunk by the margin
+    (its middle where narrower than twice it), the velocity box at
+    ``velocity_fraction``, and with ``braking`` the braking bound of deceleration ``A``
+    [rad/s^2], else the one-step position box."""
+    lo = position_lower + position_margin
+    hi = position_upper - position_margin
+    if lo > hi:  # a box narrower than twice the margin: its middle
+        lo = hi = 0.5 * (position_lower + position_upper)
+    v = velocity_fraction * velocity
+    if braking:
+        up = _viability_upper(q, qd, hi, dt, A)
+        down = _viability_upper(-q, -qd, -lo, dt, A)
+    else:
+        up = 2.0 * (hi - q - dt * qd) / (dt * dt)
+        down = 2.0 * (-lo + q + dt * qd) / (dt * dt)
+    return -min((v - (-qd)) / dt, down), min((v - qd) / dt, up)
 
 
 @njit(cache=True)
@@ -1217,20 +1232,6 @@ def mpc_ahead_limit_rows(times, q, qd, lower, upper, velocity):
 
 
 @njit(cache=True)
-def _bound_pair(q, qd, dt, lo, hi, v, A, braking):
-    """:func:`torquemin.methods.limits.acceleration_bounds` for one joint: ``(a_lo,
-    a_hi)`` [rad/s^2], with the braking bound of deceleration ``A`` where ``braking``,
-    else the one-step position box."""
-    if braking:
-        up = _viability_upper(q, qd, hi, dt, A)
-        down = _viability_upper(-q, -qd, -lo, dt, A)
-    else:
-        up = 2.0 * (hi - q - dt * qd) / (dt * dt)
-        down = 2.0 * (-lo + q + dt * qd) / (dt * dt)
-    return -min((v + qd) / dt, down), min((v - qd) / dt, up)
-
-
-@njit(cache=True)
 def mpc_first_limit_rows(q, qd, M, nvec, tau_lower, tau_upper, dt, lower, upper, velocity,
                          velocity_fraction, position_margin, braking):
     """The knot-1 rows of :func:`torquemin.methods.mpc.with_joint_limits` on the current
@@ -1259,14 +1260,12 @@ def mpc_first_limit_rows(q, qd, M, nvec, tau_lower, tau_upper, dt, lower, upper,
     for i in range(n):
         if not (np.isfinite(lower[i]) or np.isfinite(upper[i]) or np.isfinite(velocity[i])):
             continue
-        lo = lower[i] + position_margin
-        hi = upper[i] - position_margin
-        if lo > hi:  # a box narrower than twice the margin: its middle
-            lo = hi = 0.5 * (lower[i] + upper[i])
-        v = velocity_fraction * velocity[i]
         A = braking * capacity[i]
-        first_lo, first_hi = _bound_pair(q[i], qd[i], dt, lo, hi, v, A, True)
-        b_lo, b_hi = _bound_pair(q[i], qd[i], dt, lo, hi, v, A, False)
+        first_lo, first_hi = joint_bounds(q[i], qd[i], dt, lower[i], upper[i],
+                                          velocity[i], A, True, velocity_fraction,
+                                          position_margin)
+        b_lo, b_hi = joint_bounds(q[i], qd[i], dt, lower[i], upper[i], velocity[i], A,
+                                  False, velocity_fraction, position_margin)
         # a joint no longer viable with A brakes with A, not with more than it has
         first_lo, first_hi = min(first_lo, A), max(first_hi, -A)
         if first_lo > first_hi:  # the one-step boxes alone

@@ -98,11 +98,9 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
     arrays costs about 1 us per array, one that fills them a tenth of that.)"""
     n = qd.size
     m = J.shape[0]
-    for i in range(n):
-        for j in range(i, n):
-            M[i, j] = Mu[i, j]
-            M[j, i] = Mu[i, j]
+    _symmetric_into(Mu, M)
     J[:, :] = frame_jacobian(J6, p, m)
+    _task_value_into(p, R, m, x)
     # the spatial acceleration at the world origin at qdd = 0, the angular velocity and
     # the frame origin's velocity
     a = np.zeros(6)
@@ -126,6 +124,23 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
         h[3] = a[3]
         h[4] = a[4]
         h[5] = a[5]
+
+
+@njit(cache=True)
+def _symmetric_into(Mu, M):
+    """``M`` (n, n) the inertia from ``Mu``, Pinocchio's with its upper triangle filled."""
+    n = Mu.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = Mu[i, j]
+            M[j, i] = Mu[i, j]
+
+
+@njit(cache=True)
+def _task_value_into(p, R, m, x):
+    """``x`` the task value of a task of dimension ``m``: the frame origin ``p`` [m]
+    (its first ``m`` coordinates), for a pose (``m = 6``) then ``R`` row by row."""
+    if m == 6:
         x[:3] = p
         for i in range(3):
             for j in range(3):
@@ -144,23 +159,13 @@ def knot_terms(Mu, C, g, J6, p, R, dynamics, M, S, gv, J, x):
     inertia symmetrised) [kg m^2], ``S`` (n, n) the Coriolis matrix [N m s/rad] and
     ``gv`` (n,) the gravity torque [N m]: the arrays of a snapshot without its
     ``h`` (a horizon QP does not need it)."""
-    n = J6.shape[1]
     m = J.shape[0]
     if dynamics:
-        for i in range(n):
-            gv[i] = g[i]
-            for j in range(n):
-                S[i, j] = C[i, j]
-            for j in range(i, n):
-                M[i, j] = Mu[i, j]
-                M[j, i] = Mu[i, j]
+        _symmetric_into(Mu, M)
+        S[:, :] = C
+        gv[:] = g
     J[:, :] = frame_jacobian(J6, p, m)
-    for i in range(3 if m == 6 else m):
-        x[i] = p[i]
-    if m == 6:
-        for i in range(3):
-            for j in range(3):
-                x[3 + 3 * i + j] = R[i, j]
+    _task_value_into(p, R, m, x)
 
 
 # ------------------------------------------------------------------ exact PTR, any robot
@@ -183,12 +188,8 @@ def knot_terms(Mu, C, g, J6, p, R, dynamics, M, S, gv, J, x):
 # positive definite.
 @njit(cache=True)
 def _symmetric(Mu):
-    n = Mu.shape[0]
-    M = np.empty((n, n))
-    for i in range(n):
-        for j in range(i, n):
-            M[i, j] = Mu[i, j]
-            M[j, i] = Mu[i, j]
+    M = np.empty(Mu.shape)
+    _symmetric_into(Mu, M)
     return M
 
 
