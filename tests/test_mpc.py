@@ -107,6 +107,59 @@ def test_first_torque_exact_and_linearisation_at_the_nominal():
                                    atol=1e-12)
 
 
+def vertical_problem():
+    """``short`` on a 3R arm in a vertical plane (the vertical study's arm: 0.5 m links
+    of 2 kg, 60 N m), where gravity makes the torque depend on the posture."""
+    from torquemin.robots.planar import PlanarArm
+
+    base = load_scenario("short").problem()
+    arm = PlanarArm(link_lengths=np.full(3, 0.5), link_masses=np.full(3, 2.0),
+                    torque_limits=np.full(3, 60.0), q0=np.array([0.6, -0.4, 0.3]),
+                    gravity=np.array([0.0, -9.81]))
+    x0 = arm.task_value(arm.q0)
+    line = type(base.trajectory)(x0, np.array([0.1, 0.05]), 0.8)
+    return dataclasses.replace(base, robot=arm, trajectory=line)
+
+
+@pytest.mark.parametrize("scenario", ["vertical", "panda_line"])
+def test_torque_map_is_the_first_order_expansion_of_the_dynamics(scenario):
+    """``hqp.torques(z)`` (G z + w) is the inverse dynamics along the plan's rollout to
+    first order about the nominal: equal at the nominal, and the error of a step ``eps
+    d`` away falls with ``eps^2`` (4x per halving; a model frozen at the nominal, as
+    before 2026-12-21, falls 2x: it misses the posture's effect on gravity and
+    inertia)."""
+    from torquemin.core.model import dynamics_derivatives
+
+    problem = vertical_problem() if scenario == "vertical" else load_scenario(scenario).problem()
+    robot = problem.robot
+    n = robot.n_joints
+    rng = np.random.default_rng(11)
+    q, qd = robot.q0 + 0.05 * rng.standard_normal(n), 0.3 * rng.standard_normal(n)
+    snap = robot.snapshot(q, qd)
+    t = 0.1
+    times = knot_times(t, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
+    K = times.size - 1
+    nominal = rng.standard_normal((K, n))
+    hqp = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025)
+    Bv, Bp = condensed_maps(times)
+
+    def true_torques(z):
+        a = z.reshape(K, n)
+        qd_j = qd + Bv @ a
+        q_j = q + np.outer(times - t, qd) + Bp @ a
+        return np.array([dynamics_derivatives(robot, q_j[i], qd_j[i], a[i])[0]
+                         for i in range(K)])
+
+    scale = np.abs(true_torques(nominal.ravel())).max()
+    np.testing.assert_allclose(hqp.torques(nominal.ravel()), true_torques(nominal.ravel()),
+                               rtol=0, atol=1e-9 * scale)
+    d = 20.0 * rng.standard_normal(nominal.size)
+    errors = [np.abs(hqp.torques(nominal.ravel() + eps * d)
+                     - true_torques(nominal.ravel() + eps * d)).max() for eps in (0.04, 0.02)]
+    assert errors[1] > 1e-9 * scale  # well above round-off
+    assert 3.5 < errors[0] / errors[1] < 4.5, errors
+
+
 def test_trust_rows_are_the_knot_positions_about_the_nominal():
     scenario = load_scenario("planar4r")
     problem = scenario.problem()
@@ -163,9 +216,16 @@ def test_a_cold_start_rollout_that_runs_away_gives_way_to_mbpbrs():
     method = MPC(tube=0.001)
     times = method.knots(problem, 0.0)
     assert following_nominal(problem, snap, times) is None
-    _, nominal, previous, _ = method._linearisation(NumpyHorizon(problem, method.params),
-                                                    problem, snap, 0.0)
-    assert previous is None and np.isfinite(nominal).all()
+    _, starts, previous, _ = method._linearisation(NumpyHorizon(problem, method.params),
+                                                   problem, snap, 0.0)
+    assert len(starts) == 1 and previous is None
+    nominal = starts[0]
+    assert np.isfinite(nominal).all()
+    # "best" skips the two rollouts that ran away and starts from MBPBR's alone
+    best = MPC(tube=0.001, cold_start="best")
+    _, starts, _, _ = best._linearisation(NumpyHorizon(problem, best.params), problem, snap,
+                                          0.0)
+    assert len(starts) == 1 and np.array_equal(starts[0], nominal)
     assert following_nominal(problem, snap, times, MTND()) is None
     np.testing.assert_array_equal(nominal, following_nominal(problem, snap, times, MBPBR()))
     step = method.step(problem, snap, 0.0)
@@ -189,7 +249,7 @@ def test_cold_start_follows_the_task(cold_start):
     snap = robot.snapshot(robot.q0, np.zeros(4))
     times = knot_times(0.0, problem.dt, problem.trajectory.duration, 0.025, 1, 3)
     nominal = following_nominal(problem, snap, times,
-                                MPC(cold_start=cold_start).follower())
+                                MPC(cold_start=cold_start).followers()[0])
     Bv, Bp = condensed_maps(times)
     q = robot.q0 + Bp @ nominal
     errors = [np.linalg.norm(robot.task_value(qj) - problem.reference(tj)[0])
@@ -197,6 +257,38 @@ def test_cold_start_follows_the_task(cold_start):
     assert max(errors) < 5e-3  # the knot averages of a task-following rollout [m]
     assert max(errors) < 0.01 * np.linalg.norm(problem.reference(times[-1])[0]
                                                - problem.reference(0.0)[0])
+
+
+def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch):
+    """``cold_start = "best"`` iterates from each of pinv, mtnd and mbpbr and keeps the
+    plan with the least predicted integral (unrelaxed first); a warm step has one start."""
+    from torquemin.methods.mpc import BEST_OF
+
+    problem = load_scenario("planar4r").problem()
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(4))
+    ranks, plans = [], []
+    original = MPC._iterate
+
+    def recording(self, *args):
+        out = original(self, *args)
+        ranks.append(out[0])
+        plans.append(out[3].copy())
+        return out
+
+    monkeypatch.setattr(MPC, "_iterate", recording)
+    method = MPC(cold_start="best")
+    method.step(problem, snap, 0.0)
+    assert len(ranks) == len(BEST_OF) == 3
+    best = min(range(3), key=lambda i: ranks[i])
+    assert np.array_equal(method._memory.accelerations, plans[best])
+    alone = MPC(cold_start=BEST_OF[best])
+    alone.step(problem, snap, 0.0)
+    assert np.array_equal(alone._memory.accelerations, plans[best])
+    from torquemin.methods.mpc import NumpyHorizon
+
+    _, starts, previous, _ = method._linearisation(NumpyHorizon(problem, method.params),
+                                                   problem, snap, problem.dt)
+    assert len(starts) == 1 and previous is not None  # a warm step: the shifted plan
 
 
 def test_shift_of_an_unchanged_grid_is_the_plan():
@@ -247,7 +339,7 @@ def test_params_validated():
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
                 {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
                 {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"},
-                {"acceleration_weight": -1.0}, {"braking": 0.0}):
+                {"acceleration_weight": -1.0}, {"proximal_weight": -0.1}, {"braking": 0.0}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
 
@@ -370,24 +462,33 @@ def test_build_is_the_qp_the_step_solves(monkeypatch):
     assert np.array_equal(built.sense, first.sense)
 
 
-def test_regularised_adds_the_acceleration_term():
-    """``regularised`` adds ``eps D_i / mean(D)`` on each interval's accelerations, ``eps``
-    the weight times the mean diagonal of H; nothing else changes, and 0 leaves it."""
+def test_regularised_adds_the_acceleration_and_proximal_terms():
+    """``regularised`` adds ``(eps + rho) D_i / mean(D)`` on each interval's
+    accelerations, both the weights times the mean diagonal of H, and ``-rho D_i /
+    mean(D) abar_i`` to f (the pull towards the linearisation point); nothing else
+    changes, and 0 leaves it."""
     from torquemin.methods.mpc import regularised
 
     problem = load_scenario("short").problem()
-    method = make_method("mpc", acceleration_weight=0.0)
+    method = make_method("mpc", acceleration_weight=0.0, proximal_weight=0.0)
     snap = problem.robot.snapshot(problem.robot.q0, np.zeros(3))
     hqp = method.build(problem, snap, 0.0)
     assert regularised(hqp, 0.0) is hqp
-    out = regularised(hqp, 1e-3)
+    nominal = np.random.default_rng(3).standard_normal((hqp.times.size - 1, 3))
+    out = regularised(hqp, 1e-3, 0.1, nominal)
     D = np.diff(hqp.times)
-    eps = 1e-3 * np.trace(hqp.H) / hqp.H.shape[0]
-    np.testing.assert_allclose(np.diag(out.H - hqp.H), np.repeat(D / D.mean(), 3) * eps,
-                               rtol=1e-12)
+    share = np.repeat(D / D.mean(), 3) * np.trace(hqp.H) / hqp.H.shape[0]
+    np.testing.assert_allclose(np.diag(out.H - hqp.H), share * 0.101, rtol=1e-12)
     np.testing.assert_array_equal(out.H - hqp.H, np.diag(np.diag(out.H - hqp.H)))
     np.testing.assert_array_equal(out.C, hqp.C)
-    np.testing.assert_array_equal(out.f, hqp.f)
+    np.testing.assert_allclose(out.f - hqp.f, -0.1 * share * nominal.ravel(), rtol=1e-12,
+                               atol=1e-12 * np.abs(hqp.f).max())
+    # the proximal term alone: its minimiser moves towards the nominal, its H and f are
+    # those of 0.5 rho' ||z - abar||^2 added (gradient zero at z = abar)
+    alone = regularised(hqp, 0.0, 0.1, nominal)
+    z = nominal.ravel()
+    extra_gradient = (alone.H - hqp.H) @ z + (alone.f - hqp.f)
+    np.testing.assert_allclose(extra_gradient, 0.0, atol=1e-12 * np.abs(hqp.f).max())
 
 
 def test_a_nearly_free_joint_does_not_chatter():

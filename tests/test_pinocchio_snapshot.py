@@ -84,32 +84,37 @@ def test_velocity_terms_compiled_equal_reference(task, rng):
 
 
 @pytest.mark.parametrize("task", ["planar", "position", "pose"])
-def test_models_along_are_the_snapshots_arrays(task, rng):
-    """``models_along`` (mpc's model at its knots) gives the bits of ``snapshot``'s M, S,
-    g on the first ``dynamics`` rows and its J, x on every row."""
+def test_models_along_are_the_snapshots_and_derivatives_arrays(task, rng):
+    """``models_along`` (mpc's model at its knots) gives the bits of ``snapshot``'s J and
+    x on every row, and on the rows with an acceleration the inverse dynamics and its
+    derivatives of :meth:`inverse_dynamics_derivatives` (the same Pinocchio call) and
+    the snapshot's inertia (to round-off: ``computeRNEADerivatives`` forms it, not
+    ``crba``)."""
     from torquemin.robots.pinocchio import installed_robot
 
     robot = installed_robot("panda", task=task)
     pairs = list(states(robot, rng, 6))
     q = np.array([a for a, _ in pairs])
     qd = np.array([b for _, b in pairs])
-    M, S, g, J, x = robot.models_along(q, qd, 4)
-    assert M.shape == (4, 7, 7) and S.shape == (4, 7, 7) and g.shape == (4, 7)
+    qdd = rng.uniform(-5, 5, (4, 7))
+    M, dq, dqd, tau, J, x = robot.models_along(q, qd, qdd)
+    assert M.shape == dq.shape == dqd.shape == (4, 7, 7) and tau.shape == (4, 7)
     assert J.shape[0] == x.shape[0] == 6
     for k, (qk, qdk) in enumerate(pairs):
         snap = robot.snapshot(qk, qdk)
         assert np.array_equal(J[k], snap.J) and np.array_equal(x[k], snap.x), k
         if k < 4:
-            assert np.array_equal(M[k], snap.M) and np.array_equal(S[k], snap.S), k
-            assert np.array_equal(g[k], snap.g), k
+            np.testing.assert_allclose(M[k], snap.M, rtol=0, atol=1e-13 * np.abs(snap.M).max())
+            want = robot.inverse_dynamics_derivatives(qk, qdk, qdd[k])
+            for got, ref in zip((tau[k], dq[k], dqd[k]), want):
+                assert np.array_equal(got, ref), k
 
 
-def test_models_along_refuses_a_dynamics_count_out_of_range(rng):
+def test_models_along_refuses_more_accelerations_than_states(rng):
     from torquemin.robots.pinocchio import installed_robot
 
     robot = installed_robot("panda")
     q = np.tile(robot.q0, (3, 1))
-    assert robot.models_along(q, np.zeros_like(q), 0)[0].shape == (0, 7, 7)
-    for bad in (-1, 4):
-        with pytest.raises(ValueError, match="dynamics"):
-            robot.models_along(q, np.zeros_like(q), bad)
+    assert robot.models_along(q, np.zeros_like(q), np.zeros((0, 7)))[0].shape == (0, 7, 7)
+    with pytest.raises(ValueError, match="accelerations"):
+        robot.models_along(q, np.zeros_like(q), np.zeros((4, 7)))

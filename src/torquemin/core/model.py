@@ -84,6 +84,38 @@ class Robot(Protocol):
     def task_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """The (m,) task error ``x_desired - x`` (a log map for orientations)."""
 
+#: Step [rad, rad/s] of the central differences of :func:`dynamics_derivatives` for a
+#: robot without its own derivatives.
+DERIVATIVE_STEP = 1e-6
+
+
+def dynamics_derivatives(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(tau, dtau_dq, dtau_dqd)``: the inverse dynamics ``tau = M qdd + S qd + g`` [N m]
+    at ``(q, qd, qdd)`` [rad, rad/s, rad/s^2] and its (n, n) derivatives in ``q`` [N
+    m/rad] and ``qd`` [N m s/rad]: the robot's own ``inverse_dynamics_derivatives`` where
+    it has one (the planar arm's closed form, Pinocchio's ``computeRNEADerivatives``),
+    else central differences of its :meth:`~Robot.snapshot` (step
+    :data:`DERIVATIVE_STEP`, 4 n snapshots)."""
+    own = getattr(robot, "inverse_dynamics_derivatives", None)
+    if own is not None:
+        return own(q, qd, qdd)
+    q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
+
+    def tau(qa: np.ndarray, qda: np.ndarray) -> np.ndarray:
+        s = robot.snapshot(qa, qda)
+        return s.M @ qdd + s.S @ qda + s.g
+
+    n = q.size
+    dq, dqd = np.empty((n, n)), np.empty((n, n))
+    for c in range(n):
+        e = np.zeros(n)
+        e[c] = DERIVATIVE_STEP
+        dq[:, c] = (tau(q + e, qd) - tau(q - e, qd)) / (2 * DERIVATIVE_STEP)
+        dqd[:, c] = (tau(q, qd + e) - tau(q, qd - e)) / (2 * DERIVATIVE_STEP)
+    return tau(q, qd), dq, dqd
+
+
 def joint_limits(n: int, position_limits: ArrayLike | None = None,
                  velocity_limits: ArrayLike | None = None,
                  q0: np.ndarray | None = None, *, names: tuple[str, ...] = (),

@@ -1108,7 +1108,8 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     ``mpc.screened_rows``, :func:`torquemin.kernels._daqp.solve_screened`).
     ``knot_args`` = (dt, duration, knot_spacing, rest_knots, min_intervals,
     first_spacing, far_spacing, near_span, growth, eps); ``tube_args`` = (tube,
-    tube_margin, knot_spacing, torque_rate, acceleration_weight). Returns ``(times, z,
+    tube_margin, knot_spacing, torque_rate, acceleration_weight, proximal_weight).
+    Returns ``(times, z,
     lam, exitflag, first_active, G, w)``; the caller takes the step only where
     ``exitflag`` is optimal (1, 2 or 4) and else makes it the long way (relaxed QP)."""
     dt, duration, spacing, rest_knots, min_intervals = (knot_args[0], knot_args[1],
@@ -1121,7 +1122,8 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = mpc_horizon_qp(
         q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind, tau_lower,
         tau_upper, Dt, apothem, tube_args[0], tube_args[1], tube_args[2], block_first,
-        tube_args[3], has_previous, previous, jumps, knot_args[9], equality, tube_args[4])
+        tube_args[3], has_previous, previous, jumps, knot_args[9], equality, tube_args[4],
+        tube_args[5])
     rows, size = C.shape
     if trust > 0:
         P, centre = mpc_trust_rows(times, nominal)
@@ -1337,6 +1339,20 @@ def mpc_moved(times, z, nominal):
 
 
 @njit(cache=True)
+def _suffix2_pair(A, B, n):
+    """``T^T A T`` and ``T^T B T`` in place on the leading (n, n) blocks (``T`` the
+    lower-triangular ones: suffix sums over the rows, then over the columns)."""
+    for i in range(n - 2, -1, -1):
+        for j in range(n):
+            A[i, j] += A[i + 1, j]
+            B[i, j] += B[i + 1, j]
+    for j in range(n - 2, -1, -1):
+        for i in range(n):
+            A[i, j] += A[i, j + 1]
+            B[i, j] += B[i, j + 1]
+
+
+@njit(cache=True)
 def _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J, x):
     """:func:`planar_model`'s ``M, S, g, J, x`` written into the given arrays, the same
     arithmetic, no allocation (``work`` (2, n, n) and (4, n) scratch: ``work[0]``)."""
@@ -1362,14 +1378,7 @@ def _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J,
             A[j, k] = K[j, k] * (c[j] * c[k] + s[j] * s[k])
             B[j, k] = K[j, k] * (s[j] * c[k] - c[j] * s[k]) * thetad[k]
         A[j, j] += inertia[j]
-    for i in range(n - 2, -1, -1):
-        for j in range(n):
-            A[i, j] += A[i + 1, j]
-            B[i, j] += B[i + 1, j]
-    for j in range(n - 2, -1, -1):
-        for i in range(n):
-            A[i, j] += A[i, j + 1]
-            B[i, j] += B[i, j + 1]
+    _suffix2_pair(A, B, n)
     x[0] = 0.0
     x[1] = 0.0
     for i in range(n):
@@ -1387,6 +1396,56 @@ def _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J,
 
 
 @njit(cache=True)
+def _planar_derivatives_into(q, qd, qdd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J,
+                             x, Dq, Dv, tau):
+    """:func:`_planar_model_into` and the inverse dynamics at ``qdd`` with its
+    derivatives (:meth:`torquemin.robots.planar.PlanarArm.inverse_dynamics_derivatives`,
+    the same closed form) written into ``tau`` (n,) [N m], ``Dq`` (n, n) [N m/rad] and
+    ``Dv`` (n, n) [N m s/rad]."""
+    n = q.size
+    _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J, x)
+    c = work[2, 1]  # cos and sin of the absolute angles, left by _planar_model_into
+    s = work[2, 2]
+    omega = work[2, 3]
+    alpha = np.empty(n)
+    acc = 0.0
+    for i in range(n):
+        acc += qdd[i]
+        alpha[i] = acc
+    for j in range(n):
+        row = 0.0
+        for k in range(n):
+            sin_jk = s[j] * c[k] - c[j] * s[k]
+            cos_jk = c[j] * c[k] + s[j] * s[k]
+            value = K[j, k] * (sin_jk * alpha[k] - cos_jk * omega[k] * omega[k])
+            Dq[j, k] = value
+            if k != j:
+                row += value
+            Dv[j, k] = 2.0 * K[j, k] * sin_jk * omega[k]
+        Dq[j, j] = -row + mu[j] * (gx * c[j] + gy * s[j])
+    _suffix2_pair(Dq, Dv, n)
+    for r in range(n):
+        v = g[r]
+        for k in range(n):
+            v += M[r, k] * qdd[k] + S[r, k] * qd[k]
+        tau[r] = v
+
+
+@njit(cache=True)
+def planar_inverse_dynamics_derivatives(q, qd, qdd, K, inertia, lengths, mu, gx, gy):
+    """``(tau, dtau_dq, dtau_dqd)`` of the planar arm (:func:`_planar_derivatives_into`)
+    as new arrays."""
+    n = q.size
+    work = np.empty((3, max(n, 4), n))
+    M, S = np.empty((n, n)), np.empty((n, n))
+    g, J, x = np.empty(n), np.empty((2, n)), np.empty(2)
+    Dq, Dv, tau = np.empty((n, n)), np.empty((n, n)), np.empty(n)
+    _planar_derivatives_into(q, qd, qdd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J,
+                             x, Dq, Dv, tau)
+    return tau, Dq, Dv
+
+
+@njit(cache=True)
 def _crossing(a, b, jumps, eps):
     for j in jumps:
         if a + eps < j <= b + eps:
@@ -1398,7 +1457,7 @@ def _crossing(a, b, jumps, eps):
 def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind,
                    tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
                    block_first, torque_rate, has_previous, previous, jumps, eps, equality,
-                   acceleration_weight):
+                   acceleration_weight, proximal_weight):
     """:func:`torquemin.methods.mpc.horizon_qp` (without the trust region) for a planar
     arm and a plain line, the model at the knots by :func:`planar_model`, ``(M0, S0,
     g0)`` the snapshot's, with the acceleration term of
@@ -1411,13 +1470,18 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
     Bv, Bp = mpc_condensed_maps(times)
     # the linearisation point and the model along it
     Ms = np.empty((K, n, n))
-    Ss = np.empty((K, n, n))
-    gs = np.empty((K, n))
+    Dqs = np.zeros((K, n, n))
+    Dvs = np.zeros((K, n, n))
+    taus = np.zeros((K, n))
     Js = np.empty((K, m, n))
     ebar = np.empty((K, m))
     Ms[0] = M0
-    Ss[0] = S0
-    gs[0] = g0
+    n0 = np.empty(n)
+    for r in range(n):
+        v = g0[r]
+        for c in range(n):
+            v += S0[r, c] * qd[c]
+        n0[r] = v
     qb = np.empty(n)
     qdb = np.empty(n)
     work = np.empty((3, max(n, 4), n))
@@ -1435,104 +1499,159 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
             qdb[a] = qd[a] + v
             qb[a] = q[a] + (times[j] - times[0]) * qd[a] + p
         if j < K:
-            _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Ms[j],
-                               Ss[j], gs[j], Js[j - 1], x)
+            _planar_derivatives_into(qb, qdb, nominal[j], Karm, inertia, lengths, mu, gx,
+                                     gy, work, Ms[j], Sj, gj, Js[j - 1], x, Dqs[j], Dvs[j],
+                                     taus[j])
         else:
             _planar_model_into(qb, qdb, Karm, inertia, lengths, mu, gx, gy, work, Mj, Sj,
                                gj, Js[j - 1], x)
         xd = line_position(start, disp, duration, kind, times[j])
         for d in range(m):
             ebar[j - 1, d] = x[d] - xd[d]
-    return mpc_assemble(qd, Ms, Ss, gs, Js, ebar, nominal, times, duration, tau_lower,
-                        tau_upper, Dt, apothem, tube, tube_margin, spacing, block_first,
-                        torque_rate, has_previous, previous, jumps, eps, equality,
-                        acceleration_weight)
+    return mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
+                        tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
+                        block_first, torque_rate, has_previous, previous, jumps, eps,
+                        equality, acceleration_weight, proximal_weight)
 
 
 @njit(cache=True)
-def mpc_assemble(qd, Ms, Ss, gs, Js, ebar, nominal, times, duration, tau_lower,
+def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration, tau_lower,
                  tau_upper, Dt, apothem, tube, tube_margin, spacing, block_first,
                  torque_rate, has_previous, previous, jumps, eps, equality,
-                 acceleration_weight):
+                 acceleration_weight, proximal_weight):
     """The QP of :func:`torquemin.methods.mpc.horizon_qp` (without the trust region,
-    with the acceleration term ``acceleration_weight``) from the model along the
-    linearisation point, for any robot: ``Ms, Ss`` (K, n, n) and ``gs`` (K, n) at knots
-    0..K-1 (knot 0 the snapshot's), ``Js`` (K, m, n) the task Jacobians and ``ebar``
-    (K, m) the task errors ``x - x_d`` [m] at knots 1..K. ``H`` and ``f`` from the
-    block structure of ``G`` (``G_ji = D_i S_j`` below the diagonal, ``M_j`` on it).
-    Returns ``(H, f, C, lower, upper, sense, G, w, E, e0, radius, block_rows,
-    rest_rows, box_rows)``."""
+    with the acceleration term ``acceleration_weight`` and the proximal term
+    ``proximal_weight``) from the model along the linearisation point, for any robot:
+    ``n0`` (n,) the nonlinear torque ``S qd + g``
+    at the state [N m], ``Ms`` (K, n, n) the inertia at knots 0..K-1 (knot 0 the
+    snapshot's), ``Dqs``, ``Dvs`` (K, n, n) and ``taus`` (K, n) the inverse dynamics'
+    derivatives and value at the plan (rows 1..K-1; row 0 is not read), ``Js`` (K, m, n)
+    the task Jacobians and ``ebar`` (K, m) the task errors ``x - x_d`` [m] at knots
+    1..K. With ``e_i = tau_i - tau_0`` and ``c_l = e_l + D_l / 2`` the torque map is
+    ``G_ii = M_i``, ``G_il = D_l (A_i - c_l B_i)`` below the diagonal (``A_i = Dv_i + e_i
+    Dq_i``, ``B_i = Dq_i``: ``dtau/dqd Bv + dtau/dq Bp``); ``H`` and ``f`` from that
+    structure with the suffix sums ``P^XY_l = sum_{j>l} D_j X_j^T Y_j``. Returns ``(H,
+    f, C, lower, upper, sense, G, w, E, e0, radius, block_rows, rest_rows,
+    box_rows)``."""
     n = qd.size
     m = Js.shape[1]
     K = times.size - 1
     size = K * n
     D = times[1:] - times[:-1]
     Bv, Bp = mpc_condensed_maps(times)
-    # torques tau = G z + w
+    centre = np.empty(K)  # c_l
+    A = np.zeros((K, n, n))
+    B = np.zeros((K, n, n))
+    posture = times[0] < duration - eps  # past the end: the posture's effect dropped
+    for i in range(K):
+        e = times[i] - times[0]
+        centre[i] = e + 0.5 * D[i]
+        if i > 0 and not posture:
+            for r in range(n):
+                for c in range(n):
+                    A[i, r, c] = Dvs[i, r, c]
+        elif i > 0:
+            for r in range(n):
+                for c in range(n):
+                    A[i, r, c] = Dvs[i, r, c] + e * Dqs[i, r, c]
+                    B[i, r, c] = Dqs[i, r, c]
+    # torques tau = G z + w, w_i = tau_bar_i - (G abar)_i (w_0 = n0: tau_0 is exact)
     G = np.zeros((size, size))
     w = np.empty(size)
     for i in range(K):
         for r in range(n):
-            v = 0.0
             for c in range(n):
-                v += Ss[i, r, c] * qd[c]
                 G[i * n + r, i * n + c] = Ms[i, r, c]
-            w[i * n + r] = v + gs[i, r]
             for l in range(i):
                 for c in range(n):
-                    G[i * n + r, l * n + c] = Ss[i, r, c] * D[l]
-    # H = G^T W G, f = G^T W w (W = D_i per block): with P_l = sum_{j>l} D_j S_j^T S_j,
-    # H_ll = D_l M_l^T M_l + D_l^2 P_l, H_il = D_i D_l (S_l^T M_l + P_l) for i < l
+                    G[i * n + r, l * n + c] = D[l] * (A[i, r, c] - centre[l] * B[i, r, c])
+            if i == 0:
+                w[r] = n0[r]
+            else:
+                v = 0.0
+                for c in range((i + 1) * n):
+                    v += G[i * n + r, c] * nominal[c // n, c % n]
+                w[i * n + r] = taus[i, r] - v
+    # H = G^T W G, f = G^T W w (W = D_i per block), with the suffix sums over j > l:
+    # H_ll = D_l M_l^T M_l + D_l^2 (PAA - c_l (PAB + PAB^T) + c_l^2 PBB),
+    # H_il = D_i D_l (X_l - c_i Y_l) for i < l, X_l = A_l^T M_l + PAA - c_l PAB,
+    # Y_l = B_l^T M_l + PAB^T - c_l PBB; f_l = D_l (M_l^T w_l + pA - c_l pB)
     H = np.zeros((size, size))
     f = np.zeros(size)
-    P = np.zeros((n, n))
-    p = np.zeros(n)  # sum_{j>l} D_j S_j^T w_j
-    SM = np.empty((n, n))
+    PAA = np.zeros((n, n))
+    PAB = np.zeros((n, n))
+    PBB = np.zeros((n, n))
+    pA = np.zeros(n)
+    pB = np.zeros(n)
+    X = np.empty((n, n))
+    Y = np.empty((n, n))
     MM = np.empty((n, n))
     for l in range(K - 1, -1, -1):
+        cl = centre[l]
         for r in range(n):
             for c in range(n):
-                sm = 0.0
+                am = 0.0
+                bm = 0.0
                 mmv = 0.0
                 for k in range(n):
-                    sm += Ss[l, k, r] * Ms[l, k, c]
+                    am += A[l, k, r] * Ms[l, k, c]
+                    bm += B[l, k, r] * Ms[l, k, c]
                     mmv += Ms[l, k, r] * Ms[l, k, c]
-                SM[r, c] = sm + P[r, c]
+                X[r, c] = am + PAA[r, c] - cl * PAB[r, c]
+                Y[r, c] = bm + PAB[c, r] - cl * PBB[r, c]
                 MM[r, c] = mmv
         for r in range(n):
             for c in range(n):
-                H[l * n + r, l * n + c] = D[l] * MM[r, c] + D[l] * D[l] * P[r, c]
+                H[l * n + r, l * n + c] = D[l] * MM[r, c] + D[l] * D[l] * (
+                    PAA[r, c] - cl * (PAB[r, c] + PAB[c, r]) + cl * cl * PBB[r, c])
             mw = 0.0
             for k in range(n):
                 mw += Ms[l, k, r] * w[l * n + k]
-            f[l * n + r] = D[l] * mw + D[l] * p[r]
+            f[l * n + r] = D[l] * mw + D[l] * (pA[r] - cl * pB[r])
         for i in range(l):
+            ci = centre[i]
             for r in range(n):
                 for c in range(n):
-                    v = D[i] * D[l] * SM[r, c]
+                    v = D[i] * D[l] * (X[r, c] - ci * Y[r, c])
                     H[i * n + r, l * n + c] = v
                     H[l * n + c, i * n + r] = v
         # fold interval l into the suffix sums for the intervals before it
         for r in range(n):
             for c in range(n):
-                v = 0.0
+                aa = 0.0
+                ab = 0.0
+                bb = 0.0
                 for k in range(n):
-                    v += Ss[l, k, r] * Ss[l, k, c]
-                P[r, c] += D[l] * v
-            v = 0.0
+                    aa += A[l, k, r] * A[l, k, c]
+                    ab += A[l, k, r] * B[l, k, c]
+                    bb += B[l, k, r] * B[l, k, c]
+                PAA[r, c] += D[l] * aa
+                PAB[r, c] += D[l] * ab
+                PBB[r, c] += D[l] * bb
+            va = 0.0
+            vb = 0.0
             for k in range(n):
-                v += Ss[l, k, r] * w[l * n + k]
-            p[r] += D[l] * v
-    # (H is symmetric as built: MM and P are, term by term)
-    if acceleration_weight > 0:  # regularised: eps D_i / mean(D) on interval i's
+                va += A[l, k, r] * w[l * n + k]
+                vb += B[l, k, r] * w[l * n + k]
+            pA[r] += D[l] * va
+            pB[r] += D[l] * vb
+    # (H is symmetric as built: MM, PAA, PBB and PAB + PAB^T are, term by term)
+    if acceleration_weight > 0 or proximal_weight > 0:
+        # regularised: (eps + rho) D_i / mean(D) on interval i's diagonal, rho's pull
+        # towards the nominal in f
         trace = 0.0
         for k in range(size):
             trace += H[k, k]
-        scale = acceleration_weight * trace / size
+        curvature = trace / size
         mean = np.mean(D)
         for i in range(K):
             for a in range(n):
-                H[i * n + a, i * n + a] += (D[i] / mean) * scale
+                share = D[i] / mean
+                H[i * n + a, i * n + a] += share * (acceleration_weight * curvature)
+                if proximal_weight > 0:
+                    pull = share * (proximal_weight * curvature)
+                    H[i * n + a, i * n + a] += pull
+                    f[i * n + a] -= pull * nominal[i, a]
     # task errors e_j = E_j z + e0_j, knots 1..K
     E = np.zeros((K * m, size))
     e0 = np.empty(K * m)

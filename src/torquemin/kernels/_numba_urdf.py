@@ -151,19 +151,20 @@ def _task_value_into(p, R, m, x):
 
 
 @njit(cache=True)
-def knot_terms(Mu, C, g, J6, p, R, dynamics, M, S, gv, J, x):
+def knot_terms(Mu, dtau_dq, dtau_dv, tau_in, J6, p, R, dynamics, M, dq, dqd, tau, J, x):
     """One knot of a horizon's model (:meth:`torquemin.robots.pinocchio.PinocchioRobot.
-    models_along`) from Pinocchio's ``Data`` after the four calls of
-    :func:`snapshot_terms`, written into ``J`` (m, n) and ``x`` (the task value, as
-    :func:`snapshot_terms` writes it), and with ``dynamics`` into ``M`` (n, n, the
-    inertia symmetrised) [kg m^2], ``S`` (n, n) the Coriolis matrix [N m s/rad] and
-    ``gv`` (n,) the gravity torque [N m]: the arrays of a snapshot without its
-    ``h`` (a horizon QP does not need it)."""
+    models_along`) from Pinocchio's ``Data`` after ``computeRNEADerivatives`` (or
+    ``computeJointJacobians``) and ``updateFramePlacement``, written into ``J`` (m, n)
+    and ``x`` (the task value, as :func:`snapshot_terms` writes it), and with
+    ``dynamics`` into ``M`` (n, n, the inertia symmetrised) [kg m^2], ``dq`` and ``dqd``
+    (n, n) the inverse dynamics' derivatives [N m/rad, N m s/rad] and ``tau`` (n,) the
+    inverse dynamics [N m]."""
     m = J.shape[0]
     if dynamics:
         _symmetric_into(Mu, M)
-        S[:, :] = C
-        gv[:] = g
+        dq[:, :] = dtau_dq
+        dqd[:, :] = dtau_dv
+        tau[:] = tau_in
     J[:, :] = frame_jacobian(J6, p, m)
     _task_value_into(p, R, m, x)
 

@@ -29,22 +29,44 @@ constant accelerations, so also the report's eq. 9 for the first interval)::
 
 The model is linearised about the previous step's solution shifted to the new knots
 (its accelerations averaged over each new interval, rolled out from the measured state),
-``(qbar_j, qdbar_j)``:
+``(qbar_j, qdbar_j, abar_j)``:
 
-* torque of interval ``i``: ``tau_i = M(qbar_i) a_i + S(qbar_i, qdbar_i) qd_i +
-  g(qbar_i)`` [N m]; the first one is exact, ``tau_0 = M_k a_0 + n_k``;
+* torque of interval ``i``, the inverse dynamics ``tau = M(q) a + S(q, qd) qd + g(q)``
+  to first order in all three arguments (Gauss-Newton; :func:`~torquemin.core.model.
+  dynamics_derivatives`, Pinocchio's ``computeRNEADerivatives`` on a URDF robot)::
+
+      tau_i = tau(qbar_i, qdbar_i, abar_i) + M(qbar_i) (a_i - abar_i)
+              + dtau/dqd_i (qd_i - qdbar_i) + dtau/dq_i (q_i - qbar_i)    [N m],
+
+  the first one exact, ``tau_0 = M_k a_0 + n_k``. Until 2026-12-21 the model was frozen
+  at the linearisation point (``M(qbar_i) a_i + S(qbar_i, qdbar_i) qd_i + g(qbar_i)``):
+  the QP then did not see how the posture changes gravity and inertia, and its fixed
+  point was not the horizon's optimum. Started from the whole-motion optimum itself, the
+  Panda's run (1 mm tube) went back to 710 N^2 m^2 s against the optimum's 468; with the
+  derivatives it costs 573 (and 498 from the optimum: what is left is the self-motion
+  the cold start finds), the xArm7's 207 instead of 540 (optimum 197.5). Once the motion
+  is over the posture term is dropped (``dtau/dq = 0`` at a step at or past the end):
+  with it the plan crept along the self-motion through the hold, towards less gravity
+  inside the tube (the xArm7 at 0.012 rad/s after 0.5 s), since rest is asked only at
+  the knots after the next one;
 * task at knot ``j``: ``f(q_j) ~ f(qbar_j) + J(qbar_j) (q_j - qbar_j)``.
 
 The QP::
 
-    min   sum_i D_i (||tau_i||^2 + eps ||a_i||^2)                 [N^2 m^2 s]
+    min   sum_i D_i (||tau_i||^2 + eps ||a_i||^2 + rho ||a_i - abar_i||^2)   [N^2 m^2 s]
     s.t.  tau- <= tau_i <= tau+                 every interval i (hard)
           f(q_j) - x_d(tau_j) inside the tube   every knot j >= 1 (linearised)
           qd_j = 0                              every knot j >= 2 at or past T_f
 
 ``eps`` (:func:`regularised`) is ``acceleration_weight`` times the mean curvature of the
 torque cost, so it is dimensionless and small: it only decides for joints whose torque
-costs nearly nothing. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
+costs nearly nothing. A proximal term ``sum_i D_i rho ||a_i - abar_i||^2`` (``rho``
+``proximal_weight`` times the same curvature; zero at a fixed point, so it does not move
+the plan the iteration converges to) damps the one QP step per control step: with the
+derivatives and without it, every joint of the xArm7 reversed its acceleration change
+on 710-887 of 1,500 steps (a period-2 oscillation of the real-time iteration; the
+Panda's wrist by 3 rad/s^2 every other step), and two runs that differed by rounding
+drifted 1e-4 rad apart; with 0.1, 252-478, at 206.7 against 212.9 N^2 m^2 s. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
 the end effector within a millimetre of it) chattered at +-500 rad/s^2 along the whole
 line, and on MuJoCo it was still spinning at 3.0 rad/s after the 0.5 s hold: at each
 step the plan stopped it in the next interval (596 rad/s^2) and left the current one
@@ -123,7 +145,7 @@ from torquemin.core.step import Status, Step
 from torquemin.methods.qp import (ACTIVE, EQUALITY, LOWER, OPTIMAL_FLAGS, PRIMAL_TOL,
                                   QPSolution, solve_qp, solve_qp_screened)
 from torquemin.core.problem import Problem
-from torquemin.core.model import Snapshot, has_limits, limits_of
+from torquemin.core.model import Snapshot, dynamics_derivatives, has_limits, limits_of
 from torquemin.core.trajectories import BangBangLine, QuinticLine
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
@@ -163,6 +185,8 @@ TIME_EPS = 1e-9
 #: The local methods a cold start can follow (``MPC.Params.cold_start``); ``None``:
 #: the least joint acceleration (:func:`following_nominal`).
 COLD_STARTS: dict[str, type[Method] | None] = {"mtnd": MTND, "mbpbr": MBPBR, "pinv": None}
+#: ``cold_start = "best"``: each of these, the plan with the least predicted cost kept.
+BEST_OF = ("pinv", "mtnd", "mbpbr")
 
 
 def sliding_offsets(span: float, first_spacing: float, spacing: float,
@@ -333,14 +357,22 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     q_bar = snap.q + np.outer(elapsed, snap.qd) + Bp @ nominal
     snaps = [snap] + [robot.snapshot(q_bar[j], qd_bar[j]) for j in range(1, K + 1)]
     M = np.stack([s.M for s in snaps[:K]])
-    S = np.stack([s.S for s in snaps[:K]])
-    g = np.stack([s.g for s in snaps[:K]])
-    # torques tau_i = M_i a_i + S_i (qd_k + sum_{l<i} D_l a_l) + g_i
-    G4 = S[:, :, None, :] * Bv[:K, None, :, None]
+    # the torque of interval i linearised about the plan in all its arguments,
+    # tau_i = tau_bar_i + M_i (a_i - abar_i) + dtau/dqd_i (qd_i - qdbar_i)
+    # + dtau/dq_i (q_i - qbar_i), the knot states linear in z (module docstring)
+    derivatives = [dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
+                   for i in range(1, K)]
+    Dq = np.stack([np.zeros((n, n))] + [d[1] for d in derivatives])
+    if times[0] >= problem.trajectory.duration - TIME_EPS:
+        Dq[:] = 0.0  # the motion is over: the posture is kept (module docstring)
+    Dv = np.stack([np.zeros((n, n))] + [d[2] for d in derivatives])
+    G4 = Dv[:, :, None, :] * Bv[:K, None, :, None] + Dq[:, :, None, :] * Bp[:K, None, :, None]
     index = np.arange(K)
     G4[index, :, index, :] += M
     G = G_all = G4.reshape(size, size)
-    w = (np.einsum("irc,c->ir", S, snap.qd) + g).ravel()
+    tau_bar = np.stack([np.zeros(n)] + [d[0] for d in derivatives])
+    w = (tau_bar - (G @ nominal.ravel()).reshape(K, n)).ravel()
+    w[:n] = snap.n  # the first interval's torque is exact: tau_0 = M_k a_0 + n_k
     weight = np.repeat(D, n)
     GW = G.T * weight
     H = GW @ G
@@ -551,16 +583,23 @@ class HorizonSolution:
     kept: str = ""
 
 
-def regularised(hqp: HorizonQP, weight: float) -> HorizonQP:
+def regularised(hqp: HorizonQP, weight: float, proximal: float = 0.0,
+                nominal: np.ndarray | None = None) -> HorizonQP:
     """``hqp`` with ``weight`` times the mean diagonal of its torque Hessian added on
     the accelerations, each interval's in proportion to its length: ``min sum_i D_i
-    (||tau_i||^2 + eps ||a_i||^2)`` (module docstring; ``weight`` 0: ``hqp`` itself)."""
-    if weight <= 0:
+    (||tau_i||^2 + eps ||a_i||^2)``, and ``proximal`` times it on their distance from
+    the linearisation point ``nominal`` (K, n) [rad/s^2], ``+ sum_i D_i rho ||a_i -
+    abar_i||^2`` (module docstring; both 0: ``hqp`` itself)."""
+    if weight <= 0 and proximal <= 0:
         return hqp
     D = np.diff(hqp.times)
     n = hqp.H.shape[0] // D.size
-    diagonal = np.repeat(D / D.mean(), n) * (weight * float(np.trace(hqp.H)) / hqp.H.shape[0])
-    return replace(hqp, H=hqp.H + np.diag(diagonal))
+    share = np.repeat(D / D.mean(), n) * (float(np.trace(hqp.H)) / hqp.H.shape[0])
+    f = hqp.f
+    if proximal > 0:
+        assert nominal is not None, "the proximal term needs the linearisation point"
+        f = f - proximal * share * nominal.ravel()
+    return replace(hqp, H=hqp.H + np.diag((weight + proximal) * share), f=f)
 
 
 def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
@@ -803,9 +842,15 @@ class MPC(Method):
         # curvature of the torque cost (a joint whose torque costs nearly nothing, as
         # the xArm7's wrist, otherwise chatters and spins; module docstring)
         acceleration_weight: float = 1e-3
+        # rho: sum_i D_i rho ||a_i - abar_i||^2, rho this times the same curvature: the
+        # real-time iteration's step damped towards the linearisation point (without
+        # it the xArm7's joints flipped their acceleration every other step; module
+        # docstring)
+        proximal_weight: float = 0.1
         cold_iterations: int = 10  # QP solves at a run's first step, at most
         # the cold start's first linearisation point: the run of this local method from
-        # the state ("mtnd", "mbpbr"), or "pinv", the least joint acceleration J^+
+        # the state ("mtnd", "mbpbr"), or "pinv", the least joint acceleration J^+; or
+        # "best": from each of the three, the plan with the least predicted integral kept
         cold_start: str = "pinv"
         # [rad]: trust region, |q_j - qbar_j| <= trust at every knot (0: none)
         trust: float = 0.1
@@ -842,17 +887,20 @@ class MPC(Method):
         require(p.iterations >= 1 and p.cold_iterations >= 1, self.name,
                 "iterations and cold_iterations must be >= 1")
         require(p.trust >= 0, self.name, "trust must be >= 0 [rad] (0: none)")
-        require(p.acceleration_weight >= 0, self.name, "acceleration_weight must be >= 0")
+        require(p.acceleration_weight >= 0 and p.proximal_weight >= 0, self.name,
+                "acceleration_weight and proximal_weight must be >= 0")
         require(0 < p.velocity_fraction <= 1, self.name, "velocity_fraction must be in (0, 1]")
         require(p.position_margin >= 0, self.name, "position_margin must be >= 0 [rad]")
         require(p.braking > 0, self.name, "braking must be > 0")
-        require(p.cold_start in COLD_STARTS, self.name,
-                f"cold_start must be one of {', '.join(COLD_STARTS)}")
+        require(p.cold_start in COLD_STARTS or p.cold_start == "best", self.name,
+                f"cold_start must be one of best, {', '.join(COLD_STARTS)}")
 
-    def follower(self) -> Method | None:
-        """A fresh instance of the ``cold_start`` method (``None`` for "pinv")."""
-        kind = COLD_STARTS[self.params.cold_start]
-        return None if kind is None else kind()
+    def followers(self) -> list[Method | None]:
+        """Fresh instances of the ``cold_start`` methods (``None`` for "pinv"): one, or
+        the three of :data:`BEST_OF` for "best"."""
+        names = BEST_OF if self.params.cold_start == "best" else (self.params.cold_start,)
+        kinds = [COLD_STARTS[name] for name in names]
+        return [None if kind is None else kind() for kind in kinds]
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
@@ -876,8 +924,8 @@ class MPC(Method):
         solution, or the cold start's :func:`following_nominal`), with the trust region
         (for inspection: nothing is kept)."""
         horizon = NumpyHorizon(problem, self.params)
-        times, shifted, previous, _ = self._linearisation(horizon, problem, snap, t)
-        nominal = shifted if nominal is None else nominal
+        times, starts, previous, _ = self._linearisation(horizon, problem, snap, t)
+        nominal = starts[0] if nominal is None else nominal
         return horizon.complete(horizon.build(snap, times, nominal, previous,
                                               horizon.jumps(self._memory.breakpoints)),
                                 snap, self._limited(), nominal)
@@ -889,23 +937,25 @@ class MPC(Method):
 
     def _linearisation(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
                        snap: Snapshot, t: float
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, int]:
-        """``(times, nominal, previous, iterations)`` of the step at ``t`` [s]: its knots
-        [s], the linearisation point (K, n) [rad/s^2] (the previous plan shifted, or the
-        cold start's), the torque applied at the step before [N m] (``None`` at a cold
-        start) and how many QP solves the step may take."""
+                       ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray | None, int]:
+        """``(times, starts, previous, iterations)`` of the step at ``t`` [s]: its knots
+        [s], the linearisation points (K, n) [rad/s^2] to start from (the previous plan
+        shifted, or the cold starts': one each), the torque applied at the step before
+        [N m] (``None`` at a cold start) and how many QP solves each start may take."""
         times = horizon.knots(t, self._breakpoints(problem))
         mem = self._memory
         if self._continues(problem, t):
-            return (times, horizon.shifted(times, mem.times, mem.accelerations), mem.torque,
-                    self.params.iterations)
-        nominal = following_nominal(problem, snap, times, self.follower())
-        if nominal is None:  # the rollout ran away: the bounded preview's (its torques
-            # stay in the box, so its run stays finite; MTND's ran away too, on the Panda)
+            return (times, [horizon.shifted(times, mem.times, mem.accelerations)],
+                    mem.torque, self.params.iterations)
+        starts = [nominal for nominal in (following_nominal(problem, snap, times, follower)
+                                          for follower in self.followers())
+                  if nominal is not None]
+        if not starts:  # the rollouts ran away: the bounded preview's (its torques stay
+            # in the box, so its run stays finite; MTND's ran away too, on the Panda)
             nominal = following_nominal(problem, snap, times, MBPBR())
-        if nominal is None:
-            nominal = np.zeros((times.size - 1, snap.q.size))
-        return times, nominal, None, self.params.cold_iterations
+            starts = [nominal if nominal is not None
+                      else np.zeros((times.size - 1, snap.q.size))]
+        return times, starts, None, self.params.cold_iterations
 
     def _limited(self) -> bool:
         """Whether the QPs keep the joint limits: asked for, and the robot has some."""
@@ -977,7 +1027,7 @@ class MPC(Method):
         p = self.params
         n = snap.q.size
         mem = self._memory
-        times, nominal, previous, iterations = self._linearisation(horizon, problem, snap, t)
+        times, starts, previous, iterations = self._linearisation(horizon, problem, snap, t)
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
         jumps = horizon.jumps(mem.breakpoints)
@@ -985,18 +1035,14 @@ class MPC(Method):
         # row is the same one as before (where the rows' count is unchanged). On short
         # DAQP then takes a median 1 iteration instead of 33.
         warm = mem.multipliers if previous is not None else None
-        for _ in range(iterations):
-            # the trust region in the one QP: where the plan stays inside it, its rows
-            # are inactive and the minimiser is the one without them
-            hqp = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
-                                   snap, self._limited(), nominal)
-            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
-                                nominal.ravel() if SCREEN_BAND < 1 else None)
-            warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
-            moved = horizon.moved(times, sol.z, nominal)
-            nominal = sol.z.reshape(-1, n)
-            if moved < COLD_TOLERANCE:
-                break
+        best: tuple | None = None
+        for start in starts:
+            plan = self._iterate(horizon, snap, times, start, previous, jumps, iterations,
+                                 rest_first, warm)
+            if best is None or plan[0] < best[0]:
+                best = plan
+        assert best is not None
+        _, sol, hqp, nominal, warm = best
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
@@ -1009,6 +1055,33 @@ class MPC(Method):
             slack = sol.task_slack[0]
         return Step(qdd=qdd, tau=tau, status=sol.status, tau_future=torques[1],
                     task_slack=slack)
+
+    def _iterate(self, horizon: "NumpyHorizon | CompiledHorizon", snap: Snapshot,
+                 times: np.ndarray, nominal: np.ndarray, previous: np.ndarray | None,
+                 jumps: np.ndarray, iterations: int, rest_first: bool,
+                 warm: np.ndarray | None) -> tuple:
+        """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
+        [rad/s^2], each about the last one's plan, until the plan moves less than
+        :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers)``, the
+        plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, the plan's predicted
+        integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s]) to choose between cold starts,
+        ``multipliers`` the next step's warm start (``None`` after a relaxed QP)."""
+        p, n = self.params, snap.q.size
+        for _ in range(iterations):
+            # the trust region in the one QP: where the plan stays inside it, its rows
+            # are inactive and the minimiser is the one without them
+            hqp = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
+                                   snap, self._limited(), nominal)
+            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
+                                nominal.ravel() if SCREEN_BAND < 1 else None)
+            warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
+            moved = horizon.moved(times, sol.z, nominal)
+            nominal = sol.z.reshape(-1, n)
+            if moved < COLD_TOLERANCE:
+                break
+        relaxed = sol.status == Status.INFEASIBLE_RELAXED
+        cost = float(np.diff(times) @ np.sum(hqp.torques(sol.z) ** 2, axis=1))
+        return (relaxed, cost), sol, hqp, nominal, warm
 
 
 class NumpyHorizon:
@@ -1063,7 +1136,8 @@ class NumpyHorizon:
         return regularised(horizon_qp(self.problem, snap, times, nominal, p.tube,
                                       p.tube_sides, p.tube_margin, p.knot_spacing,
                                       p.block_first, p.torque_rate, previous_torque,
-                                      tuple(jumps)), p.acceleration_weight)
+                                      tuple(jumps)), p.acceleration_weight,
+                           p.proximal_weight, nominal)
 
     def complete(self, hqp: HorizonQP, snap: Snapshot, limits: bool,
                  nominal: np.ndarray) -> HorizonQP:
@@ -1117,7 +1191,7 @@ class CompiledHorizon:
                                    p.min_intervals, p.first_spacing, p.far_spacing,
                                    p.near_span, KNOT_GROWTH, TIME_EPS])
         self.tube_args = np.array([p.tube, p.tube_margin, p.knot_spacing, p.torque_rate,
-                                   p.acceleration_weight])
+                                   p.acceleration_weight, p.proximal_weight])
         self.limits = tuple(np.ascontiguousarray(a, dtype=np.float64)
                             for a in limits_of(robot))
         self.any_limit = any(bool(np.isfinite(a).any()) for a in self.limits)
@@ -1231,14 +1305,15 @@ class CompiledHorizon:
                 self.displacement, self.duration, self.kind, self.lower, self.upper, Dt,
                 apothem, p.tube, p.tube_margin, p.knot_spacing, p.block_first,
                 p.torque_rate, has_previous, previous, jumps, TIME_EPS, EQUALITY,
-                p.acceleration_weight)
+                p.acceleration_weight, p.proximal_weight)
         else:
-            Ms, Ss, gs, Js, ebar = self._model_along(snap, times, nominal)
+            Ms, Dqs, Dvs, taus, Js, ebar = self._model_along(snap, times, nominal)
             built = self.kernels.mpc_assemble(
-                qd, Ms, Ss, gs, Js, ebar, nominal, times, self.duration, self.lower,
+                qd, np.ascontiguousarray(snap.n, dtype=np.float64), Ms, Dqs, Dvs, taus, Js,
+                ebar, nominal, times, self.duration, self.lower,
                 self.upper, Dt, apothem, p.tube, p.tube_margin, p.knot_spacing,
                 p.block_first, p.torque_rate, has_previous, previous, jumps, TIME_EPS,
-                EQUALITY, p.acceleration_weight)
+                EQUALITY, p.acceleration_weight, p.proximal_weight)
         H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = built
         return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
                          G=G, w=w, block_rows=int(nb), rest_rows=int(nr), box_rows=int(ng),
@@ -1246,31 +1321,36 @@ class CompiledHorizon:
 
     def _model_along(self, snap: Snapshot, times: np.ndarray, nominal: np.ndarray
                      ) -> tuple[np.ndarray, ...]:
-        """The robot's model along the linearisation point (:func:`horizon_qp`'s): ``Ms,
-        Ss`` (K, n, n), ``gs`` (K, n) at knots 0..K-1 (knot 0: ``snap``), ``Js`` (K, m,
-        n) and the task errors ``ebar`` (K, m) [m] at knots 1..K."""
+        """The robot's model along the linearisation point (:func:`horizon_qp`'s): ``Ms``
+        (K, n, n) the inertia at knots 0..K-1 (knot 0: ``snap``), ``Dqs``, ``Dvs`` (K, n,
+        n) and ``taus`` (K, n) the inverse dynamics' derivatives and value at the plan's
+        accelerations (:func:`dynamics_derivatives`; row 0 zeros, not read), ``Js`` (K,
+        m, n) and the task errors ``ebar`` (K, m) [m] at knots 1..K."""
         robot, problem = self.problem.robot, self.problem
-        K = times.size - 1
+        K, n = times.size - 1, snap.q.size
         Bv, Bp = self.kernels.mpc_condensed_maps(times)
         qd_bar = snap.qd + Bv @ nominal
         q_bar = snap.q + np.outer(times - times[0], snap.qd) + Bp @ nominal
+        zero, zeros = np.zeros((1, n, n)), np.zeros((1, n))
         along = getattr(robot, "models_along", None)
         if along is not None:  # a Pinocchio robot: no Snapshot per knot (on panda_line
             # at t = 0.3 s, 21 intervals: 359 us instead of 513, the same bits)
-            M1, S1, g1, Js, xs = along(q_bar[1:], qd_bar[1:], K - 1)
+            M1, Dq1, Dv1, tau1, Js, xs = along(q_bar[1:], qd_bar[1:], nominal[1:])
             Ms = np.concatenate([snap.M[None], M1])
-            Ss = np.concatenate([snap.S[None], S1])
-            gs = np.concatenate([snap.g[None], g1])
         else:
             snaps = [robot.snapshot(q_bar[j], qd_bar[j]) for j in range(1, K + 1)]
             Ms = np.stack([snap.M] + [s.M for s in snaps[:K - 1]])
-            Ss = np.stack([snap.S] + [s.S for s in snaps[:K - 1]])
-            gs = np.stack([snap.g] + [s.g for s in snaps[:K - 1]])
+            derivatives = [dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
+                           for i in range(1, K)]
+            tau1, Dq1, Dv1 = (np.array([d[k] for d in derivatives]).reshape(-1, *shape)
+                              for k, shape in ((0, (n,)), (1, (n, n)), (2, (n, n))))
             Js = np.ascontiguousarray(np.stack([s.J for s in snaps]), dtype=np.float64)
             xs = [s.x for s in snaps]
+        Dqs, Dvs = np.concatenate([zero, Dq1]), np.concatenate([zero, Dv1])
+        taus = np.concatenate([zeros, tau1])
         positions = getattr(problem.trajectory, "positions", None)
         desired = (positions(times[1:]) if positions is not None
                    else [problem.reference(tj)[0] for tj in times[1:]])
         ebar = np.array([-robot.task_error(xd, x) for xd, x in zip(desired, xs)],
                         dtype=np.float64)
-        return Ms, Ss, gs, Js, ebar
+        return Ms, Dqs, Dvs, taus, Js, ebar

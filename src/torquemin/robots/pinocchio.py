@@ -479,37 +479,55 @@ class PinocchioRobot:
         views.kernel(views.M, views.J, views.dJ, views.p, views.R, qd, M, J, h, x)
         return Snapshot(q, qd, M, views.C.copy(), views.g.copy(), J, h, x)
 
-    def models_along(self, q: np.ndarray, qd: np.ndarray, dynamics: int
+    def models_along(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
                      ) -> tuple[np.ndarray, ...]:
         """The model at each row of ``q``, ``qd`` (r, n) [rad, rad/s] as a horizon QP
-        needs it (``mpc`` at its knots): ``(M, S, g, J, x)``, the inertia [kg m^2], the
-        Coriolis matrix [N m s/rad] and the gravity torque [N m] of the first
-        ``dynamics`` rows ((dynamics, n, n), (dynamics, n, n), (dynamics, n)), the task
-        Jacobian (r, m, n) and the task value (r, m, or 12 for a pose) of every row: the
-        arrays of :meth:`snapshot` (the same Pinocchio calls, the same bits), without
-        its ``h`` and without a :class:`Snapshot` per row. Needs the compiled kernels
-        (:func:`torquemin.kernels.enabled`); ``0 <= dynamics <= r``."""
-        if not 0 <= dynamics <= len(q):
-            raise ValueError(f"dynamics must lie in [0, {len(q)}], got {dynamics}")
-        pin, model, data, views, fid = self._pin, self._model, self._data, self._views, \
-            self._frame_id
+        needs it (``mpc`` at its knots): ``(M, dtau_dq, dtau_dqd, tau, J, x)``, for the
+        first ``d = len(qdd)`` rows the inertia [kg m^2] and the inverse dynamics at the
+        accelerations ``qdd`` (d, n) [rad/s^2] with its derivatives (:meth:`inverse_
+        dynamics_derivatives`: (d, n, n) [N m/rad], [N m s/rad] and (d, n) [N m]), and
+        for every row the task Jacobian (r, m, n) and the task value (r, m, or 12 for a
+        pose). One ``computeRNEADerivatives`` per dynamics row (a ``computeJointJacobians``
+        for the others) and ``updateFramePlacement``, read by one kernel through the
+        views of ``Data``, without a :class:`Snapshot` per row. Needs the compiled kernels
+        (:func:`torquemin.kernels.enabled`); ``0 <= d <= r``."""
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
+        qdd = np.ascontiguousarray(qdd, dtype=float).reshape(-1, q.shape[1])
+        dynamics = qdd.shape[0]
+        if dynamics > len(q):
+            raise ValueError(f"at most {len(q)} rows of accelerations, got {dynamics}")
+        pin, model, data, views, fid = self._pin, self._model, self._data, self._views, \
+            self._frame_id
         rows, n, m = q.shape[0], views.n, views.m
-        M, S = np.empty((dynamics, n, n)), np.empty((dynamics, n, n))
-        g = np.empty((dynamics, n))
-        spare = (np.empty((n, n)), np.empty((n, n)), np.empty(n))  # rows past dynamics
+        M, dq, dqd = np.empty((dynamics, n, n)), np.empty((dynamics, n, n)), \
+            np.empty((dynamics, n, n))
+        tau = np.empty((dynamics, n))
+        spare = (np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty(n))
         J, x = np.empty((rows, m, n)), np.empty((rows, views.mx))
         kernel = kernels.compiled_urdf().knot_terms
         for k in range(rows):
-            pin.computeCoriolisMatrix(model, data, q[k], qd[k])
-            pin.crba(model, data, q[k])
-            pin.computeGeneralizedGravity(model, data, q[k])
+            if k < dynamics:
+                pin.computeRNEADerivatives(model, data, q[k], qd[k], qdd[k])
+                out = M[k], dq[k], dqd[k], tau[k]
+            else:
+                pin.computeJointJacobians(model, data, q[k])
+                out = spare  # (not written)
             pin.updateFramePlacement(model, data, fid)
-            Mk, Sk, gk = (M[k], S[k], g[k]) if k < dynamics else spare  # (not written)
-            kernel(views.M, views.C, views.g, views.J, views.p, views.R, k < dynamics,
-                   Mk, Sk, gk, J[k], x[k])
-        return M, S, g, J, x
+            kernel(views.M, views.dtau_dq, views.dtau_dv, views.tau, views.J, views.p,
+                   views.R, k < dynamics, *out, J[k], x[k])
+        return M, dq, dqd, tau, J, x
+
+    def inverse_dynamics_derivatives(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tau, dtau_dq, dtau_dqd)``: the inverse dynamics (Pinocchio's ``rnea``) at
+        ``(q, qd, qdd)`` [rad, rad/s, rad/s^2] and its (n, n) derivatives [N m/rad, N m
+        s/rad], from ``computeRNEADerivatives`` (Carpentier and Mansard, RSS 2018), as
+        fresh arrays."""
+        pin, model, data = self._pin, self._model, self._data
+        q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
+        pin.computeRNEADerivatives(model, data, q, qd, qdd)
+        return data.tau.copy(), data.dtau_dq.copy(), data.dtau_dv.copy()
 
     def reference_snapshot(self, q: np.ndarray, qd: np.ndarray) -> Snapshot:
         """:meth:`snapshot` through Pinocchio's own frame functions (the reference):
@@ -657,7 +675,7 @@ class _DataViews:
     copies; a test checks that they follow later calls)."""
 
     __slots__ = ("data", "M", "C", "g", "nle", "J", "dJ", "p", "R", "n", "m", "mx",
-                 "kernel")
+                 "kernel", "dtau_dq", "dtau_dv", "tau")
     kernel: Any
 
     def __init__(self, data: Any, frame_id: int, n: int, m: int) -> None:
@@ -666,6 +684,7 @@ class _DataViews:
         self.kernel = kernels.compiled_urdf().snapshot_terms if kernels.AVAILABLE else None
         self.M, self.C, self.g, self.J, self.dJ = data.M, data.C, data.g, data.J, data.dJ
         self.nle = data.nle
+        self.dtau_dq, self.dtau_dv, self.tau = data.dtau_dq, data.dtau_dv, data.tau
         placement = data.oMf[frame_id]
         self.p, self.R = placement.translation, placement.rotation
 

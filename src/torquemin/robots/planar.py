@@ -215,6 +215,35 @@ class PlanarArm:
         return Snapshot(q=np.asarray(q, float), qd=np.asarray(qd, float),
                         M=M, S=S, g=g, J=J, h=h, x=x)
 
+    def inverse_dynamics_derivatives(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tau, dtau_dq, dtau_dqd)`` of the inverse dynamics ``tau = M(q) qdd + S(q, qd)
+        qd + g(q)`` [N m] at ``(q, qd, qdd)`` [rad, rad/s, rad/s^2]: the torque and its
+        (n, n) derivatives [N m/rad, N m s/rad], in closed form. In absolute angles
+        (``alpha = T qdd``, ``omega = T qd``) the torque is ``tau_abs_j = sum_k K_jk
+        (cos(theta_j - theta_k) alpha_k + sin(theta_j - theta_k) omega_k^2) + I_j alpha_j
+        + mu_j (g_x sin theta_j - g_y cos theta_j)``, so with ``Q_jk = K_jk (sin(theta_j -
+        theta_k) alpha_k - cos(theta_j - theta_k) omega_k^2)`` its derivative in
+        ``theta`` is ``Q`` off the diagonal and ``-sum_{k != j} Q_jk + mu_j (g_x cos
+        theta_j + g_y sin theta_j)`` on it, in ``omega`` ``2 K_jk sin(theta_j - theta_k)
+        omega_k``; the joint-space ones are ``T^T (.) T`` (``tau = T^T tau_abs``)."""
+        K, T, mu = self._c["K"], self._c["T"], self._c["mu"]
+        q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
+        snap = self.snapshot_reference(q, qd)
+        theta = np.cumsum(q)
+        omega, alpha = np.cumsum(qd), np.cumsum(qdd)
+        cos, sin = np.cos(theta), np.sin(theta)
+        cos_diff = np.outer(cos, cos) + np.outer(sin, sin)
+        sin_diff = np.outer(sin, cos) - np.outer(cos, sin)
+        Q = K * (sin_diff * alpha - cos_diff * omega**2)
+        gx, gy = self.gravity
+        D_theta = Q.copy()
+        D_theta[np.diag_indices_from(Q)] = (np.diag(Q) - Q.sum(axis=1)
+                                            + mu * (gx * cos + gy * sin))
+        D_omega = 2.0 * K * sin_diff * omega
+        tau = snap.M @ qdd + snap.S @ qd + snap.g
+        return tau, T.T @ D_theta @ T, T.T @ D_omega @ T
+
     def task_value(self, q: np.ndarray) -> np.ndarray:
         """End-effector position ``f(q)`` [m]."""
         theta = np.cumsum(q)
