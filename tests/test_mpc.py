@@ -130,7 +130,8 @@ def test_torque_map_is_the_first_order_expansion_of_the_dynamics(scenario):
     inertia)."""
     from torquemin.core.model import dynamics_derivatives
 
-    problem = vertical_problem() if scenario == "vertical" else load_scenario(scenario).problem()
+    problem = (vertical_problem() if scenario == "vertical"
+               else load_scenario(scenario).problem())
     robot = problem.robot
     n = robot.n_joints
     rng = np.random.default_rng(11)
@@ -155,7 +156,8 @@ def test_torque_map_is_the_first_order_expansion_of_the_dynamics(scenario):
                                rtol=0, atol=1e-9 * scale)
     d = 20.0 * rng.standard_normal(nominal.size)
     errors = [np.abs(hqp.torques(nominal.ravel() + eps * d)
-                     - true_torques(nominal.ravel() + eps * d)).max() for eps in (0.04, 0.02)]
+                     - true_torques(nominal.ravel() + eps * d)).max()
+              for eps in (0.04, 0.02)]
     assert errors[1] > 1e-9 * scale  # well above round-off
     assert 3.5 < errors[0] / errors[1] < 4.5, errors
 
@@ -505,3 +507,26 @@ def test_a_nearly_free_joint_does_not_chatter():
     assert values["steps_over_any_limit"] == 0
     assert values["final_joint_speed_norm"] < 1e-6
     assert values["max_tracking_error"] < 1e-3
+
+
+def reversal_share(qdd):
+    """The share of steps on which each joint's acceleration change reverses its sign
+    (a period-2 oscillation reverses on every step)."""
+    change = np.sign(np.diff(qdd, axis=0))
+    return np.mean(change[1:] * change[:-1] < 0, axis=0)
+
+
+def test_the_proximal_term_damps_the_period_two_oscillation():
+    """With the torques linearised in the posture and no proximal term, every joint of
+    the xArm7 reversed its acceleration change on about half the steps of
+    ``xarm7_line`` (710-887 of 1,500); the default ``proximal_weight`` halves that."""
+    pytest.importorskip("pinocchio")
+    problem = load_scenario("xarm7_line").problem()
+    shares = {}
+    for weight in (0.0, 0.1):
+        result = simulate(problem, make_method("mpc", tube=0.001, proximal_weight=weight),
+                          hold=0.5)
+        assert result.error is None
+        shares[weight] = reversal_share(result.qdd)
+    assert shares[0.0].min() > 0.4, shares
+    assert shares[0.1].max() < 0.35, shares

@@ -99,7 +99,8 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, planar, rng):
                                            variant.tube, variant.tube_sides,
                                            variant.tube_margin, spacing, block_first, rate,
                                            previous, tuple(jumps)),
-                                variant.acceleration_weight, variant.proximal_weight, nominal)
+                                variant.acceleration_weight, variant.proximal_weight,
+                                nominal)
                         for name in ARRAYS:
                             a, b = getattr(fast, name), getattr(ref, name)
                             assert a.shape == b.shape, (name, t)

@@ -104,7 +104,8 @@ def test_models_along_are_the_snapshots_and_derivatives_arrays(task, rng):
         snap = robot.snapshot(qk, qdk)
         assert np.array_equal(J[k], snap.J) and np.array_equal(x[k], snap.x), k
         if k < 4:
-            np.testing.assert_allclose(M[k], snap.M, rtol=0, atol=1e-13 * np.abs(snap.M).max())
+            np.testing.assert_allclose(M[k], snap.M, rtol=0,
+                                       atol=1e-13 * np.abs(snap.M).max())
             want = robot.inverse_dynamics_derivatives(qk, qdk, qdd[k])
             for got, ref in zip((tau[k], dq[k], dqd[k]), want):
                 assert np.array_equal(got, ref), k

@@ -60,18 +60,20 @@ The QP::
 
 ``eps`` (:func:`regularised`) is ``acceleration_weight`` times the mean curvature of the
 torque cost, so it is dimensionless and small: it only decides for joints whose torque
-costs nearly nothing. A proximal term ``sum_i D_i rho ||a_i - abar_i||^2`` (``rho``
-``proximal_weight`` times the same curvature; zero at a fixed point, so it does not move
-the plan the iteration converges to) damps the one QP step per control step: with the
-derivatives and without it, every joint of the xArm7 reversed its acceleration change
-on 710-887 of 1,500 steps (a period-2 oscillation of the real-time iteration; the
-Panda's wrist by 3 rad/s^2 every other step), and two runs that differed by rounding
-drifted 1e-4 rad apart; with 0.1, 252-478, at 206.7 against 212.9 N^2 m^2 s. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
+costs nearly nothing. Without it, the xArm7's last joint (1.4e-4 kg m^2 about its axis,
 the end effector within a millimetre of it) chattered at +-500 rad/s^2 along the whole
 line, and on MuJoCo it was still spinning at 3.0 rad/s after the 0.5 s hold: at each
 step the plan stopped it in the next interval (596 rad/s^2) and left the current one
 nearly free (0.08 rad/s^2), with the joint's velocity row at 0.95 of its limit and one
 tube row active; its torque costs next to nothing, so nothing else decided where.
+
+The proximal term ``sum_i D_i rho ||a_i - abar_i||^2`` (``rho`` is ``proximal_weight``
+times the same curvature) is zero at a fixed point, so it does not move the plan the
+iteration converges to; it damps the one QP step per control step. With the
+derivatives and without it, every joint of the xArm7 reversed its acceleration change
+on 710-887 of 1,500 steps (a period-2 oscillation of the real-time iteration; the
+Panda's wrist by 3 rad/s^2 every other step), and two runs that differed by rounding
+drifted 1e-4 rad apart; with 0.1, on 252-478, at 206.7 against 212.9 N^2 m^2 s.
 
 The tube ``||f(q) - x_d|| <= tube`` (a 2-norm, as in the optimum) is replaced by a polygon
 inside it, so the problem stays a QP: for a planar task (m = 2) the regular polygon with
@@ -89,14 +91,19 @@ At the first step of a run (no previous solution) the QP is solved up to
 ``cold_iterations`` times, each re-linearised about the last solution (a few SQP
 iterations), starting from the arm following the task (``cold_start``;
 :func:`following_nominal`; starting from rest put the first linearisation a whole
-motion away from the tube): by default with the least joint acceleration (``"pinv"``),
-or under a local method (``"mtnd"``, ``"mbpbr"``). Neither is better everywhere. On
-the vertical arm's study (197 feasible motions) ``"pinv"`` met the goal on 196 and
-``"mtnd"`` on 194 (median ratio to the optimum 1.15 and 1.20); but near a singularity
-(sigma_min(J) 0.2 m/rad) the least acceleration's rollout spun the joints by whole
-turns and put the first linearisation 0.27 m off the task, so that the cold start's QPs
-were all relaxed and the run cost 5.7 times the optimum, where ``"mtnd"`` stayed within
-a millimetre of the task and cost 2.2 times it; afterwards ``iterations`` times per
+motion away from the tube): with the least joint acceleration (``"pinv"``), under a
+local method (``"mtnd"``, ``"mbpbr"``), or, by default (``"best"``), from each of the
+three, keeping the plan whose predicted integral ``sum_i D_i ||tau_i||^2`` is least
+(an unrelaxed one first). Each start leads the local search to its own branch of the
+self-motion. On ``panda_line`` (1 mm tube) the three plans predicted 489, 413 and 431
+N^2 m^2 s after their ten iterations and the closed loops cost 573, 466 and 498, in
+the same order; on the vertical arm's study of seed 31337 (60 motions, all feasible)
+``"best"`` met the goal on all at a median 1.004 times the optimum (p95 1.018, worst
+1.06), ``"pinv"`` at 1.004 (p95 1.37, worst 2.90). (Before the torque derivatives the
+predicted integral did not rank the runs: it picked the worse one on the Panda and the
+xArm7.) A start whose rollout leaves the finite numbers is skipped (near a
+singularity, sigma_min(J) 0.2 m/rad, the least acceleration's rollout spun the joints
+by whole turns). Afterwards the QP is solved ``iterations`` times per
 step (default 1: real-time iteration). The QP keeps every joint at every knot within
 ``trust`` [rad] of the linearisation point (:func:`with_trust`): the linearisation only
 holds near its point. (Until a135501 the QP was solved without these rows first and again
@@ -366,7 +373,8 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     if times[0] >= problem.trajectory.duration - TIME_EPS:
         Dq[:] = 0.0  # the motion is over: the posture is kept (module docstring)
     Dv = np.stack([np.zeros((n, n))] + [d[2] for d in derivatives])
-    G4 = Dv[:, :, None, :] * Bv[:K, None, :, None] + Dq[:, :, None, :] * Bp[:K, None, :, None]
+    G4 = (Dv[:, :, None, :] * Bv[:K, None, :, None]
+          + Dq[:, :, None, :] * Bp[:K, None, :, None])
     index = np.arange(K)
     G4[index, :, index, :] += M
     G = G_all = G4.reshape(size, size)
@@ -851,7 +859,7 @@ class MPC(Method):
         # the cold start's first linearisation point: the run of this local method from
         # the state ("mtnd", "mbpbr"), or "pinv", the least joint acceleration J^+; or
         # "best": from each of the three, the plan with the least predicted integral kept
-        cold_start: str = "pinv"
+        cold_start: str = "best"
         # [rad]: trust region, |q_j - qbar_j| <= trust at every knot (0: none)
         trust: float = 0.1
         # the robot's joint position and velocity limits at every knot (where it has them)
