@@ -261,36 +261,80 @@ def test_cold_start_follows_the_task(cold_start):
                                                - problem.reference(0.0)[0])
 
 
-def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch):
+@pytest.mark.parametrize("order", [(5.0, 1.0, 3.0), (1.0, 3.0, 2.0), (2.0, 3.0, 1.0)])
+def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     """``cold_start = "best"`` iterates from each of pinv, mtnd and mbpbr and keeps the
-    plan with the least predicted integral (unrelaxed first); a warm step has one start."""
-    from torquemin.methods.mpc import BEST_OF
+    plan with the least predicted integral, an unrelaxed one before a relaxed one (the
+    ranks are set here, so that the least is first, middle or last); a warm step has
+    one start."""
+    from torquemin.methods.mpc import BEST_OF, NumpyHorizon
 
     problem = load_scenario("planar4r").problem()
     snap = problem.robot.snapshot(problem.robot.q0, np.zeros(4))
-    ranks, plans = [], []
+    plans = []
     original = MPC._iterate
 
-    def recording(self, *args):
+    def ranked(self, *args):
         out = original(self, *args)
-        ranks.append(out[0])
+        i = len(plans)
         plans.append(out[3].copy())
-        return out
+        return ((False, 0.0, 0.0, order[i]),) + out[1:]
 
-    monkeypatch.setattr(MPC, "_iterate", recording)
+    monkeypatch.setattr(MPC, "_iterate", ranked)
     method = MPC(cold_start="best")
     method.step(problem, snap, 0.0)
-    assert len(ranks) == len(BEST_OF) == 3
-    best = min(range(3), key=lambda i: ranks[i])
+    assert len(plans) == len(BEST_OF) == 3
+    best = int(np.argmin(order))
+    assert not np.array_equal(plans[best], plans[(best + 1) % 3])  # distinct plans
     assert np.array_equal(method._memory.accelerations, plans[best])
-    alone = MPC(cold_start=BEST_OF[best])
-    alone.step(problem, snap, 0.0)
-    assert np.array_equal(alone._memory.accelerations, plans[best])
-    from torquemin.methods.mpc import NumpyHorizon
+    # a relaxed plan loses to an unrelaxed one, whatever its cost
+    plans.clear()
 
+    def relaxed_cheapest(self, *args):
+        out = original(self, *args)
+        i = len(plans)
+        plans.append(out[3].copy())
+        return ((i == best, 0.0, 0.0, order[i]),) + out[1:]
+
+    monkeypatch.setattr(MPC, "_iterate", relaxed_cheapest)
+    other = MPC(cold_start="best")
+    other.step(problem, snap, 0.0)
+    second = min((i for i in range(3) if i != best), key=lambda i: order[i])
+    assert np.array_equal(other._memory.accelerations, plans[second])
     _, starts, previous, _ = method._linearisation(NumpyHorizon(problem, method.params),
                                                    problem, snap, problem.dt)
     assert len(starts) == 1 and previous is not None  # a warm step: the shifted plan
+
+
+def test_the_posture_term_is_dropped_once_the_motion_is_over():
+    """At a step at or past the end of the motion the torque map has no dtau/dq term:
+    ``G = diag(M) + dtau/dqd (x) Bv``; before the end it has it (module docstring)."""
+    from torquemin.core.model import dynamics_derivatives
+
+    problem = vertical_problem()
+    robot, n = problem.robot, 3
+    rng = np.random.default_rng(4)
+    T = problem.trajectory.duration
+    for t, posture in ((T - 0.1, True), (T, False), (T + 0.2, False)):
+        q, qd = robot.q0 + 0.05 * rng.standard_normal(n), 0.2 * rng.standard_normal(n)
+        snap = robot.snapshot(q, qd)
+        times = knot_times(t, problem.dt, T, 0.025, 1, 3)
+        K = times.size - 1
+        nominal = rng.standard_normal((K, n))
+        hqp = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025)
+        Bv, Bp = condensed_maps(times)
+        qd_bar = qd + Bv @ nominal
+        q_bar = q + np.outer(times - t, qd) + Bp @ nominal
+        G = np.zeros((K * n, K * n))
+        for i in range(K):
+            M = robot.snapshot(q_bar[i], qd_bar[i]).M
+            G[i * n:(i + 1) * n, i * n:(i + 1) * n] += M
+            if i:
+                _, dq, dqd = dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
+                for l in range(i):
+                    block = dqd * Bv[i, l] + (dq * Bp[i, l] if posture else 0.0)
+                    G[i * n:(i + 1) * n, l * n:(l + 1) * n] += block
+        np.testing.assert_allclose(hqp.G, G, rtol=0, atol=1e-10 * np.abs(G).max())
 
 
 def test_shift_of_an_unchanged_grid_is_the_plan():
@@ -509,17 +553,20 @@ def test_a_nearly_free_joint_does_not_chatter():
     assert values["max_tracking_error"] < 1e-3
 
 
-def reversal_share(qdd):
-    """The share of steps on which each joint's acceleration change reverses its sign
-    (a period-2 oscillation reverses on every step)."""
-    change = np.sign(np.diff(qdd, axis=0))
-    return np.mean(change[1:] * change[:-1] < 0, axis=0)
+def reversal_share(qdd, least=0.01):
+    """The share of steps on which each joint's acceleration change reverses its sign,
+    both changes larger than ``least`` [rad/s^2] (a period-2 oscillation reverses on
+    every step; changes at rounding level are not counted)."""
+    change = np.diff(qdd, axis=0)
+    large = np.abs(change) > least
+    reverses = (np.sign(change[1:]) * np.sign(change[:-1]) < 0) & large[1:] & large[:-1]
+    return np.mean(reverses, axis=0)
 
 
 def test_the_proximal_term_damps_the_period_two_oscillation():
-    """With the torques linearised in the posture and no proximal term, every joint of
-    the xArm7 reversed its acceleration change on about half the steps of
-    ``xarm7_line`` (710-887 of 1,500); the default ``proximal_weight`` halves that."""
+    """With the torques linearised in the posture and no proximal term, the xArm7's
+    joints reversed their acceleration change (by more than 0.01 rad/s^2) on 15-43 % of
+    the steps of ``xarm7_line``; with the default ``proximal_weight`` on at most 1 %."""
     pytest.importorskip("pinocchio")
     problem = load_scenario("xarm7_line").problem()
     shares = {}
@@ -528,5 +575,5 @@ def test_the_proximal_term_damps_the_period_two_oscillation():
                           hold=0.5)
         assert result.error is None
         shares[weight] = reversal_share(result.qdd)
-    assert shares[0.0].min() > 0.4, shares
-    assert shares[0.1].max() < 0.35, shares
+    assert shares[0.0].max() > 0.3, shares
+    assert shares[0.1].max() < 0.05, shares

@@ -19,8 +19,9 @@ pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="no compiled kerne
 
 from torquemin.core.model import limits_of  # noqa: E402
 from torquemin.methods.mpc import (MPC, CompiledHorizon, ahead_limit_rows,  # noqa: E402
-                                   horizon_qp, knot_times, reference_breakpoints,
-                                   regularised, shifted_nominal, trust_rows)
+                                   horizon_qp, knot_times, proximal_weight,
+                                   reference_breakpoints, regularised, shifted_nominal,
+                                   trust_rows)
 
 ARRAYS = ("H", "f", "C", "lower", "upper", "G", "w", "tube_E", "tube_e0", "tube_radius")
 
@@ -99,8 +100,8 @@ def test_compiled_horizon_equals_the_numpy_build(scenario, planar, rng):
                                            variant.tube, variant.tube_sides,
                                            variant.tube_margin, spacing, block_first, rate,
                                            previous, tuple(jumps)),
-                                variant.acceleration_weight, variant.proximal_weight,
-                                nominal)
+                                variant.acceleration_weight,
+                                proximal_weight(variant, previous), nominal)
                         for name in ARRAYS:
                             a, b = getattr(fast, name), getattr(ref, name)
                             assert a.shape == b.shape, (name, t)

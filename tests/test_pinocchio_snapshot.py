@@ -117,5 +117,6 @@ def test_models_along_refuses_more_accelerations_than_states(rng):
     robot = installed_robot("panda")
     q = np.tile(robot.q0, (3, 1))
     assert robot.models_along(q, np.zeros_like(q), np.zeros((0, 7)))[0].shape == (0, 7, 7)
-    with pytest.raises(ValueError, match="accelerations"):
-        robot.models_along(q, np.zeros_like(q), np.zeros((4, 7)))
+    for bad in (np.zeros((4, 7)), np.zeros((2, 6)), np.zeros(7)):
+        with pytest.raises(ValueError, match="accelerations"):
+            robot.models_along(q, np.zeros_like(q), bad)

@@ -1460,9 +1460,11 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
                    acceleration_weight, proximal_weight):
     """:func:`torquemin.methods.mpc.horizon_qp` (without the trust region) for a planar
     arm and a plain line, the model at the knots by :func:`planar_model`, ``(M0, S0,
-    g0)`` the snapshot's, with the acceleration term of
-    :func:`torquemin.methods.mpc.regularised` (``acceleration_weight``; 0: none): the
-    model along the linearisation point here, the QP by :func:`mpc_assemble`."""
+    g0)`` the snapshot's, with the acceleration and proximal terms of
+    :func:`torquemin.methods.mpc.regularised` (``acceleration_weight``,
+    ``proximal_weight``; 0: none): the model along the linearisation point and the
+    inverse dynamics' derivatives there (:func:`_planar_derivatives_into`), the QP by
+    :func:`mpc_assemble`."""
     n = q.size
     m = 2
     K = times.size - 1

@@ -44,7 +44,7 @@ The model is linearised about the previous step's solution shifted to the new kn
   point was not the horizon's optimum. Started from the whole-motion optimum itself, the
   Panda's run (1 mm tube) went back to 710 N^2 m^2 s against the optimum's 468; with the
   derivatives it costs 573 (and 498 from the optimum: what is left is the self-motion
-  the cold start finds), the xArm7's 207 instead of 540 (optimum 197.5). Once the motion
+  the cold start finds), the xArm7's 202 instead of 540 (optimum 197.5). Once the motion
   is over the posture term is dropped (``dtau/dq = 0`` at a step at or past the end):
   with it the plan crept along the self-motion through the hold, towards less gravity
   inside the tube (the xArm7 at 0.012 rad/s after 0.5 s), since rest is asked only at
@@ -69,11 +69,13 @@ tube row active; its torque costs next to nothing, so nothing else decided where
 
 The proximal term ``sum_i D_i rho ||a_i - abar_i||^2`` (``rho`` is ``proximal_weight``
 times the same curvature) is zero at a fixed point, so it does not move the plan the
-iteration converges to; it damps the one QP step per control step. With the
-derivatives and without it, every joint of the xArm7 reversed its acceleration change
-on 710-887 of 1,500 steps (a period-2 oscillation of the real-time iteration; the
-Panda's wrist by 3 rad/s^2 every other step), and two runs that differed by rounding
-drifted 1e-4 rad apart; with 0.1, on 252-478, at 206.7 against 212.9 N^2 m^2 s.
+iteration converges to; it damps the one QP step per control step (on warm steps only:
+a cold start's iterations run undamped to their plan, :func:`proximal_weight`). With the
+derivatives and without it, the xArm7's joints reversed their acceleration change (by
+more than 0.01 rad/s^2) on 15-43 % of the 1,500 steps (a period-2 oscillation of the
+real-time iteration; the Panda's wrist by 3 rad/s^2 every other step), and two runs
+that differed by rounding drifted 1e-4 rad apart; with 0.1, on at most 1 %, at 202.0
+against 212.9 N^2 m^2 s.
 
 The tube ``||f(q) - x_d|| <= tube`` (a 2-norm, as in the optimum) is replaced by a polygon
 inside it, so the problem stays a QP: for a planar task (m = 2) the regular polygon with
@@ -94,12 +96,13 @@ iterations), starting from the arm following the task (``cold_start``;
 motion away from the tube): with the least joint acceleration (``"pinv"``), under a
 local method (``"mtnd"``, ``"mbpbr"``), or, by default (``"best"``), from each of the
 three, keeping the plan whose predicted integral ``sum_i D_i ||tau_i||^2`` is least
-(an unrelaxed one first). Each start leads the local search to its own branch of the
-self-motion. On ``panda_line`` (1 mm tube) the three plans predicted 489, 413 and 431
+(an unrelaxed one first; of relaxed ones, the least rest slack, then task slack, first).
+Each start leads the local search to its own branch of the
+self-motion. On ``panda_line`` (1 mm tube) the three plans predicted 490, 410 and 427
 N^2 m^2 s after their ten iterations and the closed loops cost 573, 466 and 498, in
 the same order; on the vertical arm's study of seed 31337 (60 motions, all feasible)
-``"best"`` met the goal on all at a median 1.004 times the optimum (p95 1.018, worst
-1.06), ``"pinv"`` at 1.004 (p95 1.37, worst 2.90). (Before the torque derivatives the
+``"best"`` met the goal on all at a median 1.003 times the optimum (p95 1.018, worst
+1.06), ``"pinv"`` at 1.003 (p95 1.37, worst 2.90). (Before the torque derivatives the
 predicted integral did not rank the runs: it picked the worse one on the Panda and the
 xArm7.) A start whose rollout leaves the finite numbers is skipped (near a
 singularity, sigma_min(J) 0.2 m/rad, the least acceleration's rollout spun the joints
@@ -610,6 +613,14 @@ def regularised(hqp: HorizonQP, weight: float, proximal: float = 0.0,
     return replace(hqp, H=hqp.H + np.diag((weight + proximal) * share), f=f)
 
 
+def proximal_weight(params: Any, previous_torque: np.ndarray | None) -> float:
+    """The proximal term's weight of a step's QPs: ``params.proximal_weight`` on a warm
+    step (``previous_torque`` given), 0 at a cold start, whose iterations should reach
+    the plan they converge to undamped (with the term, ``short``'s cold start moved
+    1.1e-4 rad after its 10 QPs instead of converging in 9)."""
+    return float(params.proximal_weight) if previous_torque is not None else 0.0
+
+
 def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
     """The rows of ``hqp`` the first QP solve starts with (a bool mask,
     :func:`~torquemin.methods.qp.solve_qp_screened`): those whose value at ``guess``
@@ -955,12 +966,14 @@ class MPC(Method):
         if self._continues(problem, t):
             return (times, [horizon.shifted(times, mem.times, mem.accelerations)],
                     mem.torque, self.params.iterations)
+        followers = self.followers()
         starts = [nominal for nominal in (following_nominal(problem, snap, times, follower)
-                                          for follower in self.followers())
+                                          for follower in followers)
                   if nominal is not None]
         if not starts:  # the rollouts ran away: the bounded preview's (its torques stay
             # in the box, so its run stays finite; MTND's ran away too, on the Panda)
-            nominal = following_nominal(problem, snap, times, MBPBR())
+            tried = any(isinstance(follower, MBPBR) for follower in followers)
+            nominal = None if tried else following_nominal(problem, snap, times, MBPBR())
             starts = [nominal if nominal is not None
                       else np.zeros((times.size - 1, snap.q.size))]
         return times, starts, None, self.params.cold_iterations
@@ -1046,7 +1059,7 @@ class MPC(Method):
         best: tuple | None = None
         for start in starts:
             plan = self._iterate(horizon, snap, times, start, previous, jumps, iterations,
-                                 rest_first, warm)
+                                 rest_first, warm, len(starts) > 1)
             if best is None or plan[0] < best[0]:
                 best = plan
         assert best is not None
@@ -1067,13 +1080,15 @@ class MPC(Method):
     def _iterate(self, horizon: "NumpyHorizon | CompiledHorizon", snap: Snapshot,
                  times: np.ndarray, nominal: np.ndarray, previous: np.ndarray | None,
                  jumps: np.ndarray, iterations: int, rest_first: bool,
-                 warm: np.ndarray | None) -> tuple:
+                 warm: np.ndarray | None, ranked: bool = True) -> tuple:
         """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
         [rad/s^2], each about the last one's plan, until the plan moves less than
         :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers)``, the
-        plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, the plan's predicted
-        integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s]) to choose between cold starts,
-        ``multipliers`` the next step's warm start (``None`` after a relaxed QP)."""
+        plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, its largest rest
+        slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's predicted
+        integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite) to choose
+        between cold starts (with ``ranked``; else the integral 0), ``multipliers`` the
+        next step's warm start (``None`` after a relaxed QP)."""
         p, n = self.params, snap.q.size
         for _ in range(iterations):
             # the trust region in the one QP: where the plan stays inside it, its rows
@@ -1088,8 +1103,15 @@ class MPC(Method):
             if moved < COLD_TOLERANCE:
                 break
         relaxed = sol.status == Status.INFEASIBLE_RELAXED
-        cost = float(np.diff(times) @ np.sum(hqp.torques(sol.z) ** 2, axis=1))
-        return (relaxed, cost), sol, hqp, nominal, warm
+        cost = 0.0
+        if ranked:
+            cost = float(np.diff(times) @ np.sum(hqp.torques(sol.z) ** 2, axis=1))
+            cost = cost if math.isfinite(cost) else math.inf
+        # relaxed plans: the one nearest rest, then the task, first (their torque
+        # integral leaves out what the slack costs)
+        slack = ((float(np.abs(sol.rest_slack).max(initial=0.0)),
+                  float(np.abs(sol.task_slack).max(initial=0.0))) if relaxed else (0.0, 0.0))
+        return (relaxed, *slack, cost), sol, hqp, nominal, warm
 
 
 class NumpyHorizon:
@@ -1145,7 +1167,7 @@ class NumpyHorizon:
                                       p.tube_sides, p.tube_margin, p.knot_spacing,
                                       p.block_first, p.torque_rate, previous_torque,
                                       tuple(jumps)), p.acceleration_weight,
-                           p.proximal_weight, nominal)
+                           proximal_weight(p, previous_torque), nominal)
 
     def complete(self, hqp: HorizonQP, snap: Snapshot, limits: bool,
                  nominal: np.ndarray) -> HorizonQP:
@@ -1313,7 +1335,7 @@ class CompiledHorizon:
                 self.displacement, self.duration, self.kind, self.lower, self.upper, Dt,
                 apothem, p.tube, p.tube_margin, p.knot_spacing, p.block_first,
                 p.torque_rate, has_previous, previous, jumps, TIME_EPS, EQUALITY,
-                p.acceleration_weight, p.proximal_weight)
+                p.acceleration_weight, proximal_weight(p, previous_torque))
         else:
             Ms, Dqs, Dvs, taus, Js, ebar = self._model_along(snap, times, nominal)
             built = self.kernels.mpc_assemble(
@@ -1321,7 +1343,7 @@ class CompiledHorizon:
                 ebar, nominal, times, self.duration, self.lower,
                 self.upper, Dt, apothem, p.tube, p.tube_margin, p.knot_spacing,
                 p.block_first, p.torque_rate, has_previous, previous, jumps, TIME_EPS,
-                EQUALITY, p.acceleration_weight, p.proximal_weight)
+                EQUALITY, p.acceleration_weight, proximal_weight(p, previous_torque))
         H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = built
         return HorizonQP(times=times, H=H, f=f, C=C, lower=lower, upper=upper, sense=sense,
                          G=G, w=w, block_rows=int(nb), rest_rows=int(nr), box_rows=int(ng),
@@ -1341,8 +1363,8 @@ class CompiledHorizon:
         q_bar = snap.q + np.outer(times - times[0], snap.qd) + Bp @ nominal
         zero, zeros = np.zeros((1, n, n)), np.zeros((1, n))
         along = getattr(robot, "models_along", None)
-        if along is not None:  # a Pinocchio robot: no Snapshot per knot (on panda_line
-            # at t = 0.3 s, 21 intervals: 359 us instead of 513, the same bits)
+        if along is not None:  # a Pinocchio robot: one computeRNEADerivatives per knot,
+            # no Snapshot per knot
             M1, Dq1, Dv1, tau1, Js, xs = along(q_bar[1:], qd_bar[1:], nominal[1:])
             Ms = np.concatenate([snap.M[None], M1])
         else:

@@ -493,10 +493,11 @@ class PinocchioRobot:
         (:func:`torquemin.kernels.enabled`); ``0 <= d <= r``."""
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
-        qdd = np.ascontiguousarray(qdd, dtype=float).reshape(-1, q.shape[1])
+        qdd = np.ascontiguousarray(qdd, dtype=float)
+        if qdd.ndim != 2 or qdd.shape[1] != q.shape[1] or qdd.shape[0] > len(q):
+            raise ValueError(f"accelerations must be (d, {q.shape[1]}) with d <= {len(q)}, "
+                             f"got shape {qdd.shape}")
         dynamics = qdd.shape[0]
-        if dynamics > len(q):
-            raise ValueError(f"at most {len(q)} rows of accelerations, got {dynamics}")
         pin, model, data, views, fid = self._pin, self._model, self._data, self._views, \
             self._frame_id
         rows, n, m = q.shape[0], views.n, views.m
