@@ -537,22 +537,6 @@ def test_regularised_adds_the_acceleration_and_proximal_terms():
     np.testing.assert_allclose(extra_gradient, 0.0, atol=1e-12 * np.abs(hqp.f).max())
 
 
-def test_a_nearly_free_joint_does_not_chatter():
-    """The xArm7's last joint costs almost no torque (1.4e-4 kg m^2): with
-    ``acceleration_weight = 0`` its acceleration flipped by about 1,000 rad/s^2 every step
-    of ``xarm7_line``; with the default the median flip is below 1 rad/s^2 and the arm
-    ends at rest."""
-    pytest.importorskip("pinocchio")
-    problem = load_scenario("xarm7_line").problem()
-    result = simulate(problem, make_method("mpc", tube=0.001), hold=0.5)
-    assert result.error is None
-    assert np.median(np.abs(np.diff(result.qdd[:, -1]))) < 1.0
-    values = metrics(result)
-    assert values["steps_over_any_limit"] == 0
-    assert values["final_joint_speed_norm"] < 1e-6
-    assert values["max_tracking_error"] < 1e-3
-
-
 def reversal_share(qdd, least=0.01):
     """The share of steps on which each joint's acceleration change reverses its sign,
     both changes larger than ``least`` [rad/s^2] (a period-2 oscillation reverses on
@@ -563,17 +547,25 @@ def reversal_share(qdd, least=0.01):
     return np.mean(reverses, axis=0)
 
 
-def test_the_proximal_term_damps_the_period_two_oscillation():
-    """With the torques linearised in the posture and no proximal term, the xArm7's
-    joints reversed their acceleration change (by more than 0.01 rad/s^2) on 15-43 % of
-    the steps of ``xarm7_line``; with the default ``proximal_weight`` on at most 1 %."""
+def test_a_nearly_free_joint_does_not_chatter():
+    """The xArm7's last joint costs almost no torque (1.4e-4 kg m^2): with
+    ``acceleration_weight = 0`` its acceleration flipped by about 1,000 rad/s^2 every step
+    of ``xarm7_line``; with the default the median flip is below 1 rad/s^2 and the arm
+    ends at rest. And with the torques linearised in the posture but no proximal term,
+    its joints reversed their acceleration change (by more than 0.01 rad/s^2) on 15-43 %
+    of the steps; with the default ``proximal_weight`` on at most 1 %."""
     pytest.importorskip("pinocchio")
     problem = load_scenario("xarm7_line").problem()
-    shares = {}
-    for weight in (0.0, 0.1):
-        result = simulate(problem, make_method("mpc", tube=0.001, proximal_weight=weight),
-                          hold=0.5)
-        assert result.error is None
-        shares[weight] = reversal_share(result.qdd)
-    assert shares[0.0].max() > 0.3, shares
-    assert shares[0.1].max() < 0.05, shares
+    result = simulate(problem, make_method("mpc", tube=0.001), hold=0.5)
+    assert result.error is None
+    assert np.median(np.abs(np.diff(result.qdd[:, -1]))) < 1.0
+    values = metrics(result)
+    assert values["steps_over_any_limit"] == 0
+    assert values["final_joint_speed_norm"] < 1e-6
+    assert values["max_tracking_error"] < 1e-3
+    assert reversal_share(result.qdd).max() < 0.05
+    # (from the one start the default keeps here: the oscillation is the warm steps')
+    undamped = simulate(problem, make_method("mpc", tube=0.001, proximal_weight=0.0,
+                                             cold_start="pinv"), hold=0.5)
+    assert undamped.error is None
+    assert reversal_share(undamped.qdd).max() > 0.3

@@ -97,8 +97,8 @@ motion away from the tube): with the least joint acceleration (``"pinv"``), unde
 local method (``"mtnd"``, ``"mbpbr"``), or, by default (``"best"``), from each of the
 three, keeping the plan whose predicted integral ``sum_i D_i ||tau_i||^2`` is least
 (an unrelaxed one first; of relaxed ones, the least rest slack, then task slack, first).
-Each start leads the local search to its own branch of the
-self-motion. On ``panda_line`` (1 mm tube) the three plans predicted 490, 410 and 427
+Each start leads the local search to its own branch of the self-motion. On
+``panda_line`` (1 mm tube) the three plans predicted 490, 410 and 427
 N^2 m^2 s after their ten iterations and the closed loops cost 573, 466 and 498, in
 the same order; on the vertical arm's study of seed 31337 (60 motions, all feasible)
 ``"best"`` met the goal on all at a median 1.003 times the optimum (p95 1.018, worst
