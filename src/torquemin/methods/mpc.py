@@ -370,18 +370,14 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     # the torque of interval i linearised about the plan in all its arguments,
     # tau_i = tau_bar_i + M_i (a_i - abar_i) + dtau/dqd_i (qd_i - qdbar_i)
     # + dtau/dq_i (q_i - qbar_i), the knot states linear in z (module docstring)
-    derivatives = [dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
-                   for i in range(1, K)]
-    Dq = np.stack([np.zeros((n, n))] + [d[1] for d in derivatives])
+    tau_bar, Dq, Dv = derivatives_along(robot, q_bar, qd_bar, nominal)
     if times[0] >= problem.trajectory.duration - TIME_EPS:
         Dq[:] = 0.0  # the motion is over: the posture is kept (module docstring)
-    Dv = np.stack([np.zeros((n, n))] + [d[2] for d in derivatives])
     G4 = (Dv[:, :, None, :] * Bv[:K, None, :, None]
           + Dq[:, :, None, :] * Bp[:K, None, :, None])
     index = np.arange(K)
     G4[index, :, index, :] += M
     G = G_all = G4.reshape(size, size)
-    tau_bar = np.stack([np.zeros(n)] + [d[0] for d in derivatives])
     w = (tau_bar - (G @ nominal.ravel()).reshape(K, n)).ravel()
     w[:n] = snap.n  # the first interval's torque is exact: tau_0 = M_k a_0 + n_k
     weight = np.repeat(D, n)
@@ -459,6 +455,19 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
                     box_rows=G.shape[0],
                     tube_D=Dt, tube_E=E, tube_e0=e0, tube_radius=radius)
     return with_trust(hqp, nominal, trust) if trust > 0 else hqp
+
+
+def derivatives_along(robot: Any, q_bar: np.ndarray, qd_bar: np.ndarray,
+                      nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(tau, dtau_dq, dtau_dqd)`` (K, n), (K, n, n), (K, n, n): the inverse dynamics
+    and its derivatives (:func:`dynamics_derivatives`) at knots 1..K-1 of the plan
+    (``q_bar``, ``qd_bar`` (K + 1, n) [rad, rad/s], its accelerations ``nominal`` (K, n)
+    [rad/s^2]); row 0 zeros (the first interval's torque is exact, never linearised)."""
+    K, n = nominal.shape
+    tau, dq, dqd = np.zeros((K, n)), np.zeros((K, n, n)), np.zeros((K, n, n))
+    for i in range(1, K):
+        tau[i], dq[i], dqd[i] = dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
+    return tau, dq, dqd
 
 
 def braking_capacity(snap: Snapshot, robot: Any) -> np.ndarray:
@@ -1361,23 +1370,20 @@ class CompiledHorizon:
         Bv, Bp = self.kernels.mpc_condensed_maps(times)
         qd_bar = snap.qd + Bv @ nominal
         q_bar = snap.q + np.outer(times - times[0], snap.qd) + Bp @ nominal
-        zero, zeros = np.zeros((1, n, n)), np.zeros((1, n))
         along = getattr(robot, "models_along", None)
         if along is not None:  # a Pinocchio robot: one computeRNEADerivatives per knot,
             # no Snapshot per knot
             M1, Dq1, Dv1, tau1, Js, xs = along(q_bar[1:], qd_bar[1:], nominal[1:])
             Ms = np.concatenate([snap.M[None], M1])
+            zero, zeros = np.zeros((1, n, n)), np.zeros((1, n))
+            Dqs, Dvs = np.concatenate([zero, Dq1]), np.concatenate([zero, Dv1])
+            taus = np.concatenate([zeros, tau1])
         else:
             snaps = [robot.snapshot(q_bar[j], qd_bar[j]) for j in range(1, K + 1)]
             Ms = np.stack([snap.M] + [s.M for s in snaps[:K - 1]])
-            derivatives = [dynamics_derivatives(robot, q_bar[i], qd_bar[i], nominal[i])
-                           for i in range(1, K)]
-            tau1, Dq1, Dv1 = (np.array([d[k] for d in derivatives]).reshape(-1, *shape)
-                              for k, shape in ((0, (n,)), (1, (n, n)), (2, (n, n))))
+            taus, Dqs, Dvs = derivatives_along(robot, q_bar, qd_bar, nominal)
             Js = np.ascontiguousarray(np.stack([s.J for s in snaps]), dtype=np.float64)
             xs = [s.x for s in snaps]
-        Dqs, Dvs = np.concatenate([zero, Dq1]), np.concatenate([zero, Dv1])
-        taus = np.concatenate([zeros, tau1])
         positions = getattr(problem.trajectory, "positions", None)
         desired = (positions(times[1:]) if positions is not None
                    else [problem.reference(tj)[0] for tj in times[1:]])
