@@ -62,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hold", type=float, default=0.5, help="[s] after the motion")
     args = parser.parse_args(argv)
     trees = {"this": HERE, "other": args.other.resolve() / "src"}
+    if not (trees["other"] / "torquemin").is_dir():
+        # Without this check the child imports the installed torquemin instead, and the
+        # two "trees" silently time the same code.
+        parser.error(f"--other: {trees['other']} holds no torquemin package; give the "
+                     "checkout's root, not its src/")
     print(load_line("before"))
     print("| scenario | method | control step this [us] | other [us] | this / other | "
           "step this [us] | other [us] | integral this | other |")

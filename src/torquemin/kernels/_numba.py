@@ -1109,9 +1109,10 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     ``knot_args`` = (dt, duration, knot_spacing, rest_knots, min_intervals,
     first_spacing, far_spacing, near_span, growth, eps); ``tube_args`` = (tube,
     tube_margin, knot_spacing, torque_rate, acceleration_weight, proximal_weight).
-    Returns ``(times, z,
-    lam, exitflag, first_active, G, w)``; the caller takes the step only where
-    ``exitflag`` is optimal (1, 2 or 4) and else makes it the long way (relaxed QP)."""
+    Returns ``(times, z, lam, exitflag, first_active, tau, tau_future)``, ``tau`` =
+    ``M0 z_0 + S0 qd + g0`` the step's torque and ``tau_future`` the plan's torque at the
+    next knot [N m]; the caller takes the step only where ``exitflag`` is optimal (1, 2
+    or 4) and else makes it the long way (relaxed QP)."""
     dt, duration, spacing, rest_knots, min_intervals = (knot_args[0], knot_args[1],
                                                         knot_args[2], knot_args[3],
                                                         int(knot_args[4]))
@@ -1153,7 +1154,18 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
     for i in range(nb + nr, nb + nr + n):
         if abs(lam[i]) > active_multiplier * scale:
             first_active = True
-    return times, z, lam, flag, first_active, G, w
+    tau = np.empty(n)
+    tau_future = np.empty(n)
+    for a in range(n):
+        v = g0[a]
+        for b in range(n):
+            v += M0[a, b] * z[b] + S0[a, b] * qd[b]
+        tau[a] = v
+        u = w[n + a]
+        for c in range(size):
+            u += G[n + a, c] * z[c]
+        tau_future[a] = u
+    return times, z, lam, flag, first_active, tau, tau_future
 
 
 @njit(cache=True)

@@ -1028,25 +1028,24 @@ class MPC(Method):
         n = snap.q.size
         Dt, apothem = horizon.tube(2)
         warm = mem.multipliers if mem.multipliers is not None else np.zeros(0)
-        times, z, lam, flag, first_active, G, w = horizon.kernels.mpc_planar_step(
-            float(t), np.ascontiguousarray(snap.q, dtype=np.float64),
-            np.ascontiguousarray(snap.qd, dtype=np.float64), np.ascontiguousarray(snap.M),
-            np.ascontiguousarray(snap.S), np.ascontiguousarray(snap.g), mem.times,
-            np.ascontiguousarray(mem.accelerations), horizon.knot_args, horizon.arm,
-            horizon.start, horizon.displacement, horizon.kind, horizon.lower,
+        contiguous = np.ascontiguousarray
+        times, z, lam, flag, first_active, tau, tau_future = horizon.kernels.mpc_planar_step(
+            float(t), contiguous(snap.q, dtype=np.float64),
+            contiguous(snap.qd, dtype=np.float64), contiguous(snap.M), contiguous(snap.S),
+            contiguous(snap.g), mem.times, contiguous(mem.accelerations), horizon.knot_args,
+            horizon.arm, horizon.start, horizon.displacement, horizon.kind, horizon.lower,
             horizon.upper, Dt, apothem, horizon.tube_args, p.block_first, True,
-            np.ascontiguousarray(mem.torque, dtype=np.float64), horizon.jumps(breakpoints),
-            np.asarray(breakpoints, dtype=np.float64), EQUALITY, p.trust, SCREEN_BAND, warm,
+            contiguous(mem.torque, dtype=np.float64), horizon.jumps(breakpoints),
+            horizon.breakpoint_array(breakpoints), EQUALITY, p.trust, SCREEN_BAND, warm,
             binding.address, binding.settings, ACTIVE, LOWER, PRIMAL_TOL, ACTIVE_MULTIPLIER,
             binding.linalg)
         if flag not in OPTIMAL_FLAGS:
             return None
         qdd = z[:n].copy()
-        tau = snap.M @ qdd + snap.n
         mem.t, mem.times, mem.accelerations = t, times, z.reshape(-1, n)
         mem.torque, mem.multipliers, mem.slack = tau, lam, 0.0
         return Step(qdd=qdd, tau=tau, status=Status.BOUND_ACTIVE if first_active else Status.OK,
-                    tau_future=G[n:2 * n] @ z + w[n:2 * n], task_slack=np.zeros(2))
+                    tau_future=tau_future, task_slack=np.zeros(2))
 
     def _step(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
               snap: Snapshot, t: float) -> Step:
@@ -1263,12 +1262,20 @@ class CompiledHorizon:
             self._jumps = np.array([*breakpoints, self.duration], dtype=np.float64)
         return self._jumps
 
+    def breakpoint_array(self, breakpoints: Sequence[float]) -> np.ndarray:
+        """``breakpoints`` [s] as an array (kept from the last call while
+        ``breakpoints`` is the same)."""
+        if getattr(self, "_breakpoints_of", None) is not breakpoints:
+            self._breakpoints_of = breakpoints
+            self._breakpoint_array = np.array(breakpoints, dtype=np.float64)
+        return self._breakpoint_array
+
     def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
         p = self.params
         return self.kernels.mpc_knot_times(
             float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
-            p.min_intervals, np.asarray(breakpoints, dtype=np.float64), p.first_spacing,
+            p.min_intervals, self.breakpoint_array(breakpoints), p.first_spacing,
             p.far_spacing, p.near_span, KNOT_GROWTH, TIME_EPS)
 
     def shifted(self, times: np.ndarray, plan_times: np.ndarray,
