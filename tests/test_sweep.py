@@ -214,6 +214,34 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
     assert (third.skipped, third.computed) == (15, 0)
 
 
+def test_rows_of_other_code_are_kept_but_named(tmp_path, monkeypatch, capsys):
+    """A run id does not change with the code, so a resumed sweep reuses rows that older
+    code computed: each row carries the code fingerprint, and a resume or a summary
+    over rows of other code says so in one line."""
+    from torquemin._version import code_fingerprint
+    from torquemin.sweeps import sweep
+    from torquemin.sweeps.summarize import summarize
+
+    study = small()
+    out = tmp_path / "out"
+    run_sweep(study, out, workers=0, max_runs=3, progress=False)
+    assert {row["code"] for row in rows_by_id(out).values()} == {code_fingerprint()}
+    assert "other torquemin code" not in capsys.readouterr().err
+    assert not any("other torquemin code" in w for w in summarize(out, figures=False).warnings)
+
+    monkeypatch.setattr(sweep, "code_fingerprint", lambda: "0" * 12)  # "the code changed"
+    again = run_sweep(study, out, workers=0, max_runs=2, progress=False)
+    assert (again.skipped, again.computed) == (3, 2)  # kept, not recomputed
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(
+        f"warning: 3 of the 3 finished runs in {out} were computed by other torquemin "
+        "code (this code is 000000000000;")
+    codes = sorted(row["code"] for row in rows_by_id(out).values())
+    assert codes == ["0" * 12] * 2 + [code_fingerprint()] * 3
+    warnings = [w for w in summarize(out, figures=False).warnings if "other torquemin" in w]
+    assert len(warnings) == 1 and warnings[0].startswith("warning: 3 of the 5 finished runs")
+
+
 class Failing(MTND):
     """MTND that raises on purpose for damping = 5 (a stand-in for a breakdown)."""
 

@@ -49,7 +49,7 @@ import numpy as np
 from torquemin._files import atomic_output, read_text, write_atomic
 from torquemin._threads import THREAD_VARIABLES
 from torquemin._optional import require
-from torquemin._version import __version__
+from torquemin._version import __version__, code_fingerprint
 from torquemin.core.metrics import metrics
 from torquemin.core.problem import Problem
 from torquemin.core.result import Result
@@ -126,7 +126,8 @@ def execute_run(task: dict) -> dict:
     """Run one task; never raises for a failing run: returns ``{"row", "result"}`` where
     ``row`` holds the metrics (or the error) and ``result`` the Result if kept."""
     motion = Motion(**task["motion"])
-    row = {"run_id": task["run_id"], "host": socket.gethostname(), "version": __version__}
+    row = {"run_id": task["run_id"], "host": socket.gethostname(), "version": __version__,
+           "code": code_fingerprint()}
     start = time.perf_counter()
     result = None
     try:
@@ -268,9 +269,16 @@ class ResultsFolder:
         return target
 
     def finished_ids(self, warn: Callable[[str], None] | None = None) -> set[str]:
-        """The run ids in ``runs/``. An unreadable part is moved to ``quarantine/``
-        with a one-line warning (``warn``, default stderr), so its runs are redone."""
-        ids: set[str] = set()
+        """The run ids in ``runs/`` (see :meth:`finished_codes`)."""
+        return set(self.finished_codes(warn))
+
+    def finished_codes(self, warn: Callable[[str], None] | None = None
+                       ) -> dict[str, str | None]:
+        """Each run id in ``runs/`` with the :func:`~torquemin._version.code_fingerprint`
+        of the code that computed it (None in rows written before the column existed).
+        An unreadable part is moved to ``quarantine/`` with a one-line warning
+        (``warn``, default stderr), so its runs are redone."""
+        codes: dict[str, str | None] = {}
         for part in self.parts():
             try:
                 table = self.read_part(part)
@@ -279,8 +287,12 @@ class ResultsFolder:
                 (warn or _warn)(f"warning: {part} is damaged ({exc.reason}); moved to "
                                 f"{moved}, its runs are computed again")
                 continue
-            ids.update(table.column("run_id").to_pylist())
-        return ids
+            ids = table.column("run_id").to_pylist()
+            code = (table.column("code").to_pylist() if "code" in table.column_names
+                    else [None] * len(ids))
+            for run_id, value in zip(ids, code):
+                codes.setdefault(run_id, value)  # the first written wins, as in table()
+        return codes
 
     def write_part(self, rows: list[dict]) -> Path:
         """Write ``rows`` as one new part, atomically."""
@@ -376,6 +388,21 @@ class FolderLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def other_code_warning(codes: Any, where: Path, fate: str) -> str | None:
+    """One line when some of the finished rows' ``codes`` (their code fingerprints)
+    are not this code's: the run ids do not change with the code, so such rows would be
+    reused silently. None when every row is this code's."""
+    codes = list(codes)
+    current = code_fingerprint()
+    other = sum(code != current for code in codes)
+    if not other:
+        return None
+    return (f"warning: {other} of the {len(codes)} finished runs in {where} were computed "
+            f"by other torquemin code (this code is {current}; rows carry theirs in the "
+            f"'code' column); they are {fate}: sweep into a new folder to compute them "
+            "with this code")
 
 
 def _warn(message: str) -> None:
@@ -658,7 +685,11 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         lock = folder.lock()
         folder.claim(study)
         folder.remove_temporaries()
-        done_ids = folder.finished_ids()
+        done_codes = folder.finished_codes()
+        done_ids = set(done_codes)
+        stale = other_code_warning(done_codes.values(), folder.path, "kept, not recomputed")
+        if stale:
+            _warn(stale)
         bar = _progress_bar(total, min(len(done_ids), total), study.name, progress)
         queue = study.indexed_runs()
         submitted = 0
