@@ -93,8 +93,26 @@ QUICK_STATES_METHOD = "mtnd"
 def states_of(problem, name: str, steps: int | None):
     """The states of the method's own closed loop on the scenario as ``(t, q, qd)``;
     with ``steps``, that many states spread over the motion of
-    :data:`QUICK_STATES_METHOD`'s closed loop."""
-    run = tm.simulate(problem, tm.make_method(name if steps is None else QUICK_STATES_METHOD))
+    :data:`QUICK_STATES_METHOD`'s closed loop (simulated once per problem)."""
+    if steps is None:
+        return _states(problem, name, None)
+    return _states(problem, QUICK_STATES_METHOD, steps)
+
+
+#: (problem, method, steps) -> states, by the problem's identity (a Problem holds arrays
+#: and is not hashable); the problem is kept in the value so that its id stays its own.
+_STATES: dict[tuple[int, str, int | None], tuple] = {}
+
+
+def _states(problem, name: str, steps: int | None):
+    key = (id(problem), name, steps)
+    if key not in _STATES:
+        _STATES[key] = (problem, _simulated_states(problem, name, steps))
+    return _STATES[key][1]
+
+
+def _simulated_states(problem, name: str, steps: int | None):
+    run = tm.simulate(problem, tm.make_method(name))
     idx = np.arange(run.steps)
     if steps is not None and steps < run.steps:
         idx = np.linspace(0, run.steps - 1, steps).round().astype(int)

@@ -199,16 +199,27 @@ class NotPlanar:
 
 def test_robot_agnostic_paths_match_reference():
     """On a robot that is not a PlanarArm the compiled linear algebra (MTN family, MBP,
-    the interval minimiser of PTR) still reproduces the numpy reference closed loop."""
+    the interval minimiser of PTR, mpc's horizon) still reproduces the numpy reference
+    closed loop."""
     base = tm.load_scenario("short").problem()
     problem = tm.Problem(robot=NotPlanar(base.robot), trajectory=base.trajectory,
                          dt=base.dt, kp=base.kp, kd=base.kd)
+    # mpc's reference path took 14 s of this test on the whole of short: it runs the
+    # first half of short's time on a line of a quarter of its length (the same peak
+    # acceleration)
+    line = base.trajectory
+    shorter = tm.Problem(robot=problem.robot, dt=base.dt, kp=base.kp, kd=base.kd,
+                      trajectory=tm.BangBangLine(start=line.start,
+                                                 displacement=0.25 * line.displacement,
+                                                 duration=0.5 * line.duration))
     for name in FAST_METHODS:
+        run_on = shorter if name == "mpc" else problem
         method = tm.make_method(name)
-        assert planar_line_context(problem) is None
-        fast = tm.simulate(problem, method)
+        assert planar_line_context(run_on) is None
+        fast = tm.simulate(run_on, method)
+        assert fast.error is None, name
         with kernels.reference_path():
-            ref = tm.simulate(problem, tm.make_method(name))
+            ref = tm.simulate(run_on, tm.make_method(name))
         assert np.array_equal(fast.status, ref.status), name
         assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9), name
         assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-7), name

@@ -261,6 +261,39 @@ def test_cold_start_follows_the_task(cold_start):
                                                - problem.reference(0.0)[0])
 
 
+def test_a_later_cold_start_that_needs_soft_limits_is_dropped(monkeypatch):
+    """Once a start has a plan inside the tube, a later start whose QP can only be
+    solved with the joint limits ahead soft is dropped there (on xarm7_line the MTND
+    start's ten such QPs took 27 s): the dropped QP really needed them, and the kept
+    plan is the unrelaxed one."""
+    pytest.importorskip("pinocchio")
+    from torquemin.methods import mpc as mpc_module
+
+    problem = load_scenario("xarm7_line").problem()
+    robot = problem.robot
+    snap = robot.snapshot(robot.q0, np.zeros(robot.q0.size))
+    calls = []
+    original = mpc_module.solve_horizon
+
+    def recorded(*args, **kwargs):
+        out = original(*args, **kwargs)
+        calls.append((args, kwargs, out))
+        return out
+
+    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
+    method = MPC(tube=0.001)
+    step = method.step(problem, snap, 0.0)
+    dropped = [(args, kwargs) for args, kwargs, out in calls if out is None]
+    assert dropped and all(args[-1] is False for args, _ in dropped)
+    args, kwargs = dropped[0]
+    again = original(*args[:-1], True, **kwargs)
+    assert again.status == Status.INFEASIBLE_RELAXED
+    assert again.kept in mpc_module.RELAXED_ROWS[3:]  # the sets with the limits soft
+    assert step.status != Status.INFEASIBLE_RELAXED
+    assert not any(args[-1] is False and out is not None and out.kept in
+                   mpc_module.RELAXED_ROWS[3:] for args, _, out in calls)
+
+
 @pytest.mark.parametrize("order", [(5.0, 1.0, 3.0), (1.0, 3.0, 2.0), (2.0, 3.0, 1.0)])
 def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     """``cold_start = "best"`` iterates from each of pinv, mtnd and mbpbr and keeps the
@@ -274,8 +307,8 @@ def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     plans = []
     original = MPC._iterate
 
-    def ranked(self, *args):
-        out = original(self, *args)
+    def ranked(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
         i = len(plans)
         plans.append(out[3].copy())
         return ((False, 0.0, 0.0, order[i]),) + out[1:]
@@ -290,8 +323,8 @@ def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     # a relaxed plan loses to an unrelaxed one, whatever its cost
     plans.clear()
 
-    def relaxed_cheapest(self, *args):
-        out = original(self, *args)
+    def relaxed_cheapest(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
         i = len(plans)
         plans.append(out[3].copy())
         return ((i == best, 0.0, 0.0, order[i]),) + out[1:]

@@ -96,7 +96,9 @@ iterations), starting from the arm following the task (``cold_start``;
 motion away from the tube): with the least joint acceleration (``"pinv"``), under a
 local method (``"mtnd"``, ``"mbpbr"``), or, by default (``"best"``), from each of the
 three, keeping the plan whose predicted integral ``sum_i D_i ||tau_i||^2`` is least
-(an unrelaxed one first; of relaxed ones, the least rest slack, then task slack, first).
+(an unrelaxed one first; of relaxed ones, the least rest slack, then task slack, first;
+once a start has a plan inside the tube, a later one is dropped at a QP that can only be
+solved with the joint limits ahead soft, which took up to 4 s each on the xArm7).
 Each start leads the local search to its own branch of the self-motion. On
 ``panda_line`` (1 mm tube) the three plans predicted 490, 410 and 427
 N^2 m^2 s after their ten iterations and the closed loops cost 573, 466 and 498, in
@@ -646,14 +648,18 @@ def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) ->
 
 def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_first: bool = False, warm: np.ndarray | None = None,
-                  guess: np.ndarray | None = None) -> HorizonSolution:
+                  guess: np.ndarray | None = None, soft_limits: bool = True
+                  ) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (module docstring). ``warm``: the multipliers of the last step's
     QP (its rows, where it had as many: :func:`~torquemin.methods.qp.solve_qp`);
     ``guess``: the linearisation point's accelerations (K n,) [rad/s^2], from which the
     first solve starts with the rows near binding only (:func:`screened_rows`; the
-    same minimiser, found faster); ``None``: every row."""
+    same minimiser, found faster); ``None``: every row. ``soft_limits=False``: the
+    relaxed QP does not try the row sets that soften the joint limits (the last
+    resorts, and the dearest: seconds on a 7-joint robot), and ``None`` is returned
+    where none of the others can be solved."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -731,6 +737,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     f2 = np.concatenate([hqp.f, np.zeros(ns + nr + nl)])
     weights = np.concatenate([np.full(ns, TASK_SLACK_WEIGHT), np.full(nr, REST_SLACK_WEIGHT),
                               np.full(nl, LIMIT_SLACK_WEIGHT)]) * curvature
+    if not soft_limits:
+        rows = [row for row in rows if not row[4]]
     sol2 = sol
     for kept, keep, lower, upper, soft in rows:
         # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
@@ -753,6 +761,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                 break
         if sol2.optimal:
             break
+    if not sol2.optimal and not soft_limits:
+        return None
     if not sol2.optimal:
         raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
                                  f"{sol.exitflag}, relaxed {sol2.exitflag})")
@@ -1066,9 +1076,16 @@ class MPC(Method):
         warm = mem.multipliers if previous is not None else None
         best: tuple | None = None
         for start in starts:
+            # once a start has a plan inside the tube, a later start is dropped at a
+            # QP that can only be solved with the joint limits ahead soft (its plan
+            # then runs through a limit): on xarm7_line and ur5_line the MTND start
+            # needed them at its first QP, stayed relaxed for all ten and took 27 s
+            # and 4.5 s of the first step. Starts relaxed on the way with the limits
+            # hard are kept: on panda_line MTND's is relaxed for four QPs, then wins.
             plan = self._iterate(horizon, snap, times, start, previous, jumps, iterations,
-                                 rest_first, warm, len(starts) > 1)
-            if best is None or plan[0] < best[0]:
+                                 rest_first, warm, len(starts) > 1,
+                                 soft_limits=best is None or best[0][0])
+            if plan is not None and (best is None or plan[0] < best[0]):
                 best = plan
         assert best is not None
         _, sol, hqp, nominal, warm = best
@@ -1088,7 +1105,8 @@ class MPC(Method):
     def _iterate(self, horizon: "NumpyHorizon | CompiledHorizon", snap: Snapshot,
                  times: np.ndarray, nominal: np.ndarray, previous: np.ndarray | None,
                  jumps: np.ndarray, iterations: int, rest_first: bool,
-                 warm: np.ndarray | None, ranked: bool = True) -> tuple:
+                 warm: np.ndarray | None, ranked: bool = True,
+                 soft_limits: bool = True) -> tuple | None:
         """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
         [rad/s^2], each about the last one's plan, until the plan moves less than
         :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers)``, the
@@ -1096,15 +1114,20 @@ class MPC(Method):
         slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's predicted
         integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite) to choose
         between cold starts (with ``ranked``; else the integral 0), ``multipliers`` the
-        next step's warm start (``None`` after a relaxed QP)."""
+        next step's warm start (``None`` after a relaxed QP). ``soft_limits=False``:
+        ``None`` as soon as a QP can only be solved with the joint limits ahead soft
+        (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         for _ in range(iterations):
             # the trust region in the one QP: where the plan stays inside it, its rows
             # are inactive and the minimiser is the one without them
             hqp = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
                                    snap, self._limited(), nominal)
-            sol = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
-                                nominal.ravel() if SCREEN_BAND < 1 else None)
+            solved = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
+                                   nominal.ravel() if SCREEN_BAND < 1 else None, soft_limits)
+            if solved is None:
+                return None
+            sol = solved
             warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
             moved = horizon.moved(times, sol.z, nominal)
             nominal = sol.z.reshape(-1, n)
