@@ -278,6 +278,8 @@ def test_reproduce_optimal_on_short_adds_the_comparison_and_the_beyond_figure(tm
     assert by_method["optimal (bounded, at rest)"][4] == "1"  # its own ratio
     assert by_method["mbpbd"][-1].startswith("yes")  # meets the goal on short (issue 5)
     assert by_method["mbpbr"][-1].startswith("yes")
+    assert by_method["mpc"][-1].startswith("yes")  # and issue 11's mpc
+    assert float(by_method["mpc"][4]) < 1.15  # within issue 11's bound of the optimum
     # the page: the table, and every figure embedded, the new one with its caption
     parser = PageParser()
     text = (study / "report.html").read_text()

@@ -147,7 +147,7 @@ def comparison(scenarios: Sequence[str] = ("short", "long"), methods: Sequence[s
 
 def study_comparison_rows(folder: ReportFolder) -> list[dict] | None:
     """:func:`comparison_rows` of a study folder's methods (the report's six, then the
-    bounded preview methods when the folder holds their runs) against the optima saved
+    bounded preview methods and mpc when the folder holds their runs) against the optima saved
     in it, with issue 5's goal; ``None`` when some scenario has no optima (see
     :func:`add_optima_to_study`)."""
     optima = study_optima(folder)

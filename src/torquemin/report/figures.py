@@ -26,7 +26,7 @@ FIGURE_TITLES = {
     "norms": "joint torque and speed norms",
     "future_torque": "estimated future torque",
     "preview_sweep": "MBP preview sweep",
-    "beyond": "bounded preview and the whole-motion optimum",
+    "beyond": "bounded methods, mpc and the whole-motion optimum",
 }
 
 
@@ -54,7 +54,7 @@ def future_torque_entries(folder: ReportFolder, scenario: str) -> list[tuple]:
 
 def beyond_results(folder: ReportFolder, scenario: str) -> tuple[list[Result], list[Result]]:
     """The runs of the ``beyond`` figure: the report's methods of figures 1-2, and the
-    bounded preview methods this folder ran followed by the bounded and the bounded
+    bounded preview methods and mpc this folder ran followed by the bounded and the bounded
     at-rest optima."""
     new = [folder.result(run) for m, run in folder.comparison_runs(scenario)
            if m in BEYOND_METHODS]
@@ -103,12 +103,12 @@ VIDEO_METHODS = {"methods": REPORT_METHODS, "bounded": BEYOND_METHODS}
 def make_video(folder: ReportFolder, scenario: str, fps: float = 30.0,
                kind: str = "methods") -> Path | None:
     """The methods of video ``kind`` (:data:`VIDEO_METHODS`: the report's four, or the
-    bounded preview methods) side by side on ``scenario``, in real time; ``None`` for a
+    bounded methods and mpc) side by side on ``scenario``, in real time; ``None`` for a
     robot without ``joint_positions``."""
     robot = folder.scenario(scenario).robot
     if not hasattr(robot, "joint_positions"):
         return None
-    title = scenario if kind == "methods" else f"{scenario}, bounded preview methods"
+    title = scenario if kind == "methods" else f"{scenario}, bounded methods and mpc"
     return render_video(folder.method_results(scenario, VIDEO_METHODS[kind]), robot,
                         folder.video_stem(scenario, kind), fps=fps, title=title)
 
@@ -123,7 +123,7 @@ def page3d_path(folder: ReportFolder, scenario: str) -> Path:
 
 def page3d_runs(folder: ReportFolder, scenario: str) -> list[Result]:
     """The runs the 3-D page switches between: the report's six methods, then the
-    bounded preview methods the folder ran."""
+    bounded preview methods and mpc the folder ran."""
     return [folder.result(run) for _, run in folder.comparison_runs(scenario)]
 
 

@@ -9,13 +9,13 @@ rename, so an interrupted run leaves no half-written file under a final name)::
       runs/<scenario>.toml                 the scenario file as it was run
       runs/<scenario>_<method>.npz         one Result per method (all six)
       runs/<scenario>_mbp_preview<p>.npz   the MBP preview sweep (p = 200 .. 900)
-      runs/<scenario>_mbpb.npz, _mbpbd.npz, _mbpbr.npz  with --optimal: the bounded preview methods
+      runs/<scenario>_mbpb.npz, _mbpbd.npz, _mbpbr.npz, _mpc.npz  with --optimal: the bounded methods
       runs/<scenario>_optimal_bounded.npz, _optimal_bounded_rest.npz
                                            with --optimal: the bounded (at-rest) optima
       figures/<scenario>_<kind>.png        kinds: see FIGURE_KINDS (and OPTIMAL_FIGURE_KINDS
                                            with --optimal)
       videos/<scenario>_methods.mp4        (.gif when no MP4 encoder is available)
-      videos/<scenario>_bounded.mp4        with --optimal: the bounded preview methods
+      videos/<scenario>_bounded.mp4        with --optimal: the bounded methods and mpc
       <scenario>_compare_3d.html           URDF robots with meshes: every method in 3-D
       results.csv, results.md              one row per scenario and method
       preview_sweep.csv                    one row per scenario and preview length
@@ -57,12 +57,13 @@ DEFAULT_PREVIEW = METHODS["mbp"].Params().preview_steps
 #: Figure kinds, in the order of the report.
 FIGURE_KINDS = ("torque_profiles", "arm_motions", "damped", "norms", "future_torque",
                 "preview_sweep")
-#: Methods beyond the report (issue 5), run with ``--optimal`` (``runs/`` and the
-#: comparison with the optimum, not results.csv, which holds the report's six).
-BEYOND_METHODS = ("mbpb", "mbpbd", "mbpbr")
-#: Videos: the report's four methods; the bounded preview methods (with --optimal).
+#: Methods beyond the report, run with ``--optimal`` (``runs/`` and the comparison with
+#: the optimum, not results.csv, which holds the report's six): the bounded preview
+#: methods (issue 5) and the receding-horizon QP (issue 11), at their defaults.
+BEYOND_METHODS = ("mbpb", "mbpbd", "mbpbr", "mpc")
+#: Videos: the report's four methods; the bounded methods and mpc (with --optimal).
 VIDEO_KINDS = ("methods", "bounded")
-#: Figures drawn when the folder holds the optima: the bounded preview methods and the
+#: Figures drawn when the folder holds the optima: the bounded preview methods, mpc and the
 #: optima beside the report's methods.
 OPTIMAL_FIGURE_KINDS = ("beyond",)
 
@@ -140,7 +141,7 @@ class ReportFolder:
 
     def video_kinds(self, scenario: str) -> tuple[str, ...]:
         """The videos of ``scenario``: ``methods``, and ``bounded`` when the folder ran
-        the bounded preview methods."""
+        the bounded preview methods and mpc."""
         ran = {run for run in self.runs if run.scenario == scenario}
         bounded = all(RunSpec(scenario, m) in ran for m in BEYOND_METHODS)
         return VIDEO_KINDS if bounded else VIDEO_KINDS[:1]

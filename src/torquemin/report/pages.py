@@ -297,7 +297,7 @@ def beyond_caption(folder: ReportFolder, scenario: str, optimum: Sequence[dict])
 
 #: What each video shows.
 VIDEO_CAPTIONS = {"methods": "the report's four methods (MTN, MTNB, PTR, MBP)",
-                  "bounded": "the bounded preview methods (MBPB, MBPBD, MBPBR)"}
+                  "bounded": "the bounded methods (MBPB, MBPBD, MBPBR) and MPC"}
 
 
 def _video_html(folder: ReportFolder, scenario: str, kind: str, video: Path) -> str:

@@ -148,7 +148,7 @@ def check_optimal_available(scenarios: Sequence[Any]) -> None:
     and DAQP (``torquemin[qp]``) must be installed and every robot must be the planar
     arm (the optimum's dynamics are written for it only)."""
     import_casadi()
-    require("daqp", "reproduce --optimal (the bounded preview methods mbpb, mbpbd, mbpbr)", "qp",
+    require("daqp", "reproduce --optimal (the bounded methods mbpb, mbpbd, mbpbr and mpc)", "qp",
             "--optimal")
     for scenario in scenarios:
         check_robot(scenario.robot)
@@ -174,7 +174,7 @@ def reproduce(out: str | os.PathLike = "results", scenarios: Sequence[str] = REP
     ``out`` and write every figure, video (unless ``video`` is false), table and the
     HTML page. Returns the written files.
 
-    With ``optimal`` (issue 5), also run the bounded preview methods
+    With ``optimal`` (issue 5), also run the bounded preview methods and mpc
     (``BEYOND_METHODS``, defaults), solve the bounded and bounded at-rest whole-motion optima of
     each scenario (CasADi/IPOPT), and add the comparison table (results.md,
     report.html) and a figure per scenario (``<scenario>_beyond.png``).
