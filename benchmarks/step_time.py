@@ -91,27 +91,9 @@ QUICK_STATES_METHOD = "mtnd"
 
 
 def states_of(problem, name: str, steps: int | None):
-    """The states of the method's own closed loop on the scenario as ``(t, q, qd)``;
-    with ``steps``, that many states spread over the motion of
-    :data:`QUICK_STATES_METHOD`'s closed loop (simulated once per problem)."""
-    if steps is None:
-        return _states(problem, name, None)
-    return _states(problem, QUICK_STATES_METHOD, steps)
-
-
-#: (problem, method, steps) -> states, by the problem's identity (a Problem holds arrays
-#: and is not hashable); the problem is kept in the value so that its id stays its own.
-_STATES: dict[tuple[int, str, int | None], tuple] = {}
-
-
-def _states(problem, name: str, steps: int | None):
-    key = (id(problem), name, steps)
-    if key not in _STATES:
-        _STATES[key] = (problem, _simulated_states(problem, name, steps))
-    return _STATES[key][1]
-
-
-def _simulated_states(problem, name: str, steps: int | None):
+    """The states of the method ``name``'s own closed loop on the scenario as ``(t, q,
+    qd)``; with ``steps``, that many states spread over the motion (``main`` passes
+    :data:`QUICK_STATES_METHOD` then, once per robot, instead of each method)."""
     run = tm.simulate(problem, tm.make_method(name))
     idx = np.arange(run.steps)
     if steps is not None and steps < run.steps:
@@ -150,9 +132,9 @@ def summary(samples: list[float]) -> dict:
             "samples": int(a.size)}
 
 
-def bench_method(name: str, problem, steps: int | None, generic_states: int) -> dict:
+def bench_method(name: str, problem, states: list, generic_states: int) -> dict:
+    """The timings of method ``name`` on ``states`` (:func:`states_of`)."""
     robot = problem.robot
-    states = states_of(problem, name, steps)
     paths = {"default": tm.make_method(name), "reference": tm.make_method(name)}
     if name == "ptr":
         paths["generic"] = tm.make_method(name, solver="generic")
@@ -288,8 +270,13 @@ def main(argv: list[str] | None = None) -> int:
               else [(scenario, scenario) for scenario in args.scenarios])
     for label, scenario in chosen:
         problem = tm.load_scenario(scenario).problem()
+        # a quick run: every method on the states of one cheap closed loop
+        quick = (None if args.steps is None
+                 else states_of(problem, QUICK_STATES_METHOD, args.steps))
         results["robots"][label] = {
-            name: bench_method(name, problem, args.steps, generic_states) for name in names}
+            name: bench_method(name, problem,
+                               quick if quick is not None else states_of(problem, name, None),
+                               generic_states) for name in names}
         results["robots"][label]["_scenario"] = scenario
     scen = {r: m.pop("_scenario") for r, m in results["robots"].items()}
     results["scenarios"] = scen

@@ -209,9 +209,9 @@ def test_robot_agnostic_paths_match_reference():
     # acceleration)
     line = base.trajectory
     shorter = tm.Problem(robot=problem.robot, dt=base.dt, kp=base.kp, kd=base.kd,
-                      trajectory=tm.BangBangLine(start=line.start,
-                                                 displacement=0.25 * line.displacement,
-                                                 duration=0.5 * line.duration))
+                         trajectory=tm.BangBangLine(start=line.start,
+                                                    displacement=0.25 * line.displacement,
+                                                    duration=0.5 * line.duration))
     for name in FAST_METHODS:
         run_on = shorter if name == "mpc" else problem
         method = tm.make_method(name)

@@ -1286,12 +1286,9 @@ class CompiledHorizon:
         return self._jumps
 
     def breakpoint_array(self, breakpoints: Sequence[float]) -> np.ndarray:
-        """``breakpoints`` [s] as an array (kept from the last call while
-        ``breakpoints`` is the same)."""
-        if getattr(self, "_breakpoints_of", None) is not breakpoints:
-            self._breakpoints_of = breakpoints
-            self._breakpoint_array = np.array(breakpoints, dtype=np.float64)
-        return self._breakpoint_array
+        """``breakpoints`` [s] as an array: :meth:`jumps` without the end of the motion
+        (a view of its cached array)."""
+        return self.jumps(breakpoints)[:-1]
 
     def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""

@@ -22,7 +22,8 @@ from torquemin.core.stability import FINAL_SPEED, TRACKING, TRACKING_TOL
 from torquemin.methods.registry import METHODS
 from torquemin.sweeps.optimum import OPTIMUM, OPTIMUM_DEFAULTS, joined_table, optimum_join
 from torquemin.sweeps.page import write_summary_page
-from torquemin.sweeps.sweep import ResultsFolder, load_table, other_code_warning
+from torquemin.sweeps.sweep import (ResultsFolder, code_column, load_table,
+                                    other_code_warning)
 from torquemin.viz.plotting import method_color, plt, save_figure
 from torquemin.viz.table import render
 
@@ -233,9 +234,7 @@ def summarize(out: str | os.PathLike, *, figures: bool = True) -> Summary:
             f"warning: {len(damaged)} damaged parts skipped, {known} rows"
             + (f" (and {unknown} parts whose row count is unreadable)" if unknown else "")
             + f"; summarised {table.num_rows} rows")
-    stale = other_code_warning(table.column("code").to_pylist() if "code" in
-                               table.column_names else [None] * table.num_rows,
-                               folder.path, "summarised with the rest")
+    stale = other_code_warning(code_column(table), folder.path, "summarised with the rest")
     if stale:
         summary.warnings.append(stale)
     csv_path = folder.path / "summary.csv"

@@ -268,10 +268,6 @@ class ResultsFolder:
         shutil.move(str(part), str(target))
         return target
 
-    def finished_ids(self, warn: Callable[[str], None] | None = None) -> set[str]:
-        """The run ids in ``runs/`` (see :meth:`finished_codes`)."""
-        return set(self.finished_codes(warn))
-
     def finished_codes(self, warn: Callable[[str], None] | None = None
                        ) -> dict[str, str | None]:
         """Each run id in ``runs/`` with the :func:`~torquemin._version.code_fingerprint`
@@ -287,10 +283,7 @@ class ResultsFolder:
                 (warn or _warn)(f"warning: {part} is damaged ({exc.reason}); moved to "
                                 f"{moved}, its runs are computed again")
                 continue
-            ids = table.column("run_id").to_pylist()
-            code = (table.column("code").to_pylist() if "code" in table.column_names
-                    else [None] * len(ids))
-            for run_id, value in zip(ids, code):
+            for run_id, value in zip(table.column("run_id").to_pylist(), code_column(table)):
                 codes.setdefault(run_id, value)  # the first written wins, as in table()
         return codes
 
@@ -388,6 +381,14 @@ class FolderLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def code_column(table: Any) -> list[str | None]:
+    """The ``code`` column of a results table (Arrow) as a list; None for every row
+    when the table was written before the column existed."""
+    if "code" in table.column_names:
+        return table.column("code").to_pylist()
+    return [None] * table.num_rows
 
 
 def other_code_warning(codes: Any, where: Path, fate: str) -> str | None:
