@@ -259,3 +259,27 @@ def test_bounded_preview_options_without_a_kernel_take_the_reference_path(params
     assert with_option.status == without.status == Status.OK
     assert not np.allclose(with_option.tau, without.tau, atol=1e-6)
     assert np.allclose(with_option.tau, ref.tau, rtol=1e-9, atol=1e-9)
+
+
+def test_compiled_euler_step_is_numpys_arithmetic(rng):
+    """The Euler plant's compiled step gives numpy's numbers to the bit, and says so
+    where a value overflowed (numpy raises there inside simulate's errstate)."""
+    from torquemin.plants.base import EulerPlant
+
+    plant, reference = EulerPlant(), EulerPlant()
+    plant.reset(np.zeros(3), np.zeros(3))
+    assert plant._compiled is not None
+    with kernels.reference_path():
+        reference.reset(np.zeros(3), np.zeros(3))
+    assert reference._compiled is None
+    for n in (3, 7):
+        for _ in range(50):
+            q, qd = rng.normal(size=n), rng.normal(scale=3.0, size=n)
+            step = tm.Step(rng.normal(scale=50.0, size=n), np.zeros(n))
+            dt = float(rng.choice([1e-3, 5e-4, 2e-3]))
+            for got, want in zip(plant.advance(q, qd, step, dt),
+                                 reference.advance(q, qd, step, dt)):
+                assert np.array_equal(got, want)
+    with pytest.raises(FloatingPointError, match="overflow"):
+        plant.advance(np.full(3, 1.7e308), np.full(3, 1e308), tm.Step(np.zeros(3),
+                                                                       np.zeros(3)), 1.0)

@@ -193,3 +193,10 @@ def test_a_subclass_that_changes_the_step_loses_the_inherited_kernels():
         assert not cls.has_compiled_step() and not cls.has_compiled_control()
         result = tm.simulate(problem(), cls())
         assert np.all(result.status == int(tm.Status.SOLVER_INEXACT)), cls.__name__
+
+
+def test_a_step_cannot_be_changed():
+    step = tm.Step(np.zeros(3), np.ones(3))
+    with pytest.raises(AttributeError):
+        step.tau = np.zeros(3)
+    assert step.status is tm.Status.OK and step.tau_future is None and step.task_slack is None

@@ -55,3 +55,26 @@ def test_positions_are_the_samples_positions():
         assert got.shape == (times.size, line.sample(0.0)[0].size)
         for k, t in enumerate(times):
             assert np.array_equal(got[k], line.sample(t)[0]), (type(line).__name__, t)
+
+
+def test_desired_positions_are_the_samples_bit_for_bit():
+    """simulate takes the whole reference from desired_positions before its loop: the
+    same numbers as sample(t)[0] at every step time, for the shipped lines, a pose line,
+    and (time by time) a user's line whose sample is its own."""
+    from torquemin.core.trajectories import ConstantOrientationLine, desired_positions
+
+    class Shifted(QuinticLine):
+        def sample(self, t):
+            x, xd, xdd = super().sample(t)
+            return x + 1.0, xd, xdd
+
+    bang = BangBangLine.from_acceleration([1.0, -0.5], [0.3, -0.2], [1.5, 1.0])
+    lines = [bang, QuinticLine([1.0, -0.5], [0.3, -0.2], 0.8),
+             ConstantOrientationLine(QuinticLine([0.3, 0.0, 0.5], [0.1, 0.1, 0.0], 0.7),
+                                     np.eye(3)),
+             Shifted([1.0, -0.5], [0.3, -0.2], 0.8)]
+    dt = 0.001
+    for traj in lines:
+        times = np.arange(int(traj.duration / dt) + 300) * dt  # past the end too
+        expected = np.array([traj.sample(k * dt)[0] for k in range(times.size)])
+        assert np.array_equal(desired_positions(traj, times), expected), type(traj)

@@ -16,6 +16,7 @@ from torquemin.plants.base import EulerPlant, Plant
 from torquemin.core.problem import Problem
 from torquemin.core.model import limits_of
 from torquemin.core.result import LIMITS, Result
+from torquemin.core.trajectories import desired_positions
 
 
 #: Most samples one simulation may have (its arrays are allocated up front).
@@ -64,14 +65,14 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     q = np.array(robot.q0 if q0 is None else q0, dtype=float)
     qd = np.zeros(n)
     plant.reset(q, qd)
-    rec = {name: np.zeros((N, n)) for name in ("q", "qd", "qdd", "tau")}
     tau_future = np.zeros((N, n)) if method.has_future_torque else None
     qdd_realised = np.zeros((N, n)) if getattr(plant, "independent", False) else None
     task_slack = np.zeros((N, m)) if getattr(method, "has_task_slack", False) else None
-    x_series, xd_series = np.zeros((N, m)), np.zeros((N, m))
-    first_x = robot.task_value(q)
-    if first_x.size != m:  # pose tasks store their own representation
-        x_series, xd_series = np.zeros((N, first_x.size)), np.zeros((N, first_x.size))
+    # the whole reference at once (the same numbers as problem.reference(t)[0], step by
+    # step 3-4 us of Python per step, more than a compiled control step)
+    xd_series = desired_positions(problem.trajectory, np.arange(N) * dt)
+    x_series = np.zeros(xd_series.shape)  # (pose tasks store their own representation)
+    q_rec, qd_rec, qdd_rec, tau_rec = (np.zeros((N, n)) for _ in range(4))
     tracking = np.zeros(N)
     status = np.zeros(N, dtype=np.int8)
     step_ns = np.zeros(N, dtype=np.int64)
@@ -104,24 +105,23 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
                     step_ns[k] = clock() - middle
                     model_ns[k] = middle - start
                     x = snap.x
-                # one sum per array: an inf or a nan makes it non-finite, and inf - inf
-                # or a sum past 1.8e308 raises inside the errstate (a breakdown too, where
-                # isfinite().all() let such a step through to the plant, which overflowed
-                # next); a few microseconds cheaper than isfinite().all() twice
-                if not math.isfinite(step.qdd.sum() + step.tau.sum()):
-                    raise NumericalBreakdown("non-finite joint acceleration or torque")
+                # one dot product: an inf or a nan in either makes it non-finite (inf 0
+                # is nan), and so does a product past 1.8e308 (a breakdown too: the
+                # plant would overflow next); a quarter of isfinite().all() twice
+                if not math.isfinite(step.qdd.dot(step.tau)):
+                    raise NumericalBreakdown("non-finite (or overflowing) joint "
+                                             "acceleration or torque")
             except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError,
                     ZeroDivisionError, OverflowError) as exc:
                 error = f"numerical breakdown at t = {t:.4f} s (step {k} of {N}): {exc}"
                 break
-            x_d = problem.reference(t)[0]
-            rec["q"][k], rec["qd"][k], rec["qdd"][k], rec["tau"][k] = q, qd, step.qdd, step.tau
+            q_rec[k], qd_rec[k], qdd_rec[k], tau_rec[k] = q, qd, step.qdd, step.tau
             if tau_future is not None:
                 tau_future[k] = step.tau_future
             if task_slack is not None and step.task_slack is not None:
                 task_slack[k] = step.task_slack
-            x_series[k], xd_series[k] = x, x_d
-            e = robot.task_error(x_d, x)
+            x_series[k] = x
+            e = robot.task_error(xd_series[k], x)
             tracking[k] = math.sqrt(e.dot(e))  # np.linalg.norm's own arithmetic, 1-D
             status[k] = int(step.status)
             done = k + 1
@@ -153,7 +153,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     cut = slice(0, done)
     return Result(
         t=np.arange(done) * dt,
-        q=rec["q"][cut], qd=rec["qd"][cut], qdd=rec["qdd"][cut], tau=rec["tau"][cut],
+        q=q_rec[cut], qd=qd_rec[cut], qdd=qdd_rec[cut], tau=tau_rec[cut],
         tau_future=None if tau_future is None else tau_future[cut],
         qdd_realised=None if qdd_realised is None else qdd_realised[cut],
         x=x_series[cut], x_desired=xd_series[cut], tracking_error=tracking[cut],

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -177,3 +178,17 @@ class ConstantOrientationLine:
     def path_points(self, count: int = 201) -> np.ndarray:
         """(count, 3) positions along the line [m]."""
         return self.position.path_points(count)
+
+
+def desired_positions(trajectory: Any, times: np.ndarray) -> np.ndarray:
+    """(k, size) the desired task values ``x_d`` of ``trajectory.sample`` at each of
+    ``times`` [s] in one call (a simulation's whole reference before its loop): through
+    :meth:`Line.positions` (the same arithmetic, bit for bit) where ``sample`` is this
+    module's own, else ``sample(t)[0]`` time by time (a user's trajectory class)."""
+    line = trajectory
+    if isinstance(trajectory, ConstantOrientationLine):
+        own = type(trajectory).sample is ConstantOrientationLine.sample
+        line = trajectory.position if own else None
+    if isinstance(line, Line) and type(line).sample is Line.sample:
+        return trajectory.positions(np.asarray(times, dtype=float))
+    return np.array([trajectory.sample(float(t))[0] for t in times])

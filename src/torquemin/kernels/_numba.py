@@ -141,6 +141,23 @@ def spd_inverse_checked(GG):
     return out, status
 
 
+# ------------------------------------------------------------------ the Euler plant
+@njit(cache=True)
+def euler_step(q, qd, qdd, dt):
+    """:meth:`torquemin.plants.base.EulerPlant.advance` (report eq. 9), the same
+    arithmetic element by element: ``(q_next, qd_next, finite)``; ``finite`` false where
+    a value overflowed (numpy raises there inside the simulation's errstate)."""
+    n = q.size
+    q_next = np.empty(n)
+    qd_next = np.empty(n)
+    finite = True
+    for i in range(n):
+        q_next[i] = q[i] + qd[i] * dt + 0.5 * qdd[i] * dt * dt
+        qd_next[i] = qd[i] + qdd[i] * dt
+        finite = finite and np.isfinite(q_next[i]) and np.isfinite(qd_next[i])
+    return q_next, qd_next, finite
+
+
 # ------------------------------------------------------------------ planar arm
 @njit(cache=True)
 def _suffix2(A):

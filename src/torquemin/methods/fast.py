@@ -213,9 +213,12 @@ def _control(ctx: FastContext, future: bool,
         out = np.empty(size)
         call(np.ascontiguousarray(q, dtype=np.float64),
              np.ascontiguousarray(qd, dtype=np.float64), out, t)
-        step = Step(qdd=out[:n], tau=out[n:2 * n], status=_status(int(out[-1])),
-                    tau_future=out[2 * n:3 * n] if future else None)
-        return step, out[3 * n:3 * n + 2]
+        code = int(out[-1])
+        if code < 0:
+            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        # positional: a named tuple is built faster so (Step's fields, in order)
+        return (Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n] if future else None),
+                out[3 * n:3 * n + 2])
 
     return control
 
@@ -308,8 +311,7 @@ def _bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
     code = int(out[3 * n + 2])
     if code < 0:
         return None
-    return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
-                tau_future=out[2 * n:3 * n], task_slack=no_slack)
+    return Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n], no_slack)
 
 
 def _no_slack(m: int) -> np.ndarray:

@@ -190,7 +190,7 @@ def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> Contr
         code = int(out[-1])
         if code < 0:
             raise np.linalg.LinAlgError("inertia matrix not positive definite")
-        return Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code]), out[2 * n:2 * n + m]
+        return Step(out[:n], out[n:2 * n], _STATUS[code]), out[2 * n:2 * n + m]
 
     return control
 
@@ -223,7 +223,7 @@ def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
         code = int(out[-1])
         if code < 0:
             raise np.linalg.LinAlgError("inertia matrix not positive definite")
-        return (Step(qdd=out[:n], tau=out[n:2 * n], status=_STATUS[code],
-                     tau_future=out[2 * n:3 * n]), out[3 * n:3 * n + m])
+        return (Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n]),
+                out[3 * n:3 * n + m])
 
     return control

@@ -6,6 +6,7 @@ from typing import Protocol
 
 import numpy as np
 
+from torquemin import kernels
 from torquemin.core.step import Step
 
 
@@ -36,10 +37,19 @@ class EulerPlant:
 
     name = "euler"
     independent = False
+    #: the compiled step (:func:`torquemin.kernels._numba.euler_step`, the same
+    #: arithmetic; a sixth of numpy's eight small-array operations), bound by
+    #: :meth:`reset` while the kernels are enabled
+    _compiled = None
 
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
-        pass
+        self._compiled = kernels.compiled().euler_step if kernels.enabled() else None
 
     def advance(self, q: np.ndarray, qd: np.ndarray, step: Step,
                 dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._compiled is not None:
+            q_next, qd_next, finite = self._compiled(q, qd, step.qdd, dt)
+            if not finite:
+                raise FloatingPointError("overflow in the Euler step")
+            return q_next, qd_next
         return q + qd * dt + 0.5 * step.qdd * dt * dt, qd + step.qdd * dt
