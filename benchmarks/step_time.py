@@ -164,16 +164,22 @@ def bench_method(name: str, problem, states: list, generic_states: int) -> dict:
                         dt = time_step(method, problem, robot.snapshot(q, qd), t)
                     if phase == "timed":
                         samples[key].append(dt)
-            for i, (t, q, qd) in enumerate(block, start=first):
+            # the whole control step, then its numpy baseline, each over the block (one
+            # path at a time, as above: alternating them state by state left each call
+            # the other's caches and put mtn's fused step at 19.6 us against 7.6 us in
+            # a closed loop)
+            for t, q, qd in block:
                 model, control = time_control(whole["control"], fused, problem, robot,
                                               q, qd, t)
-                with kernels.reference_path():
-                    _, baseline = time_control(whole["reference_control"], None,
-                                               problem, robot, q, qd, t)
                 if phase == "timed":
                     samples["model"].append(model)
                     samples["control"].append(control)
-                    samples["reference_control"].append(baseline)
+            with kernels.reference_path():
+                for t, q, qd in block:
+                    _, baseline = time_control(whole["reference_control"], None,
+                                               problem, robot, q, qd, t)
+                    if phase == "timed":
+                        samples["reference_control"].append(baseline)
     out = {key: summary(v) for key, v in samples.items()}
     out["fused"] = fused is not None
     out["target_us"] = target_of(robot, name)
