@@ -803,29 +803,37 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
     (sigma_min(J) 0.18 -> 0.002 m/rad, 1e5 rad/s^2) and on to NaN, and the run stopped
     at its first step (:meth:`MPC._linearisation` then follows MBPBR; MTND's damped
     rollout ran away on that motion too)."""
+    robot = problem.robot
+    # the follower's whole control step where it has one (model and step in one kernel
+    # call, the same numbers as snapshot-then-step to the bit; on long the three
+    # rollouts were 0.66 of the first step's 0.70 s)
+    control = None if follower is None else follower.control_function(problem)
     if follower is None:
-        def law(current: Snapshot, t: float) -> np.ndarray:
+        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
+            current = snap if k == 0 else robot.snapshot(q, qd)
             return np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
                                    - current.h, rcond=None)[0]
+    elif control is not None:
+        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
+            return control(q, qd, t)[0].qdd
     else:
-        def law(current: Snapshot, t: float) -> np.ndarray:
+        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
+            current = snap if k == 0 else robot.snapshot(q, qd)
             return follower.step(problem, current, t).qdd
     dt = problem.dt
     count = max(1, int(math.ceil((times[-1] - times[0]) / dt - TIME_EPS)))
     q, qd = snap.q.copy(), snap.qd.copy()
     acc = np.zeros((count, q.size))
-    current = snap
     for k in range(count):
         t = times[0] + k * dt
-        if k:
-            current = problem.robot.snapshot(q, qd)
         try:
-            acc[k] = law(current, t)
+            acc[k] = law(q, qd, t, k)
         except np.linalg.LinAlgError:
             return None
         qd = qd + dt * acc[k]
         q = q + dt * qd
-        if not (np.isfinite(qd).all() and np.isfinite(q).all()):
+        # (a sum of squares: an inf or a nan anywhere, or a state past 1e154, ran away)
+        if not math.isfinite(q.dot(q) + qd.dot(qd)):
             return None  # the rollout ran away (into a singularity: the caller's to mend)
     plan = times[0] + dt * np.arange(count + 1)
     plan[-1] = max(plan[-1], times[-1])
