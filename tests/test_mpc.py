@@ -201,7 +201,14 @@ def test_a_cold_start_rollout_that_runs_away_gives_way_to_mbpbrs():
     """Motion 5 of studies/panda_reach.toml: the least-acceleration rollout drives the
     Panda into a singularity and on to NaN (the run used to stop at its first step), and
     so does MTND's; the cold start then follows MBPBR's rollout (its torques in the box),
-    finite, and the step is made."""
+    finite, and the step is made. Inside numpy's errstate as in simulate: a rollout that
+    runs away is dropped there too, never a FloatingPointError (a dot-product test of
+    its state once raised on 22 of the xArm7 study's runs)."""
+    with np.errstate(all="raise", under="ignore"):
+        _runaway_rollouts_give_way()
+
+
+def _runaway_rollouts_give_way():
     from pathlib import Path
 
     from torquemin.methods.mpc import NumpyHorizon

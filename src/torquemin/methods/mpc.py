@@ -832,8 +832,9 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
             return None
         qd = qd + dt * acc[k]
         q = q + dt * qd
-        # (a sum of squares: an inf or a nan anywhere, or a state past 1e154, ran away)
-        if not math.isfinite(q.dot(q) + qd.dot(qd)):
+        # (not a dot product: inside simulate's errstate a state past 1e154 would raise
+        # there, where the rollout is to be dropped)
+        if not (np.isfinite(qd).all() and np.isfinite(q).all()):
             return None  # the rollout ran away (into a singularity: the caller's to mend)
     plan = times[0] + dt * np.arange(count + 1)
     plan[-1] = max(plan[-1], times[-1])
