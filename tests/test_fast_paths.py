@@ -280,6 +280,15 @@ def test_compiled_euler_step_is_numpys_arithmetic(rng):
             for got, want in zip(plant.advance(q, qd, step, dt),
                                  reference.advance(q, qd, step, dt)):
                 assert np.array_equal(got, want)
+    # anything but float64 vectors of the state's length takes numpy's own path: its
+    # precision, its errors (never a read past the end of an array)
+    q, qd = rng.normal(size=3), rng.normal(size=3)
+    single = tm.Step(rng.normal(size=3).astype(np.float32), np.zeros(3))
+    for got, want in zip(plant.advance(q, qd, single, 1e-3),
+                         reference.advance(q, qd, single, 1e-3)):
+        assert np.array_equal(got, want)
+    with pytest.raises(ValueError):
+        plant.advance(q, qd, tm.Step(np.zeros(2), np.zeros(2)), 1e-3)
     with pytest.raises(FloatingPointError, match="overflow"):
         plant.advance(np.full(3, 1.7e308), np.full(3, 1e308), tm.Step(np.zeros(3),
                                                                        np.zeros(3)), 1.0)

@@ -10,6 +10,7 @@ import pytest
 
 pytest.importorskip("daqp")
 
+from torquemin import kernels  # noqa: E402
 from torquemin.core.step import Status  # noqa: E402
 from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # noqa: E402
                                    horizon_qp, knot_times, reference_breakpoints,
@@ -205,6 +206,13 @@ def test_a_cold_start_rollout_that_runs_away_gives_way_to_mbpbrs():
     runs away is dropped there too, never a FloatingPointError (a dot-product test of
     its state once raised on 22 of the xArm7 study's runs)."""
     with np.errstate(all="raise", under="ignore"):
+        _runaway_rollouts_give_way()
+
+
+def test_a_runaway_rollout_gives_way_on_the_reference_path_too():
+    """The same with the kernels off: there numpy's model overflows inside the errstate
+    (a FloatingPointError), and the rollout is dropped all the same."""
+    with kernels.reference_path(), np.errstate(all="raise", under="ignore"):
         _runaway_rollouts_give_way()
 
 

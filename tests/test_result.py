@@ -93,3 +93,44 @@ def test_result_without_model_timing_has_none(tmp_path):
     assert loaded.model_time_ns is None
     values = tm.metrics(loaded)
     assert values["model_time_us_median"] is None and values["control_step_us_median"] is None
+
+
+class Huge(Method):
+    """A method whose steps are finite but enormous (qdd 1e160 rad/s^2, tau 1e150 N m):
+    neither is a breakdown by itself."""
+
+    name = "huge"
+    description = "test"
+
+    def reference_step(self, problem, snap, t):
+        n = snap.q.size
+        return Step(np.full(n, 1e160), np.full(n, 1e150))
+
+
+def test_finite_but_enormous_steps_are_not_a_breakdown():
+    """The finiteness test is a sum per array: a product of the two past 1.8e308 ends
+    no run (a dot product of qdd and tau once did); a non-finite value does, with its
+    line (test_breakdown_keeps_the_steps_so_far_and_says_where)."""
+    problem = tm.load_scenario("short").problem()
+    r = tm.simulate(problem, Huge())
+    assert r.error is None and r.steps == 634
+
+
+def test_recorded_reference_is_the_problems_at_every_step():
+    """simulate takes the whole reference before its loop: the x_desired it records is
+    problem.reference(t)[0] at every step, also for a Problem of the user's own."""
+    import dataclasses
+
+    from torquemin.core.problem import Problem
+
+    class Offset(Problem):
+        def reference(self, t):
+            x, xd, xdd = super().reference(t)
+            return x + 0.01, xd, xdd
+
+    base = tm.load_scenario("short").problem()
+    for problem in (base, Offset(**{f.name: getattr(base, f.name)
+                                    for f in dataclasses.fields(base)})):
+        r = tm.simulate(problem, tm.make_method("mtn"), hold=0.05)
+        expected = np.array([problem.reference(t)[0] for t in r.t])
+        assert np.array_equal(r.x_desired, expected), type(problem)

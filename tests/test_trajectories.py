@@ -68,11 +68,19 @@ def test_desired_positions_are_the_samples_bit_for_bit():
             x, xd, xdd = super().sample(t)
             return x + 1.0, xd, xdd
 
+    class Turned(ConstantOrientationLine):
+        def sample(self, t):
+            x, xd, xdd = super().sample(t)
+            return -x, xd, xdd
+
     bang = BangBangLine.from_acceleration([1.0, -0.5], [0.3, -0.2], [1.5, 1.0])
+    quintic3 = QuinticLine([0.3, 0.0, 0.5], [0.1, 0.1, 0.0], 0.7)
     lines = [bang, QuinticLine([1.0, -0.5], [0.3, -0.2], 0.8),
-             ConstantOrientationLine(QuinticLine([0.3, 0.0, 0.5], [0.1, 0.1, 0.0], 0.7),
-                                     np.eye(3)),
-             Shifted([1.0, -0.5], [0.3, -0.2], 0.8)]
+             ConstantOrientationLine(quintic3, np.eye(3)),
+             Shifted([1.0, -0.5], [0.3, -0.2], 0.8),
+             Turned(quintic3, np.eye(3)),  # a pose line's own sample
+             ConstantOrientationLine(Shifted([0.3, 0.0, 0.5], [0.1, 0.1, 0.0], 0.7),
+                                     np.eye(3))]  # a plain pose line around a user's line
     dt = 0.001
     for traj in lines:
         times = np.arange(int(traj.duration / dt) + 300) * dt  # past the end too

@@ -68,10 +68,16 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     tau_future = np.zeros((N, n)) if method.has_future_torque else None
     qdd_realised = np.zeros((N, n)) if getattr(plant, "independent", False) else None
     task_slack = np.zeros((N, m)) if getattr(method, "has_task_slack", False) else None
-    # the whole reference at once (the same numbers as problem.reference(t)[0], step by
-    # step 3-4 us of Python per step, more than a compiled control step)
-    xd_series = desired_positions(problem.trajectory, np.arange(N) * dt)
-    x_series = np.zeros(xd_series.shape)  # (pose tasks store their own representation)
+    # the whole reference at once (the same numbers as problem.reference(t)[0], which
+    # step by step costs 3-4 us of Python, more than a compiled control step); the
+    # task's value as the trajectory gives it (12 numbers for a pose)
+    times = np.arange(N) * dt
+    if type(problem).reference is Problem.reference:
+        xd_series = desired_positions(problem.trajectory, times)
+    else:  # a Problem of the user's own
+        xd_series = np.array([problem.reference(float(t))[0] for t in times])
+    x_series = np.zeros(xd_series.shape)
+    ones = np.ones(n)
     q_rec, qd_rec, qdd_rec, tau_rec = (np.zeros((N, n)) for _ in range(4))
     tracking = np.zeros(N)
     status = np.zeros(N, dtype=np.int8)
@@ -105,12 +111,12 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
                     step_ns[k] = clock() - middle
                     model_ns[k] = middle - start
                     x = snap.x
-                # one dot product: an inf or a nan in either makes it non-finite (inf 0
-                # is nan), and so does a product past 1.8e308 (a breakdown too: the
-                # plant would overflow next); a quarter of isfinite().all() twice
-                if not math.isfinite(step.qdd.dot(step.tau)):
-                    raise NumericalBreakdown("non-finite (or overflowing) joint "
-                                             "acceleration or torque")
+                # one sum per array (as dot products with ones: a fifth of sum()'s
+                # time): an inf or a nan makes it non-finite, and inf - inf or a sum
+                # past 1.8e308 raises inside the errstate (a breakdown too, where
+                # isfinite().all() let such a step through to the plant)
+                if not math.isfinite(step.qdd.dot(ones) + step.tau.dot(ones)):
+                    raise NumericalBreakdown("non-finite joint acceleration or torque")
             except (np.linalg.LinAlgError, NumericalBreakdown, FloatingPointError,
                     ZeroDivisionError, OverflowError) as exc:
                 error = f"numerical breakdown at t = {t:.4f} s (step {k} of {N}): {exc}"

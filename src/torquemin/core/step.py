@@ -23,14 +23,15 @@ class Status(enum.IntEnum):
 
 
 class Step(NamedTuple):
-    """What a method returns for one step. SI units. Immutable (a named tuple: built
-    in a third of a frozen dataclass's time, about 1 us less per control step).
+    """What a method returns for one step. SI units. Immutable: a named tuple (built
+    faster than a frozen dataclass, which counted in a compiled control step), its
+    fields in this order.
 
     qdd : (n,) joint acceleration to apply [rad/s^2].
     tau : (n,) commanded torque ``M qdd + n`` [N m].
+    status : the outcome.
     tau_future : (n,) the method's estimate of the torque at its preview instant
         [N m], or ``None`` for methods that have none (``Method.has_future_torque``).
-    status : the outcome.
     task_slack : (m,) for methods that relax the task when it cannot hold within the
         torque box (``Method.has_task_slack``): the slack ``b - J qdd - h`` of the
         task acceleration row [m/s^2 for a position task], zero when the task held;

@@ -180,6 +180,12 @@ class ConstantOrientationLine:
         return self.position.path_points(count)
 
 
+def is_plain_line(trajectory: Any) -> bool:
+    """Whether ``trajectory`` is a straight :class:`Line` whose ``sample`` is the base
+    one (the kernels' reference arithmetic, and :meth:`Line.positions`')."""
+    return isinstance(trajectory, Line) and type(trajectory).sample is Line.sample
+
+
 def desired_positions(trajectory: Any, times: np.ndarray) -> np.ndarray:
     """(k, size) the desired task values ``x_d`` of ``trajectory.sample`` at each of
     ``times`` [s] in one call (a simulation's whole reference before its loop): through
@@ -189,6 +195,6 @@ def desired_positions(trajectory: Any, times: np.ndarray) -> np.ndarray:
     if isinstance(trajectory, ConstantOrientationLine):
         own = type(trajectory).sample is ConstantOrientationLine.sample
         line = trajectory.position if own else None
-    if isinstance(line, Line) and type(line).sample is Line.sample:
+    if is_plain_line(line):
         return trajectory.positions(np.asarray(times, dtype=float))
     return np.array([trajectory.sample(float(t))[0] for t in times])

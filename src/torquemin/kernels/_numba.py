@@ -146,7 +146,8 @@ def spd_inverse_checked(GG):
 def euler_step(q, qd, qdd, dt):
     """:meth:`torquemin.plants.base.EulerPlant.advance` (report eq. 9), the same
     arithmetic element by element: ``(q_next, qd_next, finite)``; ``finite`` false where
-    a value overflowed (numpy raises there inside the simulation's errstate)."""
+    a value is not finite (numpy raises at the overflow that makes one inside the
+    simulation's errstate; the caller raises then)."""
     n = q.size
     q_next = np.empty(n)
     qd_next = np.empty(n)

@@ -19,7 +19,7 @@ from torquemin import kernels
 from torquemin.core.model import Snapshot, has_limits, limits_of
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
-from torquemin.core.trajectories import BangBangLine, Line
+from torquemin.core.trajectories import BangBangLine, Line, is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.preview import PreviewQP
 from torquemin.methods.qp import EQUALITY, PRIMAL_TOL, box_status, solve_qp
@@ -33,12 +33,6 @@ def _status(code: int) -> Status:
     if code < 0:
         raise np.linalg.LinAlgError("inertia matrix not positive definite")
     return _STATUS[code]
-
-
-def is_plain_line(trajectory: Any) -> bool:
-    """Whether ``trajectory`` is a straight :class:`~torquemin.core.trajectories.Line`
-    whose ``sample`` is the base one (the kernels' reference arithmetic)."""
-    return isinstance(trajectory, Line) and type(trajectory).sample is Line.sample
 
 
 def line_scalars(trajectory: Line, t: float) -> tuple[float, float, float]:

@@ -30,8 +30,9 @@ from torquemin import kernels
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot
 from torquemin.core.step import Status, Step
+from torquemin.core.trajectories import is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
-from torquemin.methods.fast import is_plain_line, line_scalars
+from torquemin.methods.fast import line_scalars
 
 _STATUS = tuple(Status)
 

@@ -805,8 +805,9 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
     rollout ran away on that motion too)."""
     robot = problem.robot
     # the follower's whole control step where it has one (model and step in one kernel
-    # call, the same numbers as snapshot-then-step to the bit; on long the three
-    # rollouts were 0.66 of the first step's 0.70 s)
+    # call: on a planar arm the numbers of snapshot-then-step to the bit, on a URDF
+    # robot to round-off, its MTND taking Pinocchio's nle for S qd + g; on long the
+    # three rollouts were 0.66 of the first step's 0.70 s)
     control = None if follower is None else follower.control_function(problem)
     if follower is None:
         def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
@@ -828,12 +829,12 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
         t = times[0] + k * dt
         try:
             acc[k] = law(q, qd, t, k)
-        except np.linalg.LinAlgError:
+            qd = qd + dt * acc[k]
+            q = q + dt * qd
+        except (np.linalg.LinAlgError, FloatingPointError):
+            # (inside simulate's errstate numpy raises where a value overflows: the
+            # reference path's model, the state's update)
             return None
-        qd = qd + dt * acc[k]
-        q = q + dt * qd
-        # (not a dot product: inside simulate's errstate a state past 1e154 would raise
-        # there, where the rollout is to be dropped)
         if not (np.isfinite(qd).all() and np.isfinite(q).all()):
             return None  # the rollout ran away (into a singularity: the caller's to mend)
     plan = times[0] + dt * np.arange(count + 1)

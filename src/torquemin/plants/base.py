@@ -29,6 +29,9 @@ class Plant(Protocol):
         """The state one step ``dt`` [s] after ``(q, qd)`` under ``step``."""
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 class EulerPlant:
     """The report's integration of the commanded acceleration (eq. 9)::
 
@@ -37,8 +40,8 @@ class EulerPlant:
 
     name = "euler"
     independent = False
-    #: the compiled step (:func:`torquemin.kernels._numba.euler_step`, the same
-    #: arithmetic; a sixth of numpy's eight small-array operations), bound by
+    #: the compiled step (:func:`torquemin.kernels._numba.euler_step`, numpy's
+    #: arithmetic in one call instead of eight small-array operations), bound by
     #: :meth:`reset` while the kernels are enabled
     _compiled = None
 
@@ -47,8 +50,13 @@ class EulerPlant:
 
     def advance(self, q: np.ndarray, qd: np.ndarray, step: Step,
                 dt: float) -> tuple[np.ndarray, np.ndarray]:
-        if self._compiled is not None:
-            q_next, qd_next, finite = self._compiled(q, qd, step.qdd, dt)
+        qdd = step.qdd
+        # (float64 vectors of one length only: numpy's own path raises, or computes in
+        # its own precision, on anything else)
+        if (self._compiled is not None and q.dtype == _FLOAT64 and qd.dtype == _FLOAT64
+                and qdd.dtype == _FLOAT64 and q.shape == qd.shape == qdd.shape
+                and q.ndim == 1):
+            q_next, qd_next, finite = self._compiled(q, qd, qdd, dt)
             if not finite:
                 raise FloatingPointError("overflow in the Euler step")
             return q_next, qd_next
