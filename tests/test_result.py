@@ -134,3 +134,24 @@ def test_recorded_reference_is_the_problems_at_every_step():
         r = tm.simulate(problem, tm.make_method("mtn"), hold=0.05)
         expected = np.array([problem.reference(t)[0] for t in r.t])
         assert np.array_equal(r.x_desired, expected), type(problem)
+
+
+class WrongLength(Method):
+    """A method whose qdd has one entry too few."""
+
+    name = "wrong_length"
+    description = "test"
+
+    def reference_step(self, problem, snap, t):
+        n = snap.q.size
+        return Step(np.zeros(n - 1), np.zeros(n))
+
+
+def test_a_step_of_the_wrong_shape_is_one_line_naming_the_method():
+    """Checked on the first step: numpy would broadcast a length-1 qdd into the
+    records, or fail deep in the plant."""
+    from torquemin.errors import MethodError
+
+    with pytest.raises(MethodError, match=r"'wrong_length' returned Step.qdd of shape "
+                                          r"\(2,\); the robot has 3 joints"):
+        tm.simulate(tm.load_scenario("short").problem(), WrongLength())

@@ -9,9 +9,9 @@ import numpy as np
 
 from torquemin._threads import run_threads
 from torquemin._version import __version__
-from torquemin.errors import NumericalBreakdown, UserInputError
+from torquemin.errors import MethodError, NumericalBreakdown, UserInputError
 from torquemin.methods.base import Method
-from torquemin.core.step import Status
+from torquemin.core.step import Status, Step
 from torquemin.plants.base import EulerPlant, Plant
 from torquemin.core.problem import Problem
 from torquemin.core.model import limits_of
@@ -26,6 +26,23 @@ MAX_SAMPLES = 10**7
 def sample_count(duration: float, dt: float) -> int:
     """Samples ``t_k = k dt`` from 0 up to the first at or after ``duration`` [s]."""
     return int(math.ceil(duration / dt - 1e-9)) + 1
+
+
+def _check_step(step: object, n: int, method: Method) -> None:
+    """A method's first step, checked once: a :class:`Step` whose ``qdd`` and ``tau``
+    are float vectors of the robot's ``n`` joints (else one line, not numpy's broadcast
+    of a wrong length into the records)."""
+    if not isinstance(step, Step):
+        raise MethodError(f"method {method.name!r} returned {type(step).__name__}, not a "
+                          "torquemin Step", field="method")
+    for name in ("qdd", "tau"):
+        value = getattr(step, name)
+        if (not isinstance(value, np.ndarray) or value.shape != (n,)
+                or value.dtype.kind != "f"):
+            shape = getattr(value, "shape", type(value).__name__)
+            raise MethodError(f"method {method.name!r} returned Step.{name} of shape {shape}; "
+                              f"the robot has {n} joints: a float array of shape ({n},)",
+                              field="method")
 
 
 def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
@@ -111,6 +128,8 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
                     step_ns[k] = clock() - middle
                     model_ns[k] = middle - start
                     x = snap.x
+                if k == 0:
+                    _check_step(step, n, method)
                 # one sum per array (as dot products with ones: a fifth of sum()'s
                 # time): an inf or a nan makes it non-finite, and inf - inf or a sum
                 # past 1.8e308 raises inside the errstate (a breakdown too, where
