@@ -33,14 +33,14 @@ def _check_step(step: object, n: int, method: Method) -> None:
     are float vectors of the robot's ``n`` joints (else one line, not numpy's broadcast
     of a wrong length into the records)."""
     if not isinstance(step, Step):
-        raise MethodError(f"method {method.name!r} returned {type(step).__name__}, not a "
+        raise MethodError(f"{method.name!r} returned {type(step).__name__}, not a "
                           "torquemin Step", field="method")
     for name in ("qdd", "tau"):
         value = getattr(step, name)
         if (not isinstance(value, np.ndarray) or value.shape != (n,)
                 or value.dtype.kind != "f"):
             shape = getattr(value, "shape", type(value).__name__)
-            raise MethodError(f"method {method.name!r} returned Step.{name} of shape {shape}; "
+            raise MethodError(f"{method.name!r} returned Step.{name} of shape {shape}; "
                               f"the robot has {n} joints: a float array of shape ({n},)",
                               field="method")
 
