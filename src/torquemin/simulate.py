@@ -177,7 +177,7 @@ def simulate(problem: Problem, method: Method, *, hold: float = 0.0,
     info.update(meta or {})
     cut = slice(0, done)
     return Result(
-        t=np.arange(done) * dt,
+        t=times[cut],
         q=q_rec[cut], qd=qd_rec[cut], qdd=qdd_rec[cut], tau=tau_rec[cut],
         tau_future=None if tau_future is None else tau_future[cut],
         qdd_realised=None if qdd_realised is None else qdd_realised[cut],

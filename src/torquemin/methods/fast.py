@@ -29,7 +29,9 @@ from torquemin.robots.planar import PlanarArm
 _STATUS = tuple(Status)
 
 
-def _status(code: int) -> Status:
+def kernel_status(code: int) -> Status:
+    """The :class:`Status` of a kernel's status code; a negative code (the kernels'
+    failed Cholesky of the inertia) raises :class:`numpy.linalg.LinAlgError`."""
     if code < 0:
         raise np.linalg.LinAlgError("inertia matrix not positive definite")
     return _STATUS[code]
@@ -110,7 +112,7 @@ def one_sample_step(ctx: FastContext, bounded: bool, damping: float) -> StepFunc
         qdd, tau, status = kernel(snap.M, snap.S, snap.g, snap.qd, snap.J, snap.h, snap.x,
                                   ctx.start, ctx.displacement, s, v, a, ctx.kp, ctx.kd, mid,
                                   weight_sqrt, damping)
-        return Step(qdd=qdd, tau=tau, status=_status(status))
+        return Step(qdd=qdd, tau=tau, status=kernel_status(status))
 
     return step
 
@@ -130,7 +132,7 @@ def preview_step(ctx: FastContext, preview_steps: int, weight_current: float,
             snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, K, inertia,
             lengths, mu, gx, gy, ctx.start, ctx.displacement, s, v, a, a_preview, ctx.kp,
             ctx.kd, horizon, wk, wp, damping)
-        return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+        return Step(qdd=qdd, tau=tau, status=kernel_status(status), tau_future=tau_future)
 
     return step
 
@@ -172,7 +174,7 @@ def preview_step_any_robot(preview_steps: int, weight_current: float, weight_fut
         qdd, tau, tau_future, status = kernel(
             f(snap.M), f(snap.S), f(snap.g), f(snap.J), f(snap.qd), f(plus.M), f(plus.S),
             f(plus.g), f(plus.J), b, horizon, wk, wp, damping)
-        return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+        return Step(qdd=qdd, tau=tau, status=kernel_status(status), tau_future=tau_future)
 
     return step
 
@@ -190,7 +192,7 @@ def ptr_step(ctx: FastContext, velocity_feedback: bool) -> StepFunction:
             snap.q, snap.qd, snap.M, snap.S, snap.g, K, inertia, lengths, mu, gx, gy, dt,
             ctx.start, ctx.displacement, s, v, a, ctx.kp, velocity_feedback, ctx.lower,
             ctx.upper)
-        return Step(qdd=qdd, tau=tau, status=_status(status), tau_future=tau_future)
+        return Step(qdd=qdd, tau=tau, status=kernel_status(status), tau_future=tau_future)
 
     return step
 
@@ -207,12 +209,9 @@ def _control(ctx: FastContext, future: bool,
         out = np.empty(size)
         call(np.ascontiguousarray(q, dtype=np.float64),
              np.ascontiguousarray(qd, dtype=np.float64), out, t)
-        code = int(out[-1])
-        if code < 0:
-            raise np.linalg.LinAlgError("inertia matrix not positive definite")
         # positional: a named tuple is built faster so (Step's fields, in order)
-        return (Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n] if future else None),
-                out[3 * n:3 * n + 2])
+        return (Step(out[:n], out[n:2 * n], kernel_status(int(out[-1])),
+                     out[2 * n:3 * n] if future else None), out[3 * n:3 * n + 2])
 
     return control
 

@@ -29,12 +29,10 @@ import numpy as np
 from torquemin import kernels
 from torquemin.core.problem import Problem
 from torquemin.core.model import Snapshot
-from torquemin.core.step import Status, Step
+from torquemin.core.step import Step
 from torquemin.core.trajectories import is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
-from torquemin.methods.fast import line_scalars
-
-_STATUS = tuple(Status)
+from torquemin.methods.fast import kernel_status, line_scalars
 
 
 class AffineSet(NamedTuple):
@@ -95,12 +93,10 @@ def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> 
             z, scaling = least_violation(affine, lower, upper)
             kernel(*args, zeros, 2 if scaling > 1.0 else 1,
                    np.ascontiguousarray(z, dtype=float), out)
-        code = int(out[3 * n])
-        if code < 0:
-            raise np.linalg.LinAlgError("inertia matrix not positive definite")
+        status = kernel_status(int(out[3 * n]))
         tau = out[n:2 * n].copy()
         method._warm = (t, tau)
-        return Step(qdd=out[:n].copy(), tau=tau, status=_STATUS[code],
+        return Step(qdd=out[:n].copy(), tau=tau, status=status,
                     tau_future=out[2 * n:3 * n].copy())
 
     return step
@@ -165,9 +161,7 @@ def one_sample_step(ctx: LineContext, bounded: bool, damping: float) -> StepFunc
         qdd, tau, code = kernel(snap.M, snap.S, snap.g, snap.qd, snap.J, snap.h, snap.x,
                                 ctx.start, ctx.displacement, s, v, a, ctx.kp, ctx.kd, mid,
                                 weight_sqrt, damping)
-        if code < 0:
-            raise np.linalg.LinAlgError("inertia matrix not positive definite")
-        return Step(qdd=qdd, tau=tau, status=_STATUS[code])
+        return Step(qdd=qdd, tau=tau, status=kernel_status(code))
 
     return step
 
@@ -188,10 +182,7 @@ def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> Contr
         s, v, a = line_scalars(trajectory, t)
         out = np.empty(2 * n + m + 1)
         kernel(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
-        code = int(out[-1])
-        if code < 0:
-            raise np.linalg.LinAlgError("inertia matrix not positive definite")
-        return Step(out[:n], out[n:2 * n], _STATUS[code]), out[2 * n:2 * n + m]
+        return Step(out[:n], out[n:2 * n], kernel_status(int(out[-1]))), out[2 * n:2 * n + m]
 
     return control
 
@@ -221,10 +212,7 @@ def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
         out = np.empty(3 * n + m + 1)
         kernel(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk, wp,
                damping, out)
-        code = int(out[-1])
-        if code < 0:
-            raise np.linalg.LinAlgError("inertia matrix not positive definite")
-        return (Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n]),
+        return (Step(out[:n], out[n:2 * n], kernel_status(int(out[-1])), out[2 * n:3 * n]),
                 out[3 * n:3 * n + m])
 
     return control

@@ -810,16 +810,11 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
     # three rollouts were 0.66 of the first step's 0.70 s)
     control = None if follower is None else follower.control_function(problem)
     if follower is None:
-        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
-            current = snap if k == 0 else robot.snapshot(q, qd)
+        def law(current: Snapshot, t: float) -> np.ndarray:
             return np.linalg.lstsq(current.J, problem.task_acceleration(current, t)
                                    - current.h, rcond=None)[0]
-    elif control is not None:
-        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
-            return control(q, qd, t)[0].qdd
     else:
-        def law(q: np.ndarray, qd: np.ndarray, t: float, k: int) -> np.ndarray:
-            current = snap if k == 0 else robot.snapshot(q, qd)
+        def law(current: Snapshot, t: float) -> np.ndarray:
             return follower.step(problem, current, t).qdd
     dt = problem.dt
     count = max(1, int(math.ceil((times[-1] - times[0]) / dt - TIME_EPS)))
@@ -828,7 +823,10 @@ def following_nominal(problem: Problem, snap: Snapshot, times: np.ndarray,
     for k in range(count):
         t = times[0] + k * dt
         try:
-            acc[k] = law(q, qd, t, k)
+            if control is not None:
+                acc[k] = control(q, qd, t)[0].qdd
+            else:
+                acc[k] = law(snap if k == 0 else robot.snapshot(q, qd), t)
             qd = qd + dt * acc[k]
             q = q + dt * qd
         except (np.linalg.LinAlgError, FloatingPointError):

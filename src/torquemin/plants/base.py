@@ -60,4 +60,4 @@ class EulerPlant:
             if not finite:
                 raise FloatingPointError("overflow in the Euler step")
             return q_next, qd_next
-        return q + qd * dt + 0.5 * step.qdd * dt * dt, qd + step.qdd * dt
+        return q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt
