@@ -282,3 +282,41 @@ def test_sweep_jit_compiles_each_optimum_and_says_so(tmp_path, monkeypatch):
         run_sweep(study_from_dict(data, name="tiny"), tmp_path / "b", workers=0,
                   progress=False, jit=True)
     assert err.value.field == "--jit" and not (tmp_path / "b").exists()
+
+
+def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeypatch):
+    """A study's optimum screens by default: when the coarse stage ends without a
+    solution (here: out of iterations), the row is that stage's alone, its status and
+    label, and the fine grid is never built; ``screen=False`` (``torquemin sweep
+    --no-screen``) runs the fine-grid cascade on the same motion."""
+    from torquemin.optimal import Transcription
+
+    data = tiny(methods=[{"name": "optimal"}])
+    data["motions"] = dict(data["motions"], count=1)
+    monkeypatch.setattr(optimum, "SETTINGS", dataclasses.replace(
+        optimum.SETTINGS, max_iter=2, coarse_factor=5, max_seconds=0.0))
+    assert optimum.SETTINGS.screen
+    built = []
+    made = Transcription.__init__
+
+    def recording(self, scenario, grid, options, settings):
+        built.append(grid.dt)
+        made(self, scenario, grid, options, settings)
+
+    monkeypatch.setattr(Transcription, "__init__", recording)
+    for folder, screen in (("screened", True), ("whole", False)):
+        built.clear()
+        run_sweep(study_from_dict(data, name="tiny"), tmp_path / folder, workers=0,
+                  progress=False, screen=screen)
+        (row,) = load_table(tmp_path / folder).to_pylist()
+        stages = [s["name"] for s in json.loads(row["ipopt_stages"])]
+        assert row["outcome"] == "ok"
+        assert json.loads(row["solver_settings"])["screen"] is screen
+        if screen:
+            assert stages == ["coarse"] and built == [pytest.approx(0.02)]
+            assert row["ipopt_status"] == "Maximum_Iterations_Exceeded"
+            assert row["feasibility"] == "unknown"
+            assert row["dt"] == pytest.approx(0.02)  # the row is the coarse grid's
+        else:
+            assert stages[0] == "coarse" and stages[1] == "fine" and len(stages) > 2
+            assert built == [pytest.approx(0.02), pytest.approx(0.004)]

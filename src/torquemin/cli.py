@@ -256,6 +256,10 @@ def sweep(
     jit: bool = typer.Option(False, "--jit", help="Compile each optimum's NLP to C with "
                              "gcc first (about a minute a motion on a 7-joint robot; a "
                              "hard motion's solve then runs several times faster)."),
+    screen: bool = typer.Option(True, "--screen/--no-screen", help="Label a motion from "
+                                "the optimum's coarse stage when IPOPT fails there "
+                                "(seconds) instead of running its whole cascade of fine-"
+                                "grid solves (minutes)."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
     from torquemin.sweeps.study import load_study
@@ -266,7 +270,8 @@ def sweep(
                f"motions x {len(loaded.method_sets)} method sets)", err=True)
     report = run_sweep(loaded, out, workers=workers, scheduler=scheduler,
                        keep_series=keep_series, max_runs=max_runs,
-                       progress=sys.stderr.isatty(), confirm=yes, jit=jit)
+                       progress=sys.stderr.isatty(), confirm=yes, jit=jit,
+                       screen=screen)
     typer.echo(report.summary())
     if report.interrupted:
         raise typer.Exit(130)

@@ -18,7 +18,7 @@ from torquemin.core.result import LIMITS, Result
 from torquemin.core.step import Status
 from torquemin.errors import UserInputError
 from torquemin.methods import make_method
-from torquemin.optimal.transcription import (ACTIVE_TOL, DEFAULT_TUBE, Grid,
+from torquemin.optimal.transcription import (ACCEPTABLE, ACTIVE_TOL, DEFAULT_TUBE, SUCCESS, Grid,
                                              OptimalOptions, Solution,
                                              SolverSettings, Transcription, check_robot,
                                              resample, simulation_grid, states_of)
@@ -136,12 +136,14 @@ class OptimalSolver:
         Whenever a fine-grid call ends without ``Solve_Succeeded`` it is retried once
         from its own last iterate; with the box, the box is then tightened in stages
         from the unbounded solution (``box_stages``, default 2x, 1.3x, 1.1x, 1x).
+        With ``settings.screen``, a coarse stage that ends neither ``Solve_Succeeded``
+        nor ``Solved_To_Acceptable_Level`` ends the solve: its solution, on the coarse
+        grid, is returned.
         """
         key = (bounds, rest, limit_scale)
         if warm_start is None and key in self._solved:
             sol, stages = self._solved[key]
             return sol, list(stages)
-        fine = self.fine
         stages: list[Stage] = []
 
         def run(transcription, name, q, qd, multipliers=None, *, box=bounds, scale=limit_scale):
@@ -162,9 +164,14 @@ class OptimalSolver:
             if coarse is not None:
                 cq, cqd = resample(times, q, qd, coarse.grid.times)
                 sol = run(coarse, "coarse", cq, cqd)
+                if self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE):
+                    if warm_start is None:
+                        self._solved[key] = (sol, list(stages))
+                    return sol, stages
                 if sol.success or sol.constraint_violation < 1e-6:
                     times, q, qd = coarse.grid.times, sol.q, sol.qd
             q, qd = resample(times, q, qd, self.grid.times)
+        fine = self.fine  # built only now: a screened solve may not need it
         sol = run(fine, "fine", q, qd, multipliers)
         if not sol.success:
             sol = run(fine, "fine retry", sol.q, sol.qd, sol.multipliers)
@@ -192,11 +199,13 @@ class OptimalSolver:
 
     def to_result(self, sol: Solution, options: OptimalOptions, stages: Sequence[Stage],
                   extra: dict | None = None) -> Result:
-        """Turn a fine-grid solution into a :class:`Result` like a simulation's."""
-        fine = self.fine
+        """Turn a solution (on the fine grid, or on the coarse one where a screened
+        solve stopped) into a :class:`Result` like a simulation's."""
+        coarse = self._coarse
+        grid_of = coarse if coarse is not None and sol.grid is coarse.grid else self.fine
         robot = self.scenario.robot
-        N, dt = self.grid.steps, self.grid.dt
-        tau = fine.torques(sol.q, sol.qd)
+        N, dt = sol.grid.steps, sol.grid.dt
+        tau = grid_of.torques(sol.q, sol.qd)
         q, qd = sol.q[:N], sol.qd[:N]
         qdd = np.diff(sol.qd, axis=0) / dt
         if isinstance(robot, PlanarArm):
@@ -211,7 +220,7 @@ class OptimalSolver:
         residual = max(
             float(np.abs(sol.q[1:] - (sol.q[:-1] + sol.qd[:-1] * dt + 0.5 * qdd * dt * dt)).max()),
             float(np.abs(sol.qd[1:] - (sol.qd[:-1] + qdd * dt)).max()))
-        tau_hat = (tau - fine.mid) / fine.half
+        tau_hat = (tau - grid_of.mid) / grid_of.half
         if not sol.success:
             status = np.full(N, int(Status.SOLVER_INEXACT), dtype=np.int8)
         else:

@@ -79,6 +79,8 @@ if TYPE_CHECKING:
 
 #: IPOPT's return status of a converged solve: the only one called an optimum.
 SUCCESS = "Solve_Succeeded"
+#: IPOPT's status of a solve that met its looser ``acceptable_*`` tolerances.
+ACCEPTABLE = "Solved_To_Acceptable_Level"
 #: Default half-width of the task tube [m]: the tracking level the local methods reach.
 DEFAULT_TUBE = 2e-3
 OBJECTIVES = ("energy", "weighted", "peak")
@@ -221,6 +223,13 @@ class SolverSettings:
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
     max_seconds : IPOPT's ``max_cpu_time`` [s of CPU] per call (0: none); a call that
         reaches it ends ``Maximum_CpuTime_Exceeded``.
+    screen : stop after the coarse stage when it ends neither ``Solve_Succeeded`` nor
+        ``Solved_To_Acceptable_Level`` (IPOPT found the coarse problem infeasible, or
+        ran out of iterations or time on it): the fine grid is then neither built nor
+        solved, and the result is the coarse stage's, with its status. Off by default;
+        a study's optimum (:data:`torquemin.sweeps.optimum.SETTINGS`) screens, as a
+        motion that fails there has not once become feasible on the fine grid in the
+        measurements quoted there, where its stages took minutes.
     jit : compile the fine grid's NLP functions (objective, constraints, their
         Jacobian and the Lagrangian's Hessian) to C with the system's C compiler
         (CasADi's ``jit``, ``gcc -O1``: :data:`JIT_OPTIONS`) before its first cold
@@ -243,6 +252,7 @@ class SolverSettings:
     box_stages: tuple[float, ...] = ()
     print_level: int = 0
     max_seconds: float = 0.0
+    screen: bool = False
     jit: bool = False
 
 

@@ -161,29 +161,41 @@ def motion_scenario(motion: Any, robot: Any) -> Scenario:
 
 
 #: IPOPT and continuation settings of the optimum in a study: the optimum's defaults
-#: but a coarse stage on a 20 Ts grid (default 10 Ts). Measured with
-#: ``benchmarks/study_optimum_time.py`` on six motions of ``studies/feasible_reach.toml``
-#: (four IPOPT solves, one it finds infeasible, one it cannot settle): the same IPOPT
-#: status on all six, integrals of ||tau||^2 within 3e-14 (relative) of the defaults',
-#: half the CPU time on the solved ones (22 s instead of 42 s for four); fewer
-#: iterations (``max_iter = 200``) changed nothing on the solved ones and are not used.
-#: Each IPOPT call is capped at 60 s of CPU (``max_seconds``): on the hardest motions of
-#: the seed-90210 study one call of the box stages ran 588 s (500 iterations) and a
-#: motion took 719 s; with the cap motions 2, 3 and 4 of it took 179, 118 and 185 s of
-#: CPU and got the same labels (unknown, infeasible, infeasible); a call that solves
-#: takes 3-23 s.
-SETTINGS = SolverSettings(coarse_factor=20, max_seconds=60.0)
+#: but a coarse stage on a 20 Ts grid (default 10 Ts), each IPOPT call capped at 60 s
+#: of CPU, and screened (:attr:`~torquemin.optimal.SolverSettings.screen`).
+#:
+#: - The coarse grid: measured with ``benchmarks/study_optimum_time.py`` on six motions
+#:   of ``studies/feasible_reach.toml`` (four IPOPT solves, one it finds infeasible, one
+#:   it cannot settle): the same IPOPT status on all six, integrals of ||tau||^2 within
+#:   3e-14 (relative) of the defaults', half the CPU time on the solved ones (22 s
+#:   instead of 42 s for four); fewer iterations (``max_iter = 200``) changed nothing on
+#:   the solved ones and are not used.
+#: - The cap (``max_seconds``): on the hardest motions of the seed-90210 study one call
+#:   of the box stages ran 588 s (500 iterations) and a motion took 719 s; with the cap
+#:   motions 2, 3 and 4 of it took 179, 118 and 185 s of CPU and got the same labels
+#:   (unknown, infeasible, infeasible); a call that solves takes 3-23 s.
+#: - The screen: on the 40 motions of the seed-777001 study, the coarse stage ended
+#:   ``Infeasible_Problem_Detected`` on 7 and ``Maximum_Iterations_Exceeded`` on 2;
+#:   all 9 went on through the whole cascade (nine IPOPT calls, 214-731 s each, 3,560
+#:   of the study's 4,047 s of optimum) and ended ``infeasible`` (3) or ``unknown``
+#:   (6), none ``feasible``. Screened, each such motion costs its coarse stage (2-6 s)
+#:   and is labelled from it. ``torquemin sweep --no-screen`` runs the whole cascade.
+SETTINGS = SolverSettings(coarse_factor=20, max_seconds=60.0, screen=True)
 
 
 def solve_motion(motion: Any, robot: Any, params: dict,
-                 settings: SolverSettings | None = None, *, jit: bool = False) -> Result:
+                 settings: SolverSettings | None = None, *, jit: bool = False,
+                 screen: bool | None = None) -> Result:
     """The optimum of ``motion`` with the options ``params`` (bounds, rest, tube [m]):
     a :class:`~torquemin.result.Result` whose ``meta`` has IPOPT's status. ``settings``
     default to :data:`SETTINGS`; ``jit``: those with the fine grid's NLP compiled
-    (``torquemin sweep --jit``)."""
+    (``torquemin sweep --jit``); ``screen``: overrides the settings' screen
+    (``torquemin sweep --no-screen`` gives ``False``)."""
     settings = settings or SETTINGS
     if jit:
         settings = dataclasses.replace(settings, jit=True)
+    if screen is not None:
+        settings = dataclasses.replace(settings, screen=screen)
     solver = OptimalSolver(motion_scenario(motion, robot), tube=float(params["tube"]),
                            hold=motion.hold, settings=settings)
     result = solver.solve(bounds=bool(params["bounds"]), rest=bool(params["rest"]))

@@ -105,12 +105,15 @@ def _robot(table: dict):
     return _ROBOTS[key]
 
 
-def task_of(run: Run, study: Study, keep_series: bool, jit: bool = False) -> dict:
+def task_of(run: Run, study: Study, keep_series: bool, jit: bool = False,
+            screen: bool = True) -> dict:
     """A run as plain data (what is sent to a worker); ``jit``: the optimum's NLP
-    compiled (:attr:`torquemin.optimal.SolverSettings.jit`)."""
+    compiled (:attr:`torquemin.optimal.SolverSettings.jit`); ``screen``: the optimum
+    stops where its coarse stage fails (:attr:`~torquemin.optimal.SolverSettings.screen`)."""
     return {"run_id": run.run_id, "motion": dataclasses.asdict(run.motion),
             "method": run.method, "params": run.params, "keep_series": keep_series,
-            "study": study.name, "fingerprint": study.fingerprint, "jit": jit}
+            "study": study.name, "fingerprint": study.fingerprint, "jit": jit,
+            "screen": screen}
 
 
 def simulate_motion(motion: Motion, method: str, params: dict) -> Result:
@@ -134,7 +137,8 @@ def execute_run(task: dict) -> dict:
         if task["method"] == OPTIMUM:  # one NLP solve; IPOPT's status is in the row
             row["feasibility"] = "unknown"  # until IPOPT says otherwise
             result = solve_motion(motion, _robot(motion.robot), task["params"],
-                                  jit=bool(task.get("jit")))
+                                  jit=bool(task.get("jit")),
+                                  screen=bool(task.get("screen", True)))
             row.update(optimum_columns(result))
         else:
             result = simulate_motion(motion, task["method"], task["params"])
@@ -595,7 +599,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
               max_runs: int | None = None, progress: bool = True,
               backend_factory: Callable[[], Any] | None = None,
               max_total: int | None = MAX_RUNS, confirm: bool = False,
-              jit: bool = False) -> SweepReport:
+              jit: bool = False, screen: bool = True) -> SweepReport:
     """Run every combination of ``study`` not yet in ``out``.
 
     ``workers`` local processes (default: the CPUs available; 0 runs in this process),
@@ -609,6 +613,8 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     (:attr:`torquemin.optimal.SolverSettings.jit`; each row's ``solver_settings`` says
     so): about a minute a motion on a 7-joint robot, where a hard motion's solve then
     gets several times the iterations within the same CPU cap; refused without gcc.
+    ``screen``: an optimum whose coarse stage fails stops there (the default; see
+    :data:`torquemin.sweeps.optimum.SETTINGS`); ``False`` runs its whole cascade.
     """
     require_extra("pyarrow")
     if not isinstance(study, Study):
@@ -709,7 +715,7 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
                     skipped += 1
                     continue
                 by_id[run.run_id] = (index, run)
-                pending.add(backend.submit(task_of(run, study, keep_series, jit)))
+                pending.add(backend.submit(task_of(run, study, keep_series, jit, screen)))
                 submitted += 1
             if not pending:
                 break
