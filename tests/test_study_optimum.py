@@ -141,7 +141,7 @@ def test_summary_json_recomputed_from_the_rows(swept, capsys):
         else:
             assert entry["success_on_feasible"] is None
             assert entry["optimum_ratio_median"] is None
-        if infeasible:
+        if infeasible and entry["method"] != "optimal":  # the optimum's: no run
             assert entry["in_box_on_infeasible"] == pytest.approx(
                 np.mean([max(r["over_limit_fraction"]) == 0 for r in infeasible]))
             assert entry["deviation_median_on_infeasible"] == pytest.approx(

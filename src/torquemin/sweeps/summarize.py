@@ -152,7 +152,8 @@ def feasibility_columns(data: dict[str, list], idx: list[int]) -> dict:
       ||tau||^2 over the optimum's in the run's tube) [-], over the runs that have one;
     - ``infeasible_runs``; ``in_box_on_infeasible``: the share of them that finished
       with no torque over its limit; ``deviation_median_on_infeasible``: their median
-      max tracking error [m] (over the runs that finished);
+      max tracking error [m] (over the runs that finished); both ``None`` for the
+      optimum, whose row there is IPOPT's last iterate, not a run;
     - ``unknown_runs`` and ``unknown_share``: runs on motions labelled ``unknown`` (IPOPT
       neither succeeded nor proved the motion infeasible, the optimum raised) or with
       no optimum in the study.
@@ -176,9 +177,11 @@ def feasibility_columns(data: dict[str, list], idx: list[int]) -> dict:
     ratios = np.array([get("optimum_ratio", i) for i in feasible
                        if get("optimum_ratio", i) is not None], float)
     ratio = _percentiles(ratios)
+    # the optimum's row on a motion it labels infeasible is IPOPT's last iterate, no run
+    controllers = [i for i in infeasible if data["method"][i] != OPTIMUM]
     in_box = share([get("outcome", i) == "ok" and get("over_limit_fraction", i) is not None
-                    and max(get("over_limit_fraction", i)) == 0.0 for i in infeasible])
-    deviation = np.array([get("max_tracking_error", i) for i in infeasible
+                    and max(get("over_limit_fraction", i)) == 0.0 for i in controllers])
+    deviation = np.array([get("max_tracking_error", i) for i in controllers
                           if get("outcome", i) == "ok"
                           and get("max_tracking_error", i) is not None], float)
     return {"feasible_runs": len(feasible), "success_on_feasible": success,
@@ -280,7 +283,8 @@ def _label(row: dict) -> str:
 
 def save_figures(table: Any, rows: list[dict], folder: Path) -> list[Path]:
     """``violation_vs_preview.png`` (share of runs over a torque limit against MBP's
-    preview length, one line per method that has ``preview_steps``),
+    preview length, one line per method that has ``preview_steps``, a level for each
+    other method but the optimum),
     ``peak_torque_distribution.png`` (peak normalised torque per method and parameter
     set) and, when the study has the optimum, ``optimum_ratio.png``
     (:func:`optimum_ratio_figure`)."""
@@ -302,7 +306,10 @@ def save_figures(table: Any, rows: list[dict], folder: Path) -> list[Path]:
             label = method if changed in ("-", "defaults") else f"{method} ({changed})"
             ax.plot([p for p, _ in points], [v for _, v in points], "o-", label=label,
                     color=method_color(method) if len(preview) <= 2 else None)
-        others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])]
+        # the optimum is no controller: on a motion it did not solve its row is IPOPT's
+        # last iterate, not a run over a limit
+        others = [r for r in rows if "preview_steps" not in json.loads(r["params_json"])
+                  and r["method"] != OPTIMUM]
         for i, (row, style) in enumerate(zip(others, itertools.cycle([":", "--", "-."]))):
             ax.axhline(row["over_limit"], ls=style, lw=1.2,
                        color=f"C{(len(preview) + i) % 10}", label=f"{_label(row)} (no preview)")
