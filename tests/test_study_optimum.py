@@ -288,13 +288,17 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
     """A study's optimum screens by default: when the coarse stage ends without a
     solution (here: out of iterations), the row is that stage's alone, its status and
     label, and the fine grid is never built; ``screen=False`` (``torquemin sweep
-    --no-screen``) runs the fine-grid cascade on the same motion."""
+    --no-screen``) runs the fine-grid cascade on the same motion, and so does a screened
+    solve whose coarse grid has fewer than ``SCREEN_MIN_INTERVALS`` intervals over the
+    motion (0.289 s: 36 intervals of 8 ms, 14 of 20 ms)."""
     from torquemin.optimal import Transcription
+    from torquemin.optimal.solver import SCREEN_MIN_INTERVALS
 
     data = tiny(methods=[{"name": "optimal"}])
     data["motions"] = dict(data["motions"], count=1)
-    monkeypatch.setattr(optimum, "SETTINGS", dataclasses.replace(
-        optimum.SETTINGS, max_iter=2, coarse_factor=5, max_seconds=0.0))
+    study = study_from_dict(data, name="tiny")
+    duration = study.motions[0].trajectory().duration
+    assert duration / 0.008 >= SCREEN_MIN_INTERVALS > duration / 0.02
     assert optimum.SETTINGS.screen
     built = []
     made = Transcription.__init__
@@ -304,19 +308,22 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
         made(self, scenario, grid, options, settings)
 
     monkeypatch.setattr(Transcription, "__init__", recording)
-    for folder, screen in (("screened", True), ("whole", False)):
+    for folder, screen, factor in (("screened", True, 2), ("whole", False, 2),
+                                   ("short", True, 5)):
+        monkeypatch.setattr(optimum, "SETTINGS", dataclasses.replace(
+            optimum.SETTINGS, max_iter=2, coarse_factor=factor, max_seconds=0.0))
         built.clear()
-        run_sweep(study_from_dict(data, name="tiny"), tmp_path / folder, workers=0,
-                  progress=False, screen=screen)
+        run_sweep(study, tmp_path / folder, workers=0, progress=False, screen=screen)
         (row,) = load_table(tmp_path / folder).to_pylist()
         stages = [s["name"] for s in json.loads(row["ipopt_stages"])]
         assert row["outcome"] == "ok"
         assert json.loads(row["solver_settings"])["screen"] is screen
-        if screen:
-            assert stages == ["coarse"] and built == [pytest.approx(0.02)]
+        coarse = pytest.approx(0.004 * factor)
+        if folder == "screened":
+            assert stages == ["coarse"] and built == [coarse]
             assert row["ipopt_status"] == "Maximum_Iterations_Exceeded"
             assert row["feasibility"] == "unknown"
-            assert row["dt"] == pytest.approx(0.02)  # the row is the coarse grid's
+            assert row["dt"] == coarse  # the row is the coarse grid's
         else:
             assert stages[0] == "coarse" and stages[1] == "fine" and len(stages) > 2
-            assert built == [pytest.approx(0.02), pytest.approx(0.004)]
+            assert built == [coarse, pytest.approx(0.004)]

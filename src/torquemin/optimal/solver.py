@@ -29,6 +29,12 @@ from torquemin.simulate import simulate
 
 
 # ---------------------------------------------------------------------- the solver
+#: A screened solve (:attr:`SolverSettings.screen`) stops at a failed coarse stage only
+#: where the coarse grid has at least this many intervals over the motion: on fewer it
+#: is no proxy of the fine problem (a 0.3 s motion on a 4 ms grid has 4 coarse intervals
+#: of 80 ms; IPOPT called that problem infeasible and solved the fine one).
+SCREEN_MIN_INTERVALS = 25
+
 @dataclass
 class Stage:
     """One IPOPT call of a solve, for the record."""
@@ -137,8 +143,9 @@ class OptimalSolver:
         from its own last iterate; with the box, the box is then tightened in stages
         from the unbounded solution (``box_stages``, default 2x, 1.3x, 1.1x, 1x).
         With ``settings.screen``, a coarse stage that ends neither ``Solve_Succeeded``
-        nor ``Solved_To_Acceptable_Level`` ends the solve: its solution, on the coarse
-        grid, is returned.
+        nor ``Solved_To_Acceptable_Level`` ends the solve, where the coarse grid has at
+        least :data:`SCREEN_MIN_INTERVALS` intervals over the motion: its solution, on
+        the coarse grid, is returned.
         """
         key = (bounds, rest, limit_scale)
         if warm_start is None and key in self._solved:
@@ -164,7 +171,9 @@ class OptimalSolver:
             if coarse is not None:
                 cq, cqd = resample(times, q, qd, coarse.grid.times)
                 sol = run(coarse, "coarse", cq, cqd)
-                if self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE):
+                if (self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE)
+                        and self.scenario.trajectory.duration
+                        >= SCREEN_MIN_INTERVALS * coarse.grid.dt - 1e-12):
                     if warm_start is None:
                         self._solved[key] = (sol, list(stages))
                     return sol, stages

@@ -226,7 +226,9 @@ class SolverSettings:
     screen : stop after the coarse stage when it ends neither ``Solve_Succeeded`` nor
         ``Solved_To_Acceptable_Level`` (IPOPT found the coarse problem infeasible, or
         ran out of iterations or time on it): the fine grid is then neither built nor
-        solved, and the result is the coarse stage's, with its status. Off by default;
+        solved, and the result is the coarse stage's, with its status; only where the
+        coarse grid has at least ``solver.SCREEN_MIN_INTERVALS`` (25) intervals over
+        the motion (the whole cascade runs on shorter motions). Off by default;
         a study's optimum (:data:`torquemin.sweeps.optimum.SETTINGS`) screens, as a
         motion that fails there has not once become feasible on the fine grid in the
         measurements quoted there, where its stages took minutes.

@@ -179,7 +179,9 @@ def motion_scenario(motion: Any, robot: Any) -> Scenario:
 #:   all 9 went on through the whole cascade (nine IPOPT calls, 214-731 s each, 3,560
 #:   of the study's 4,047 s of optimum) and ended ``infeasible`` (3) or ``unknown``
 #:   (6), none ``feasible``. Screened, each such motion costs its coarse stage (2-6 s)
-#:   and is labelled from it. ``torquemin sweep --no-screen`` runs the whole cascade.
+#:   and is labelled from it (where the coarse grid has at least
+#:   :data:`~torquemin.optimal.solver.SCREEN_MIN_INTERVALS` intervals over the
+#:   motion). ``torquemin sweep --no-screen`` runs the whole cascade.
 SETTINGS = SolverSettings(coarse_factor=20, max_seconds=60.0, screen=True)
 
 
