@@ -290,7 +290,8 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
     label, and the fine grid is never built; ``screen=False`` (``torquemin sweep
     --no-screen``) runs the fine-grid cascade on the same motion, and so does a screened
     solve whose coarse grid has fewer than ``SCREEN_MIN_INTERVALS`` intervals over the
-    motion (0.289 s: 36 intervals of 8 ms, 14 of 20 ms)."""
+    motion (0.289 s: 36 intervals of 8 ms, 14 of 20 ms) or whose coarse stage stopped
+    at the CPU cap."""
     from torquemin.optimal import Transcription
     from torquemin.optimal.solver import SCREEN_MIN_INTERVALS
 
@@ -308,10 +309,12 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
         made(self, scenario, grid, options, settings)
 
     monkeypatch.setattr(Transcription, "__init__", recording)
-    for folder, screen, factor in (("screened", True, 2), ("whole", False, 2),
-                                   ("short", True, 5)):
+    cases = (("screened", True, 2, {"max_iter": 2}), ("whole", False, 2, {"max_iter": 2}),
+             ("short", True, 5, {"max_iter": 2}),
+             ("capped", True, 2, {"max_iter": 3000, "max_seconds": 1e-6}))
+    for folder, screen, factor, changes in cases:
         monkeypatch.setattr(optimum, "SETTINGS", dataclasses.replace(
-            optimum.SETTINGS, max_iter=2, coarse_factor=factor, max_seconds=0.0))
+            optimum.SETTINGS, coarse_factor=factor, **{"max_seconds": 0.0, **changes}))
         built.clear()
         run_sweep(study, tmp_path / folder, workers=0, progress=False, screen=screen)
         (row,) = load_table(tmp_path / folder).to_pylist()
@@ -324,6 +327,9 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
             assert row["ipopt_status"] == "Maximum_Iterations_Exceeded"
             assert row["feasibility"] == "unknown"
             assert row["dt"] == coarse  # the row is the coarse grid's
-        else:
+        else:  # the CPU cap says nothing of the motion: not screened
             assert stages[0] == "coarse" and stages[1] == "fine" and len(stages) > 2
             assert built == [coarse, pytest.approx(0.004)]
+            if folder == "capped":
+                first = json.loads(row["ipopt_stages"])[0]["status"]
+                assert first == "Maximum_CpuTime_Exceeded"

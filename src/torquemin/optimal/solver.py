@@ -34,6 +34,10 @@ from torquemin.simulate import simulate
 #: is no proxy of the fine problem (a 0.3 s motion on a 4 ms grid has 4 coarse intervals
 #: of 80 ms; IPOPT called that problem infeasible and solved the fine one).
 SCREEN_MIN_INTERVALS = 25
+#: IPOPT's status at the CPU cap (:attr:`SolverSettings.max_seconds`): no evidence on
+#: the motion, so a screened solve goes on to the fine grid (on a URDF robot the
+#: uncompiled coarse stage can take longer than a compiled fine one).
+CPU_CAPPED = "Maximum_CpuTime_Exceeded"
 
 @dataclass
 class Stage:
@@ -143,7 +147,7 @@ class OptimalSolver:
         from its own last iterate; with the box, the box is then tightened in stages
         from the unbounded solution (``box_stages``, default 2x, 1.3x, 1.1x, 1x).
         With ``settings.screen``, a coarse stage that ends neither ``Solve_Succeeded``
-        nor ``Solved_To_Acceptable_Level`` ends the solve, where the coarse grid has at
+        nor ``Solved_To_Acceptable_Level`` (nor at the CPU cap) ends the solve, where the coarse grid has at
         least :data:`SCREEN_MIN_INTERVALS` intervals over the motion: its solution, on
         the coarse grid, is returned.
         """
@@ -171,7 +175,8 @@ class OptimalSolver:
             if coarse is not None:
                 cq, cqd = resample(times, q, qd, coarse.grid.times)
                 sol = run(coarse, "coarse", cq, cqd)
-                if (self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE)
+                if (self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE,
+                                                                CPU_CAPPED)
                         and self.scenario.trajectory.duration
                         >= SCREEN_MIN_INTERVALS * coarse.grid.dt - 1e-12):
                     if warm_start is None:

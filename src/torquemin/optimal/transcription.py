@@ -224,8 +224,9 @@ class SolverSettings:
     max_seconds : IPOPT's ``max_cpu_time`` [s of CPU] per call (0: none); a call that
         reaches it ends ``Maximum_CpuTime_Exceeded``.
     screen : stop after the coarse stage when it ends neither ``Solve_Succeeded`` nor
-        ``Solved_To_Acceptable_Level`` (IPOPT found the coarse problem infeasible, or
-        ran out of iterations or time on it): the fine grid is then neither built nor
+        ``Solved_To_Acceptable_Level`` (IPOPT found the coarse problem infeasible, ran
+        out of iterations on it, or failed otherwise; not where it stopped at
+        ``max_seconds``, which says nothing of the motion): the fine grid is then neither built nor
         solved, and the result is the coarse stage's, with its status; only where the
         coarse grid has at least ``solver.SCREEN_MIN_INTERVALS`` (25) intervals over
         the motion (the whole cascade runs on shorter motions). Off by default;
