@@ -617,3 +617,45 @@ def test_a_nearly_free_joint_does_not_chatter():
                                              cold_start="pinv"), hold=0.5)
     assert undamped.error is None
     assert reversal_share(undamped.qdd).max() > 0.3
+
+
+def test_a_cold_start_qp_that_no_row_set_solves_leaves_the_last_plan(monkeypatch):
+    """At a run's first step a later QP of a cold start, linearised about a relaxed plan
+    far from the arm's, can defeat every row set (seed 20261222: three motions broke down
+    at t = 0 that way). The start then keeps its last plan; a start whose first QP fails
+    is dropped where another start has a plan; and a step whose every start fails
+    still raises."""
+    import torquemin.methods.mpc as mpc_module
+    from torquemin.errors import NumericalBreakdown
+
+    problem = load_scenario("short").problem()
+    snap = problem.robot.snapshot(np.asarray(problem.robot.q0, float),
+                                  np.zeros(problem.robot.n_joints))
+    solve = mpc_module.solve_horizon
+
+    def failing(calls: set[int] | None):
+        """solve_horizon, raising on the QPs numbered in ``calls`` (1, 2, ...; None: all)."""
+        count = [0]
+
+        def patched(*args, **kwargs):
+            count[0] += 1
+            if calls is None or count[0] in calls:
+                raise NumericalBreakdown("the mpc horizon QP failed (test)")
+            return solve(*args, **kwargs)
+        return patched, count
+
+    # one start: its QPs 2..10 fail, the plan of QP 1 is the step's
+    patched, count = failing(set(range(2, 11)))
+    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    step = make_method("mpc", cold_start="pinv").reference_step(problem, snap, 0.0)
+    assert count[0] == 2 and np.all(np.isfinite(step.tau))
+    # three starts: the first one's first QP fails, the other two give the plan
+    patched, count = failing({1})
+    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    step = make_method("mpc", cold_start="best").reference_step(problem, snap, 0.0)
+    assert count[0] > 2 and np.all(np.isfinite(step.tau))
+    # every QP fails: the step raises
+    patched, _ = failing(None)
+    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    with pytest.raises(NumericalBreakdown):
+        make_method("mpc").reference_step(problem, snap, 0.0)

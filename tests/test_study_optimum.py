@@ -325,10 +325,13 @@ def test_a_screened_optimum_stops_where_its_coarse_stage_fails(tmp_path, monkeyp
         if folder == "screened":
             assert stages == ["coarse"] and built == [coarse]
             assert row["ipopt_status"] == "Maximum_Iterations_Exceeded"
-            assert row["feasibility"] == "unknown"
-            assert row["dt"] == coarse  # the row is the coarse grid's
+            assert row["feasibility"] == "unknown" and row["screened"] is True
+            # a coarse iterate: the row keeps the control step, and judges no goal
+            assert row["dt"] == pytest.approx(0.004)
+            assert all(row[key] is None for key in optimum.GOAL_COLUMNS)
         else:  # the CPU cap says nothing of the motion: not screened
             assert stages[0] == "coarse" and stages[1] == "fine" and len(stages) > 2
+            assert row["goal_ok"] is not None and row["screened"] is False
             assert built == [coarse, pytest.approx(0.004)]
             if folder == "capped":
                 first = json.loads(row["ipopt_stages"])[0]["status"]

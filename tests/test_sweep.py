@@ -267,6 +267,30 @@ def test_a_run_that_raises_becomes_an_error_row(tmp_path, monkeypatch):
     assert all(r["error"] is None for r in rows.values() if r["outcome"] == "ok")
 
 
+def test_retry_failed_computes_the_failed_runs_again(tmp_path, monkeypatch):
+    """``--retry-failed``: after the failing method is mended, a rerun without the flag
+    keeps the error rows; with it, it computes exactly the failed runs again, and the
+    table keeps their new rows (one per run id), the others untouched."""
+    monkeypatch.setitem(registry.METHODS, "mtnd", Failing)
+    out = tmp_path / "out"
+    run_sweep(small(), out, workers=0, progress=False)
+    before = rows_by_id(out)
+    failed = {rid for rid, r in before.items() if r["outcome"] != "ok"}
+    assert len(failed) == 3
+    monkeypatch.setitem(registry.METHODS, "mtnd", MTND)  # the mend
+    again = run_sweep(small(), out, workers=0, progress=False)
+    assert again.computed == 0 and {rid for rid, r in rows_by_id(out).items()
+                                     if r["outcome"] != "ok"} == failed
+    report = run_sweep(small(), out, workers=0, progress=False, retry_failed=True)
+    assert (report.computed, report.failed) == (3, 0)
+    after = rows_by_id(out)
+    assert set(after) == set(before) and raw_row_count(out) == len(before) + 3
+    assert all(after[rid]["outcome"] == "ok" and after[rid]["error"] is None for rid in failed)
+    assert stable({k: v for k, v in after.items() if k not in failed}) == stable(
+        {k: v for k, v in before.items() if k not in failed})
+    assert run_sweep(small(), out, workers=0, progress=False, retry_failed=True).computed == 0
+
+
 class Interrupting(MTND):
     """Raises KeyboardInterrupt (as Ctrl-C would) in its fourth run."""
 

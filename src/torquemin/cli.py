@@ -256,10 +256,14 @@ def sweep(
     jit: bool = typer.Option(False, "--jit", help="Compile each optimum's NLP to C with "
                              "gcc first (about a minute a motion on a 7-joint robot; a "
                              "hard motion's solve then runs several times faster)."),
-    screen: bool = typer.Option(True, "--screen/--no-screen", help="Label a motion from "
-                                "the optimum's coarse stage when IPOPT fails there "
-                                "(seconds) instead of running its whole cascade of fine-"
-                                "grid solves (minutes)."),
+    screen: Optional[bool] = typer.Option(
+        None, "--screen/--no-screen", help="Label a motion from the optimum's coarse "
+        "stage (20 control steps a knot) when IPOPT finds it infeasible or runs out of "
+        "iterations there, on motions of at least 25 such knots: seconds instead of its "
+        "whole cascade of fine-grid solves (minutes) [default: screen]."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Compute again the "
+                                      "runs of the folder that raised or broke down (after "
+                                      "an upgrade that mends them); the new row is kept."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
     from torquemin.sweeps.study import load_study
@@ -271,7 +275,7 @@ def sweep(
     report = run_sweep(loaded, out, workers=workers, scheduler=scheduler,
                        keep_series=keep_series, max_runs=max_runs,
                        progress=sys.stderr.isatty(), confirm=yes, jit=jit,
-                       screen=screen)
+                       screen=screen, retry_failed=retry_failed)
     typer.echo(report.summary())
     if report.interrupted:
         raise typer.Exit(130)

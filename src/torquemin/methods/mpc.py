@@ -1083,6 +1083,7 @@ class MPC(Method):
         # DAQP then takes a median 1 iteration instead of 33.
         warm = mem.multipliers if previous is not None else None
         best: tuple | None = None
+        failure: NumericalBreakdown | None = None
         for start in starts:
             # once a start has a plan inside the tube, a later start is dropped at a
             # QP that can only be solved with the joint limits ahead soft (its plan
@@ -1090,12 +1091,18 @@ class MPC(Method):
             # needed them at its first QP, stayed relaxed for all ten and took 27 s
             # and 4.5 s of the first step. Starts relaxed on the way with the limits
             # hard are kept: on panda_line MTND's is relaxed for four QPs, then wins.
-            plan = self._iterate(horizon, snap, times, start, previous, jumps, iterations,
-                                 rest_first, warm, len(starts) > 1,
-                                 soft_limits=best is None or best[0][0])
+            try:
+                plan = self._iterate(horizon, snap, times, start, previous, jumps,
+                                     iterations, rest_first, warm, len(starts) > 1,
+                                     soft_limits=best is None or best[0][0])
+            except NumericalBreakdown as exc:  # a start whose first QP fails: the next
+                failure = failure or exc
+                continue
             if plan is not None and (best is None or plan[0] < best[0]):
                 best = plan
-        assert best is not None
+        if best is None:  # every start failed at its first QP
+            assert failure is not None
+            raise failure
         _, sol, hqp, nominal, warm = best
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
@@ -1126,21 +1133,33 @@ class MPC(Method):
         ``None`` as soon as a QP can only be solved with the joint limits ahead soft
         (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
+        sol: HorizonSolution | None = None
+        hqp: HorizonQP | None = None
         for _ in range(iterations):
             # the trust region in the one QP: where the plan stays inside it, its rows
             # are inactive and the minimiser is the one without them
-            hqp = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
-                                   snap, self._limited(), nominal)
-            solved = solve_horizon(hqp, n, p.tube, p.knot_spacing, rest_first, warm,
-                                   nominal.ravel() if SCREEN_BAND < 1 else None, soft_limits)
+            built = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
+                                     snap, self._limited(), nominal)
+            try:
+                solved = solve_horizon(built, n, p.tube, p.knot_spacing, rest_first, warm,
+                                       nominal.ravel() if SCREEN_BAND < 1 else None,
+                                       soft_limits)
+            except NumericalBreakdown:
+                # a later iteration of a cold start, linearised about a plan far from
+                # the arm's (a relaxed one), that no row set can solve: the last plan
+                # stands (seed 20261222, motions 225, 234 and 279 broke down at t = 0)
+                if sol is None:
+                    raise
+                break
             if solved is None:
                 return None
-            sol = solved
+            sol, hqp = solved, built
             warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
             moved = horizon.moved(times, sol.z, nominal)
             nominal = sol.z.reshape(-1, n)
             if moved < COLD_TOLERANCE:
                 break
+        assert sol is not None and hqp is not None
         relaxed = sol.status == Status.INFEASIBLE_RELAXED
         cost = 0.0
         if ranked:

@@ -18,7 +18,7 @@ from torquemin.core.result import LIMITS, Result
 from torquemin.core.step import Status
 from torquemin.errors import UserInputError
 from torquemin.methods import make_method
-from torquemin.optimal.transcription import (ACCEPTABLE, ACTIVE_TOL, DEFAULT_TUBE, SUCCESS, Grid,
+from torquemin.optimal.transcription import (ACTIVE_TOL, DEFAULT_TUBE, Grid,
                                              OptimalOptions, Solution,
                                              SolverSettings, Transcription, check_robot,
                                              resample, simulation_grid, states_of)
@@ -34,10 +34,12 @@ from torquemin.simulate import simulate
 #: is no proxy of the fine problem (a 0.3 s motion on a 4 ms grid has 4 coarse intervals
 #: of 80 ms; IPOPT called that problem infeasible and solved the fine one).
 SCREEN_MIN_INTERVALS = 25
-#: IPOPT's status at the CPU cap (:attr:`SolverSettings.max_seconds`): no evidence on
-#: the motion, so a screened solve goes on to the fine grid (on a URDF robot the
-#: uncompiled coarse stage can take longer than a compiled fine one).
-CPU_CAPPED = "Maximum_CpuTime_Exceeded"
+#: The coarse stage's statuses that end a screened solve: those measured (docs/studies.md,
+#: "The whole-motion optimum in a study"). Any other failure (``Restoration_Failed``,
+#: ``Invalid_Number_Detected``, ...) is numerical, and the CPU cap
+#: (``Maximum_CpuTime_Exceeded``) says nothing of the motion (on a URDF robot the
+#: uncompiled coarse stage can take longer than a compiled fine one): the solve goes on.
+SCREENED_STATUSES = ("Infeasible_Problem_Detected", "Maximum_Iterations_Exceeded")
 
 @dataclass
 class Stage:
@@ -92,7 +94,7 @@ class OptimalSolver:
         self._fine: Transcription | None = None
         self._coarse: Transcription | None = None
         self._guess: tuple[np.ndarray, np.ndarray] | None = None
-        self._solved: dict = {}  # (bounds, rest, limit_scale) -> (Solution, stages), cold starts
+        self._solved: dict = {}  # (bounds, rest, limit_scale, screen) -> (Solution, stages)
         self._build_seconds = 0.0
 
     # --------------------------------------------------------------- pieces
@@ -136,8 +138,9 @@ class OptimalSolver:
     # --------------------------------------------------------------- solving
     def solve_states(self, *, bounds: bool, rest: bool, limit_scale: float = 1.0,
                      warm_start: Result | Solution | None = None,
-                     ) -> tuple[Solution, list[Stage]]:
-        """Continuation to the fine-grid solution; returns it and the stages run.
+                     screen: bool | None = None) -> tuple[Solution, list[Stage]]:
+        """Continuation to the fine-grid solution (the coarse one where a screened solve
+        stops); returns it and the stages run.
 
         Without ``warm_start``: the ``warm_method`` run, then the coarse grid, then the
         fine grid. With a :class:`Result` (e.g. a bounded PTR run): straight to the fine
@@ -146,12 +149,12 @@ class OptimalSolver:
         Whenever a fine-grid call ends without ``Solve_Succeeded`` it is retried once
         from its own last iterate; with the box, the box is then tightened in stages
         from the unbounded solution (``box_stages``, default 2x, 1.3x, 1.1x, 1x).
-        With ``settings.screen``, a coarse stage that ends neither ``Solve_Succeeded``
-        nor ``Solved_To_Acceptable_Level`` (nor at the CPU cap) ends the solve, where the coarse grid has at
-        least :data:`SCREEN_MIN_INTERVALS` intervals over the motion: its solution, on
-        the coarse grid, is returned.
+        With ``settings.screen`` (or ``screen``, which overrides it), a coarse stage
+        that ends with one of :data:`SCREENED_STATUSES` ends the solve, where the coarse
+        grid has at least :data:`SCREEN_MIN_INTERVALS` intervals over the motion: its
+        solution, on the coarse grid, is returned.
         """
-        key = (bounds, rest, limit_scale)
+        key = (bounds, rest, limit_scale, self.settings.screen if screen is None else screen)
         if warm_start is None and key in self._solved:
             sol, stages = self._solved[key]
             return sol, list(stages)
@@ -175,12 +178,11 @@ class OptimalSolver:
             if coarse is not None:
                 cq, cqd = resample(times, q, qd, coarse.grid.times)
                 sol = run(coarse, "coarse", cq, cqd)
-                if (self.settings.screen and sol.status not in (SUCCESS, ACCEPTABLE,
-                                                                CPU_CAPPED)
+                screening = self.settings.screen if screen is None else screen
+                if (screening and sol.status in SCREENED_STATUSES
                         and self.scenario.trajectory.duration
                         >= SCREEN_MIN_INTERVALS * coarse.grid.dt - 1e-12):
-                    if warm_start is None:
-                        self._solved[key] = (sol, list(stages))
+                    self._solved[key] = (sol, list(stages))
                     return sol, stages
                 if sol.success or sol.constraint_violation < 1e-6:
                     times, q, qd = coarse.grid.times, sol.q, sol.qd
@@ -268,6 +270,8 @@ class OptimalSolver:
             "solve_seconds": solve_seconds,
             "build_seconds": self.build_seconds,
             "stages": [s.as_dict() for s in stages],
+            # a screened solve's coarse iterate (SolverSettings.screen), not a solution
+            "screened": sol.grid is not self.grid,
         }
         meta.update(extra or {})
         step_ns = np.zeros(N, dtype=np.int64)  # not measured (meta "step_times_measured")
@@ -292,7 +296,7 @@ class OptimalSolver:
         infeasible otherwise (IPOPT is a local solver: "infeasible" means it found no
         feasible point, not a proof).
         """
-        free, stages = self.solve_states(bounds=False, rest=rest)
+        free, stages = self.solve_states(bounds=False, rest=rest, screen=False)
         if not free.success:
             raise UserInputError(f"the unbounded optimum did not converge ({free.status}); "
                                  "no feasible start for the bisection", field="optimal")

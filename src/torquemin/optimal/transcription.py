@@ -79,8 +79,6 @@ if TYPE_CHECKING:
 
 #: IPOPT's return status of a converged solve: the only one called an optimum.
 SUCCESS = "Solve_Succeeded"
-#: IPOPT's status of a solve that met its looser ``acceptable_*`` tolerances.
-ACCEPTABLE = "Solved_To_Acceptable_Level"
 #: Default half-width of the task tube [m]: the tracking level the local methods reach.
 DEFAULT_TUBE = 2e-3
 OBJECTIVES = ("energy", "weighted", "peak")
@@ -223,10 +221,10 @@ class SolverSettings:
     print_level : IPOPT's ``print_level`` (0 = silent, 5 = every iteration).
     max_seconds : IPOPT's ``max_cpu_time`` [s of CPU] per call (0: none); a call that
         reaches it ends ``Maximum_CpuTime_Exceeded``.
-    screen : stop after the coarse stage when it ends neither ``Solve_Succeeded`` nor
-        ``Solved_To_Acceptable_Level`` (IPOPT found the coarse problem infeasible, ran
-        out of iterations on it, or failed otherwise; not where it stopped at
-        ``max_seconds``, which says nothing of the motion): the fine grid is then neither built nor
+    screen : stop after the coarse stage when IPOPT found the coarse problem infeasible
+        or ran out of iterations on it (``solver.SCREENED_STATUSES``; not on another
+        failure, nor where it stopped at ``max_seconds``, which say nothing of the
+        motion): the fine grid is then neither built nor
         solved, and the result is the coarse stage's, with its status; only where the
         coarse grid has at least ``solver.SCREEN_MIN_INTERVALS`` (25) intervals over
         the motion (the whole cascade runs on shorter motions). Off by default;

@@ -210,9 +210,11 @@ def optimum_columns(result: Result) -> dict:
     ``ipopt_iterations`` (over all its IPOPT calls), ``solve_seconds`` and
     ``build_seconds`` [s], ``constraint_violation``, and ``ipopt_stages`` (JSON: each
     IPOPT call's name, status, iterations and seconds), ``solver_settings`` (JSON of the
-    :class:`~torquemin.optimal.SolverSettings` used)."""
+    :class:`~torquemin.optimal.SolverSettings` used), ``screened`` (the solve stopped at
+    its coarse stage: :attr:`~torquemin.optimal.SolverSettings.screen`)."""
     meta = result.meta
     return {"ipopt_status": meta.get("ipopt_status"),
+            "screened": bool(meta.get("screened", False)),
             "ipopt_stages": json.dumps(meta.get("stages", [])),
             "solver_settings": json.dumps(meta.get("solver_settings", {}), sort_keys=True),
             "feasibility": feasibility(meta.get("ipopt_status")),

@@ -60,8 +60,8 @@ from torquemin.simulate import simulate
 from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
                                     load_study)
 from torquemin.optimal.transcription import require_compiler
-from torquemin.sweeps.optimum import (OPTIMUM, goal_columns, motion_problem,
-                                      optimum_columns, solve_motion)
+from torquemin.sweeps.optimum import (GOAL_COLUMNS, OPTIMUM, goal_columns,
+                                      motion_problem, optimum_columns, solve_motion)
 
 #: Seconds to wait for a Dask scheduler to answer (and for it to have a worker).
 CONNECT_TIMEOUT_S = 5.0
@@ -106,10 +106,11 @@ def _robot(table: dict):
 
 
 def task_of(run: Run, study: Study, keep_series: bool, jit: bool = False,
-            screen: bool = True) -> dict:
+            screen: bool | None = None) -> dict:
     """A run as plain data (what is sent to a worker); ``jit``: the optimum's NLP
-    compiled (:attr:`torquemin.optimal.SolverSettings.jit`); ``screen``: the optimum
-    stops where its coarse stage fails (:attr:`~torquemin.optimal.SolverSettings.screen`)."""
+    compiled (:attr:`torquemin.optimal.SolverSettings.jit`); ``screen``: whether the
+    optimum stops where its coarse stage fails
+    (:attr:`~torquemin.optimal.SolverSettings.screen`; ``None``: as the study's settings)."""
     return {"run_id": run.run_id, "motion": dataclasses.asdict(run.motion),
             "method": run.method, "params": run.params, "keep_series": keep_series,
             "study": study.name, "fingerprint": study.fingerprint, "jit": jit,
@@ -138,7 +139,7 @@ def execute_run(task: dict) -> dict:
             row["feasibility"] = "unknown"  # until IPOPT says otherwise
             result = solve_motion(motion, _robot(motion.robot), task["params"],
                                   jit=bool(task.get("jit")),
-                                  screen=bool(task.get("screen", True)))
+                                  screen=task.get("screen"))
             row.update(optimum_columns(result))
         else:
             result = simulate_motion(motion, task["method"], task["params"])
@@ -147,7 +148,12 @@ def execute_run(task: dict) -> dict:
         values = metrics(result)
         row["outcome"] = "breakdown" if result.error else "ok"
         row.update(metric_columns(values))
-        row.update(goal_columns(result, motion_problem(motion, _robot(motion.robot))))
+        if result.meta.get("screened"):  # a coarse-grid iterate: no run to judge
+            row["dt"] = motion.dt  # the control step, as in every row; the grid's is
+            # in solver_settings (coarse_factor)
+            row.update(dict.fromkeys((*GOAL_COLUMNS, "max_torque_step")))
+        else:
+            row.update(goal_columns(result, motion_problem(motion, _robot(motion.robot))))
     except Exception as exc:  # a failing run is a row, not a crashed sweep
         row["outcome"] = "raised"
         row["error"] = f"{type(exc).__name__}: {exc}"
@@ -272,13 +278,16 @@ class ResultsFolder:
         shutil.move(str(part), str(target))
         return target
 
-    def finished_codes(self, warn: Callable[[str], None] | None = None
-                       ) -> dict[str, str | None]:
+    def finished(self, warn: Callable[[str], None] | None = None
+                 ) -> dict[str, tuple[str | None, str | None]]:
         """Each run id in ``runs/`` with the :func:`~torquemin._version.code_fingerprint`
-        of the code that computed it (None in rows written before the column existed).
-        An unreadable part is moved to ``quarantine/`` with a one-line warning
-        (``warn``, default stderr), so its runs are redone."""
-        codes: dict[str, str | None] = {}
+        of the code that computed it (None in rows written before the column existed)
+        and its row's ``outcome``, the row :meth:`table` keeps. An unreadable part is
+        moved to ``quarantine/`` with a one-line warning (``warn``, default stderr), so
+        its runs are redone."""
+        ids: list[str] = []
+        codes: list[str | None] = []
+        outcomes: list[str | None] = []
         for part in self.parts():
             try:
                 table = self.read_part(part)
@@ -287,9 +296,16 @@ class ResultsFolder:
                 (warn or _warn)(f"warning: {part} is damaged ({exc.reason}); moved to "
                                 f"{moved}, its runs are computed again")
                 continue
-            for run_id, value in zip(table.column("run_id").to_pylist(), code_column(table)):
-                codes.setdefault(run_id, value)  # the first written wins, as in table()
-        return codes
+            ids.extend(table.column("run_id").to_pylist())
+            codes.extend(code_column(table))
+            outcomes.extend(outcome_column(table))
+        return {rid: (codes[i], outcomes[i]) for rid, i in chosen_rows(ids, outcomes).items()}
+
+    def finished_codes(self, warn: Callable[[str], None] | None = None
+                       ) -> dict[str, str | None]:
+        """Each run id in ``runs/`` with the code fingerprint of its row
+        (:meth:`finished`)."""
+        return {rid: code for rid, (code, _) in self.finished(warn).items()}
 
     def write_part(self, rows: list[dict]) -> Path:
         """Write ``rows`` as one new part, atomically."""
@@ -302,7 +318,9 @@ class ResultsFolder:
         return final
 
     def table(self, damaged: list | None = None) -> Any:
-        """Every finished run, one row per run id (the first written wins).
+        """Every finished run, one row per run id (:func:`chosen_rows`: the first written
+        wins, but a failed row gives way to a later one, a run computed again with
+        ``--retry-failed``).
 
         An unreadable part raises a one-line :class:`SweepFolderError` naming it; with a
         list ``damaged``, it is skipped instead and ``(path, rows or None)`` appended
@@ -328,11 +346,9 @@ class ResultsFolder:
             raise SweepFolderError(f"{self.path} has no finished runs yet", field="FOLDER")
         table = pa.concat_tables(tables, promote_options="default")
         ids = table.column("run_id").to_pylist()
-        first: dict[str, int] = {}
-        for i, rid in enumerate(ids):
-            first.setdefault(rid, i)
-        if len(first) < len(ids):
-            table = table.take(sorted(first.values()))
+        chosen = chosen_rows(ids, outcome_column(table))
+        if len(chosen) < len(ids):
+            table = table.take(sorted(chosen.values()))
         return table
 
 
@@ -412,6 +428,24 @@ def other_code_warning(codes: Any, where: Path, fate: str) -> str | None:
 
 def _warn(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+def chosen_rows(ids: list[str], outcomes: list[str | None]) -> dict[str, int]:
+    """The row kept for each run id, by index in the order written: the first, unless
+    its ``outcome`` is not ``ok`` (it raised or broke down) and a later row of the same
+    run exists (the run computed again with ``--retry-failed``): then the later one."""
+    chosen: dict[str, int] = {}
+    for i, rid in enumerate(ids):
+        if rid not in chosen or outcomes[chosen[rid]] != "ok":
+            chosen[rid] = i
+    return chosen
+
+
+def outcome_column(table: Any) -> list[str | None]:
+    """A part's ``outcome`` column as a list (``"ok"`` where a part predates it)."""
+    if "outcome" not in table.column_names:
+        return ["ok"] * table.num_rows
+    return table.column("outcome").to_pylist()
 
 
 def rows_to_table(rows: list[dict], pa: ModuleType) -> Any:
@@ -599,7 +633,8 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
               max_runs: int | None = None, progress: bool = True,
               backend_factory: Callable[[], Any] | None = None,
               max_total: int | None = MAX_RUNS, confirm: bool = False,
-              jit: bool = False, screen: bool = True) -> SweepReport:
+              jit: bool = False, screen: bool | None = None,
+              retry_failed: bool = False) -> SweepReport:
     """Run every combination of ``study`` not yet in ``out``.
 
     ``workers`` local processes (default: the CPUs available; 0 runs in this process),
@@ -613,8 +648,11 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
     (:attr:`torquemin.optimal.SolverSettings.jit`; each row's ``solver_settings`` says
     so): about a minute a motion on a 7-joint robot, where a hard motion's solve then
     gets several times the iterations within the same CPU cap; refused without gcc.
-    ``screen``: an optimum whose coarse stage fails stops there (the default; see
-    :data:`torquemin.sweeps.optimum.SETTINGS`); ``False`` runs its whole cascade.
+    ``screen``: ``False`` runs every optimum's whole cascade, ``True`` screens it
+    (:attr:`torquemin.optimal.SolverSettings.screen`), ``None`` as
+    :data:`torquemin.sweeps.optimum.SETTINGS` says (it screens). ``retry_failed``: the
+    runs whose row in ``out`` raised or broke down are computed again (after an
+    upgrade that mends them); the new row is the one the table keeps.
     """
     require_extra("pyarrow")
     if not isinstance(study, Study):
@@ -692,9 +730,12 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         lock = folder.lock()
         folder.claim(study)
         folder.remove_temporaries()
-        done_codes = folder.finished_codes()
-        done_ids = set(done_codes)
-        stale = other_code_warning(done_codes.values(), folder.path, "kept, not recomputed")
+        finished = folder.finished()
+        done_codes = {rid: code for rid, (code, _) in finished.items()}
+        done_ids = {rid for rid, (_, outcome) in finished.items()
+                    if not retry_failed or outcome == "ok"}
+        stale = other_code_warning([done_codes[rid] for rid in done_ids], folder.path,
+                                   "kept, not recomputed")
         if stale:
             _warn(stale)
         bar = _progress_bar(total, min(len(done_ids), total), study.name, progress)
