@@ -16,6 +16,8 @@ today, never pasted. ``make docs`` runs this script before ``mkdocs build``.
   torque per joint (report figures 1-2, top).
 - ``panda_line_torque.png`` (``--robots``): every method on the Panda, from
   ``docs/real_robots_figure.py``.
+- ``optimum_ratio_1000.png`` (``--study DIR``): the 1,000-motion study's integral of
+  ||tau||^2 over the optimum's per method, drawn by ``torquemin summarize``.
 """
 
 from __future__ import annotations
@@ -89,12 +91,34 @@ def panda_page(path: Path) -> Path | None:
     return path
 
 
+def study_ratio(folder: Path | None) -> Callable[[Path], Path | None]:
+    """``optimum_ratio_1000.png``: ``torquemin summarize``'s figure of the 1,000-motion
+    study, from its sweep folder (``torquemin sweep studies/feasible_reach_1000.toml
+    --out DIR``, about two hours on 2 cores); without ``--study DIR`` the committed one
+    is kept."""
+    def draw(path: Path) -> Path | None:
+        if folder is None:
+            print(f"kept {path}: give --study DIR, the folder of "
+                  "`torquemin sweep studies/feasible_reach_1000.toml --out DIR`")
+            return None
+        import shutil
+
+        from torquemin.sweeps.summarize import summarize
+
+        summarize(folder, figures=True)  # writes DIR/optimum_ratio.png
+        shutil.copyfile(folder / "optimum_ratio.png", path)
+        return path
+    return draw
+
+
 #: Every figure of the README and the pages: file name in img/ -> what draws it.
 FIGURES: dict[str, Callable[[Path], Path | None]] = {
     "why.png": why,
     "short_torque_profiles.png": report_profiles("short"),
     "long_torque_profiles.png": report_profiles("long"),
 }
+#: The figures of a study's sweep folder (``--study DIR``).
+STUDY_FIGURES = ("optimum_ratio_1000.png",)
 #: The figures that need the pinocchio extra (``--robots``).
 ROBOT_FIGURES: dict[str, Callable[[Path], Path | None]] = {"panda_line_torque.png": panda,
                                                     "panda_3d.png": panda_page}
@@ -105,10 +129,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robots", action="store_true",
                         help="also the Panda figures (need the pinocchio extra, npm's three and "
                              "chromium; ~1 min)")
+    parser.add_argument("--study", type=Path, default=None,
+                        help="the sweep folder of studies/feasible_reach_1000.toml "
+                             "(for optimum_ratio_1000.png)")
     parser.add_argument("--out", type=Path, default=OUT, help="output folder")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    todo = dict(FIGURES, **(ROBOT_FIGURES if args.robots else {}))
+    todo = dict(FIGURES, **(ROBOT_FIGURES if args.robots else {}),
+                **{name: study_ratio(args.study) for name in STUDY_FIGURES})
     for name, draw in todo.items():
         written = draw(args.out / name)
         if written is not None:

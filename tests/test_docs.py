@@ -116,7 +116,8 @@ def test_every_figure_the_pages_show_is_drawn_by_make_figures():
         import make_figures
     finally:
         sys.path.remove(str(ROOT / "docs"))
-    drawn = set(make_figures.FIGURES) | set(make_figures.ROBOT_FIGURES)
+    drawn = (set(make_figures.FIGURES) | set(make_figures.ROBOT_FIGURES)
+             | set(make_figures.STUDY_FIGURES))
     shown = 0
     for page in [ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]:
         for image in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page.read_text()):
