@@ -260,7 +260,7 @@ def sweep(
         None, "--screen/--no-screen", help="Label a motion from the optimum's coarse "
         "stage (20 control steps a knot) when IPOPT finds it infeasible or runs out of "
         "iterations there, on motions of at least 25 such knots: seconds instead of its "
-        "whole cascade of fine-grid solves (minutes) [default: screen]."),
+        "whole cascade of fine-grid solves (minutes); default: screen."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Compute again the "
                                       "runs of the folder that raised or broke down (after "
                                       "an upgrade that mends them); the new row is kept."),
