@@ -1095,7 +1095,7 @@ class MPC(Method):
                 plan = self._iterate(horizon, snap, times, start, previous, jumps,
                                      iterations, rest_first, warm, len(starts) > 1,
                                      soft_limits=best is None or best[0][0])
-            except NumericalBreakdown as exc:  # a start whose first QP fails: the next
+            except NumericalBreakdown as exc:  # its first QP failed: the other starts
                 failure = failure or exc
                 continue
             if plan is not None and (best is None or plan[0] < best[0]):

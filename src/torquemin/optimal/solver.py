@@ -154,7 +154,8 @@ class OptimalSolver:
         grid has at least :data:`SCREEN_MIN_INTERVALS` intervals over the motion: its
         solution, on the coarse grid, is returned.
         """
-        key = (bounds, rest, limit_scale, self.settings.screen if screen is None else screen)
+        screening = self.settings.screen if screen is None else screen
+        key = (bounds, rest, limit_scale, screening)
         if warm_start is None and key in self._solved:
             sol, stages = self._solved[key]
             return sol, list(stages)
@@ -178,7 +179,6 @@ class OptimalSolver:
             if coarse is not None:
                 cq, cqd = resample(times, q, qd, coarse.grid.times)
                 sol = run(coarse, "coarse", cq, cqd)
-                screening = self.settings.screen if screen is None else screen
                 if (screening and sol.status in SCREENED_STATUSES
                         and self.scenario.trajectory.duration
                         >= SCREEN_MIN_INTERVALS * coarse.grid.dt - 1e-12):

@@ -227,10 +227,11 @@ class SolverSettings:
         motion): the fine grid is then neither built nor
         solved, and the result is the coarse stage's, with its status; only where the
         coarse grid has at least ``solver.SCREEN_MIN_INTERVALS`` (25) intervals over
-        the motion (the whole cascade runs on shorter motions). Off by default;
-        a study's optimum (:data:`torquemin.sweeps.optimum.SETTINGS`) screens, as a
-        motion that fails there has not once become feasible on the fine grid in the
-        measurements quoted there, where its stages took minutes.
+        the motion (the whole cascade runs on shorter motions). Off by default; a
+        study's optimum (:data:`torquemin.sweeps.optimum.SETTINGS`) screens: the
+        cascade takes minutes on such a motion and has not yet made one feasible where
+        it was measured, but the label is the coarse grid's (on the 1,000-motion study
+        ``mpc`` met the goal on 20 screened motions: docs/studies.md).
     jit : compile the fine grid's NLP functions (objective, constraints, their
         Jacobian and the Lagrangian's Hessian) to C with the system's C compiler
         (CasADi's ``jit``, ``gcc -O1``: :data:`JIT_OPTIONS`) before its first cold

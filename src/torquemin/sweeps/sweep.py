@@ -301,12 +301,6 @@ class ResultsFolder:
             outcomes.extend(outcome_column(table))
         return {rid: (codes[i], outcomes[i]) for rid, i in chosen_rows(ids, outcomes).items()}
 
-    def finished_codes(self, warn: Callable[[str], None] | None = None
-                       ) -> dict[str, str | None]:
-        """Each run id in ``runs/`` with the code fingerprint of its row
-        (:meth:`finished`)."""
-        return {rid: code for rid, (code, _) in self.finished(warn).items()}
-
     def write_part(self, rows: list[dict]) -> Path:
         """Write ``rows`` as one new part, atomically."""
         pa = require_extra("pyarrow")
@@ -731,10 +725,9 @@ def run_sweep(study: Study, out: str | os.PathLike, *, workers: int | None = Non
         folder.claim(study)
         folder.remove_temporaries()
         finished = folder.finished()
-        done_codes = {rid: code for rid, (code, _) in finished.items()}
         done_ids = {rid for rid, (_, outcome) in finished.items()
                     if not retry_failed or outcome == "ok"}
-        stale = other_code_warning([done_codes[rid] for rid in done_ids], folder.path,
+        stale = other_code_warning([finished[rid][0] for rid in done_ids], folder.path,
                                    "kept, not recomputed")
         if stale:
             _warn(stale)
