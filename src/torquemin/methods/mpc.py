@@ -129,8 +129,25 @@ can (only the task relaxed), and relaxes both only where the arm cannot stop by 
 inside the box. With both relaxed at once, on motions whose line lies far outside what
 the box allows (50-100 mm off) the task's penalty outweighed rest's and the arm ended at
 0.11-0.16 rad/s; with rest hard on every relaxed step, on feasible motions whose QP was
-relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9). The
-relaxed QP keeps the box hard (always feasible: every torque row has its
+relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9).
+
+Each slack pays a linear price beside its quadratic weight (:data:`SLACK_PRICE`: an
+exact penalty, :func:`slack_pieces`), and a rest row may first keep up to
+``rest_tolerance`` [rad/s] at a weight below the task's (:data:`REST_TOLERANCE_WEIGHT`).
+With the quadratic penalties alone, a relaxed plan took a little slack at every tube
+row it rode (the penalty's slope is zero at zero slack) and paid for the last 1e-5
+rad/s of rest with the task: on the 1,000-motion study of seed 20261222, 47 of the
+679 feasible motions had a relaxed stretch of 61-1,499 steps and ended 2.0-3.6 mm off
+the line (on motion 744, 2.0012 mm, where the plan needed 2e-5 rad/s of rest slack
+and no task slack at all). With both, 35 of those 47 met the goal; the 30
+non-feasible motions drawn from the same study ended at rest on 11 (12 before; the
+largest final speed 0.469 rad/s, 0.461 before) and 40 successes drawn from it stayed
+successes (their ratio to the optimum's p95 1.159 -> 1.086). A tolerance of 0.005
+rad/s met the goal on 23 of the 47, the rest weight lowered to the cheap one
+throughout on 39, but left the arm spinning at up to 5.6 rad/s where the motion
+cannot be done.
+
+The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
 largest knot slack [m] (a position, not an acceleration, for this method). The joint
 limits (:func:`with_joint_limits`: the next step's with a braking bound, the knots'
@@ -167,6 +184,17 @@ TASK_SLACK_WEIGHT = 1e4
 #: Stage-2 penalty on the rest slack ``(tube / knot_spacing) sigma`` [rad/s], in the
 #: same units: rest is kept before the task.
 REST_SLACK_WEIGHT = 1e6
+#: The linear price of the task's and rest's slacks, as a multiple of their quadratic
+#: weights: an exact penalty, a slack only where the rows cannot hold (with the
+#: quadratic alone every tube row a relaxed plan rode took a little slack; module
+#: docstring).
+SLACK_PRICE = 0.1
+#: The weight of the cheap part of a rest slack (within ``MPC.Params.rest_tolerance``),
+#: in the units of :data:`TASK_SLACK_WEIGHT` and below it: that much rest is given up
+#: before any of the task.
+REST_TOLERANCE_WEIGHT = 1e3
+#: The upper bound on a slack's nonnegative part (none, to DAQP).
+SLACK_BOUND = 1e30
 #: Scalings of both slack weights tried in turn when DAQP fails on the relaxed QP.
 SLACK_WEIGHT_FALLBACK = (1.0, 1e-2, 1e-4)
 #: The row sets the relaxed QP tries in turn (:func:`solve_horizon`), by name.
@@ -646,10 +674,80 @@ def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) ->
     return keep
 
 
+@dataclass(frozen=True)
+class SlackPieces:
+    """The relaxed QP's slacks (:func:`solve_horizon`), each the sum of pieces: piece
+    ``p`` enters its slack ``source[p]`` (an index among the QP's slack columns) as
+    ``sign[p]`` times a variable bounded to ``[lower[p], upper[p]]`` (dimensionless),
+    with ``quadratic[p]`` and ``price[p]`` times that slack's weight as its quadratic
+    weight and linear price. :func:`slack_pieces` makes them."""
+
+    source: np.ndarray
+    sign: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    quadratic: np.ndarray
+    price: np.ndarray
+
+    def qp(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, lower: np.ndarray,
+           upper: np.ndarray, sense: np.ndarray, weights: np.ndarray
+           ) -> tuple[np.ndarray, ...]:
+        """``(H, f, C, lower, upper, sense)`` of the relaxed QP in the accelerations and
+        the pieces, from the torque cost ``H, f`` (size,), the rows ``A`` in the
+        accelerations and the slacks, their bounds and senses, and ``weights`` the
+        slacks' weights (one per slack column of ``A``)."""
+        size = H.shape[0]
+        count = self.source.size
+        w = weights[self.source]
+        C = np.hstack([A[:, :size], A[:, size:][:, self.source] * self.sign])
+        H2 = np.zeros((size + count, size + count))
+        H2[:size, :size] = H
+        H2[size:, size:] = np.diag(w * self.quadratic)
+        f2 = np.concatenate([f, w * self.price])
+        bounded = np.flatnonzero(np.isfinite(self.lower) | np.isfinite(self.upper))
+        rows = np.zeros((bounded.size, size + count))
+        rows[np.arange(bounded.size), size + bounded] = 1.0
+        return (H2, f2, np.vstack([C, rows]),
+                np.concatenate([lower, np.maximum(self.lower[bounded], -SLACK_BOUND)]),
+                np.concatenate([upper, np.minimum(self.upper[bounded], SLACK_BOUND)]),
+                np.concatenate([sense, np.zeros(bounded.size, dtype=np.intc)]))
+
+    def slacks(self, z: np.ndarray, size: int) -> np.ndarray:
+        """The accelerations (size,) followed by each slack column's value (the sum of
+        its pieces) from the relaxed QP's solution ``z``."""
+        sigma = np.zeros(int(self.source.max(initial=-1)) + 1)
+        np.add.at(sigma, self.source, self.sign * z[size:])
+        return np.concatenate([z[:size], sigma])
+
+
+def slack_pieces(kinds: np.ndarray, task: int, rest: int, rest_cheap: float) -> SlackPieces:
+    """The pieces of the relaxed QP's slack columns, ``kinds`` their indices in the
+    layout task (``task`` of them), rest (``rest``), then the limits ahead: a task slack
+    is the difference of two nonnegative parts, each priced linearly
+    (:data:`SLACK_PRICE`, an exact penalty: a slack only where the rows cannot hold);
+    a rest slack likewise, plus a cheap part within ``+-rest_cheap`` (its units;
+    :data:`REST_TOLERANCE_WEIGHT`) taken before the task's; a limit's slack is one free
+    part (module docstring)."""
+    inf = math.inf
+    pieces: list[tuple[int, float, float, float, float, float]] = []
+    for j, kind in enumerate(kinds):
+        if kind < task + rest:
+            if kind >= task and rest_cheap > 0:
+                pieces.append((j, 1.0, -rest_cheap, rest_cheap,
+                               REST_TOLERANCE_WEIGHT / REST_SLACK_WEIGHT, 0.0))
+            pieces += [(j, 1.0, 0.0, inf, 1.0, SLACK_PRICE), (j, -1.0, 0.0, inf, 1.0, SLACK_PRICE)]
+        else:
+            pieces.append((j, 1.0, -inf, inf, 1.0, 0.0))
+    source, sign, lower, upper, quadratic, price = (np.array(c) for c in zip(*pieces)) \
+        if pieces else (np.zeros(0, dtype=int),) + (np.zeros(0),) * 5
+    return SlackPieces(source=source.astype(int), sign=sign, lower=lower, upper=upper,
+                       quadratic=quadratic, price=price)
+
+
 def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_first: bool = False, warm: np.ndarray | None = None,
-                  guess: np.ndarray | None = None, soft_limits: bool = True
-                  ) -> HorizonSolution | None:
+                  guess: np.ndarray | None = None, soft_limits: bool = True,
+                  rest_tolerance: float = 0.0) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (module docstring). ``warm``: the multipliers of the last step's
@@ -734,27 +832,29 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     C2[nb:nb + nr, size + ns:total] = (tube / spacing) * np.eye(nr)
     C2[tube_rows, size:size + ns] = -tube * np.kron(np.eye(K - 1), Dt)
     C2[ahead, total:] = LIMIT_UNIT * np.eye(nl)
-    f2 = np.concatenate([hqp.f, np.zeros(ns + nr + nl)])
     weights = np.concatenate([np.full(ns, TASK_SLACK_WEIGHT), np.full(nr, REST_SLACK_WEIGHT),
                               np.full(nl, LIMIT_SLACK_WEIGHT)]) * curvature
     if not soft_limits:
         rows = [row for row in rows if not row[4]]
     sol2 = sol
+    # the cheap part of each rest slack, |.| <= rest_tolerance [rad/s], in its units
+    rest_cheap = rest_tolerance / (tube / spacing)
     for kept, keep, lower, upper, soft in rows:
         # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
         for rest_soft in ((False, True) if nr and rest_first else (True,)):
             cols = np.r_[0:size + ns, (size + ns if rest_soft else total):total,
                          total:(total + nl if soft else total)]
+            A = C2[np.ix_(keep, cols)]
+            columns = slack_pieces(cols[size:] - size, ns, nr, rest_cheap)
             for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
-                H2 = np.zeros((cols.size, cols.size))
-                H2[:size, :size] = hqp.H
-                H2[size:, size:] = np.diag(scale * weights[cols[size:] - size])
                 # (DAQP's own set-up: on 101 relaxed QPs of 157 variables, captured
                 # from a study motion, the factored form was slower at the median,
                 # 7.0 against 5.8 ms, and their Hessians, with the slacks' weights,
                 # have condition numbers up to 1e10)
-                sol2 = solve_qp(H2, f2[cols], C2[np.ix_(keep, cols)], lower, upper,
-                                hqp.sense[keep])
+                H2, f3, C3, lower3, upper3, sense3 = columns.qp(
+                    hqp.H, hqp.f, A, lower, upper, hqp.sense[keep],
+                    scale * weights[cols[size:] - size])
+                sol2 = solve_qp(H2, f3, C3, lower3, upper3, sense3)
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
             if sol2.optimal:
@@ -767,7 +867,7 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
         raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
                                  f"{sol.exitflag}, relaxed {sol2.exitflag})")
     z = np.zeros(total + nl)
-    z[cols] = sol2.z
+    z[cols] = columns.slacks(sol2.z, size)
     return HorizonSolution(z=z[:size],
                            task_slack=tube * z[size:size + ns].reshape(K - 1, m),
                            rest_slack=(tube / spacing) * z[size + ns:total],
@@ -880,6 +980,9 @@ class MPC(Method):
         far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
+        # [rad/s]: of a relaxed QP, the speed each rest row may keep at a lower price
+        # than the task's slack (REST_TOLERANCE_WEIGHT); beyond it rest comes first
+        rest_tolerance: float = 0.02
         min_intervals: int = 3  # intervals of the horizon, at least (near the end)
         tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
         tube_margin: float = 0.05  # shrink of the polygon after the first knot (0..1)
@@ -926,6 +1029,7 @@ class MPC(Method):
                 self.name, "knot_spacing, first_spacing and far_spacing must be > 0 [s]")
         require(p.near_span >= 0, self.name, "near_span must be >= 0 [s]")
         require(p.rest_knots >= 1, self.name, "rest_knots must be >= 1")
+        require(p.rest_tolerance >= 0, self.name, "rest_tolerance must be >= 0 [rad/s]")
         require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
         require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
                 "tube_sides must be an even number >= 4")
@@ -1143,7 +1247,7 @@ class MPC(Method):
             try:
                 solved = solve_horizon(built, n, p.tube, p.knot_spacing, rest_first, warm,
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
-                                       soft_limits)
+                                       soft_limits, rest_tolerance=p.rest_tolerance)
             except NumericalBreakdown:
                 # a later iteration of a cold start, linearised about a plan far from
                 # the arm's (a relaxed one), that no row set can solve: the last plan
