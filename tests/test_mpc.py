@@ -14,7 +14,8 @@ from torquemin import kernels  # noqa: E402
 from torquemin.core.step import Status  # noqa: E402
 from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # noqa: E402
                                    horizon_qp, knot_times, reference_breakpoints,
-                                   shifted_nominal, tube_directions, with_trust)
+                                   shifted_nominal, slack_pieces, tube_directions,
+                                   with_trust)
 from torquemin.methods.registry import make_method  # noqa: E402
 from torquemin.core.metrics import metrics, over_limit  # noqa: E402
 from torquemin.scenarios import load_scenario  # noqa: E402
@@ -427,13 +428,67 @@ def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
     assert values["max_task_slack"] > 0
 
 
+def relaxed_toy(price_scale: float = 1.0, rest_cheap: float = 0.0, rest: float = 0.5):
+    """A relaxed QP of two accelerations ``z`` with the torque cost 0.5 ||z||^2 and the
+    hard box ``z <= 1``: a task row ``z_0 + s_0 = 2`` that the box breaks (by 1), a
+    task row ``z_1 + s_1 = 0.5`` that it does not, and a rest row ``z_0 - z_1 + s_2 =
+    rest`` whose slack ``s_2`` is the rest's (at the box and on the task for 0.5).
+    Solved through :class:`SlackPieces`; returns the slacks (3,)."""
+    from torquemin.methods import mpc as mpc_module
+    from torquemin.methods.qp import EQUALITY, solve_qp
+    H, f = np.eye(2), np.zeros(2)
+    # columns: z_0, z_1, then the slacks s_0, s_1 (the task's) and s_2 (rest's)
+    A = np.array([[1.0, 0.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 1.0, 0.0],
+                  [1.0, -1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, 1.0, 0.0, 0.0, 0.0]])
+    lower = np.array([2.0, 0.5, rest, -1.0, -1.0])
+    upper = np.array([2.0, 0.5, rest, 1.0, 1.0])
+    sense = np.array([EQUALITY, EQUALITY, EQUALITY, 0, 0], dtype=np.intc)
+    weights = np.array([mpc_module.TASK_SLACK_WEIGHT, mpc_module.TASK_SLACK_WEIGHT,
+                        mpc_module.REST_SLACK_WEIGHT]) * 1e-3
+    pieces = slack_pieces(np.arange(3), 2, 1, rest_cheap)
+    pieces = dataclasses.replace(pieces, price=pieces.price * price_scale)
+    sol = solve_qp(*pieces.qp(H, f, A, lower, upper, sense, weights))
+    assert sol.optimal
+    return pieces.slacks(sol.z, 2)[2:]
+
+
+def test_relaxed_slacks_are_an_exact_penalty():
+    """With the linear price a slack appears only where the rows cannot hold: the task
+    row the box allows keeps none (with the quadratic weight alone it takes the
+    torque's pull on it, z_1 / w), the other takes what the box leaves (1, less the
+    torque's pull, which the price outweighs)."""
+    quadratic = relaxed_toy(price_scale=0.0)
+    exact = relaxed_toy()
+    assert quadratic[1] > 1e-6  # the bleed the price removes
+    assert exact[1] == pytest.approx(0.0, abs=1e-9)
+    assert exact[0] == pytest.approx(1.0, abs=1e-9)
+    assert exact[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_rest_tolerance_is_spent_before_the_task():
+    """The rest row asks 0.6 of z_0 - z_1, 0.1 more than the box leaves with the task
+    held: without a tolerance rest is priced far above the task, and the task row
+    that the box allows gives the 0.1; a tolerance of 0.2 (in the rest slack's units)
+    lets rest keep it in its cheap part, and the task keeps none."""
+    from torquemin.methods import mpc as mpc_module
+    assert mpc_module.REST_TOLERANCE_WEIGHT < mpc_module.TASK_SLACK_WEIGHT
+    strict = relaxed_toy(rest=0.6)
+    assert strict[1] == pytest.approx(0.1, abs=1e-4)
+    assert abs(strict[2]) < 1e-4
+    cheap = relaxed_toy(rest_cheap=0.2, rest=0.6)
+    assert cheap[1] == pytest.approx(0.0, abs=1e-9)
+    assert cheap[2] == pytest.approx(0.1, abs=1e-9)
+
+
 def test_params_validated():
     from torquemin.errors import MethodError
 
     for bad in ({"tube": 0.0}, {"tube_sides": 5}, {"tube_margin": 1.0},
                 {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
                 {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"},
-                {"acceleration_weight": -1.0}, {"proximal_weight": -0.1}, {"braking": 0.0}):
+                {"acceleration_weight": -1.0}, {"proximal_weight": -0.1}, {"braking": 0.0},
+                {"rest_tolerance": -0.01}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
 
