@@ -481,6 +481,25 @@ def test_a_rest_tolerance_is_spent_before_the_task():
     assert cheap[2] == pytest.approx(0.1, abs=1e-9)
 
 
+def test_a_relaxed_torque_out_of_the_box_by_round_off_is_clipped():
+    """DAQP's round-off on a relaxed QP (2.2e-6 N m over a limit on a study motion) is
+    clipped, with the acceleration that gives the clipped torque; a real breach is
+    left as it is, to be seen."""
+    from torquemin.methods.mpc import into_the_box
+    problem = load_scenario("short").problem()
+    robot = problem.robot
+    snap = robot.snapshot(robot.q0, np.array([0.3, -0.2, 0.1]))
+    upper = np.asarray(robot.torque_upper, float)
+    tau = np.array([upper[0] + 2e-6, 0.5 * upper[1], -upper[2] - 1e-7 * upper[2]])
+    qdd = np.linalg.solve(snap.M, tau - snap.n)
+    qdd2, tau2 = into_the_box(problem, snap, qdd, tau)
+    assert tau2[0] == upper[0] and tau2[2] == -upper[2] and tau2[1] == tau[1]
+    assert np.allclose(snap.M @ qdd2 + snap.n, tau2, atol=1e-12)
+    breach = tau + np.array([0.0, 0.0, -0.1])
+    qdd3, tau3 = into_the_box(problem, snap, qdd, breach)
+    assert np.array_equal(tau3, breach) and np.array_equal(qdd3, qdd)
+
+
 def test_params_validated():
     from torquemin.errors import MethodError
 

@@ -193,6 +193,9 @@ SLACK_PRICE = 0.1
 #: in the units of :data:`TASK_SLACK_WEIGHT` and below it: that much rest is given up
 #: before any of the task.
 REST_TOLERANCE_WEIGHT = 1e3
+#: A relaxed step's torque outside the box by at most this fraction of a joint's half
+#: range is DAQP's round-off, and is clipped (:func:`into_the_box`).
+BOX_ROUNDOFF = 1e-6
 #: The upper bound on a slack's nonnegative part (none, to DAQP).
 SLACK_BOUND = 1e30
 #: Scalings of both slack weights tried in turn when DAQP fails on the relaxed QP.
@@ -874,6 +877,23 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                            status=Status.INFEASIBLE_RELAXED, qp=sol2, kept=kept)
 
 
+def into_the_box(problem: Problem, snap: Snapshot, qdd: np.ndarray, tau: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``(qdd, tau)`` of a relaxed step with the torque [N m] clipped into the box and
+    the acceleration [rad/s^2] that gives it, where DAQP's relaxed solution leaves the
+    box by round-off only (at most :data:`BOX_ROUNDOFF` of a joint's half range: on
+    motion 8 of seed 20261222 one relaxed QP, with the slacks' prices, was reported
+    optimal 8.7e-6 of a row outside, and the applied torque 2.2e-6 N m over 54 N m);
+    else unchanged, so that a real breach stays visible."""
+    lower = np.asarray(problem.robot.torque_lower, float)
+    upper = np.asarray(problem.robot.torque_upper, float)
+    clipped = np.clip(tau, lower, upper)
+    change = np.abs(clipped - tau)
+    if not change.any() or np.any(change > BOX_ROUNDOFF * 0.5 * (upper - lower)):
+        return qdd, tau
+    return np.linalg.solve(snap.M, clipped - snap.n), clipped
+
+
 def shifted_nominal(times: np.ndarray, plan_times: np.ndarray,
                     plan_accelerations: np.ndarray) -> np.ndarray:
     """The previous plan's piecewise-constant accelerations (knots ``plan_times``)
@@ -1210,6 +1230,8 @@ class MPC(Method):
         _, sol, hqp, nominal, warm = best
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
+        if sol.status == Status.INFEASIBLE_RELAXED:
+            qdd, tau = into_the_box(problem, snap, qdd, tau)
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
         mem.torque, mem.multipliers = tau, warm
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
