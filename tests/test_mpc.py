@@ -428,6 +428,40 @@ def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
     assert values["max_task_slack"] > 0
 
 
+def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(
+        monkeypatch):
+    """On a motion the box makes infeasible (every step relaxed from early on), each
+    relaxed QP starts from the active set of the last relaxed QP of its key: the same
+    minimiser as a cold solve (to 1e-9 of its largest entry), in far fewer DAQP
+    iterations (:data:`~torquemin.methods.mpc.RelaxedWarm`)."""
+    from torquemin.methods import mpc as mpc_module
+
+    solve = mpc_module.solve_qp
+    seen = []
+
+    def compared(H, f, C, lower, upper, sense, warm=None, **kwargs):
+        sol = solve(H, f, C, lower, upper, sense, warm, **kwargs)
+        if warm is not None and sol.optimal:  # (the hard QPs go through the screen)
+            cold = solve(H, f, C, lower, upper, sense, None, **kwargs)
+            assert cold.optimal
+            scale = max(float(np.abs(cold.z).max()), 1.0)
+            seen.append((float(np.abs(sol.z - cold.z).max()) / scale,
+                         sol.iterations, cold.iterations))
+        return sol
+
+    monkeypatch.setattr(mpc_module, "solve_qp", compared)
+    scenario = load_scenario("short")
+    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
+    problem = dataclasses.replace(scenario, robot=robot).problem()
+    result = simulate(problem, make_method("mpc"))
+    assert result.error is None
+    assert np.sum(result.status == Status.INFEASIBLE_RELAXED) > 200
+    differences, warm, cold = np.array(seen).T
+    assert differences.size > 150, differences.size  # warm-started relaxed QPs
+    assert differences.max() < 1e-9
+    assert warm.sum() < 0.5 * cold.sum(), (differences.size, warm.sum(), cold.sum())
+
+
 def relaxed_toy(price_scale: float = 1.0, rest_cheap: float = 0.0, rest: float = 0.5):
     """A relaxed QP of two accelerations ``z`` with the torque cost 0.5 ||z||^2 and the
     hard box ``z <= 1``: a task row ``z_0 + s_0 = 2`` that the box breaks (by 1), a

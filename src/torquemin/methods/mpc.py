@@ -147,6 +147,13 @@ rad/s met the goal on 23 of the 47, the rest weight lowered to the cheap one
 throughout on 39, but left the arm spinning at up to 5.6 rad/s where the motion
 cannot be done.
 
+A relaxed QP starts from the active set of the last one of its kind (the same row set,
+the same rows: :data:`RelaxedWarm`), since the knots slide with time. Its solution has
+dozens of slack parts and tube rows active at once, and from the empty set DAQP
+reached it in hundreds of iterations: on ``short`` with a box of 0.3 times the report's
+(every step relaxed) the 615 warm-started relaxed QPs took 5,573 iterations in all
+(median 1), their cold solves 202,572 (median 314), to the same minimiser.
+
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
 largest knot slack [m] (a position, not an acceleration, for this method). The joint
@@ -159,7 +166,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -634,6 +641,15 @@ class HorizonSolution:
     status: Status
     qp: QPSolution
     kept: str = ""
+    relaxed_key: tuple = ()  # which relaxed QP ``qp`` is (:data:`RelaxedWarm`)
+
+
+#: The warm starts of relaxed QPs (:func:`solve_horizon`): the multipliers of the last
+#: one solved of each key, (its row set, whether rest was soft, its rows and columns).
+#: A relaxed QP has dozens of slack parts and tube rows active at once; cold, DAQP took
+#: a median 379 active-set iterations on each of motion 153's (seed 20261222; every
+#: step relaxed), warm-started from the step before a median 7.
+RelaxedWarm = Mapping[tuple, np.ndarray]
 
 
 def regularised(hqp: HorizonQP, weight: float, proximal: float = 0.0,
@@ -750,7 +766,8 @@ def slack_pieces(kinds: np.ndarray, task: int, rest: int, rest_cheap: float) -> 
 def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_first: bool = False, warm: np.ndarray | None = None,
                   guess: np.ndarray | None = None, soft_limits: bool = True,
-                  rest_tolerance: float = 0.0) -> HorizonSolution | None:
+                  rest_tolerance: float = 0.0,
+                  relaxed_warm: RelaxedWarm | None = None) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (module docstring). ``warm``: the multipliers of the last step's
@@ -760,7 +777,9 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     same minimiser, found faster); ``None``: every row. ``soft_limits=False``: the
     relaxed QP does not try the row sets that soften the joint limits (the last
     resorts, and the dearest: seconds on a 7-joint robot), and ``None`` is returned
-    where none of the others can be solved."""
+    where none of the others can be solved. ``relaxed_warm``: the multipliers of
+    earlier relaxed QPs by key, each the warm start of the relaxed QP of its key (the
+    same minimiser: its Hessian is positive definite)."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -857,7 +876,9 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                 H2, f3, C3, lower3, upper3, sense3 = columns.qp(
                     hqp.H, hqp.f, A, lower, upper, hqp.sense[keep],
                     scale * weights[cols[size:] - size])
-                sol2 = solve_qp(H2, f3, C3, lower3, upper3, sense3)
+                key = (kept, rest_soft, C3.shape)
+                sol2 = solve_qp(H2, f3, C3, lower3, upper3, sense3,
+                                (relaxed_warm or {}).get(key))
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
             if sol2.optimal:
@@ -874,7 +895,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     return HorizonSolution(z=z[:size],
                            task_slack=tube * z[size:size + ns].reshape(K - 1, m),
                            rest_slack=(tube / spacing) * z[size + ns:total],
-                           status=Status.INFEASIBLE_RELAXED, qp=sol2, kept=kept)
+                           status=Status.INFEASIBLE_RELAXED, qp=sol2, kept=kept,
+                           relaxed_key=key)
 
 
 def into_the_box(problem: Problem, snap: Snapshot, qdd: np.ndarray, tau: np.ndarray
@@ -975,6 +997,8 @@ class _Memory:
     # the multipliers of the step's (last) QP, where it was solved as it stands (not
     # relaxed): the next step's warm start
     multipliers: np.ndarray | None = None
+    # the relaxed QPs' multipliers by key (:data:`RelaxedWarm`; from any earlier step)
+    relaxed_warm: RelaxedWarm = field(default_factory=dict)
     limited: bool = False  # whether the robot has a finite joint limit
 
 
@@ -1206,6 +1230,7 @@ class MPC(Method):
         # row is the same one as before (where the rows' count is unchanged). On short
         # DAQP then takes a median 1 iteration instead of 33.
         warm = mem.multipliers if previous is not None else None
+        relaxed_warm = mem.relaxed_warm if previous is not None else {}
         best: tuple | None = None
         failure: NumericalBreakdown | None = None
         for start in starts:
@@ -1218,7 +1243,8 @@ class MPC(Method):
             try:
                 plan = self._iterate(horizon, snap, times, start, previous, jumps,
                                      iterations, rest_first, warm, len(starts) > 1,
-                                     soft_limits=best is None or best[0][0])
+                                     soft_limits=best is None or best[0][0],
+                                     relaxed_warm=relaxed_warm)
             except NumericalBreakdown as exc:  # its first QP failed: the other starts
                 failure = failure or exc
                 continue
@@ -1227,13 +1253,14 @@ class MPC(Method):
         if best is None:  # every start failed at its first QP
             assert failure is not None
             raise failure
-        _, sol, hqp, nominal, warm = best
+        _, sol, hqp, nominal, warm, relaxed_warm = best
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
         if sol.status == Status.INFEASIBLE_RELAXED:
             qdd, tau = into_the_box(problem, snap, qdd, tau)
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
         mem.torque, mem.multipliers = tau, warm
+        mem.relaxed_warm = relaxed_warm
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
         torques = hqp.torques(sol.z)
         if sol.status == Status.INFEASIBLE_RELAXED:
@@ -1247,20 +1274,24 @@ class MPC(Method):
                  times: np.ndarray, nominal: np.ndarray, previous: np.ndarray | None,
                  jumps: np.ndarray, iterations: int, rest_first: bool,
                  warm: np.ndarray | None, ranked: bool = True,
-                 soft_limits: bool = True) -> tuple | None:
+                 soft_limits: bool = True,
+                 relaxed_warm: RelaxedWarm | None = None) -> tuple | None:
         """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
         [rad/s^2], each about the last one's plan, until the plan moves less than
-        :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers)``, the
-        plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, its largest rest
-        slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's predicted
-        integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite) to choose
-        between cold starts (with ``ranked``; else the integral 0), ``multipliers`` the
-        next step's warm start (``None`` after a relaxed QP). ``soft_limits=False``:
-        ``None`` as soon as a QP can only be solved with the joint limits ahead soft
-        (:func:`solve_horizon`)."""
+        :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers,
+        relaxed)``, the plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, its
+        largest rest slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's
+        predicted integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite)
+        to choose between cold starts (with ``ranked``; else the integral 0),
+        ``multipliers`` the next step's warm start (``None`` after a relaxed QP),
+        ``relaxed`` the relaxed QPs' warm starts (:data:`RelaxedWarm`: ``relaxed_warm``
+        with those solved here; each relaxed QP starts from the last of its key).
+        ``soft_limits=False``: ``None`` as soon as a QP can only be solved with the
+        joint limits ahead soft (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         sol: HorizonSolution | None = None
         hqp: HorizonQP | None = None
+        relaxed_warm = dict(relaxed_warm or {})
         for _ in range(iterations):
             # the trust region in the one QP: where the plan stays inside it, its rows
             # are inactive and the minimiser is the one without them
@@ -1269,7 +1300,8 @@ class MPC(Method):
             try:
                 solved = solve_horizon(built, n, p.tube, p.knot_spacing, rest_first, warm,
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
-                                       soft_limits, rest_tolerance=p.rest_tolerance)
+                                       soft_limits, rest_tolerance=p.rest_tolerance,
+                                       relaxed_warm=relaxed_warm)
             except NumericalBreakdown:
                 # a later iteration of a cold start, linearised about a plan far from
                 # the arm's (a relaxed one), that no row set can solve: the last plan
@@ -1281,6 +1313,8 @@ class MPC(Method):
                 return None
             sol, hqp = solved, built
             warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
+            if sol.status == Status.INFEASIBLE_RELAXED:
+                relaxed_warm[sol.relaxed_key] = sol.qp.multipliers
             moved = horizon.moved(times, sol.z, nominal)
             nominal = sol.z.reshape(-1, n)
             if moved < COLD_TOLERANCE:
@@ -1295,7 +1329,7 @@ class MPC(Method):
         # integral leaves out what the slack costs)
         slack = ((float(np.abs(sol.rest_slack).max(initial=0.0)),
                   float(np.abs(sol.task_slack).max(initial=0.0))) if relaxed else (0.0, 0.0))
-        return (relaxed, *slack, cost), sol, hqp, nominal, warm
+        return (relaxed, *slack, cost), sol, hqp, nominal, warm, relaxed_warm
 
 
 class NumpyHorizon:
