@@ -462,6 +462,38 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
     assert warm.sum() < 0.5 * cold.sum(), (differences.size, warm.sum(), cold.sum())
 
 
+def test_the_rest_tolerance_is_offered_only_while_the_task_is_held(monkeypatch):
+    """On a motion the box makes infeasible, the relaxed QPs of steps that follow one
+    with the task lost (``rest_first``) give rest no cheap part (``rest_cheap`` 0: rest
+    first from its first rad/s); those of steps with the task held offer
+    ``rest_tolerance``."""
+    from torquemin.methods import mpc as mpc_module
+
+    solve, pieces = mpc_module.solve_horizon, mpc_module.slack_pieces
+    state = {"rest_first": None}
+    offered = {True: [], False: []}
+
+    def solve_recorded(hqp, n, tube, spacing, rest_first=False, *args, **kwargs):
+        state["rest_first"] = rest_first
+        return solve(hqp, n, tube, spacing, rest_first, *args, **kwargs)
+
+    def pieces_recorded(kinds, task, rest, rest_cheap):
+        if rest:
+            offered[bool(state["rest_first"])].append(rest_cheap)
+        return pieces(kinds, task, rest, rest_cheap)
+
+    monkeypatch.setattr(mpc_module, "solve_horizon", solve_recorded)
+    monkeypatch.setattr(mpc_module, "slack_pieces", pieces_recorded)
+    scenario = load_scenario("short")
+    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
+    problem = dataclasses.replace(scenario, robot=robot).problem()
+    result = simulate(problem, make_method("mpc"))
+    assert result.error is None
+    assert offered[True] and offered[False]
+    assert max(offered[True]) == 0.0
+    assert min(offered[False]) > 0.0
+
+
 def relaxed_toy(price_scale: float = 1.0, rest_cheap: float = 0.0, rest: float = 0.5):
     """A relaxed QP of two accelerations ``z`` with the torque cost 0.5 ||z||^2 and the
     hard box ``z <= 1``: a task row ``z_0 + s_0 = 2`` that the box breaks (by 1), a

@@ -133,7 +133,8 @@ relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9).
 
 Each slack pays a linear price beside its quadratic weight (:data:`SLACK_PRICE`: an
 exact penalty, :func:`slack_pieces`), and a rest row may first keep up to
-``rest_tolerance`` [rad/s] at a weight below the task's (:data:`REST_TOLERANCE_WEIGHT`).
+``rest_tolerance`` [rad/s] at a weight below the task's (:data:`REST_TOLERANCE_WEIGHT`),
+as long as the task is held (once it is lost, rest first, the tolerance is not offered).
 With the quadratic penalties alone, a relaxed plan took a little slack at every tube
 row it rode (the penalty's slope is zero at zero slack) and paid for the last 1e-5
 rad/s of rest with the task: on the 1,000-motion study of seed 20261222, 47 of the
@@ -145,7 +146,11 @@ largest final speed 0.469 rad/s, 0.461 before) and 40 successes drawn from it st
 successes (their ratio to the optimum's p95 1.159 -> 1.086). A tolerance of 0.005
 rad/s met the goal on 23 of the 47, the rest weight lowered to the cheap one
 throughout on 39, but left the arm spinning at up to 5.6 rad/s where the motion
-cannot be done.
+cannot be done. Offered once the task was lost too, the tolerance left 13 of the 321
+motions the optimum does not solve ending above 0.05 rad/s (0.051-0.084) that had
+ended below it (0.002-0.049); without it there, 5 of the 13 come back under, 12 of
+the 30 non-feasible sample motions end at rest (11 with it), and the 35 mended misses
+and the 40 successes are unchanged.
 
 A relaxed QP starts from the active set of the last one of its kind (the same row set,
 the same rows: :data:`RelaxedWarm`), since the knots slide with time. Its solution has
@@ -859,8 +864,9 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     if not soft_limits:
         rows = [row for row in rows if not row[4]]
     sol2 = sol
-    # the cheap part of each rest slack, |.| <= rest_tolerance [rad/s], in its units
-    rest_cheap = rest_tolerance / (tube / spacing)
+    # the cheap part of each rest slack, |.| <= rest_tolerance [rad/s], in its units;
+    # none once the task is lost (rest_first): rest then comes first from its first rad/s
+    rest_cheap = 0.0 if rest_first else rest_tolerance / (tube / spacing)
     for kept, keep, lower, upper, soft in rows:
         # with rest_first, rest hard first (only the task relaxed), then rest relaxed too
         for rest_soft in ((False, True) if nr and rest_first else (True,)):
@@ -1024,8 +1030,9 @@ class MPC(Method):
         far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
-        # [rad/s]: of a relaxed QP, the speed each rest row may keep at a lower price
-        # than the task's slack (REST_TOLERANCE_WEIGHT); beyond it rest comes first
+        # [rad/s]: of a relaxed QP while the task is held, the speed each rest row may
+        # keep at a lower price than the task's slack (REST_TOLERANCE_WEIGHT); beyond
+        # it, and once the task is lost, rest comes first
         rest_tolerance: float = 0.02
         min_intervals: int = 3  # intervals of the horizon, at least (near the end)
         tube_sides: int = 8  # sides of the polygon inside the tube (planar task)
