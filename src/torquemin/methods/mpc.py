@@ -1040,10 +1040,8 @@ class MPC(Method):
         iterations: int = 1  # QP solves per step (1: real-time iteration)
         # eps: sum_i D_i eps ||a_i||^2 added to the torque cost, eps this times the mean
         # curvature of the torque cost (a joint whose torque costs nearly nothing, as
-        # the xArm7's wrist, otherwise chatters and spins; module docstring). 1e-4
-        # since 2026-12-22: 1e-3 held the 4-link arm's light distal links back (docs:
-        # Studies at scale, "The acceleration term at 1e-4")
-        acceleration_weight: float = 1e-4
+        # the xArm7's wrist, otherwise chatters and spins; module docstring)
+        acceleration_weight: float = 1e-3
         # rho: sum_i D_i rho ||a_i - abar_i||^2, rho this times the same curvature: the
         # real-time iteration's step damped towards the linearisation point (without
         # it the xArm7's joints flipped their acceleration every other step; module
