@@ -415,10 +415,16 @@ def test_goal_on_the_report_motions(name, hold):
     assert np.sum(result.status == Status.INFEASIBLE_RELAXED) <= 10
 
 
-def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
+def short_with_a_tight_box():
+    """``short`` with 0.3 times the report's torque limits: infeasible inside the box, so
+    nearly every ``mpc`` step is relaxed."""
     scenario = load_scenario("short")
     robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
-    problem = dataclasses.replace(scenario, robot=robot).problem()
+    return dataclasses.replace(scenario, robot=robot).problem()
+
+
+def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
+    problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"), hold=1.0)
     assert result.error is None
     assert np.any(result.status == Status.INFEASIBLE_RELAXED)
@@ -450,9 +456,7 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
         return sol
 
     monkeypatch.setattr(mpc_module, "solve_qp", compared)
-    scenario = load_scenario("short")
-    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
-    problem = dataclasses.replace(scenario, robot=robot).problem()
+    problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"))
     assert result.error is None
     assert np.sum(result.status == Status.INFEASIBLE_RELAXED) > 200
@@ -484,9 +488,7 @@ def test_the_rest_tolerance_is_offered_only_while_the_task_is_held(monkeypatch):
 
     monkeypatch.setattr(mpc_module, "solve_horizon", solve_recorded)
     monkeypatch.setattr(mpc_module, "slack_pieces", pieces_recorded)
-    scenario = load_scenario("short")
-    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
-    problem = dataclasses.replace(scenario, robot=robot).problem()
+    problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"))
     assert result.error is None
     assert offered[True] and offered[False]
