@@ -496,6 +496,53 @@ def test_the_rest_tolerance_is_offered_only_while_the_task_is_held(monkeypatch):
     assert min(offered[False]) > 0.0
 
 
+def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(monkeypatch):
+    """At a run's first step (the cold start) the relaxed QPs carry the acceleration term
+    :data:`~torquemin.methods.mpc.COLD_RELAXED_WEIGHT` (the rest of it added to the
+    method's own, as :func:`~torquemin.methods.mpc.regularised` adds it), the plain QPs
+    and every QP of the later steps the method's alone."""
+    from torquemin.methods import mpc as mpc_module
+
+    solve, solve_qp = mpc_module.solve_horizon, mpc_module.solve_qp
+    calls, hessians = [], []
+
+    def recorded(hqp, n, tube, spacing, *args, **kwargs):
+        hessians.clear()
+        sol = solve(hqp, n, tube, spacing, *args, **kwargs)
+        calls.append((kwargs.get("relaxed_weight", 0.0), sol, hqp, list(hessians)))
+        return sol
+
+    def qp_recorded(H, *args, **kwargs):
+        hessians.append(H)
+        return solve_qp(H, *args, **kwargs)
+
+    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
+    monkeypatch.setattr(mpc_module, "solve_qp", qp_recorded)
+    method = make_method("mpc")
+    problem = short_with_a_tight_box()
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(problem.robot.n_joints))
+    for k in range(3):  # the cold start and two warm steps (at rest: the same state)
+        method.step(problem, snap, k * problem.dt)
+    extra = mpc_module.COLD_RELAXED_WEIGHT - method.params.acceleration_weight
+    assert extra > 0  # (the default is below the floor)
+    weights = np.array([call[0] for call in calls])
+    cold = np.flatnonzero(weights > 0)
+    # the first step's calls, at most cold_iterations per cold start, then none
+    assert cold.size and np.array_equal(cold, np.arange(cold.size))
+    assert cold.size <= method.params.cold_iterations * len(mpc_module.BEST_OF)
+    assert np.all(weights[cold] == extra) and np.all(weights[cold.size:] == 0.0)
+    relaxed = [(k < cold.size, hqp, hessians) for k, (_, sol, hqp, hessians) in enumerate(calls)
+               if sol.status == Status.INFEASIBLE_RELAXED]
+    assert {first for first, _, _ in relaxed} == {True, False}
+    for first, hqp, hessians in relaxed:
+        size = hqp.H.shape[0]
+        expected = mpc_module.regularised(hqp, extra).H if first else hqp.H
+        assert hessians and all(H.shape[0] > size for H in hessians)  # the relaxed QPs
+        for H in hessians:
+            np.testing.assert_array_equal(H[:size, :size], expected)
+    assert np.abs(mpc_module.regularised(relaxed[0][1], extra).H - relaxed[0][1].H).max() > 0
+
+
 def relaxed_toy(price_scale: float = 1.0, rest_cheap: float = 0.0, rest: float = 0.5):
     """A relaxed QP of two accelerations ``z`` with the torque cost 0.5 ||z||^2 and the
     hard box ``z <= 1``: a task row ``z_0 + s_0 = 2`` that the box breaks (by 1), a
