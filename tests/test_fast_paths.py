@@ -222,11 +222,10 @@ def test_robot_agnostic_paths_match_reference():
             ref = tm.simulate(run_on, tm.make_method(name))
         assert np.array_equal(fast.status, ref.status), name
         assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9), name
-        # (to 1e-8 of the peak torque: mpc's two paths sum in different orders, and
-        # from step 159 of its line, with its acceleration term at 1e-4, they differ by
-        # 1.1e-7 N m of a 21 N m peak, 1.1e-8 N m at 1e-3; q by 6e-12 rad)
-        peak = float(np.abs(ref.tau).max())
-        assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-8 * peak), name
+        # (mpc's to 3e-7 N m: its two paths sum in different orders, and from step 159
+        # of its line, with its acceleration term at 1e-4, they differ by 1.1e-7 N m of
+        # a 21 N m peak, 1.1e-8 N m at 1e-3; q by 6e-12 rad)
+        assert np.allclose(fast.tau, ref.tau, rtol=0, atol=3e-7 if name == "mpc" else 1e-7), name
 
 
 @pytest.mark.parametrize("name,params", [

@@ -415,11 +415,12 @@ def test_goal_on_the_report_motions(name, hold):
     assert np.sum(result.status == Status.INFEASIBLE_RELAXED) <= 10
 
 
-def short_with_a_tight_box():
-    """``short`` with 0.3 times the report's torque limits: infeasible inside the box, so
-    nearly every ``mpc`` step is relaxed."""
+def short_with_a_tight_box(scale: float = 0.3):
+    """``short`` with ``scale`` times the report's torque limits; at 0.3 infeasible
+    inside the box, so nearly every ``mpc`` step is relaxed."""
     scenario = load_scenario("short")
-    robot = dataclasses.replace(scenario.robot, torque_limits=0.3 * scenario.robot.torque_limits)
+    robot = dataclasses.replace(scenario.robot,
+                                torque_limits=scale * scenario.robot.torque_limits)
     return dataclasses.replace(scenario, robot=robot).problem()
 
 
@@ -496,33 +497,52 @@ def test_the_rest_tolerance_is_offered_only_while_the_task_is_held(monkeypatch):
     assert min(offered[False]) > 0.0
 
 
-def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(monkeypatch):
+def first_steps(problem, method, steps: int = 3) -> list:
+    """``steps`` steps of ``method`` on ``problem`` at its start state, at rest (the cold
+    start, then warm steps at the same state)."""
+    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(problem.robot.n_joints))
+    return [method.step(problem, snap, k * problem.dt) for k in range(steps)]
+
+
+@pytest.mark.parametrize("reference", [False, True], ids=["compiled", "numpy"])
+def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(
+        monkeypatch, reference):
     """At a run's first step (the cold start) the relaxed QPs carry the acceleration term
     :data:`~torquemin.methods.mpc.COLD_RELAXED_WEIGHT` (the rest of it added to the
-    method's own, as :func:`~torquemin.methods.mpc.regularised` adds it), the plain QPs
-    and every QP of the later steps the method's alone."""
+    method's own, as :func:`~torquemin.methods.mpc.regularised` adds it); the plain QPs,
+    and every QP of the later steps, the method's alone."""
     from torquemin.methods import mpc as mpc_module
 
     solve, solve_qp = mpc_module.solve_horizon, mpc_module.solve_qp
-    calls, hessians = [], []
+    screened = mpc_module.solve_qp_screened
+    calls, hessians, plain = [], [], []
 
     def recorded(hqp, n, tube, spacing, *args, **kwargs):
         hessians.clear()
+        plain.clear()
         sol = solve(hqp, n, tube, spacing, *args, **kwargs)
-        calls.append((kwargs.get("relaxed_weight", 0.0), sol, hqp, list(hessians)))
+        assert sol is not None
+        calls.append((kwargs.get("relaxed_acceleration_weight", 0.0), sol, hqp,
+                      list(hessians), list(plain)))
         return sol
 
     def qp_recorded(H, *args, **kwargs):
         hessians.append(H)
         return solve_qp(H, *args, **kwargs)
 
+    def screened_recorded(H, *args, **kwargs):
+        plain.append(H)
+        return screened(H, *args, **kwargs)
+
     monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
     monkeypatch.setattr(mpc_module, "solve_qp", qp_recorded)
+    monkeypatch.setattr(mpc_module, "solve_qp_screened", screened_recorded)
     method = make_method("mpc")
-    problem = short_with_a_tight_box()
-    snap = problem.robot.snapshot(problem.robot.q0, np.zeros(problem.robot.n_joints))
-    for k in range(3):  # the cold start and two warm steps (at rest: the same state)
-        method.step(problem, snap, k * problem.dt)
+    if reference:
+        with kernels.reference_path():
+            first_steps(short_with_a_tight_box(), method)
+    else:
+        first_steps(short_with_a_tight_box(), method)
     extra = mpc_module.COLD_RELAXED_WEIGHT - method.params.acceleration_weight
     assert extra > 0  # (the default is below the floor)
     weights = np.array([call[0] for call in calls])
@@ -531,8 +551,8 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(m
     assert cold.size and np.array_equal(cold, np.arange(cold.size))
     assert cold.size <= method.params.cold_iterations * len(mpc_module.BEST_OF)
     assert np.all(weights[cold] == extra) and np.all(weights[cold.size:] == 0.0)
-    relaxed = [(k < cold.size, hqp, hessians) for k, (_, sol, hqp, hessians) in enumerate(calls)
-               if sol.status == Status.INFEASIBLE_RELAXED]
+    relaxed = [(k < cold.size, hqp, hessians) for k, (_, sol, hqp, hessians, _) in
+               enumerate(calls) if sol.status == Status.INFEASIBLE_RELAXED]
     assert {first for first, _, _ in relaxed} == {True, False}
     for first, hqp, hessians in relaxed:
         size = hqp.H.shape[0]
@@ -540,7 +560,39 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(m
         assert hessians and all(H.shape[0] > size for H in hessians)  # the relaxed QPs
         for H in hessians:
             np.testing.assert_array_equal(H[:size, :size], expected)
+    for _, _, hqp, _, plain_hessians in calls:  # the plain QP: the built one, as it is
+        assert len(plain_hessians) == 1 and plain_hessians[0] is hqp.H
     assert np.abs(mpc_module.regularised(relaxed[0][1], extra).H - relaxed[0][1].H).max() > 0
+
+
+def test_the_cold_start_floor_changes_only_the_relaxed_qps(monkeypatch):
+    """Without :data:`~torquemin.methods.mpc.COLD_RELAXED_WEIGHT` (0) a cold start that
+    relaxes no QP (``short`` with 3 times its box) takes the same steps to the bit: the
+    floor never reaches a plain QP. (``short`` itself relaxes a QP of one of its three
+    cold starts: its steps move by 3e-8 N m. What the floor does to a relaxed QP is the
+    test above's.)"""
+    from torquemin.methods import mpc as mpc_module
+
+    relaxed = []
+    solve = mpc_module.solve_horizon
+
+    def recorded(*args, **kwargs):
+        sol = solve(*args, **kwargs)
+        relaxed.append(sol.status == Status.INFEASIBLE_RELAXED)
+        return sol
+
+    def taus(problem):
+        relaxed.clear()
+        steps = np.array([np.r_[step.tau, step.tau_future, step.qdd]
+                          for step in first_steps(problem, make_method("mpc"))])
+        return steps, any(relaxed)
+
+    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
+    short = short_with_a_tight_box(3.0)
+    floored, relaxed_any = taus(short)
+    assert not relaxed_any and relaxed  # (solve_horizon was called)
+    monkeypatch.setattr(mpc_module, "COLD_RELAXED_WEIGHT", 0.0)
+    np.testing.assert_array_equal(floored, taus(short)[0])
 
 
 def relaxed_toy(price_scale: float = 1.0, rest_cheap: float = 0.0, rest: float = 0.5):

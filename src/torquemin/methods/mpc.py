@@ -236,16 +236,15 @@ SCREEN_BAND = 0.25
 ACTIVE_MULTIPLIER = 1e-9
 #: Growth of the sliding knot spacing from ``first_spacing`` to ``knot_spacing``.
 KNOT_GROWTH = 2.0
-#: The acceleration term a cold start adds to its relaxed QPs' (``solve_horizon(...,
-#: relaxed_weight=)``), so that it is at least this: on the Panda (studies/panda_reach.toml,
-#: 1 mm tube), with the term at 1e-4 alone, motion 10's first step took 37 s (3.1 s at
-#: 1e-3) and motion 5's 211 s (3.5 s): of motion 6's 23 relaxed QPs (309 variables, 936
-#: rows, the slacks' weights up to 1e10 times the accelerations' least curvature), 10
-#: ended at DAQP's iteration cap (exit -4, 10,000 iterations each, 1.3-34 s) before the
-#: weights scaled by 1e-2 (:data:`SLACK_WEIGHT_FALLBACK`) solved. The warm steps' relaxed
-#: QPs start from an active set (:data:`RelaxedWarm`) and keep the term as asked. A cold
-#: start's plain QPs keep it too: with the floor on all of them the 4-link arm's study went
-#: from p95 1.23 to 1.40 times the optimum (its plans stay near the cold start's).
+#: The least acceleration term of a cold start's relaxed QPs (dimensionless, as
+#: ``MPC.Params.acceleration_weight``: a share of the torque cost's mean curvature; the
+#: rest of it is added, ``solve_horizon(..., relaxed_acceleration_weight=)``, also where
+#: ``acceleration_weight`` is 0). With the term at 1e-4 alone, the Panda's cold start ran
+#: its relaxed QPs (300 variables, 900 rows, the slacks' weights far above the
+#: accelerations' curvature) into DAQP's iteration cap: panda_reach motion 10's first
+#: step took 37 s, 3.1 s at 1e-3. The plain QPs and the warm steps' keep the term as
+#: asked (with the floor on every cold-start QP the 4-link study's p95 went from 1.23 to
+#: 1.40 times the optimum). docs/studies.md, "The acceleration term at 1e-4 with a floor".
 COLD_RELAXED_WEIGHT = 1e-3
 #: The cold start's iterations stop once no knot's joint moves more than this [rad].
 COLD_TOLERANCE = 1e-7
@@ -680,21 +679,14 @@ def regularised(hqp: HorizonQP, weight: float, proximal: float = 0.0,
     abar_i||^2`` (module docstring; both 0: ``hqp`` itself)."""
     if weight <= 0 and proximal <= 0:
         return hqp
-    share = acceleration_share(hqp.times, hqp.H)
+    D = np.diff(hqp.times)
+    n = hqp.H.shape[0] // D.size
+    share = np.repeat(D / D.mean(), n) * (float(np.trace(hqp.H)) / hqp.H.shape[0])
     f = hqp.f
     if proximal > 0:
         assert nominal is not None, "the proximal term needs the linearisation point"
         f = f - proximal * share * nominal.ravel()
     return replace(hqp, H=hqp.H + np.diag((weight + proximal) * share), f=f)
-
-
-def acceleration_share(times: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """The diagonal (K n,) that :func:`regularised` adds per unit weight: each
-    interval's length over their mean (``times`` the knots [s]) times the mean diagonal
-    of ``H``."""
-    D = np.diff(times)
-    n = H.shape[0] // D.size
-    return np.repeat(D / D.mean(), n) * (float(np.trace(H)) / H.shape[0])
 
 
 def proximal_weight(params: Any, previous_torque: np.ndarray | None) -> float:
@@ -794,7 +786,7 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   guess: np.ndarray | None = None, soft_limits: bool = True,
                   rest_tolerance: float = 0.0,
                   relaxed_warm: RelaxedWarm | None = None,
-                  relaxed_weight: float = 0.0) -> HorizonSolution | None:
+                  relaxed_acceleration_weight: float = 0.0) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (module docstring). ``warm``: the multipliers of the last step's
@@ -806,9 +798,9 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     resorts, and the dearest: seconds on a 7-joint robot), and ``None`` is returned
     where none of the others can be solved. ``relaxed_warm``: the multipliers of
     earlier relaxed QPs by key, each the warm start of the relaxed QP of its key (the
-    same minimiser: its Hessian is positive definite). ``relaxed_weight``: an acceleration
-    term (:func:`regularised`) added to the relaxed QP's alone (a cold start's:
-    :data:`COLD_RELAXED_WEIGHT`)."""
+    same minimiser: its Hessian is positive definite). ``relaxed_acceleration_weight``
+    (dimensionless): an acceleration term (:func:`regularised`) added to the relaxed
+    QP's Hessian alone (a cold start's: up to :data:`COLD_RELAXED_WEIGHT`)."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -831,9 +823,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     # the box stays hard. The dimensionless slacks are penalised relative to the mean
     # curvature of the torque cost, so the QP stays well scaled.
     curvature = float(np.trace(hqp.H)) / size
-    H = hqp.H
-    if relaxed_weight > 0:
-        H = H + np.diag(relaxed_weight * acceleration_share(hqp.times, hqp.H))
+    # (a cold start's: the acceleration term raised to COLD_RELAXED_WEIGHT)
+    H = regularised(hqp, relaxed_acceleration_weight).H
     Dt = hqp.tube_D
     ns = (K - 1) * m
     total = size + ns + nr
@@ -1069,7 +1060,8 @@ class MPC(Method):
         # curvature of the torque cost (a joint whose torque costs nearly nothing, as
         # the xArm7's wrist, otherwise chatters and spins; module docstring). 1e-4
         # since 2026-12-22 (1e-3 held the 4-link arm's light distal links back: docs,
-        # Studies at scale); a cold start's relaxed QPs take at least COLD_RELAXED_WEIGHT
+        # Studies at scale); a cold start's relaxed QPs take at least COLD_RELAXED_WEIGHT,
+        # also at 0
         acceleration_weight: float = 1e-4
         # rho: sum_i D_i rho ||a_i - abar_i||^2, rho this times the same curvature: the
         # real-time iteration's step damped towards the linearisation point (without
@@ -1329,8 +1321,8 @@ class MPC(Method):
         hqp: HorizonQP | None = None
         relaxed_warm = dict(relaxed_warm or {})
         # a cold start's relaxed QPs: the acceleration term at least COLD_RELAXED_WEIGHT
-        relaxed_weight = (max(COLD_RELAXED_WEIGHT - p.acceleration_weight, 0.0)
-                          if previous is None else 0.0)
+        relaxed_acceleration = (max(COLD_RELAXED_WEIGHT - p.acceleration_weight, 0.0)
+                                if previous is None else 0.0)
         for _ in range(iterations):
             # the trust region in the one QP: where the plan stays inside it, its rows
             # are inactive and the minimiser is the one without them
@@ -1341,7 +1333,7 @@ class MPC(Method):
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
                                        soft_limits, rest_tolerance=p.rest_tolerance,
                                        relaxed_warm=relaxed_warm,
-                                       relaxed_weight=relaxed_weight)
+                                       relaxed_acceleration_weight=relaxed_acceleration)
             except NumericalBreakdown:
                 # a later iteration of a cold start, linearised about a plan far from
                 # the arm's (a relaxed one), that no row set can solve: the last plan
