@@ -326,8 +326,8 @@ def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     def ranked(self, *args, **kwargs):
         out = original(self, *args, **kwargs)
         i = len(plans)
-        plans.append(out[3].copy())
-        return ((False, 0.0, 0.0, order[i]),) + out[1:]
+        plans.append(out.accelerations.copy())
+        return dataclasses.replace(out, rank=(False, 0.0, 0.0, order[i]))
 
     monkeypatch.setattr(MPC, "_iterate", ranked)
     method = MPC(cold_start="best")
@@ -342,8 +342,8 @@ def test_best_cold_start_keeps_the_cheapest_plan(monkeypatch, order):
     def relaxed_cheapest(self, *args, **kwargs):
         out = original(self, *args, **kwargs)
         i = len(plans)
-        plans.append(out[3].copy())
-        return ((i == best, 0.0, 0.0, order[i]),) + out[1:]
+        plans.append(out.accelerations.copy())
+        return dataclasses.replace(out, rank=(i == best, 0.0, 0.0, order[i]))
 
     monkeypatch.setattr(MPC, "_iterate", relaxed_cheapest)
     other = MPC(cold_start="best")

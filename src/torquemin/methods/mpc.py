@@ -670,6 +670,28 @@ class HorizonSolution:
 RelaxedWarm = Mapping[tuple, np.ndarray]
 
 
+@dataclass(frozen=True)
+class Plan:
+    """What one start's QP iterations (``MPC._iterate``) end with: ``solution`` and
+    ``qp`` the last QP's, ``accelerations`` the plan (K, n) [rad/s^2], ``multipliers``
+    the next step's warm start (``None`` after a relaxed QP), ``relaxed_warm`` the
+    relaxed QPs' warm starts with those solved on the way (:data:`RelaxedWarm`), and
+    ``rank`` to choose between cold starts, the least first: (relaxed, its largest rest
+    slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's predicted
+    integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite, 0 unranked)."""
+
+    rank: tuple[bool, float, float, float]
+    solution: HorizonSolution
+    qp: HorizonQP
+    accelerations: np.ndarray
+    multipliers: np.ndarray | None
+    relaxed_warm: RelaxedWarm
+
+    @property
+    def relaxed(self) -> bool:
+        return self.rank[0]
+
+
 def regularised(hqp: HorizonQP, weight: float, proximal: float = 0.0,
                 nominal: np.ndarray | None = None) -> HorizonQP:
     """``hqp`` with ``weight`` times the mean diagonal of its torque Hessian added on
@@ -1259,7 +1281,7 @@ class MPC(Method):
         # DAQP then takes a median 1 iteration instead of 33.
         warm = mem.multipliers if previous is not None else None
         relaxed_warm = mem.relaxed_warm if previous is not None else {}
-        best: tuple | None = None
+        best: Plan | None = None
         failure: NumericalBreakdown | None = None
         for start in starts:
             # once a start has a plan inside the tube, a later start is dropped at a
@@ -1271,24 +1293,24 @@ class MPC(Method):
             try:
                 plan = self._iterate(horizon, snap, times, start, previous, jumps,
                                      iterations, rest_first, warm, len(starts) > 1,
-                                     soft_limits=best is None or best[0][0],
+                                     soft_limits=best is None or best.relaxed,
                                      relaxed_warm=relaxed_warm)
             except NumericalBreakdown as exc:  # its first QP failed: the other starts
                 failure = failure or exc
                 continue
-            if plan is not None and (best is None or plan[0] < best[0]):
+            if plan is not None and (best is None or plan.rank < best.rank):
                 best = plan
         if best is None:  # every start failed at its first QP
             assert failure is not None
             raise failure
-        _, sol, hqp, nominal, warm, relaxed_warm = best
+        sol, hqp, nominal = best.solution, best.qp, best.accelerations
         qdd = nominal[0].copy()
         tau = snap.M @ qdd + snap.n
         if sol.status == Status.INFEASIBLE_RELAXED:
             qdd, tau = into_the_box(problem, snap, qdd, tau)
         mem.problem, mem.t, mem.times, mem.accelerations = problem, t, times, nominal
-        mem.torque, mem.multipliers = tau, warm
-        mem.relaxed_warm = relaxed_warm
+        mem.torque, mem.multipliers = tau, best.multipliers
+        mem.relaxed_warm = best.relaxed_warm
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
         torques = hqp.torques(sol.z)
         if sol.status == Status.INFEASIBLE_RELAXED:
@@ -1303,18 +1325,12 @@ class MPC(Method):
                  jumps: np.ndarray, iterations: int, rest_first: bool,
                  warm: np.ndarray | None, ranked: bool = True,
                  soft_limits: bool = True,
-                 relaxed_warm: RelaxedWarm | None = None) -> tuple | None:
+                 relaxed_warm: RelaxedWarm | None = None) -> Plan | None:
         """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
         [rad/s^2], each about the last one's plan, until the plan moves less than
-        :data:`COLD_TOLERANCE` [rad]: ``(rank, solution, qp, plan, multipliers,
-        relaxed)``, the plan (K, n) [rad/s^2] and its last QP, ``rank`` = (relaxed, its
-        largest rest slack [rad/s] and task slack [m] (zeros unless relaxed), the plan's
-        predicted integral ``sum_i D_i ||tau_i||^2`` [N^2 m^2 s], inf where not finite)
-        to choose between cold starts (with ``ranked``; else the integral 0),
-        ``multipliers`` the next step's warm start (``None`` after a relaxed QP),
-        ``relaxed`` the relaxed QPs' warm starts (:data:`RelaxedWarm`: ``relaxed_warm``
-        with those solved here; each relaxed QP starts from the last of its key).
-        ``soft_limits=False``: ``None`` as soon as a QP can only be solved with the
+        :data:`COLD_TOLERANCE` [rad]: the :class:`Plan` (its integral ranked with
+        ``ranked``, else 0). Each relaxed QP starts from the last of its key in
+        ``relaxed_warm`` (:data:`RelaxedWarm`). ``soft_limits=False``: ``None`` as soon as a QP can only be solved with the
         joint limits ahead soft (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         sol: HorizonSolution | None = None
@@ -1361,7 +1377,8 @@ class MPC(Method):
         # integral leaves out what the slack costs)
         slack = ((float(np.abs(sol.rest_slack).max(initial=0.0)),
                   float(np.abs(sol.task_slack).max(initial=0.0))) if relaxed else (0.0, 0.0))
-        return (relaxed, *slack, cost), sol, hqp, nominal, warm, relaxed_warm
+        return Plan(rank=(relaxed, *slack, cost), solution=sol, qp=hqp, accelerations=nominal,
+                    multipliers=warm, relaxed_warm=relaxed_warm)
 
 
 class NumpyHorizon:
