@@ -67,8 +67,8 @@ step the plan stopped it in the next interval (596 rad/s^2) and left the current
 nearly free (0.08 rad/s^2), with the joint's velocity row at 0.95 of its limit and one
 tube row active; its torque costs next to nothing, so nothing else decided where.
 A cold start's relaxed QPs (the slacks' weights make them the stiffest) take ``eps``
-at least :data:`COLD_RELAXED_WEIGHT` times that curvature, which DAQP solves within its
-iteration cap.
+at least :data:`COLD_RELAXED_WEIGHT` times that curvature: at 1e-4 DAQP often ran them
+into its iteration cap (a few still reach it: docs/studies.md).
 
 The proximal term ``sum_i D_i rho ||a_i - abar_i||^2`` (``rho`` is ``proximal_weight``
 times the same curvature) is zero at a fixed point, so it does not move the plan the
@@ -1330,8 +1330,9 @@ class MPC(Method):
         [rad/s^2], each about the last one's plan, until the plan moves less than
         :data:`COLD_TOLERANCE` [rad]: the :class:`Plan` (its integral ranked with
         ``ranked``, else 0). Each relaxed QP starts from the last of its key in
-        ``relaxed_warm`` (:data:`RelaxedWarm`). ``soft_limits=False``: ``None`` as soon as a QP can only be solved with the
-        joint limits ahead soft (:func:`solve_horizon`)."""
+        ``relaxed_warm`` (:data:`RelaxedWarm`). ``soft_limits=False``: ``None`` as soon
+        as a QP can only be solved with the joint limits ahead soft
+        (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         sol: HorizonSolution | None = None
         hqp: HorizonQP | None = None
