@@ -4,14 +4,21 @@ measured in the same run.
 
 For each scenario (the report's 3R arm on ``short`` and ``long``, the Panda on
 ``panda_line`` when Pinocchio is installed) and each of mbpb, mbpbd, mbpbr, the motion
-plus a 0.5 s hold is simulated ``--repeat`` times on the default path (the compiled
-kernels: on the planar arm one fused call per step, elsewhere the snapshot then one
-kernel call) and as often on the reference path (:func:`torquemin.kernels.reference_path`),
-alternating; each run's median over its steps (>= 1000 per run) is kept, and the
-smallest of the ``--repeat`` medians is printed (the least disturbed by other processes),
-with the load average before and after.
+plus a 0.5 s hold is simulated ``--repeat`` times on three paths, alternating:
+
+- the default (``Method.control_function``: on the planar arm one fused call per step,
+  on a URDF robot the Pinocchio calls and one kernel, no snapshot built);
+- "snapshot + step kernel": the compiled snapshot, then the compiled step
+  (``Method.compiled_step``, one kernel; the previewed snapshots from
+  ``robot.snapshot``): the default before the fused URDF step;
+- the plain numpy reference (:func:`torquemin.kernels.reference_path`).
+
+Each run's median over its steps (>= 1000 per run) is kept, and the smallest of the
+``--repeat`` medians is printed (the least disturbed by other processes), with the
+load average before and after.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bounded_control_step.py [--repeat 5]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bounded_control_step.py --scenarios panda_line
 
 A benchmark, not a test: it never fails on a timing.
 """
@@ -38,13 +45,17 @@ HOLD = 0.5  # [s]
 TARGETS = {"short": 12, "long": 12, "panda_line": 25}
 
 
-def control_median(problem, name: str, reference: bool) -> tuple[float, int]:
-    """``(median control step [us], steps)`` of one closed-loop run."""
-    if reference:
+def control_median(problem, name: str, path: str) -> tuple[float, int]:
+    """``(median control step [us], steps)`` of one closed-loop run on ``path``
+    (``"default"``, ``"step"``: without the fused control step, ``"numpy"``)."""
+    method = tm.make_method(name)
+    if path == "numpy":
         with kernels.reference_path():
-            run = tm.simulate(problem, tm.make_method(name), hold=HOLD)
+            run = tm.simulate(problem, method, hold=HOLD)
     else:
-        run = tm.simulate(problem, tm.make_method(name), hold=HOLD)
+        if path == "step":  # the instance's own attribute hides the class's method
+            method.compiled_control = lambda problem: None
+        run = tm.simulate(problem, method, hold=HOLD)
     assert run.error is None, run.error
     return float(tm.metrics(run)["control_step_us_median"]), int(run.steps)
 
@@ -52,31 +63,38 @@ def control_median(problem, name: str, reference: bool) -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args(argv)
     out = {"load_average_before": os.getloadavg(), "rows": []}
-    print("| scenario | method | steps | control step [us] | numpy control step [us] | "
-          "numpy / compiled | target [us] |")
-    print("|" + " --- |" * 7)
-    for scenario in SCENARIOS:
+    print("| scenario | method | steps | control step [us] | snapshot + step kernel [us] | "
+          "ratio | numpy control step [us] | numpy / default | target [us] |")
+    print("|" + " --- |" * 9)
+    for scenario in args.scenarios:
         try:
             problem = tm.load_scenario(scenario).problem()
         except Exception as exc:  # a missing extra (pinocchio): say so, go on
             print(f"# skipping {scenario}: {exc}", file=sys.stderr)
             continue
         for name in METHODS:
-            control_median(problem, name, False)  # warm-up (compilation, caches)
-            fast, slow = [], []
+            control_median(problem, name, "default")  # warm-up (compilation, caches)
+            control_median(problem, name, "step")
+            times: dict[str, list[float]] = {"default": [], "step": [], "numpy": []}
             for _ in range(args.repeat):
-                median, steps = control_median(problem, name, False)
-                fast.append(median)
-                slow.append(control_median(problem, name, True)[0])
+                for path, values in times.items():
+                    median, steps = control_median(problem, name, path)
+                    values.append(median)
+            best = {path: min(values) for path, values in times.items()}
             row = {"scenario": scenario, "method": name, "steps": steps,
-                   "control_us": min(fast), "numpy_control_us": min(slow),
-                   "all_control_us": fast, "all_numpy_control_us": slow}
+                   "control_us": best["default"], "step_path_control_us": best["step"],
+                   "numpy_control_us": best["numpy"], "all_control_us": times["default"],
+                   "all_step_path_control_us": times["step"],
+                   "all_numpy_control_us": times["numpy"]}
             out["rows"].append(row)
-            print(f"| {scenario} | {name} | {steps} | {min(fast):.1f} | {min(slow):.1f} | "
-                  f"{min(slow) / min(fast):.1f} | {TARGETS.get(scenario, '')} |")
+            print(f"| {scenario} | {name} | {steps} | {best['default']:.1f} | "
+                  f"{best['step']:.1f} | {best['step'] / best['default']:.2f} | "
+                  f"{best['numpy']:.1f} | {best['numpy'] / best['default']:.1f} | "
+                  f"{TARGETS.get(scenario, '')} |")
     out["load_average_after"] = os.getloadavg()
     print(f"\nload average before {tuple(round(x, 2) for x in out['load_average_before'])}, "
           f"after {tuple(round(x, 2) for x in out['load_average_after'])}; medians over each "

@@ -79,3 +79,40 @@ def test_panda_line_closed_loop_compiled_equals_reference():
     speed = max(1.0, np.abs(want[:, n:2 * n]).max())
     assert np.abs(got[:, n:2 * n] - want[:, n:2 * n]).max() <= 1e-9 * speed
     assert np.abs(got[:, 2 * n:] - want[:, 2 * n:]).max() <= 1e-6
+
+
+def test_the_lp_in_the_kernel_gives_the_python_lps_steps(rng):
+    """Where the warm start leaves the box (or there is none), the kernel solves the
+    least-violation LP with DAQP's C function: the same steps, bit for bit, as the
+    kernel given the LP's point from Python (``lp_settings=None``, the path where the
+    binding is missing), and the Python LP is never called."""
+    problem = tm.load_scenario("panda_line").problem()
+    robot = problem.robot
+    calls = []
+
+    def python_lp(affine, lower, upper):
+        from torquemin.methods.ptr import least_violation
+        calls.append(1)
+        return least_violation(affine, lower, upper)
+
+    settings = kernels.daqp_proximal_settings(1e-6, 1e-2, 1e-14)
+    assert settings is not None
+    lp_steps = 0
+    for i in range(20):
+        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+        qd = rng.standard_normal(robot.n_joints)
+        t = 0.2 + 0.01 * i
+        inside, outside = PTR(), PTR()
+        if i % 2:  # a warm start outside the box on half of them
+            tau = rng.uniform(robot.torque_lower, robot.torque_upper) * 1.5
+            inside._warm = outside._warm = (t - problem.dt, tau)
+        snap = robot.snapshot(q, qd)
+        got = fast_urdf.ptr_step(inside, problem, python_lp, settings)(problem, snap, t)
+        assert not calls
+        want = fast_urdf.ptr_step(outside, problem, python_lp, None)(problem, snap, t)
+        lp_steps += len(calls)
+        calls.clear()
+        assert got.status == want.status
+        for field in ("qdd", "tau", "tau_future"):
+            assert np.array_equal(getattr(got, field), getattr(want, field)), field
+    assert lp_steps >= 10  # the LP ran (every cold start, the warm starts outside)

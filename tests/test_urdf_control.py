@@ -1,5 +1,6 @@
-"""The whole control step of MTN, MTND, MTNB, MBP and MBPD on URDF robots (Pinocchio's
-four calls and one kernel, :mod:`torquemin.methods.fast_urdf`) against the reference
+"""The whole control step of MTN, MTND, MTNB, MBP, MBPD and the bounded family (MBPB,
+MBPBD, MBPBR) on URDF robots (Pinocchio's calls and the kernels of
+:mod:`torquemin.methods.fast_urdf`) against the reference
 step on the reference snapshot: the same step to 1e-9 on random states and the same
 closed loop on ``panda_line``."""
 
@@ -8,12 +9,13 @@ import pytest
 
 import torquemin as tm
 from torquemin import kernels
+from torquemin.core.step import Status
 from torquemin.methods import fast_urdf
 
 pytest.importorskip("pinocchio")
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba")
 
-METHODS = ("mtn", "mtnd", "mtnb", "mbp", "mbpd")
+METHODS = ("mtn", "mtnd", "mtnb", "mbp", "mbpd", "mbpb", "mbpbd", "mbpbr")
 
 
 @pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
@@ -38,7 +40,12 @@ def test_control_step_equals_reference(scenario, rng):
                 if b is None:
                     assert a is None
                     continue
-                assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), (name, field)
+                # a relaxed step (the bounded family's numpy relaxation on both paths)
+                # determines the previewed torque weakly: 1e-7 there, as in
+                # tests/test_bounded_kernels.py
+                loose = field == "tau_future" and want.status == Status.INFEASIBLE_RELAXED
+                tol = 1e-7 if loose else 1e-9
+                assert np.abs(a - b).max() <= tol * max(1.0, np.abs(b).max()), (name, field)
 
 
 def test_pose_task_has_no_control_kernel():
@@ -47,7 +54,7 @@ def test_pose_task_has_no_control_kernel():
     assert tm.make_method("mtn").control_function(problem) is None
 
 
-@pytest.mark.parametrize("name", ["mtnd", "mbpd"])
+@pytest.mark.parametrize("name", ["mtnd", "mbpd", "mbpb", "mbpbr"])
 def test_panda_line_closed_loop_equals_reference(name):
     """The whole run through :func:`torquemin.simulate` (which takes the control
     kernel) against the plain reference run."""
@@ -79,3 +86,20 @@ def test_compiled_step_from_a_snapshot_equals_reference(name, rng):
         for field in ("qdd", "tau"):
             b = getattr(want, field)
             assert np.abs(getattr(got, field) - b).max() <= 1e-9 * max(1.0, np.abs(b).max())
+
+
+def test_the_second_data_leaves_the_first_views_alone(rng):
+    """``model_views(..., second=True)`` (the fused bounded and MBP steps read the
+    state's model and a previewed one at once) works in its own ``Data``: the first
+    ``Data``'s views keep their values, and the second's equal what the first gives at
+    the same state."""
+    robot = tm.load_scenario("panda_line").problem().robot
+    q1, q2 = (robot.q0 + 0.3 * rng.standard_normal(7) for _ in range(2))
+    qd1, qd2 = rng.standard_normal(7), rng.standard_normal(7)
+    first = robot.nonlinear_views(q1, qd1)
+    before = [np.array(a, copy=True) for a in first]
+    second = [np.array(a, copy=True) for a in robot.model_views(q2, qd2, True)]
+    for a, b in zip(first, before):
+        assert np.array_equal(a, b)
+    for a, b in zip(robot.model_views(q2, qd2), second):
+        assert np.array_equal(np.asarray(a), b)

@@ -5,7 +5,8 @@ Nothing here imports the rest of torquemin (the layer sits right above
 :mod:`torquemin.errors`); the methods and the planar arm call down into it.
 
 - :mod:`torquemin.kernels.switch`: ``enabled``, ``fast_paths``, ``set_enabled``,
-  ``reference_path``, ``compiled``, ``compiled_urdf``, ``daqp_binding`` (re-exported here);
+  ``reference_path``, ``compiled``, ``compiled_urdf``, ``daqp_binding``,
+  ``daqp_proximal_settings`` (re-exported here);
 - :mod:`torquemin.kernels.constants`: tolerances and status codes, defined once;
 - :mod:`torquemin.kernels.scalar`: pure-Python routines that numba also compiles;
 - :mod:`torquemin.kernels._numba`: the kernels (imported by ``compiled()`` only);
@@ -14,7 +15,8 @@ Nothing here imports the rest of torquemin (the layer sits right above
 """
 
 from torquemin.kernels.switch import (AVAILABLE, compiled, compiled_urdf, daqp_binding,
-                                      enabled, fast_paths, reference_path, set_enabled)
+                                      daqp_proximal_settings, enabled, fast_paths,
+                                      reference_path, set_enabled)
 
-__all__ = ["AVAILABLE", "compiled", "compiled_urdf", "daqp_binding", "enabled", "fast_paths",
-           "reference_path", "set_enabled"]
+__all__ = ["AVAILABLE", "compiled", "compiled_urdf", "daqp_binding", "daqp_proximal_settings",
+           "enabled", "fast_paths", "reference_path", "set_enabled"]

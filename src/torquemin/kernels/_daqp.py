@@ -459,3 +459,65 @@ def _agrees(binding: Binding, primal_tol: float) -> bool:
 def binding(primal_tol: float) -> Binding | None:
     """The checked :class:`Binding` for ``primal_tol``, or ``None`` (module docstring)."""
     return _load(primal_tol)
+
+
+#: The float64 words of the settings struct that hold ``eps_prox`` and ``eta_prox``
+#: (after five tolerances, ``cycle_tol`` and ``iter_limit`` sharing one word, and
+#: ``fval_bound``), and DAQP's defaults there (``DAQP_DEFAULT_EPS_PROX``,
+#: ``DAQP_DEFAULT_ETA``: automatic), which :func:`proximal_settings` checks first.
+EPS_PROX_WORD, ETA_PROX_WORD = 7, 8
+PROXIMAL_DEFAULTS = (-1e-6, -1.0)
+
+
+@lru_cache(maxsize=None)
+def proximal_settings(primal_tol: float, eps_prox: float,
+                      eta_prox: float) -> np.ndarray | None:
+    """The settings of ``binding(primal_tol)`` with DAQP's proximal-point weights
+    ``eps_prox`` and ``eta_prox`` written in (what ``daqp.solve(..., eps_prox=,
+    eta_prox=)`` passes: for an LP, whose Hessian is zero), read-only; ``None`` when
+    there is no binding, the two words do not hold DAQP's defaults, or test LPs solved
+    through both paths do not give the same bits."""
+    found = binding(primal_tol)
+    if found is None:
+        return None
+    if (found.settings[EPS_PROX_WORD], found.settings[ETA_PROX_WORD]) != PROXIMAL_DEFAULTS:
+        return None
+    settings = found.settings.copy()
+    settings[EPS_PROX_WORD], settings[ETA_PROX_WORD] = eps_prox, eta_prox
+    settings.setflags(write=False)
+    if not _lp_agrees(found.address, settings, primal_tol, eps_prox, eta_prox):
+        return None
+    return settings
+
+
+def _lp_agrees(address: int, settings: np.ndarray, primal_tol: float, eps_prox: float,
+               eta_prox: float) -> bool:
+    """Random bounded LPs (``min c^T x`` over a box of rows, the shape of PTR's
+    least-violation LP) through the Python wrapper and through :func:`quadprog`: the
+    same exit flag and the same bits of the solution."""
+    import daqp
+
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        n, k = 7, 4
+        A = np.empty((2 * n, k + 1))
+        A[:n, :k] = A[n:, :k] = rng.normal(size=(n, k))
+        half = rng.uniform(0.5, 2.0, size=n)
+        A[:n, k], A[n:, k] = -half, half
+        target = rng.normal(size=n)
+        big = np.full(n, 1e30)
+        upper, lower = np.concatenate([target, big]), np.concatenate([-big, target])
+        cost = np.zeros(k + 1)
+        cost[k] = 1.0
+        H = np.zeros((k + 1, k + 1))
+        sense = np.zeros(2 * n, dtype=np.int32)
+        z, _, flag, _ = daqp.solve(H.copy(), cost.copy(), A.copy(), upper.copy(),
+                                   lower.copy(), sense.copy(), primal_tol=primal_tol,
+                                   eps_prox=eps_prox, eta_prox=eta_prox)
+        x, lam = np.empty(k + 1), np.empty(2 * n)
+        exit_c, _ = quadprog(address, settings, H, cost, A, upper, lower, sense.copy(), x,
+                             lam, np.zeros(PROBLEM_WORDS, np.int64),
+                             np.zeros(RESULT_WORDS, np.int64))
+        if not (exit_c == flag == 1 and np.array_equal(x, z)):
+            return False
+    return True

@@ -1,8 +1,8 @@
 """Compiled (numba) kernels for URDF robots (Pinocchio): the frame terms of a snapshot
 from the arrays Pinocchio leaves in its ``Data`` (:func:`snapshot_terms`), the exact PTR
 step for ``n - m > 1`` (:func:`ptr_step`) and the whole control steps of MTN, MTND, MTNB
-(:func:`control_one_sample_nle`) and MBP, MBPD (:func:`stash_terms`,
-:func:`control_preview`). Imported through :func:`torquemin.kernels.compiled_urdf`
+(:func:`control_one_sample_nle`), MBP, MBPD (:func:`control_preview`) and MBPB, MBPBD,
+MBPBR (:func:`control_bounded_preview`). Imported through :func:`torquemin.kernels.compiled_urdf`
 only. Each computes what the numpy reference code computes (the tests compare them).
 
 Pinocchio's world-frame joint Jacobian ``J6`` (``data.J``, the spatial velocity at the
@@ -23,9 +23,10 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
-                                      cholesky, dot, matvec, mm, preview_solve,
-                                      spd_inverse_checked, task_rhs, tmatvec,
-                                      torque_deviation)
+                                      cholesky, dot, line_bounded_preview, matvec, mm,
+                                      preview_solve, spd_inverse_checked, task_rhs,
+                                      tmatvec, torque_deviation)
+from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
                                          STATUS_SOLVER_INEXACT)
@@ -195,12 +196,52 @@ def _symmetric(Mu):
 
 
 @njit(cache=True)
+def least_violation(address, settings, tau_p, N, lower, upper):
+    """:func:`torquemin.methods.ptr.least_violation_daqp` in the kernel: the point ``z``
+    of the task set ``tau_p + N z`` [N m] that needs the smallest scaling ``s`` of the
+    box ``lower .. upper`` about its centre, by DAQP's proximal-point iterations on the
+    LP (``settings`` from :func:`torquemin.kernels.daqp_proximal_settings`, the same
+    rows and scaling as the Python function). Returns ``(z, s, ok)``; ``ok`` false when
+    DAQP reports no optimum."""
+    n, k = N.shape
+    mid = 0.5 * (upper + lower)
+    half = 0.5 * (upper - lower)
+    z_scale = half.max()  # z = z_scale y: y and s of one size
+    A = np.empty((2 * n, k + 1))
+    for i in range(n):
+        for j in range(k):
+            A[i, j] = z_scale * N[i, j]
+            A[n + i, j] = z_scale * N[i, j]
+        A[i, k] = -half[i]
+        A[n + i, k] = half[i]
+    target = mid - tau_p
+    up = np.empty(2 * n)
+    lo = np.empty(2 * n)
+    up[:n] = target
+    up[n:] = 1e30  # DAQP's "no bound"
+    lo[:n] = -1e30
+    lo[n:] = target
+    cost = np.zeros(k + 1)
+    cost[k] = 1.0
+    x = np.empty(k + 1)
+    lam = np.empty(2 * n)
+    flag, _ = quadprog(address, settings, np.zeros((k + 1, k + 1)), cost, A, up, lo,
+                       np.zeros(2 * n, dtype=np.int32), x, lam,
+                       np.zeros(PROBLEM_WORDS, np.int64), np.zeros(RESULT_WORDS, np.int64))
+    return z_scale * x[:k], x[k], flag == 1 or flag == 2 or flag == 4
+
+
+@njit(cache=True)
 def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
-             velocity_feedback, lower, upper, tau_warm, mode, z_in, out):
+             velocity_feedback, lower, upper, tau_warm, mode, z_in, address, lp_settings,
+             out):
     """The exact PTR step for ``n - m > 1`` (see the block comment above). ``M1u``:
     ``data.M`` at ``q_+`` (upper triangle); ``Sb`` (n, n, n), ``dJb`` (n, 6, n): the
     Coriolis matrix and ``data.dJ`` at ``(q_+, e_a)``; ``x_d``, ``xd_d`` [m, m/s] at
-    ``t + dt``, ``xdd_next`` [m/s^2]; ``kp`` (m, m) [1/s]."""
+    ``t + dt``, ``xdd_next`` [m/s^2]; ``kp`` (m, m) [1/s]. With ``address`` (DAQP's C
+    function, else 0) the least-violation LP is solved here (:func:`least_violation`,
+    ``lp_settings``) and the step goes on from its point; ``need_lp`` is then set only
+    when DAQP reports no optimum there."""
     n = qd.size
     m = x_d.size
     out[3 * n + 1] = 0.0
@@ -244,21 +285,23 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
         for j in range(k):
             out[4 * n + 3 + i * k + j] = N[i, j]
     # ------------------------------------------------ the start point
-    if mode == -1:  # no warm start: the LP's point is needed
-        out[3 * n + 1] = 1.0
-        return
+    need_lp = mode == -1  # no warm start: the LP's point is needed
+    z0 = z_in.copy()
     if mode == 0:
         z0 = tmatvec(N, tau_warm - tau_p)
         tw = tau_p + matvec(N, z0)
-        inside = True
         for i in range(n):
             if tw[i] < lower[i] or tw[i] > upper[i]:
-                inside = False
-        if not inside:
+                need_lp = True
+    if need_lp:
+        ok = False
+        scaling = 0.0
+        if address != 0:
+            z0, scaling, ok = least_violation(address, lp_settings, tau_p, N, lower, upper)
+        if not ok:  # the caller solves the LP
             out[3 * n + 1] = 1.0
             return
-    else:
-        z0 = z_in.copy()
+        mode = 2 if scaling > 1.0 else 1
     # ------------------------------------------------ the polynomial (ptr_exact.ptr_quartic)
     span = upper - lower
     mid = 0.5 * (upper + lower)
@@ -394,57 +437,71 @@ def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded
 
 
 @njit(cache=True)
-def stash_terms(Mu, nle, J6, dJ6, p, R, qd, m, scratch):
-    """The model at the state from ``computeAllTerms``'s arrays packed into
-    ``scratch`` for :func:`control_preview`: M, S (n n each), g (n), J (m n), h (m), x
-    (m), with ``S = 0`` and ``g = nle`` [N m]: the preview solve reads the state's
-    velocity terms only as ``S qd + g``, which is then ``nle`` exactly."""
+def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, s, v, a,
+                    a_preview, horizon, wk, wp, damping, out):
+    """MBP and MBPD: the model at the state from ``computeAllTerms``'s arrays (``Mu, nle,
+    J6, dJ6, p, R``: the preview solve reads the state's velocity terms only as ``S qd
+    + g``, which is ``nle``), the previewed one at ``(q + qd T, qd)`` from the views of
+    a second ``Data`` (``Mu_p, C_p, g_p, J6_p, p_p``), the task rows for the line
+    reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
+    tau, tau_future (n each), x (m), status)."""
     n = qd.size
     M = np.empty((n, n))
     J = np.empty((m, n))
     h = np.empty(m)
-    x = np.empty(12 if m == 6 else m)
+    x = np.empty(m)
     snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
-    S = np.zeros((n, n))
-    gv = nle
-    nn = n * n
-    scratch[:nn] = M.ravel()
-    scratch[nn:2 * nn] = S.ravel()
-    scratch[2 * nn:2 * nn + n] = gv
-    o = 2 * nn + n
-    scratch[o:o + m * n] = J.ravel()
-    scratch[o + m * n:o + m * n + m] = h
-    scratch[o + m * n + m:o + m * n + 2 * m] = x[:m]
-
-
-@njit(cache=True)
-def control_preview(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk,
-                    wp, damping, out):
-    """MBP and MBPD: the model at the state from ``scratch`` (:func:`stash_terms`),
-    the previewed one at ``(q + qd T, qd)`` from the views, the task rows for the line
-    reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
-    tau, tau_future (n each), x (m), status)."""
-    n = qd.size
-    nn = n * n
-    M = scratch[:nn].reshape((n, n)).copy()
-    S = scratch[nn:2 * nn].reshape((n, n)).copy()
-    gk = scratch[2 * nn:2 * nn + n].copy()
-    o = 2 * nn + n
-    J = scratch[o:o + m * n].reshape((m, n)).copy()
-    h = scratch[o + m * n:o + m * n + m].copy()
-    x = scratch[o + m * n + m:o + m * n + 2 * m].copy()
-    Mp = _symmetric(Mu)
-    Jp = frame_jacobian(J6, p, m)
+    Mp = _symmetric(Mu_p)
+    Jp = frame_jacobian(J6_p, p_p, m)
     start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
     b = np.empty(2 * m)
     b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     dJqd = matvec(Jp - J, qd)
     for i in range(m):
         b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
-    qdd, tau, tau_future, status = preview_solve(M, S, gk, J, qd, Mp, C.copy(), g.copy(), Jp,
-                                                 b, horizon, wk, wp, damping)
+    qdd, tau, tau_future, status = preview_solve(M, np.zeros((n, n)), nle.copy(), J, qd, Mp,
+                                                 C_p.copy(), g_p.copy(), Jp, b, horizon, wk,
+                                                 wp, damping)
     out[:n] = qdd
     out[n:2 * n] = tau
     out[2 * n:3 * n] = tau_future
     out[3 * n:3 * n + m] = x
     out[3 * n + m] = status
+
+
+@njit(cache=True)
+def store_preview(Mu, C, g, J6, p, j, Ms, Ss, gs, Js):
+    """The model at one previewed state from the views of
+    :meth:`~torquemin.robots.pinocchio.PinocchioRobot.model_views` written into row
+    ``j`` of ``Ms``, ``Ss`` (N, n, n) [kg m^2, N m s/rad], ``gs`` (N, n) [N m] and ``Js``
+    (N, m, n): what ``robot.snapshot`` would give there (its ``M``, ``S``, ``g``,
+    ``J``)."""
+    _symmetric_into(Mu, Ms[j])
+    Ss[j] = C
+    gs[j] = g
+    Js[j] = frame_jacobian(J6, p, Js.shape[1])
+
+
+@njit(cache=True)
+def control_bounded_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, q, qd, Ms, Ss,
+                            gs, Js, line, consts, line_now, out, address):
+    """MBPB, MBPBD and MBPBR: the model at the state from ``computeAllTerms``'s arrays
+    (``Mu, nle, J6, dJ6, p, R``: the bounded QP reads the state's velocity terms only as
+    ``S qd + g``, which is ``nle``), the last previewed model from the views of a
+    second ``Data`` (``Mu_p, C_p, g_p, J6_p, p_p``; the earlier ones already in ``Ms``
+    ... by :func:`store_preview`), then
+    :func:`torquemin.kernels._numba.line_bounded_preview` (``line`` = start, disp, K_P,
+    K_D; ``line_now``, ``consts`` and ``address`` as there). ``out`` = (qdd, tau,
+    tau_future (n each), unused, unused, status, x (m)); status ``BOUNDED_FALLBACK``
+    when the relaxed stages must run."""
+    n = qd.size
+    m = Js.shape[1]
+    store_preview(Mu_p, C_p, g_p, J6_p, p_p, Ms.shape[0] - 1, Ms, Ss, gs, Js)
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    line_bounded_preview(q, qd, M, np.zeros((n, n)), nle, J, h, x, Ms, Ss, gs, Js, line,
+                         consts, line_now, out, address)
+    out[3 * n + 3:3 * n + 3 + m] = x

@@ -91,3 +91,14 @@ def daqp_binding(primal_tol: float):
     from torquemin.kernels import _daqp
 
     return _daqp.binding(primal_tol)
+
+
+def daqp_proximal_settings(primal_tol: float, eps_prox: float, eta_prox: float):
+    """DAQP's settings for the kernels' calls with proximal-point weights ``eps_prox``
+    and ``eta_prox`` (an LP: :func:`torquemin.kernels._daqp.proximal_settings`), checked
+    against the Python wrapper, or ``None`` (no binding, or a disagreement)."""
+    if not AVAILABLE:
+        return None
+    from torquemin.kernels import _daqp
+
+    return _daqp.proximal_settings(primal_tol, eps_prox, eta_prox)

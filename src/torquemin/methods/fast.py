@@ -298,7 +298,7 @@ def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np
                            position_lower, position_upper, velocity, joints])
 
 
-def _bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
+def bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
     """The kernel's ``out`` as a :class:`Step` (``None``: the kernel fell back);
     ``no_slack`` the (read-only) zero task slack of a step whose task held."""
     code = int(out[3 * n + 2])
@@ -307,7 +307,9 @@ def _bounded_step(out: np.ndarray, n: int, no_slack: np.ndarray) -> Step | None:
     return Step(out[:n], out[n:2 * n], _STATUS[code], out[2 * n:3 * n], no_slack)
 
 
-def _no_slack(m: int) -> np.ndarray:
+def no_slack(m: int) -> np.ndarray:
+    """A read-only zero task slack of length ``m`` [m/s^2], shared by the steps whose
+    task held."""
     zeros = np.zeros(m)
     zeros.setflags(write=False)
     return zeros
@@ -320,7 +322,8 @@ def _bang_bang(trajectory: Any) -> bool:
     return type(trajectory) is BangBangLine and is_plain_line(trajectory)
 
 
-def _line_now(trajectory: Line, horizon: float, samples: int) -> Callable[[float], np.ndarray]:
+def line_now_function(trajectory: Line, horizon: float,
+                      samples: int) -> Callable[[float], np.ndarray]:
     """``t -> (t, s, ds/dt, d2s/dt2 at t, d2s/dt2 at t + j T for j = 1 .. N)`` for the
     bounded kernels (one array, filled anew at every call); for a bang-bang line only
     ``(t,)`` (the kernel computes the rest), in an array reused at every call."""
@@ -355,17 +358,17 @@ def bounded_preview_step(ctx: FastContext, params: Any,
     if binding is None:
         return None
     consts = bounded_constants(ctx.problem, params, binding.settings)
-    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+    now = line_now_function(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
                     params.preview_samples)
     kernel = kernels.compiled().planar_bounded_preview
     arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
-    no_slack = _no_slack(2)
+    zero_slack = no_slack(2)
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
         out = np.empty(3 * n + 3)
         kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, arm, line,
                consts, now(t), out, address)
-        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+        return bounded_step(out, n, zero_slack) or fallback(problem, snap, t)
 
     return step
 
@@ -379,19 +382,19 @@ def bounded_preview_control(ctx: FastContext, params: Any,
     if binding is None:
         return None
     consts = bounded_constants(ctx.problem, params, binding.settings)
-    now = _line_now(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
+    now = line_now_function(ctx.problem.trajectory, params.preview_steps * ctx.problem.dt,
                     params.preview_samples)
     kernel = kernels.compiled().control_bounded_preview
     problem, robot = ctx.problem, ctx.problem.robot
     arm, line, address, n = ctx.packed_arm, ctx.packed_line, binding.address, ctx.n_joints
-    no_slack = _no_slack(2)
+    zero_slack = no_slack(2)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q = np.ascontiguousarray(q, dtype=np.float64)
         qd = np.ascontiguousarray(qd, dtype=np.float64)
         out = np.empty(3 * n + 3)
         kernel(q, qd, arm, line, consts, now(t), out, address)
-        step = _bounded_step(out, n, no_slack)
+        step = bounded_step(out, n, zero_slack)
         if step is None:
             snap = robot.snapshot(q, qd)
             return fallback(problem, snap, t), snap.x
@@ -424,7 +427,7 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
     address = binding.address
     robot, trajectory = problem.robot, problem.trajectory
     n, m = robot.n_joints, robot.task_dim
-    no_slack = _no_slack(m)
+    zero_slack = no_slack(m)
     f = np.ascontiguousarray
     # the previewed models: filled anew at every step (the kernel copies them)
     Ms, Ss = np.empty((N, n, n)), np.empty((N, n, n))
@@ -439,7 +442,7 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
         line = np.concatenate([_contiguous(trajectory.start),
                                _contiguous(trajectory.displacement),
                                _contiguous(problem.kp).ravel(), _contiguous(problem.kd).ravel()])
-        now = _line_now(trajectory, horizon, N)
+        now = line_now_function(trajectory, horizon, N)
         kernel = nb.line_bounded_preview
 
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
@@ -448,7 +451,7 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
             # the snapshot's arrays as they are (float64; numba takes any layout)
             kernel(snap.q, snap.qd, snap.M, snap.S, snap.g, snap.J, snap.h, snap.x, Ms, Ss,
                    gs, Js, line, consts, now(t), out, address)
-            return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+            return bounded_step(out, n, zero_slack) or fallback(problem, snap, t)
 
         return step
 
@@ -464,6 +467,6 @@ def bounded_preview_step_any_robot(problem: Problem, params: Any,
              f(snap.M, dtype=np.float64), f(snap.S, dtype=np.float64),
              f(snap.g, dtype=np.float64), f(snap.J, dtype=np.float64),
              f(b0, dtype=np.float64), Ms, Ss, gs, Js, xdd, t, consts, address, out)
-        return _bounded_step(out, n, no_slack) or fallback(problem, snap, t)
+        return bounded_step(out, n, zero_slack) or fallback(problem, snap, t)
 
     return general_step

@@ -1,8 +1,9 @@
 """Compiled paths of the methods on URDF robots (Pinocchio), beside
 :mod:`torquemin.methods.fast` (the planar arm's).
 
-The whole control step of MTN, MTND, MTNB (:func:`one_sample_control`) and MBP, MBPD
-(:func:`preview_control`) on a plain straight line: the robot's Pinocchio calls leave
+The whole control step of MTN, MTND, MTNB (:func:`one_sample_control`), MBP, MBPD
+(:func:`preview_control`) and MBPB, MBPBD, MBPBR (:func:`bounded_preview_control`) on a
+plain straight line: the robot's Pinocchio calls leave
 the model in its ``Data`` (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.nonlinear_views`,
 ``model_views``) and one kernel reads it through views and computes the step, with no
 :class:`~torquemin.core.model.Snapshot` built (tests/test_urdf_control.py compares them
@@ -13,8 +14,10 @@ next configuration ``q_+`` with the velocity-linear factors for the unit velocit
 (:meth:`~torquemin.robots.pinocchio.PinocchioRobot.unit_velocity_terms`, one Pinocchio
 call per joint plus three), and one kernel
 (:func:`torquemin.kernels._numba_urdf.ptr_step`) does the set-up, the polynomial and the
-active-set Newton method. When the warm start leaves the box, the least-violation LP
-runs in Python (:func:`torquemin.methods.ptr.least_violation`, DAQP) and the kernel
+active-set Newton method. When the warm start leaves the box, the kernel solves the
+least-violation LP with DAQP's C function (the LP of
+:func:`torquemin.methods.ptr.least_violation_daqp`, the same bits); without DAQP's
+binding it runs in Python (:func:`torquemin.methods.ptr.least_violation`) and the kernel
 runs again from its point. The step equals :meth:`torquemin.methods.ptr.PTR.reference_step`
 to round-off (tests/test_ptr_urdf_kernel.py: 1e-9 on random states and in closed loop).
 """
@@ -32,7 +35,9 @@ from torquemin.core.model import Snapshot
 from torquemin.core.step import Step
 from torquemin.core.trajectories import is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
-from torquemin.methods.fast import kernel_status, line_scalars
+from torquemin.methods.fast import (bounded_constants, bounded_step, kernel_status,
+                                    line_now_function, line_scalars, no_slack)
+from torquemin.methods.qp import PRIMAL_TOL
 
 
 class AffineSet(NamedTuple):
@@ -57,11 +62,15 @@ def covers_ptr(problem: Problem) -> bool:
 LeastViolation = Callable[[Any, np.ndarray, np.ndarray], tuple[np.ndarray, float]]
 
 
-def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> StepFunction:
+def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation,
+             lp_settings: np.ndarray | None = None) -> StepFunction:
     """The exact PTR step of ``method`` (a :class:`torquemin.methods.ptr.PTR`) on
-    ``problem`` (:func:`covers_ptr`) in one kernel call (two when the warm start is
-    infeasible: then ``least_violation`` gives the start point). Keeps
-    ``method._warm`` as the reference does."""
+    ``problem`` (:func:`covers_ptr`) in one kernel call. When the warm start leaves the
+    box the kernel solves the least-violation LP itself with DAQP's C function
+    (``lp_settings``: :func:`torquemin.kernels.daqp_proximal_settings` for the LP's
+    weights); without them, or where DAQP reports no optimum, ``least_violation``
+    gives the start point and the kernel runs again. Keeps ``method._warm`` as the
+    reference does."""
     robot: Any = problem.robot
     n = robot.n_joints
     dt = float(problem.dt)
@@ -75,6 +84,11 @@ def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> 
     out = np.empty(4 * n + 3 + n * n)
     kernel = kernels.compiled_urdf().ptr_step
     unit_terms = robot.unit_velocity_terms
+    binding = kernels.daqp_binding(PRIMAL_TOL) if lp_settings is not None else None
+    address = 0 if binding is None else binding.address
+    if lp_settings is None:
+        lp_settings = np.zeros(0)
+        lp_settings.setflags(write=False)  # the type the checked settings have
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
         qd = snap.qd
@@ -85,14 +99,14 @@ def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation) -> 
         mode = 0 if warm is not None and warm[0] < t else -1
         args = (qd, snap.M, nvec, M1u, g1, J6, p, S_unit, dJ_unit, dt, x_d, xd_d,
                 xdd_next, kp, feedback, lower, upper)
-        kernel(*args, warm[1] if mode == 0 else zeros, mode, zeros, out)
-        if out[3 * n + 1]:  # the warm start left the box: the LP's point
+        kernel(*args, warm[1] if mode == 0 else zeros, mode, zeros, address, lp_settings, out)
+        if out[3 * n + 1]:  # the LP's point is needed from Python
             k = int(out[3 * n + 2])
             affine = AffineSet(out[3 * n + 3:4 * n + 3].copy(),
                                out[4 * n + 3:4 * n + 3 + n * k].reshape(n, k).copy())
             z, scaling = least_violation(affine, lower, upper)
             kernel(*args, zeros, 2 if scaling > 1.0 else 1,
-                   np.ascontiguousarray(z, dtype=float), out)
+                   np.ascontiguousarray(z, dtype=float), 0, lp_settings, out)
         status = kernel_status(int(out[3 * n]))
         tau = out[n:2 * n].copy()
         method._warm = (t, tau)
@@ -191,28 +205,70 @@ def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
                     weight_future: float, damping: float) -> ControlFunction:
     """MBP and MBPD: the model at the state (``computeAllTerms`` and the frame
     placement: the state's velocity terms enter only as ``S qd + g``) and at the
-    previewed ``(q + qd T, qd)`` (four Pinocchio calls, the Coriolis matrix too), two
-    kernels
-    (:func:`torquemin.kernels._numba_urdf.stash_terms`, then ``control_preview``)."""
-    stash = kernels.compiled_urdf().stash_terms
+    previewed ``(q + qd T, qd)`` (four Pinocchio calls on the robot's second ``Data``,
+    the Coriolis matrix too), one kernel that reads both
+    (:func:`torquemin.kernels._numba_urdf.control_preview`)."""
     kernel = kernels.compiled_urdf().control_preview
     n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
     state_views = ctx.robot.nonlinear_views
     horizon = preview_steps * ctx.problem.dt
     wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
-    scratch = np.empty(2 * n * n + n + m * n + 2 * m)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q, qd = _as_vector(q), _as_vector(qd)
+        Mu_p, C_p, g_p, J6_p, _, p_p, _ = views(q + qd * horizon, qd, True)
         Mu, nle, J6, dJ6, p, R = state_views(q, qd)
-        stash(Mu, nle, J6, dJ6, p, R, qd, m, scratch)
-        Mu, C, g, J6, dJ6, p, R = views(q + qd * horizon, qd)
         s, v, a = line_scalars(trajectory, t)
         a_preview = line_scalars(trajectory, t + horizon)[2]
         out = np.empty(3 * n + m + 1)
-        kernel(scratch, Mu, C, g, J6, p, qd, m, line, s, v, a, a_preview, horizon, wk, wp,
-               damping, out)
+        kernel(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, s, v, a,
+               a_preview, horizon, wk, wp, damping, out)
         return (Step(out[:n], out[n:2 * n], kernel_status(int(out[-1])), out[2 * n:3 * n]),
                 out[3 * n:3 * n + m])
+
+    return control
+
+
+def bounded_preview_control(ctx: LineContext, params: Any,
+                            fallback: StepFunction) -> ControlFunction | None:
+    """MBPB, MBPBD and MBPBR (every option, the joint limits included): the model at
+    the state from ``computeAllTerms`` and the frame placement (the bounded QP reads the
+    state's velocity terms only as ``S qd + g``), each previewed model at ``(q + qd j
+    T, qd)`` from four Pinocchio calls on the robot's second ``Data``, and one kernel
+    that reads both, builds the QP and calls DAQP's C solver
+    (:func:`torquemin.kernels._numba_urdf.control_bounded_preview`): ``2 + 4 N``
+    Pinocchio calls and ``N`` kernel calls a step. When the task, the box and the
+    limits cannot all hold, the snapshot is taken and ``fallback`` (the numpy
+    relaxation) runs. ``None`` when DAQP's C solver cannot be called."""
+    binding = kernels.daqp_binding(PRIMAL_TOL)
+    if binding is None:
+        return None
+    problem, robot = ctx.problem, ctx.robot
+    consts = bounded_constants(problem, params, binding.settings)
+    horizon, N = params.preview_steps * problem.dt, params.preview_samples
+    now = line_now_function(ctx.trajectory, horizon, N)
+    urdf = kernels.compiled_urdf()
+    store, kernel = urdf.store_preview, urdf.control_bounded_preview
+    n, m, line, address = ctx.n, ctx.m, ctx.line, binding.address
+    state_views, views = robot.nonlinear_views, ctx.model_views
+    # the previewed models, filled anew at every step
+    Ms, Ss, gs, Js = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n)), np.empty((N, m, n))
+    zero_slack = no_slack(m)
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q, qd = _as_vector(q), _as_vector(qd)
+        for j in range(1, N):
+            Mu, C, g, J6, _, p, _ = views(q + qd * (j * horizon), qd, True)
+            store(Mu, C, g, J6, p, j - 1, Ms, Ss, gs, Js)
+        Mu_p, C_p, g_p, J6_p, _, p_p, _ = views(q + qd * (N * horizon), qd, True)
+        Mu, nle, J6, dJ6, p, R = state_views(q, qd)
+        out = np.empty(3 * n + 3 + m)
+        kernel(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, q, qd, Ms, Ss, gs, Js,
+               line, consts, now(t), out, address)
+        step = bounded_step(out, n, zero_slack)
+        if step is None:
+            snap = robot.snapshot(q, qd)
+            return fallback(problem, snap, t), snap.x
+        return step, out[3 * n + 3:3 * n + 3 + m]
 
     return control

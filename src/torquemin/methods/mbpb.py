@@ -67,7 +67,7 @@ from torquemin.core.model import Snapshot
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
-from torquemin.methods import fast
+from torquemin.methods import fast, fast_urdf
 from torquemin.core.model import has_limits
 from torquemin.methods.base import (MAX_PREVIEW_SAMPLES, MAX_PREVIEW_STEPS,
                                     ControlFunction, Method, StepFunction, require)
@@ -496,11 +496,16 @@ class MBPB(Method):
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         """On a planar line: the planar model, the QP and DAQP's solve in one kernel
-        call (:func:`torquemin.methods.fast.bounded_preview_control`)."""
+        call (:func:`torquemin.methods.fast.bounded_preview_control`); on a URDF robot
+        following a line (a planar or position task): the Pinocchio calls and one
+        kernel per previewed sample
+        (:func:`torquemin.methods.fast_urdf.bounded_preview_control`)."""
         require_daqp()
         ctx = fast.planar_line_context(problem)
         if ctx is None:
-            return None
+            urdf = fast_urdf.line_context(problem)
+            return None if urdf is None else fast_urdf.bounded_preview_control(
+                urdf, self.params, self.reference_step)
         return fast.bounded_preview_control(ctx, self.params, self._numpy_step(ctx))
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:

@@ -146,6 +146,8 @@ def least_violation(ptr: PTRProblem, lower: np.ndarray,
 #: vertex, the same point as HiGHS's to about 3e-12 N m at Panda states, in 11-20
 #: iterations (tests/test_ptr_pinocchio_fast.py compares them).
 LP_PROXIMAL_WEIGHT = 1e-2
+#: DAQP's ``eta_prox`` for that LP (the proximal iterations' stopping tolerance).
+LP_PROXIMAL_ETA = 1e-14
 
 
 def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
@@ -172,7 +174,7 @@ def least_violation_daqp(ptr: PTRProblem, mid: np.ndarray,
                                    np.concatenate([-big, target]),
                                    np.zeros(2 * n, dtype=np.int32),
                                    primal_tol=PRIMAL_TOL, eps_prox=LP_PROXIMAL_WEIGHT,
-                                   eta_prox=1e-14)
+                                   eta_prox=LP_PROXIMAL_ETA)
     if exitflag not in OPTIMAL_FLAGS:
         return None
     x = np.asarray(x)
@@ -258,7 +260,9 @@ class PTR(Method):
         if self.params.solver != "exact":
             return None
         if fast_urdf.covers_ptr(problem):
-            return fast_urdf.ptr_step(self, problem, least_violation)
+            return fast_urdf.ptr_step(self, problem, least_violation,
+                                      kernels.daqp_proximal_settings(
+                                          PRIMAL_TOL, LP_PROXIMAL_WEIGHT, LP_PROXIMAL_ETA))
         if robot.n_joints - robot.task_dim != 1:
             return None
         ctx = fast.planar_line_context(problem)

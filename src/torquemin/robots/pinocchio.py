@@ -339,6 +339,7 @@ class PinocchioRobot:
         self._below_diagonal = np.tril(np.ones((n, n), dtype=bool), -1)  # a mask
         self._unit_velocities = [row.copy() for row in np.eye(n)]
         self._views = _DataViews(self._data, self._frame_id, n, TASKS[task])
+        self._second_views: _DataViews | None = None  # model_views(..., second=True)
         for a in (self.gravity, self.torque_limits, self.torque_lower, self.q0,
                   self.position_lower, self.position_upper, self.velocity_limits):
             a.setflags(write=False)
@@ -439,15 +440,27 @@ class PinocchioRobot:
             return self.reference_snapshot(q, qd)
         return self.fast_terms(q, qd)
 
-    def model_views(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+    def model_views(self, q: np.ndarray, qd: np.ndarray,
+                    second: bool = False) -> tuple[np.ndarray, ...]:
         """The model at ``(q, qd)`` [rad, rad/s] left in Pinocchio's ``Data`` by four
         calls (``computeCoriolisMatrix``, ``crba``, ``computeGeneralizedGravity``,
         ``updateFramePlacement``), as views ``(M_upper, C, g, J6, dJ6, p, R)``: the
         inertia with its upper triangle filled [kg m^2], the Coriolis matrix [N m
         s/rad], the gravity torque [N m], the world joint Jacobian (6, n) and its time
         derivative, the frame origin [m] and rotation. Valid until the next call on
-        this robot (for kernels that read them at once)."""
-        pin, model, data, views = self._pin, self._model, self._data, self._views
+        this robot (for kernels that read them at once). With ``second``, in a second
+        ``Data`` of this robot's, valid until the next such call: the views of the
+        first (this method's without it, :meth:`nonlinear_views`') stay valid, so one
+        kernel can read the model at two states."""
+        pin, model = self._pin, self._model
+        if second:
+            if self._second_views is None:
+                self._second_views = _DataViews(model.createData(), self._frame_id,
+                                                self.n_joints, self.task_dim)
+            views = self._second_views
+            data = views.data
+        else:
+            data, views = self._data, self._views
         pin.computeCoriolisMatrix(model, data, q, qd)
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
