@@ -81,6 +81,8 @@ def test_study_tables_equal_the_schema():
     assert study_keys.MOTIONS.key_names == MOTION_KEYS
     assert study_keys.STUDY_CONTROL.key_names == allowed_from_error(build_study, STUDY,
                                                                     "control")
+    assert study_keys.STUDY_PLANT.key_names == allowed_from_error(build_study, STUDY,
+                                                                  "plant")
 
 
 def key(table, name):

@@ -150,3 +150,61 @@ def test_missing_mujoco_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now fails
     with pytest.raises(UserInputError, match=r"torquemin\[mujoco\]"):
         make_plant("mujoco", report_arm(), 0.001)
+
+
+# ---------------------------------------------------------------- a study's [plant]
+def plant_study(plant=None, **motions):
+    """A two-motion study of the report arm (mtn), on ``plant`` (a ``[plant]`` table)."""
+    from study_tables import CONTROL, MOTIONS, ROBOT
+
+    from torquemin.sweeps.study import study_from_dict
+
+    data = {"name": "plant", "seed": 5, "robot": ROBOT,
+            "motions": dict(MOTIONS, count=2, **motions), "control": dict(CONTROL),
+            "methods": [{"name": "mtn"}]}
+    if plant is not None:
+        data["plant"] = plant
+    return study_from_dict(data, name="plant")
+
+
+def test_a_study_runs_every_motion_on_its_plant(tmp_path):
+    """``[plant] kind = "mujoco"``: every run is simulated by MuJoCo (its result says
+    so), the motions are the model study's, the run ids and the fingerprint differ (a
+    folder holds one plant), and the model study keeps its ids."""
+    from torquemin.sweeps.sweep import execute_run, load_table, run_sweep, task_of
+
+    model, on_mujoco = plant_study(), plant_study({"kind": "mujoco", "integrator": "rk4"})
+    assert plant_study({"kind": "model"}).runs()[0].run_id == model.runs()[0].run_id
+    assert on_mujoco.fingerprint != model.fingerprint
+    for a, b in zip(model.runs(), on_mujoco.runs()):
+        assert a.run_id != b.run_id
+        assert a.motion.q0 == b.motion.q0 and a.motion.displacement == b.motion.displacement
+        assert a.motion.plant is None
+        assert b.motion.plant == {"kind": "mujoco", "integrator": "rk4"}
+    run = on_mujoco.runs()[0]
+    out = execute_run(task_of(run, on_mujoco, keep_series=True))
+    assert out["result"].meta["plant"] == "mujoco" and out["row"]["error"] is None
+    # the sweep's rows: MuJoCo's runs track like the model's, not to the bit
+    run_sweep(model, tmp_path / "model", workers=0, progress=False)
+    run_sweep(on_mujoco, tmp_path / "mujoco", workers=0, progress=False)
+    a = sorted(load_table(tmp_path / "model").to_pylist(), key=lambda r: r["motion_id"])
+    b = sorted(load_table(tmp_path / "mujoco").to_pylist(), key=lambda r: r["motion_id"])
+    assert len(a) == len(b) == 2
+    for x, y in zip(a, b):
+        assert y["plant"] == "mujoco" != x["plant"]  # the model plant is "euler" (eq. 9)
+        assert x["max_tracking_error"] != y["max_tracking_error"]
+        assert abs(x["max_tracking_error"] - y["max_tracking_error"]) < 1e-3  # [m]
+
+
+@pytest.mark.parametrize("plant, field", [
+    ({"kind": "gazebo"}, "plant.kind"),
+    ({"kind": "model", "integrator": "rk4"}, "plant.integrator"),
+    ({"kind": "mujoco", "integrator": "verlet"}, "plant.integrator"),
+    ({"kind": "mujoco", "colour": "red"}, "[plant]"),
+])
+def test_a_bad_study_plant_is_refused_on_load(plant, field):
+    from torquemin.sweeps.study import StudyError
+
+    with pytest.raises(StudyError) as info:
+        plant_study(plant)
+    assert field in str(info.value) and "\n" not in str(info.value)

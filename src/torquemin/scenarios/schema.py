@@ -355,17 +355,7 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
                             "motion; need dt <= duration / 10", field="control.dt")
     m = robot.task_dim
     hold = number(traj_table, "hold", "trajectory", default=0.0, nonnegative=True)
-    plant_table = section(data, "plant", {"kind", "integrator"}, required=False)
-    plant = string(plant_table, "kind", "plant", list(PLANTS), default="model")
-    plant_options = {}
-    if "integrator" in plant_table:
-        integrators = PLANTS[plant].integrators
-        if not integrators:
-            takers = [name for name, kind in PLANTS.items() if kind.integrators]
-            raise ScenarioError(f"only the {' and '.join(takers)} plant takes an integrator",
-                                field="plant.integrator")
-        plant_options["integrator"] = string(plant_table, "integrator", "plant",
-                                             list(integrators))
+    plant, plant_options = plant_of(data)
     samples = sample_count(trajectory.duration + hold, dt)
     if samples > MAX_SAMPLES:
         raise ScenarioError(f"the run would have {samples:.3g} samples ((duration + hold) "
@@ -378,6 +368,23 @@ def scenario_from_dict(data: dict, name: str, source: str = "") -> Scenario:
         kp=gains(control, "kp", m), kd=gains(control, "kd", m),
         hold=hold, source=source, data=data, plant=plant, plant_options=plant_options,
     )
+
+
+def plant_of(data: dict) -> tuple[str, dict]:
+    """The optional ``[plant]`` table of a scenario or study file: ``(kind, options)``,
+    ``("model", {})`` without one; ``options`` the plant's ``integrator`` where given
+    (only a plant that has integrators takes one)."""
+    table = section(data, "plant", {"kind", "integrator"}, required=False)
+    kind = string(table, "kind", "plant", list(PLANTS), default="model")
+    options = {}
+    if "integrator" in table:
+        integrators = PLANTS[kind].integrators
+        if not integrators:
+            takers = [name for name, plant in PLANTS.items() if plant.integrators]
+            raise ScenarioError(f"only the {' and '.join(takers)} plant takes an integrator",
+                                field="plant.integrator")
+        options["integrator"] = string(table, "integrator", "plant", list(integrators))
+    return kind, options
 
 
 def read_toml(path: Path, error: type[UserInputError] = ScenarioError,

@@ -9,7 +9,7 @@ A study's ``[robot]`` table (or each of its ``[[robots]]``) is a scenario's ``[r
 
 from __future__ import annotations
 
-from torquemin.scenarios.keys import Key, Table
+from torquemin.scenarios.keys import PLANT, Key, Table
 
 STUDY_TOP = Table("", "The file's own keys; the tables below follow them.", (
     Key("name", "", "the file's stem", "a string", "The study's name in its results."),
@@ -23,6 +23,8 @@ STUDY_TOP = Table("", "The file's own keys; the tables below follow them.", (
     Key("motions", "", None, "a table", "What to run: `[motions]` below."),
     Key("control", "", "dt 0.001 s, kp 10 1/s^2, kd 1 1/s", "a table", "The control loop "
         "of the random motions: `[control]` (scenarios keep their own)."),
+    Key("plant", "", "the model plant", "a table", "What advances the state in every "
+        "run: `[plant]` below."),
     Key("methods", "", None, "an array of tables `[[methods]]`", "Each a method `name` "
         "(`torquemin methods`) and any of its parameters; a list of values is a grid."),
 ))
@@ -57,7 +59,13 @@ STUDY_CONTROL = Table("control", "The control loop of the random motions (a scen
     Key("kd", "1/s", "1", "a number >= 0, or m numbers", "Velocity gain K_D.", "1.0"),
 ))
 
-#: Every table of a study file, in the order of the reference page.
-STUDY_TABLES: tuple[Table, ...] = (STUDY_TOP, MOTIONS, STUDY_CONTROL)
+STUDY_PLANT = Table("plant", "What advances the state in every run of the study, random "
+                    "and scenario motions alike (a listed scenario's own `[plant]` is not "
+                    "read), with a scenario's `[plant]` keys; part of the study's "
+                    "fingerprint, so a results folder holds one plant. The optimum does not "
+                    "simulate.", PLANT.keys)
 
-__all__ = ["STUDY_TABLES", "STUDY_TOP", "MOTIONS", "STUDY_CONTROL"]
+#: Every table of a study file, in the order of the reference page.
+STUDY_TABLES: tuple[Table, ...] = (STUDY_TOP, MOTIONS, STUDY_CONTROL, STUDY_PLANT)
+
+__all__ = ["STUDY_TABLES", "STUDY_TOP", "MOTIONS", "STUDY_CONTROL", "STUDY_PLANT"]

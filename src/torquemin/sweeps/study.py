@@ -63,9 +63,10 @@ import numpy as np
 from torquemin._files import check_file_name
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
+from torquemin.plants import make_plant
 from torquemin.scenarios import load_scenario
 from torquemin.scenarios.schema import (ROBOT_KINDS, section, gains, number, numbers,
-                                        read_toml, string)
+                                        plant_of, read_toml, string)
 from torquemin.sweeps.optimum import (OPTIMUM, OPTIMUM_TYPES, check_casadi,
                                       check_optimum_robot, optimum_sets)
 from torquemin.core.trajectories import BangBangLine, Line, QuinticLine
@@ -86,7 +87,7 @@ PROFILES = ("bang_bang_line", "quintic_line")
 MOTION_KEYS = {"count", "profile", "length", "acceleration", "joint_range_deg",
                "min_singular_value", "workspace_margin", "hold", "scenarios"}
 TOP_KEYS = {"name", "description", "seed", "robot", "robots", "motions", "control",
-            "methods"}
+            "plant", "methods"}
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,9 @@ class Motion:
     ``q0`` [rad] start configuration; ``start``, ``displacement`` [m]; ``duration``,
     ``hold`` [s]; ``acceleration`` [m/s^2] peak path acceleration; control ``dt`` [s],
     ``kp`` [1/s^2] and ``kd`` [1/s] as (m, m) lists; ``robot`` the robot's table (plain
-    data, rebuilt on the worker); ``start_sigma_min`` [m/rad] of J at ``q0``.
+    data, rebuilt on the worker); ``start_sigma_min`` [m/rad] of J at ``q0``; ``plant``
+    what advances the state (``{"kind": ..., "integrator": ...}`` from the study's
+    ``[plant]``), ``None`` for the model plant.
     """
 
     motion_id: str
@@ -114,6 +117,7 @@ class Motion:
     kp: list
     kd: list
     start_sigma_min: float
+    plant: dict | None = None
 
     @property
     def length(self) -> float:
@@ -125,10 +129,11 @@ class Motion:
                    duration=self.duration)
 
     def identity(self) -> dict:
-        """What defines the motion's simulation (for the run id)."""
+        """What defines the motion's simulation (for the run id; the model plant is
+        left out, so the runs of a study without ``[plant]`` keep their ids)."""
         return {k: v for k, v in dataclasses.asdict(self).items()
                 if k not in ("motion_id", "source", "robot_label", "start_sigma_min",
-                             "acceleration")}
+                             "acceleration") and not (k == "plant" and v is None)}
 
 
 @dataclass(frozen=True)
@@ -508,6 +513,32 @@ def _control(data: dict, m: int) -> dict:
         raise StudyError.from_error(exc) from None
 
 
+def _plant(data: dict) -> dict | None:
+    """The study's ``[plant]`` as a motion's ``plant`` (``None``: the model plant)."""
+    kind, options = plant_of(data)
+    return None if kind == "model" and not options else {"kind": kind, **options}
+
+
+def _check_plant(plant: dict, robot_tables: list[dict]) -> None:
+    """Build the study's plant for each of its robots once, so that a plant the robot
+    cannot have (or a missing extra) is refused when the study loads, not in every
+    run."""
+    options = {k: v for k, v in plant.items() if k != "kind"}
+    for table in robot_tables:
+        try:
+            make_plant(plant["kind"], build_robot(table), 0.001, **options)
+        except UserInputError as exc:
+            raise StudyError.from_error(exc, field="plant") from None
+
+
+def _on_plant(draw: Callable[[int], Motion], plant: dict) -> Callable[[int], Motion]:
+    """``draw`` with the study's ``plant`` on each motion it gives."""
+    def on_plant(index: int) -> Motion:
+        return dataclasses.replace(draw(index), plant=plant)
+
+    return on_plant
+
+
 def study_from_dict(data: dict, name: str, source: str = "") -> Study:
     """Validate a parsed study file and draw its motions."""
     try:
@@ -597,6 +628,10 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                 break
         scenario_motions.append(motion)
     groups.append((len(scenario_motions), scenario_motions.__getitem__))
+    plant = _plant(data)
+    if plant is not None:  # every motion, random and scenario ones, on the study's plant
+        _check_plant(plant, robot_tables + [m.robot for m in scenario_motions])
+        groups = [(count, _on_plant(draw, plant)) for count, draw in groups]
     motions = Motions(groups)
     if not len(motions):
         raise StudyError("the study has no motions; set motions.count > 0 with a [robot], "
@@ -610,7 +645,9 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
     # and control, and the seed), not the study's extent (the count, the method grids,
     # the scenario list): a larger count or grid continues the same study, anything else
     # is a different one.
-    fingerprint = canonical_hash({"seed": seed, "robots": material})
+    # (The plant, where the study sets one, too: a folder never mixes plants.)
+    fingerprint = canonical_hash({"seed": seed, "robots": material} if plant is None
+                                 else {"seed": seed, "robots": material, "plant": plant})
     return Study(name=study_name, description=str(data.get("description", "")),
                  seed=seed, fingerprint=fingerprint, motions=motions, method_sets=methods,
                  definition=data, source=source)

@@ -56,6 +56,7 @@ from torquemin.core.result import Result
 from torquemin.core.step import Status
 from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 from torquemin.methods.registry import make_method
+from torquemin.plants import make_plant
 from torquemin.simulate import simulate
 from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
                                     load_study)
@@ -118,12 +119,17 @@ def task_of(run: Run, study: Study, keep_series: bool, jit: bool = False,
 
 
 def simulate_motion(motion: Motion, method: str, params: dict) -> Result:
-    """Simulate ``method`` with ``params`` on ``motion``; returns a Result."""
+    """Simulate ``method`` with ``params`` on ``motion`` (on its plant: the model
+    plant, or the study's ``[plant]``, built anew for the run); returns a Result."""
     robot = _robot(motion.robot)
     problem = Problem(robot=robot, trajectory=motion.trajectory(), dt=motion.dt,
                       kp=np.array(motion.kp), kd=np.array(motion.kd))
+    plant = None
+    if motion.plant is not None:
+        options = {k: v for k, v in motion.plant.items() if k != "kind"}
+        plant = make_plant(motion.plant["kind"], robot, motion.dt, field="plant", **options)
     return simulate(problem, make_method(method, **params), hold=motion.hold,
-                    q0=np.array(motion.q0), meta={"scenario": motion.motion_id})
+                    q0=np.array(motion.q0), plant=plant, meta={"scenario": motion.motion_id})
 
 
 def execute_run(task: dict) -> dict:
