@@ -10,7 +10,8 @@ plus a 0.5 s hold is simulated ``--repeat`` times on three paths, alternating:
   on a URDF robot the Pinocchio calls and one kernel, no snapshot built);
 - "snapshot + step kernel": the compiled snapshot, then the compiled step
   (``Method.compiled_step``, one kernel; the previewed snapshots from
-  ``robot.snapshot``): the default before the fused URDF step;
+  ``robot.snapshot``): on a URDF robot the default before its fused step (on the planar
+  arm the fused step is older: this column is then only the path without it);
 - the plain numpy reference (:func:`torquemin.kernels.reference_path`).
 
 Each run's median over its steps (>= 1000 per run) is kept, and the smallest of the

@@ -85,23 +85,30 @@ def test_the_lp_in_the_kernel_gives_the_python_lps_steps(rng):
     """Where the warm start leaves the box (or there is none), the kernel solves the
     least-violation LP with DAQP's C function: the same steps, bit for bit, as the
     kernel given the LP's point from Python (``lp_settings=None``, the path where the
-    binding is missing), and the Python LP is never called."""
+    binding is missing), and the Python LP is never called. On states of PTR's own
+    closed loop (where the LP's point is mostly inside the box, so the polynomial and
+    Newton's method start from it) and on random ones (where the box misses the task
+    set)."""
+    from torquemin.methods.ptr import LP_PROXIMAL_ETA, LP_PROXIMAL_WEIGHT, least_violation
+    from torquemin.methods.qp import PRIMAL_TOL
+
     problem = tm.load_scenario("panda_line").problem()
     robot = problem.robot
     calls = []
 
     def python_lp(affine, lower, upper):
-        from torquemin.methods.ptr import least_violation
         calls.append(1)
         return least_violation(affine, lower, upper)
 
-    settings = kernels.daqp_proximal_settings(1e-6, 1e-2, 1e-14)
+    settings = kernels.daqp_proximal_settings(PRIMAL_TOL, LP_PROXIMAL_WEIGHT, LP_PROXIMAL_ETA)
     assert settings is not None
-    lp_steps = 0
-    for i in range(20):
-        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
-        qd = rng.standard_normal(robot.n_joints)
-        t = 0.2 + 0.01 * i
+    loop = tm.simulate(problem, PTR())
+    states = [(loop.q[k], loop.qd[k], float(loop.t[k]))
+              for k in rng.choice(loop.steps, size=30, replace=False)]
+    states += [(robot.q0 + 0.3 * rng.standard_normal(robot.n_joints),
+                rng.standard_normal(robot.n_joints), 0.2 + 0.01 * i) for i in range(6)]
+    lp_statuses = []
+    for i, (q, qd, t) in enumerate(states):
         inside, outside = PTR(), PTR()
         if i % 2:  # a warm start outside the box on half of them
             tau = rng.uniform(robot.torque_lower, robot.torque_upper) * 1.5
@@ -110,9 +117,14 @@ def test_the_lp_in_the_kernel_gives_the_python_lps_steps(rng):
         got = fast_urdf.ptr_step(inside, problem, python_lp, settings)(problem, snap, t)
         assert not calls
         want = fast_urdf.ptr_step(outside, problem, python_lp, None)(problem, snap, t)
-        lp_steps += len(calls)
+        if calls:
+            lp_statuses.append(want.status)
         calls.clear()
         assert got.status == want.status
         for field in ("qdd", "tau", "tau_future"):
             assert np.array_equal(getattr(got, field), getattr(want, field)), field
-    assert lp_steps >= 10  # the LP ran (every cold start, the warm starts outside)
+    # the LP ran (every cold start and warm start outside the box), with its point
+    # inside the box (Newton from it) and outside (relaxed)
+    assert len(lp_statuses) >= 18
+    assert Status.INFEASIBLE_RELAXED in lp_statuses
+    assert any(s != Status.INFEASIBLE_RELAXED for s in lp_statuses)

@@ -15,24 +15,34 @@ from torquemin.methods import fast_urdf
 pytest.importorskip("pinocchio")
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba")
 
-METHODS = ("mtn", "mtnd", "mtnb", "mbp", "mbpd", "mbpb", "mbpbd", "mbpbr")
+#: (name, parameters) at their defaults.
+METHODS = (("mtn", {}), ("mtnd", {}), ("mtnb", {}), ("mbp", {}), ("mbpd", {}), ("mbpb", {}),
+           ("mbpbd", {}), ("mbpbr", {}))
+#: The bounded family with three and four previewed samples and the options that add
+#: rows and terms. Not on the xArm7: at its random states these QPs are conditioned so
+#: that the compiled snapshot's round-off moves both compiled paths (this one and the
+#: snapshot then the step kernel) 2e-9 to 5e-8 of the peak away from the reference.
+PREVIEWS = (("mbpbr", {"preview_samples": 3}),
+            ("mbpbd", {"preview_samples": 4, "null_space_damping": 3.0,
+                       "bound_preview": False}))
 
 
 @pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
 def test_control_step_equals_reference(scenario, rng):
     problem = tm.load_scenario(scenario).problem()
     robot = problem.robot
-    for name in METHODS:
-        control = tm.make_method(name).control_function(problem)
+    duration = problem.trajectory.duration
+    for name, params in METHODS + (PREVIEWS if scenario != "xarm7_line" else ()):
+        control = tm.make_method(name, **params).control_function(problem)
         assert control is not None, name
         for i in range(10):
             q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
             qd = rng.standard_normal(robot.n_joints)
-            t = 0.11 * i  # before, during and after the motion
+            t = 0.15 * duration * i  # during and after the motion (the rest terms)
             step, x = control(q, qd, t)
             with kernels.reference_path():
                 snap = robot.snapshot(q, qd)
-                want = tm.make_method(name).step(problem, snap, t)
+                want = tm.make_method(name, **params).step(problem, snap, t)
             assert step.status == want.status
             np.testing.assert_allclose(x, snap.x, rtol=0, atol=1e-12)
             for field in ("qdd", "tau", "tau_future"):

@@ -467,6 +467,8 @@ def binding(primal_tol: float) -> Binding | None:
 #: ``DAQP_DEFAULT_ETA``: automatic), which :func:`proximal_settings` checks first.
 EPS_PROX_WORD, ETA_PROX_WORD = 7, 8
 PROXIMAL_DEFAULTS = (-1e-6, -1.0)
+#: An ``eta_prox`` coarse enough to change the check LPs' answers (see below).
+COARSE_ETA = 0.1
 
 
 @lru_cache(maxsize=None)
@@ -482,19 +484,25 @@ def proximal_settings(primal_tol: float, eps_prox: float,
         return None
     if (found.settings[EPS_PROX_WORD], found.settings[ETA_PROX_WORD]) != PROXIMAL_DEFAULTS:
         return None
-    settings = found.settings.copy()
-    settings[EPS_PROX_WORD], settings[ETA_PROX_WORD] = eps_prox, eta_prox
-    settings.setflags(write=False)
-    if not _lp_agrees(found.address, settings, primal_tol, eps_prox, eta_prox):
-        return None
-    return settings
+    def written(eps: float, eta: float) -> np.ndarray:
+        out = found.settings.copy()
+        out[EPS_PROX_WORD], out[ETA_PROX_WORD] = eps, eta
+        out.setflags(write=False)
+        return out
+
+    # the weights asked for, and a coarse eta (0.1) that changes the LPs' answers: a
+    # word that is not eta_prox would then disagree with the wrapper
+    for eta in (eta_prox, COARSE_ETA):
+        if not _lp_agrees(found.address, written(eps_prox, eta), primal_tol, eps_prox, eta):
+            return None
+    return written(eps_prox, eta_prox)
 
 
 def _lp_agrees(address: int, settings: np.ndarray, primal_tol: float, eps_prox: float,
                eta_prox: float) -> bool:
     """Random bounded LPs (``min c^T x`` over a box of rows, the shape of PTR's
     least-violation LP) through the Python wrapper and through :func:`quadprog`: the
-    same exit flag and the same bits of the solution."""
+    same exit flag, iteration count and bits of the solution and the multipliers."""
     import daqp
 
     rng = np.random.default_rng(11)
@@ -511,13 +519,14 @@ def _lp_agrees(address: int, settings: np.ndarray, primal_tol: float, eps_prox: 
         cost[k] = 1.0
         H = np.zeros((k + 1, k + 1))
         sense = np.zeros(2 * n, dtype=np.int32)
-        z, _, flag, _ = daqp.solve(H.copy(), cost.copy(), A.copy(), upper.copy(),
-                                   lower.copy(), sense.copy(), primal_tol=primal_tol,
-                                   eps_prox=eps_prox, eta_prox=eta_prox)
+        z, _, flag, info = daqp.solve(H.copy(), cost.copy(), A.copy(), upper.copy(),
+                                      lower.copy(), sense.copy(), primal_tol=primal_tol,
+                                      eps_prox=eps_prox, eta_prox=eta_prox)
         x, lam = np.empty(k + 1), np.empty(2 * n)
-        exit_c, _ = quadprog(address, settings, H, cost, A, upper, lower, sense.copy(), x,
-                             lam, np.zeros(PROBLEM_WORDS, np.int64),
-                             np.zeros(RESULT_WORDS, np.int64))
-        if not (exit_c == flag == 1 and np.array_equal(x, z)):
+        exit_c, iterations = quadprog(address, settings, H, cost, A, upper, lower,
+                                      sense.copy(), x, lam, np.zeros(PROBLEM_WORDS, np.int64),
+                                      np.zeros(RESULT_WORDS, np.int64))
+        if not (exit_c == flag == 1 and iterations == info["iterations"]
+                and np.array_equal(x, z) and np.array_equal(lam, info["lam"])):
             return False
     return True
