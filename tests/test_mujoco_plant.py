@@ -208,3 +208,35 @@ def test_a_bad_study_plant_is_refused_on_load(plant, field):
     with pytest.raises(StudyError) as info:
         plant_study(plant)
     assert field in str(info.value) and "\n" not in str(info.value)
+
+
+def test_sweep_plant_option_replaces_the_studys_plant(tmp_path, capsys):
+    """``torquemin sweep --plant mujoco`` runs a model study on MuJoCo (its rows say
+    so), ``--plant model`` a MuJoCo study on the model plant (its fingerprint is then
+    the model study's), and an unknown plant is one line, exit 2."""
+    from study_tables import CONTROL, MOTIONS, ROBOT
+
+    from torquemin.sweeps.study import load_study
+    from torquemin.sweeps.sweep import load_table
+
+    def table(name, value):
+        inner = ", ".join(f"{k} = {json.dumps(v)}" for k, v in value.items())
+        return f"{name} = {{ {inner} }}\n"
+
+    text = ('name = "plant"\nseed = 5\n' + table("robot", ROBOT)
+            + table("motions", dict(MOTIONS, count=1)) + table("control", CONTROL)
+            + '[[methods]]\nname = "mtn"\n')
+    model, mujoco_file = tmp_path / "model.toml", tmp_path / "mujoco.toml"
+    model.write_text(text)
+    mujoco_file.write_text(text.replace("[[methods]]", 'plant = { kind = "mujoco" }\n[[methods]]'))
+    assert (load_study(mujoco_file, plant="model").fingerprint
+            == load_study(model).fingerprint != load_study(mujoco_file).fingerprint)
+    assert load_study(model, plant="mujoco").fingerprint == load_study(mujoco_file).fingerprint
+    out = tmp_path / "out"
+    assert main(["sweep", str(model), "--plant", "mujoco", "--out", str(out),
+                 "--workers", "0"]) == 0
+    assert [r["plant"] for r in load_table(out).to_pylist()] == ["mujoco"]
+    capsys.readouterr()
+    assert main(["sweep", str(model), "--plant", "gazebo", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --plant") and "\n" not in err

@@ -264,12 +264,16 @@ def sweep(
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Compute again the "
                                       "runs of the folder that raised or broke down (after "
                                       "an upgrade that mends them); the new row is kept."),
+    plant: Optional[str] = typer.Option(
+        None, "--plant", help="What advances the state in every run: model (eq. 9) or "
+        "mujoco (MuJoCo applies the torque); default: the study's \\[plant] table. A "
+        "folder holds one plant."),
 ) -> None:
     """Run every (motion, method, parameters) combination of a study into one table."""
     from torquemin.sweeps.study import load_study
     from torquemin.sweeps.sweep import run_sweep
 
-    loaded = load_study(study)
+    loaded = load_study(study, plant=plant)
     typer.echo(f"study {loaded.name}: {loaded.run_count} runs ({len(loaded.motions)} "
                f"motions x {len(loaded.method_sets)} method sets)", err=True)
     report = run_sweep(loaded, out, workers=workers, scheduler=scheduler,

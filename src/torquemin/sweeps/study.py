@@ -63,7 +63,7 @@ import numpy as np
 from torquemin._files import check_file_name
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
-from torquemin.plants import make_plant
+from torquemin.plants import PLANTS, make_plant
 from torquemin.scenarios import load_scenario
 from torquemin.scenarios.schema import (ROBOT_KINDS, section, gains, number, numbers,
                                         plant_of, read_toml, string)
@@ -653,8 +653,16 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                  definition=data, source=source)
 
 
-def load_study(path: str | os.PathLike) -> Study:
-    """Read and validate a study TOML file."""
+def load_study(path: str | os.PathLike, plant: str | None = None) -> Study:
+    """Read and validate a study TOML file; ``plant`` (``"model"``, ``"mujoco"``)
+    replaces its ``[plant]`` kind (the table's integrator kept where the kind is the
+    same), as ``torquemin sweep --plant`` does."""
     file = Path(path)
-    return study_from_dict(read_toml(file, StudyError, "study"), name=file.stem,
-                           source=str(file))
+    data = read_toml(file, StudyError, "study")
+    if plant is not None:
+        if plant not in PLANTS:
+            raise StudyError(f"got {plant!r}; allowed: {', '.join(PLANTS)}", field="--plant")
+        table = data.get("plant") if isinstance(data.get("plant"), dict) else {}
+        data["plant"] = dict(table) if table.get("kind", "model") == plant else {}
+        data["plant"]["kind"] = plant
+    return study_from_dict(data, name=file.stem, source=str(file))
