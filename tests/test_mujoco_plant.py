@@ -3,6 +3,7 @@ torques as the model's own integration, and the tracking it achieves."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -240,3 +241,60 @@ def test_sweep_plant_option_replaces_the_studys_plant(tmp_path, capsys):
     assert main(["sweep", str(model), "--plant", "gazebo", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --plant") and "\n" not in err
+
+
+def test_the_plant_is_one_for_every_motion_and_checked_on_load(tmp_path, monkeypatch):
+    """A listed scenario runs on the study's plant; one whose own [plant] differs is
+    refused; leaving MuJoCo's default integrator out is writing it; a MuJoCo that cannot
+    be imported is refused when the study loads; ``--plant`` keeps the file's integrator
+    for the same kind and still checks the file's own table; resuming a folder on
+    another plant says so."""
+    from torquemin.errors import UserInputError as InputError
+    from torquemin.sweeps.study import StudyError, load_study
+    from torquemin.sweeps.sweep import run_sweep
+
+    on_mujoco = plant_study({"kind": "mujoco"}, scenarios=["short"])
+    assert all(m.plant == {"kind": "mujoco", "integrator": "rk4"} for m in on_mujoco.motions)
+    assert ([r.run_id for r in on_mujoco.runs()]
+            == [r.run_id for r in plant_study({"kind": "mujoco", "integrator": "rk4"},
+                                              scenarios=["short"]).runs()])
+    scenario = tmp_path / "short_mujoco.toml"
+    scenario.write_text((Path(tm.__file__).parent / "scenarios" / "short.toml").read_text()
+                        + '\n[plant]\nkind = "mujoco"\n')
+    with pytest.raises(StudyError) as info:
+        plant_study(None, scenarios=[str(scenario)])
+    assert str(info.value).startswith("motions.scenarios:") and "own [plant]" in str(info.value)
+    assert plant_study({"kind": "mujoco"}, scenarios=[str(scenario)]).run_count == 3
+
+    def missing():
+        raise InputError("the MuJoCo plant needs mujoco: pip install torquemin[mujoco]",
+                         field="plant")
+
+    with monkeypatch.context() as patch:
+        patch.setattr("torquemin.plants.mujoco.import_mujoco", missing)
+        with pytest.raises(StudyError) as info:
+            plant_study({"kind": "mujoco"})
+        assert str(info.value).startswith("plant:") and "\n" not in str(info.value)
+
+    from study_tables import CONTROL, MOTIONS, ROBOT
+
+    def study_file(name, plant_line):
+        path = tmp_path / f"{name}.toml"
+        inline = lambda table: "{ " + ", ".join(  # noqa: E731
+            f"{k} = {json.dumps(v)}" for k, v in table.items()) + " }"
+        path.write_text(f'name = "p"\nseed = 5\nrobot = {inline(ROBOT)}\n'
+                        f'motions = {inline(dict(MOTIONS, count=1))}\n'
+                        f'control = {inline(CONTROL)}\n{plant_line}\n'
+                        '[[methods]]\nname = "mtn"\n')
+        return path
+
+    euler = study_file("euler", 'plant = { kind = "mujoco", integrator = "euler" }')
+    assert load_study(euler, plant="mujoco").motions[0].plant["integrator"] == "euler"
+    assert load_study(euler, plant="model").motions[0].plant is None
+    bad = study_file("bad", 'plant = { kind = "mujoco", integrator = "verlet" }')
+    with pytest.raises(StudyError, match="plant.integrator"):
+        load_study(bad, plant="model")
+    out = tmp_path / "out"
+    run_sweep(load_study(euler, plant="model"), out, workers=0, progress=False)
+    with pytest.raises(InputError, match="swept on the model plant, this on the mujoco"):
+        run_sweep(load_study(euler), out, workers=0, progress=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import socket
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -394,3 +395,19 @@ def test_sweep_and_summarize_cli(tmp_path, capsys):
     assert "mbp" in capsys.readouterr().out
     with pytest.raises(UserInputError):
         run_sweep(small(), out, workers=0)  # the smoke study's folder
+
+
+def test_run_ids_and_fingerprints_stay_what_they_were():
+    """A results folder resumes only while its study's fingerprint and run ids stay the
+    same: these are studies/smoke.toml's and panda_reach.toml's as computed by the code
+    before the study files had a [plant] table (a970558^), and by every commit since."""
+    from torquemin.sweeps.study import load_study
+
+    smoke = load_study(Path(__file__).parents[1] / "studies" / "smoke.toml")
+    runs = smoke.runs()
+    assert (smoke.fingerprint, runs[0].run_id, runs[-1].run_id) == (
+        "1332e7ea2b9ca305", "750903ceab27f994", "bb5c9d1fc1751a73")
+    pytest.importorskip("pinocchio")
+    panda = load_study(Path(__file__).parents[1] / "studies" / "panda_reach.toml")
+    first = next(iter(panda.indexed_runs()))[1]
+    assert (panda.fingerprint, first.run_id) == ("e481764597468b96", "51c90cd71185aa3d")

@@ -49,7 +49,8 @@ MOTIONS = Table("motions", "Random rest-to-rest lines per robot, and shipped sce
     Key("hold", "s", "0", "a number >= 0", "Time at rest at the end point after each "
         "random motion.", "0.0"),
     Key("scenarios", "", "[]", "shipped scenario names or TOML paths", "Scenarios run as "
-        "they are, beside the random motions.", "[]"),
+        "they are, beside the random motions, on the study's plant (one whose own `[plant]` "
+        "sets another is refused).", "[]"),
 ))
 
 STUDY_CONTROL = Table("control", "The control loop of the random motions (a scenario's "
@@ -60,8 +61,9 @@ STUDY_CONTROL = Table("control", "The control loop of the random motions (a scen
 ))
 
 STUDY_PLANT = Table("plant", "What advances the state in every run of the study, random "
-                    "and scenario motions alike (a listed scenario's own `[plant]` is not "
-                    "read), with a scenario's `[plant]` keys; part of the study's "
+                    "and scenario motions alike (a listed scenario's own `[plant]` must be "
+                    "the model plant or this one), with a scenario's `[plant]` keys; "
+                    "`torquemin sweep --plant` replaces its kind. Part of the study's "
                     "fingerprint, so a results folder holds one plant. The optimum does not "
                     "simulate.", PLANT.keys)
 

@@ -63,7 +63,7 @@ import numpy as np
 from torquemin._files import check_file_name
 from torquemin.errors import ScenarioError, UserInputError
 from torquemin.methods.registry import METHODS, make_method
-from torquemin.plants import PLANTS, make_plant
+from torquemin.plants import ALIASES, PLANTS, make_plant
 from torquemin.scenarios import load_scenario
 from torquemin.scenarios.schema import (ROBOT_KINDS, section, gains, number, numbers,
                                         plant_of, read_toml, string)
@@ -402,7 +402,8 @@ def scenario_motion(name: str) -> Motion:
         profile=profile, duration=float(traj.duration),
         acceleration=peak * L / traj.duration**2, hold=float(scenario.hold),
         dt=float(scenario.dt), kp=scenario.kp.tolist(), kd=scenario.kd.tolist(),
-        start_sigma_min=float(np.linalg.svd(snap.J, compute_uv=False).min()))
+        start_sigma_min=float(np.linalg.svd(snap.J, compute_uv=False).min()),
+        plant=plant_table(scenario.plant, scenario.plant_options))
 
 
 # ---------------------------------------------------------------- methods
@@ -513,22 +514,40 @@ def _control(data: dict, m: int) -> dict:
         raise StudyError.from_error(exc) from None
 
 
-def _plant(data: dict) -> dict | None:
-    """The study's ``[plant]`` as a motion's ``plant`` (``None``: the model plant)."""
-    kind, options = plant_of(data)
-    return None if kind == "model" and not options else {"kind": kind, **options}
+def plant_table(kind: str, options: dict) -> dict | None:
+    """A motion's ``plant``: ``None`` for the model plant, else ``{"kind": ..., **options}``
+    with the plant's default integrator filled in (so that leaving it out and writing
+    the default give the same runs)."""
+    if kind == "model" and not options:
+        return None
+    integrators = PLANTS[kind].integrators
+    if integrators:
+        options = {"integrator": integrators[0], **options}
+    return {"kind": kind, **options}
 
 
-def _check_plant(plant: dict, robot_tables: list[dict]) -> None:
-    """Build the study's plant for each of its robots once, so that a plant the robot
-    cannot have (or a missing extra) is refused when the study loads, not in every
-    run."""
-    options = {k: v for k, v in plant.items() if k != "kind"}
-    for table in robot_tables:
+def motion_plant(plant: dict, robot: Any, dt: float, field: str = "plant") -> Any:
+    """The :class:`~torquemin.plants.Plant` of a motion's ``plant`` table for ``robot``
+    at step ``dt`` [s]."""
+    return make_plant(plant["kind"], robot, dt, field=field,
+                      integrator=plant.get("integrator"))
+
+
+def _check_plant(plant: dict, robots: list[tuple[dict, float]]) -> None:
+    """Build the study's plant for each of its robots ``(table, dt)`` once, so that a
+    plant the robot cannot have (or a missing extra) is refused when the study loads,
+    not in every run."""
+    for table, dt in robots:
         try:
-            make_plant(plant["kind"], build_robot(table), 0.001, **options)
+            motion_plant(plant, build_robot(table), dt)
         except UserInputError as exc:
             raise StudyError.from_error(exc, field="plant") from None
+
+
+def _plant_label(plant: dict | None) -> str:
+    if plant is None:
+        return "the model plant"
+    return " ".join(f"{k} = {v!r}" for k, v in plant.items())
 
 
 def _on_plant(draw: Callable[[int], Motion], plant: dict) -> Callable[[int], Motion]:
@@ -628,9 +647,17 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                 break
         scenario_motions.append(motion)
     groups.append((len(scenario_motions), scenario_motions.__getitem__))
-    plant = _plant(data)
+    plant = plant_table(*plant_of(data))
+    for motion in scenario_motions:  # one plant for every motion of a study
+        if motion.plant is not None and motion.plant != plant:
+            raise StudyError(
+                f"scenario {motion.motion_id.removeprefix('scenario:')!r} runs on its own "
+                f"[plant] ({_plant_label(motion.plant)}), the study on "
+                f"{_plant_label(plant)}: a study runs every motion on one plant; set the "
+                "study's [plant] (or --plant) to the scenario's", field="motions.scenarios")
     if plant is not None:  # every motion, random and scenario ones, on the study's plant
-        _check_plant(plant, robot_tables + [m.robot for m in scenario_motions])
+        _check_plant(plant, [(table, _control(data, 2)["dt"]) for table in robot_tables]
+                     + [(m.robot, m.dt) for m in scenario_motions])
         groups = [(count, _on_plant(draw, plant)) for count, draw in groups]
     motions = Motions(groups)
     if not len(motions):
@@ -660,9 +687,13 @@ def load_study(path: str | os.PathLike, plant: str | None = None) -> Study:
     file = Path(path)
     data = read_toml(file, StudyError, "study")
     if plant is not None:
-        if plant not in PLANTS:
-            raise StudyError(f"got {plant!r}; allowed: {', '.join(PLANTS)}", field="--plant")
-        table = data.get("plant") if isinstance(data.get("plant"), dict) else {}
-        data["plant"] = dict(table) if table.get("kind", "model") == plant else {}
-        data["plant"]["kind"] = plant
+        kind = ALIASES.get(plant, plant)
+        if kind not in PLANTS:
+            raise StudyError(f"got {plant!r}; allowed: {', '.join([*PLANTS, *ALIASES])}",
+                             field="--plant")
+        try:
+            own, options = plant_of(data)  # the file's own table is checked all the same
+        except ScenarioError as exc:
+            raise StudyError.from_error(exc) from None
+        data["plant"] = dict(options, kind=kind) if own == kind else {"kind": kind}
     return study_from_dict(data, name=file.stem, source=str(file))

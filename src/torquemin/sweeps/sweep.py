@@ -56,10 +56,9 @@ from torquemin.core.result import Result
 from torquemin.core.step import Status
 from torquemin.errors import NumericalBreakdown, TorqueminError, UserInputError
 from torquemin.methods.registry import make_method
-from torquemin.plants import make_plant
 from torquemin.simulate import simulate
 from torquemin.sweeps.study import (Motion, Run, Study, build_robot, canonical_hash,
-                                    load_study)
+                                    load_study, motion_plant)
 from torquemin.optimal.transcription import require_compiler
 from torquemin.sweeps.optimum import (GOAL_COLUMNS, OPTIMUM, goal_columns,
                                       motion_problem, optimum_columns, solve_motion)
@@ -94,6 +93,14 @@ def require_extra(module: str) -> ModuleType:
     return require(module, "sweeps", "sweep", "sweep")
 
 
+def _plant_kind(definition: Any) -> str:
+    """The plant kind of a study's definition (its parsed file): ``[plant] kind``, else
+    ``"model"``."""
+    table = definition.get("plant") if isinstance(definition, dict) else None
+    kind = table.get("kind", "model") if isinstance(table, dict) else "model"
+    return str(kind)
+
+
 # ---------------------------------------------------------------- one run (on a worker)
 _ROBOTS: dict[str, Any] = {}
 
@@ -124,12 +131,13 @@ def simulate_motion(motion: Motion, method: str, params: dict) -> Result:
     robot = _robot(motion.robot)
     problem = Problem(robot=robot, trajectory=motion.trajectory(), dt=motion.dt,
                       kp=np.array(motion.kp), kd=np.array(motion.kd))
-    plant = None
+    plant, meta = None, {"scenario": motion.motion_id}
     if motion.plant is not None:
-        options = {k: v for k, v in motion.plant.items() if k != "kind"}
-        plant = make_plant(motion.plant["kind"], robot, motion.dt, field="plant", **options)
+        plant = motion_plant(motion.plant, robot, motion.dt)
+        if "integrator" in motion.plant:
+            meta["plant_integrator"] = motion.plant["integrator"]
     return simulate(problem, make_method(method, **params), hold=motion.hold,
-                    q0=np.array(motion.q0), plant=plant, meta={"scenario": motion.motion_id})
+                    q0=np.array(motion.q0), plant=plant, meta=meta)
 
 
 def execute_run(task: dict) -> dict:
@@ -215,10 +223,13 @@ class ResultsFolder:
         if info_path.is_file():
             info = self.info("--out")
             if info.get("fingerprint") != study.fingerprint:
+                theirs, mine = _plant_kind(info.get("definition")), _plant_kind(study.definition)
+                plants = (f"; it was swept on the {theirs} plant, this on the {mine} plant "
+                          "(--plant or [plant])" if theirs != mine else "")
                 raise SweepFolderError(
                     f"{self.path} holds results of study {info.get('study')!r} (fingerprint "
-                    f"{info.get('fingerprint')}), not of {study.name!r} ({study.fingerprint}): "
-                    "refusing to mix; choose another --out", field="--out")
+                    f"{info.get('fingerprint')}), not of {study.name!r} ({study.fingerprint})"
+                    f"{plants}: refusing to mix; choose another --out", field="--out")
             return
         if self.path.exists() and not self.path.is_dir():
             raise SweepFolderError(f"{self.path} is a file, not a folder", field="--out")
