@@ -298,3 +298,21 @@ def test_the_plant_is_one_for_every_motion_and_checked_on_load(tmp_path, monkeyp
     run_sweep(load_study(euler, plant="model"), out, workers=0, progress=False)
     with pytest.raises(InputError, match="swept on the model plant, this on the mujoco"):
         run_sweep(load_study(euler), out, workers=0, progress=False)
+
+
+def test_a_3d_study_with_per_axis_gains_loads_on_mujoco():
+    """The plant is checked with the control step alone: a position task's three gains
+    (a list) do not get in the way."""
+    import tomllib
+
+    from torquemin.sweeps.study import load_study, study_from_dict
+
+    pytest.importorskip("pinocchio")
+    path = Path(__file__).parents[1] / "studies" / "panda_reach.toml"
+    data = tomllib.loads(path.read_text())
+    data["motions"]["count"] = 1
+    data["control"]["kp"] = [10.0, 10.0, 12.0]
+    data["plant"] = {"kind": "mujoco"}
+    study = study_from_dict(data, name="panda_reach")
+    assert study.motions[0].plant == {"kind": "mujoco", "integrator": "rk4"}
+    assert load_study(path, plant="mujoco").fingerprint != load_study(path).fingerprint

@@ -507,11 +507,17 @@ def _same_robot(a: dict, b: dict) -> bool:
 def _control(data: dict, m: int) -> dict:
     table = section(data, "control", {"dt", "kp", "kd"}, required=False)
     try:
-        return {"dt": number(table, "dt", "control", default=0.001, positive=True),
+        return {"dt": _control_dt(data),
                 "kp": gains(dict({"kp": 10.0}, **table), "kp", m).tolist(),
                 "kd": gains(dict({"kd": 1.0}, **table), "kd", m).tolist()}
     except ScenarioError as exc:
         raise StudyError.from_error(exc) from None
+
+
+def _control_dt(data: dict) -> float:
+    """The random motions' control step [s] (``[control] dt``, default 0.001)."""
+    table = section(data, "control", {"dt", "kp", "kd"}, required=False)
+    return number(table, "dt", "control", default=0.001, positive=True)
 
 
 def plant_table(kind: str, options: dict) -> dict | None:
@@ -656,7 +662,7 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                 f"{_plant_label(plant)}: a study runs every motion on one plant; set the "
                 "study's [plant] (or --plant) to the scenario's", field="motions.scenarios")
     if plant is not None:  # every motion, random and scenario ones, on the study's plant
-        _check_plant(plant, [(table, _control(data, 2)["dt"]) for table in robot_tables]
+        _check_plant(plant, [(table, _control_dt(data)) for table in robot_tables]
                      + [(m.robot, m.dt) for m in scenario_motions])
         groups = [(count, _on_plant(draw, plant)) for count, draw in groups]
     motions = Motions(groups)
