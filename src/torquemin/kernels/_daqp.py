@@ -433,24 +433,33 @@ def _check_qp(rng: np.random.Generator, n: int, rows: int) -> tuple[np.ndarray, 
     return H, f, A, lower, upper, sense
 
 
-def _agrees(binding: Binding, primal_tol: float) -> bool:
-    """The same QPs through the Python wrapper and through :func:`quadprog`: the same
-    bits (solution, multipliers, exit flag, iterations)."""
+def _both_ways_agree(address: int, settings: np.ndarray, H: np.ndarray, f: np.ndarray,
+                     A: np.ndarray, upper: np.ndarray, lower: np.ndarray, sense: np.ndarray,
+                     **options: float) -> bool:
+    """One problem through the Python wrapper (``daqp.solve(..., **options)``) and
+    through :func:`quadprog` with ``settings``: optimal on both, with the same bits
+    (solution, multipliers, iterations)."""
     import daqp
 
+    z, _, flag, info = daqp.solve(H.copy(), f.copy(), A.copy(), upper.copy(), lower.copy(),
+                                  sense.copy(), **options)
+    x, lam = np.empty(A.shape[1]), np.empty(A.shape[0])
+    exit_c, iterations = quadprog(address, settings, H.copy(), f.copy(), A.copy(),
+                                  upper.copy(), lower.copy(), sense.copy(), x, lam,
+                                  np.zeros(PROBLEM_WORDS, np.int64),
+                                  np.zeros(RESULT_WORDS, np.int64))
+    return bool(exit_c == flag == 1 and iterations == info["iterations"]
+                and np.array_equal(x, z) and np.array_equal(lam, info["lam"]))
+
+
+def _agrees(binding: Binding, primal_tol: float) -> bool:
+    """The same QPs through the Python wrapper and through :func:`quadprog`: the same
+    bits (:func:`_both_ways_agree`)."""
     rng = np.random.default_rng(7)
     for _ in range(20):
-        n, rows = 6, 10
-        H, f, A, lower, upper, sense = _check_qp(rng, n, rows)
-        z, _, flag, info = daqp.solve(H.copy(), f.copy(), A.copy(), upper.copy(),
-                                      lower.copy(), sense.copy(), primal_tol=primal_tol)
-        x, lam = np.empty(n), np.empty(rows)
-        exit_c, iters = quadprog(binding.address, binding.settings, H.copy(), f.copy(),
-                                 A.copy(), upper.copy(), lower.copy(), sense.copy(), x,
-                                 lam, np.zeros(PROBLEM_WORDS, np.int64),
-                                 np.zeros(RESULT_WORDS, np.int64))
-        if not (exit_c == flag == 1 and iters == info["iterations"]
-                and np.array_equal(x, z) and np.array_equal(lam, info["lam"])):
+        H, f, A, lower, upper, sense = _check_qp(rng, 6, 10)
+        if not _both_ways_agree(binding.address, binding.settings, H, f, A, upper, lower,
+                                sense, primal_tol=primal_tol):
             return False
     return True
 
@@ -502,9 +511,7 @@ def _lp_agrees(address: int, settings: np.ndarray, primal_tol: float, eps_prox: 
                eta_prox: float) -> bool:
     """Random bounded LPs (``min c^T x`` over a box of rows, the shape of PTR's
     least-violation LP) through the Python wrapper and through :func:`quadprog`: the
-    same exit flag, iteration count and bits of the solution and the multipliers."""
-    import daqp
-
+    same bits (:func:`_both_ways_agree`)."""
     rng = np.random.default_rng(11)
     for _ in range(10):
         n, k = 7, 4
@@ -514,19 +521,11 @@ def _lp_agrees(address: int, settings: np.ndarray, primal_tol: float, eps_prox: 
         A[:n, k], A[n:, k] = -half, half
         target = rng.normal(size=n)
         big = np.full(n, 1e30)
-        upper, lower = np.concatenate([target, big]), np.concatenate([-big, target])
         cost = np.zeros(k + 1)
         cost[k] = 1.0
-        H = np.zeros((k + 1, k + 1))
-        sense = np.zeros(2 * n, dtype=np.int32)
-        z, _, flag, info = daqp.solve(H.copy(), cost.copy(), A.copy(), upper.copy(),
-                                      lower.copy(), sense.copy(), primal_tol=primal_tol,
-                                      eps_prox=eps_prox, eta_prox=eta_prox)
-        x, lam = np.empty(k + 1), np.empty(2 * n)
-        exit_c, iterations = quadprog(address, settings, H, cost, A, upper, lower,
-                                      sense.copy(), x, lam, np.zeros(PROBLEM_WORDS, np.int64),
-                                      np.zeros(RESULT_WORDS, np.int64))
-        if not (exit_c == flag == 1 and iterations == info["iterations"]
-                and np.array_equal(x, z) and np.array_equal(lam, info["lam"])):
+        if not _both_ways_agree(address, settings, np.zeros((k + 1, k + 1)), cost, A,
+                                np.concatenate([target, big]), np.concatenate([-big, target]),
+                                np.zeros(2 * n, dtype=np.int32), primal_tol=primal_tol,
+                                eps_prox=eps_prox, eta_prox=eta_prox):
             return False
     return True

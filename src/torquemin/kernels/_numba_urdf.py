@@ -128,6 +128,19 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
 
 
 @njit(cache=True)
+def state_terms(Mu, J6, dJ6, p, R, qd, m):
+    """:func:`snapshot_terms` into new arrays: ``(M, J, h, x)`` for a task of
+    dimension ``m`` (``x`` of 12 for a pose)."""
+    n = qd.size
+    M = np.empty((n, n))
+    J = np.empty((m, n))
+    h = np.empty(m)
+    x = np.empty(12 if m == 6 else m)
+    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    return M, J, h, x
+
+
+@njit(cache=True)
 def _symmetric_into(Mu, M):
     """``M`` (n, n) the inertia from ``Mu``, Pinocchio's with its upper triangle filled."""
     n = Mu.shape[0]
@@ -418,11 +431,7 @@ def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded
     torque to round-off), so no Coriolis matrix is needed. ``out`` = (qdd, tau (n
     each), x (m), status)."""
     n = qd.size
-    M = np.empty((n, n))
-    J = np.empty((m, n))
-    h = np.empty(m)
-    x = np.empty(12 if m == 6 else m)
-    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    M, J, h, x = state_terms(Mu, J6, dJ6, p, R, qd, m)
     start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
     if not bounded:
         mid = np.zeros(n)
@@ -446,11 +455,7 @@ def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, li
     reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
     tau, tau_future (n each), x (m), status)."""
     n = qd.size
-    M = np.empty((n, n))
-    J = np.empty((m, n))
-    h = np.empty(m)
-    x = np.empty(m)
-    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    M, J, h, x = state_terms(Mu, J6, dJ6, p, R, qd, m)
     Mp = _symmetric(Mu_p)
     Jp = frame_jacobian(J6_p, p_p, m)
     start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
@@ -465,7 +470,7 @@ def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, li
     out[:n] = qdd
     out[n:2 * n] = tau
     out[2 * n:3 * n] = tau_future
-    out[3 * n:3 * n + m] = x
+    out[3 * n:3 * n + m] = x[:m]
     out[3 * n + m] = status
 
 
@@ -497,11 +502,7 @@ def control_bounded_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, q
     n = qd.size
     m = Js.shape[1]
     store_preview(Mu_p, C_p, g_p, J6_p, p_p, Ms.shape[0] - 1, Ms, Ss, gs, Js)
-    M = np.empty((n, n))
-    J = np.empty((m, n))
-    h = np.empty(m)
-    x = np.empty(m)
-    snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x)
+    M, J, h, x = state_terms(Mu, J6, dJ6, p, R, qd, m)
     line_bounded_preview(q, qd, M, np.zeros((n, n)), nle, J, h, x, Ms, Ss, gs, Js, line,
                          consts, line_now, out, address)
-    out[3 * n + 3:3 * n + 3 + m] = x
+    out[3 * n + 3:3 * n + 3 + m] = x[:m]

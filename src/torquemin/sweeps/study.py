@@ -539,13 +539,13 @@ def motion_plant(plant: dict, robot: Any, dt: float, field: str = "plant") -> An
                       integrator=plant.get("integrator"))
 
 
-def _check_plant(plant: dict, robots: list[tuple[dict, float]]) -> None:
-    """Build the study's plant for each of its robots ``(table, dt)`` once, so that a
+def _check_plant(plant: dict, robots: list[tuple[Any, float]]) -> None:
+    """Build the study's plant for each of its robots ``(robot, dt)`` once, so that a
     plant the robot cannot have (or a missing extra) is refused when the study loads,
     not in every run."""
-    for table, dt in robots:
+    for robot, dt in robots:
         try:
-            motion_plant(plant, build_robot(table), dt)
+            motion_plant(plant, robot, dt)
         except UserInputError as exc:
             raise StudyError.from_error(exc, field="plant") from None
 
@@ -606,10 +606,12 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
         raise StudyError("random motions need a robot; add a [robot] table",
                          field="robot")
     robot_labels: dict[str, dict] = {}
+    built: list[Any] = []  # the robots, built once (the plant check uses them too)
     material: list[dict] = []  # what the fingerprint covers, normalised
     for index, table in enumerate(robot_tables):
         where = "robot" if "robot" in data else f"robots[{index}]"
         robot = build_robot(table, where)
+        built.append(robot)
         label = str(getattr(robot, "name", f"robot {index}"))
         if label in robot_labels:
             raise StudyError(f"two robots are called {label!r}; give each a distinct name",
@@ -662,8 +664,8 @@ def _study_from_dict(data: dict, name: str, source: str) -> Study:
                 f"{_plant_label(plant)}: a study runs every motion on one plant; set the "
                 "study's [plant] (or --plant) to the scenario's", field="motions.scenarios")
     if plant is not None:  # every motion, random and scenario ones, on the study's plant
-        _check_plant(plant, [(table, _control_dt(data)) for table in robot_tables]
-                     + [(m.robot, m.dt) for m in scenario_motions])
+        _check_plant(plant, [(robot, _control_dt(data)) for robot in built]
+                     + [(build_robot(m.robot), m.dt) for m in scenario_motions])
         groups = [(count, _on_plant(draw, plant)) for count, draw in groups]
     motions = Motions(groups)
     if not len(motions):
