@@ -17,7 +17,7 @@ CASES = {
     "mujoco_plant.py": (("mujoco",), ("model ", "mujoco ", "realised")),
     "read_sweep.py": (("pyarrow",), ("8 runs in",)),
     # (one case of the docs' table, the quickest: 5 s)
-    "binding_position_limits.py": ((), ("short inset 0.020 rad: past the box  -10.00 mrad"
+    "binding_position_limits.py": ((), ("short inset 0.020 rad: past the box   -2.00 mrad"
                                         " on    0 steps",)),
 }
 

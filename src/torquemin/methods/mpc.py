@@ -1099,10 +1099,11 @@ class MPC(Method):
         trust: float = 0.1
         # the robot's joint position and velocity limits at every knot (where it has them)
         joint_limits: bool = True
-        # of the velocity limits, kept at the knots (the bounded family's margin: on
-        # MuJoCo, with the full box, 440 steps of panda_line went over by 1e-4 of a limit)
-        velocity_fraction: float = 0.95
-        position_margin: float = 0.01  # [rad] the position box shrunk on each side
+        # of the velocity limits, kept at the knots: on MuJoCo, with the full box, 440
+        # steps of panda_line went over by 1e-4 of a limit; 0.99 leaves 100 times that
+        # (0.95, the bounded family's margin, made feasible Panda motions fail)
+        velocity_fraction: float = 0.99
+        position_margin: float = 0.002  # [rad] the position box shrunk on each side
         # of each joint's braking capacity (the deceleration the box allows it), the A
         # of the braking (viability) bound on the current acceleration (with_joint_limits)
         braking: float = 1.0
