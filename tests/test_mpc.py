@@ -679,13 +679,16 @@ def test_params_validated():
             make_method("mpc", **bad)
 
 
-def test_a_motion_that_needs_the_last_percent_of_a_velocity_limit_meets_the_goal():
+def test_a_feasible_xarm7_motion_the_old_margins_missed_meets_the_goal():
     """Motion 20 of studies/xarm7_reach.toml: its whole-motion optimum in the 1 mm tube
     (full limits) solves it (IPOPT Solve_Succeeded, 753.2 N^2 m^2 s, 156 s with
-    ``--jit``), with joint 5 at its velocity limit for half the motion. At 0.95 of the
-    velocity limits (the default until 2026-12-24) ``mpc`` relaxed the task on 462
-    steps and ended 1.15 mm off the line; at its default 0.99 it meets the goal: no
-    step over any limit, at rest, within the 1 mm tube, within 1.2 times the optimum."""
+    ``--jit``), with joint 5 at its velocity limit for half the motion. At the margins
+    of 0.95 of the velocity limits and a 10 mrad position margin together (the defaults
+    until 2026-12-24) ``mpc`` relaxed the task on 462 steps and ended 1.15 mm off the
+    line (either margin alone, with the other at its present default, meets the goal);
+    at the defaults it meets the goal: no step over any limit, at rest, within the 1 mm
+    tube, within 1.2 times the optimum, no step relaxed."""
+    pytest.importorskip("pinocchio")
     from pathlib import Path
 
     from torquemin.sweeps.study import load_study
@@ -697,7 +700,7 @@ def test_a_motion_that_needs_the_last_percent_of_a_velocity_limit_meets_the_goal
     values = metrics(result)
     assert values["status_counts"] == {"ok": result.steps}
     assert values["steps_over_any_limit"] == 0
-    assert values["peak_normalised_speed"] > 0.98  # the last percent is used
+    assert values["peak_normalised_speed"] > 0.98  # the wider velocity box is used
     assert values["final_joint_speed_norm"] < 0.05
     assert values["max_tracking_error"] < 0.001
     assert values["torque_norm_sq_integral"] < 1.2 * 753.2
