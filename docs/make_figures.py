@@ -18,6 +18,9 @@ today, never pasted. ``make docs`` runs this script before ``mkdocs build``.
   ``docs/real_robots_figure.py``.
 - ``optimum_ratio_1000.png`` (``--study DIR``): the 1,000-motion study's integral of
   ||tau||^2 over the optimum's per method, drawn by ``torquemin summarize``.
+- ``robot_studies.png`` (``--robot-studies TITLE=DIR ... --robot-optima DIR ...``): the
+  Panda and xArm7 studies' runs of ``mpc``, tracking error against final speed, from
+  ``docs/robot_studies_figure.py``.
 """
 
 from __future__ import annotations
@@ -117,8 +120,27 @@ FIGURES: dict[str, Callable[[Path], Path | None]] = {
     "short_torque_profiles.png": report_profiles("short"),
     "long_torque_profiles.png": report_profiles("long"),
 }
-#: The figures of a study's sweep folder (``--study DIR``).
-STUDY_FIGURES = ("optimum_ratio_1000.png",)
+def robot_studies(panels: list[str], optima: list[Path]) -> Callable[[Path], Path | None]:
+    """``robot_studies.png``: ``docs/robot_studies_figure.py`` on the sweep folders of
+    ``studies/panda_reach.toml`` and ``studies/xarm7_reach.toml`` (``TITLE=DIR``, each
+    plant; minutes to an hour each on 2 cores) and the folders of their optima; without
+    ``--robot-studies`` the committed one is kept."""
+    def draw(path: Path) -> Path | None:
+        if not panels:
+            print(f"kept {path}: give --robot-studies TITLE=DIR ... (sweep folders of "
+                  "studies/panda_reach.toml, xarm7_reach.toml) and --robot-optima DIR ...")
+            return None
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import robot_studies_figure
+
+        pairs = [(text.partition("=")[0], Path(text.partition("=")[2])) for text in panels]
+        return robot_studies_figure.draw(pairs, robot_studies_figure.labels(optima), "mpc",
+                                         path)
+    return draw
+
+
+#: The figures of studies' sweep folders (``--study DIR``, ``--robot-studies``).
+STUDY_FIGURES = ("optimum_ratio_1000.png", "robot_studies.png")
 #: The figures that need the pinocchio extra (``--robots``).
 ROBOT_FIGURES: dict[str, Callable[[Path], Path | None]] = {"panda_line_torque.png": panda,
                                                     "panda_3d.png": panda_page}
@@ -132,11 +154,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--study", type=Path, default=None,
                         help="the sweep folder of studies/feasible_reach_1000.toml "
                              "(for optimum_ratio_1000.png)")
+    parser.add_argument("--robot-studies", nargs="*", default=[], metavar="TITLE=DIR",
+                        help="sweep folders of the Panda and xArm7 studies, one panel each "
+                             "(for robot_studies.png)")
+    parser.add_argument("--robot-optima", nargs="*", default=[], type=Path, metavar="DIR",
+                        help="folders whose optimal rows label those motions")
     parser.add_argument("--out", type=Path, default=OUT, help="output folder")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     todo = dict(FIGURES, **(ROBOT_FIGURES if args.robots else {}),
-                **{name: study_ratio(args.study) for name in STUDY_FIGURES})
+                **{"optimum_ratio_1000.png": study_ratio(args.study),
+                   "robot_studies.png": robot_studies(args.robot_studies, args.robot_optima)})
+    assert set(STUDY_FIGURES) <= set(todo)
     for name, draw in todo.items():
         written = draw(args.out / name)
         if written is not None:
