@@ -114,12 +114,6 @@ def study_ratio(folder: Path | None) -> Callable[[Path], Path | None]:
     return draw
 
 
-#: Every figure of the README and the pages: file name in img/ -> what draws it.
-FIGURES: dict[str, Callable[[Path], Path | None]] = {
-    "why.png": why,
-    "short_torque_profiles.png": report_profiles("short"),
-    "long_torque_profiles.png": report_profiles("long"),
-}
 def robot_studies(panels: list[str], optima: list[Path]) -> Callable[[Path], Path | None]:
     """``robot_studies.png``: ``docs/robot_studies_figure.py`` on the sweep folders of
     ``studies/panda_reach.toml`` and ``studies/xarm7_reach.toml`` (``TITLE=DIR``, each
@@ -133,12 +127,18 @@ def robot_studies(panels: list[str], optima: list[Path]) -> Callable[[Path], Pat
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import robot_studies_figure
 
-        pairs = [(text.partition("=")[0], Path(text.partition("=")[2])) for text in panels]
+        pairs = [robot_studies_figure.panel(text) for text in panels]
         return robot_studies_figure.draw(pairs, robot_studies_figure.labels(optima), "mpc",
                                          path)
     return draw
 
 
+#: Every figure of the README and the pages: file name in img/ -> what draws it.
+FIGURES: dict[str, Callable[[Path], Path | None]] = {
+    "why.png": why,
+    "short_torque_profiles.png": report_profiles("short"),
+    "long_torque_profiles.png": report_profiles("long"),
+}
 #: The figures of studies' sweep folders (``--study DIR``, ``--robot-studies``).
 STUDY_FIGURES = ("optimum_ratio_1000.png", "robot_studies.png")
 #: The figures that need the pinocchio extra (``--robots``).

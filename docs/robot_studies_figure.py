@@ -36,6 +36,14 @@ REST = 0.05
 FLOOR_MM, FLOOR_SPEED = 0.1, 1e-6
 
 
+def panel(text: str) -> tuple[str, Path]:
+    """``(title, folder)`` of a ``TITLE=DIR`` argument; ``ValueError`` without ``=``."""
+    title, sep, folder = text.partition("=")
+    if not sep:
+        raise ValueError(f"{text!r} is not TITLE=DIR")
+    return title, Path(folder)
+
+
 def labels(folders: list[Path]) -> dict[str, str]:
     """motion_id -> the optimum's feasibility label, from the ``optimal`` rows."""
     out: dict[str, str] = {}
@@ -111,12 +119,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path,
                         default=Path(__file__).resolve().parent / "img" / "robot_studies.png")
     args = parser.parse_args()
-    panels = []
-    for text in args.panels:
-        title, sep, folder = text.partition("=")
-        if not sep:
-            parser.error(f"{text!r} is not TITLE=DIR")
-        panels.append((title, Path(folder)))
+    try:
+        panels = [panel(text) for text in args.panels]
+    except ValueError as exc:
+        parser.error(str(exc))
     print(f"wrote {draw(panels, labels(args.optima), args.method, args.out)}")
 
 
