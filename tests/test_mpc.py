@@ -14,8 +14,8 @@ from torquemin import kernels  # noqa: E402
 from torquemin.core.step import Status  # noqa: E402
 from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # noqa: E402
                                    horizon_qp, knot_times, reference_breakpoints,
-                                   shifted_nominal, slack_pieces, tube_directions,
-                                   with_trust)
+                                   shifted_nominal, slack_pieces, solve_horizon,
+                                   tube_directions, with_trust)
 from torquemin.methods.registry import make_method  # noqa: E402
 from torquemin.core.metrics import metrics, over_limit  # noqa: E402
 from torquemin.scenarios import load_scenario  # noqa: E402
@@ -433,6 +433,34 @@ def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
     values = metrics(result)
     assert values["final_joint_speed_norm"] < 0.05
     assert values["max_task_slack"] > 0
+
+
+def test_once_the_motion_is_over_a_lost_task_no_longer_pulls_against_rest():
+    """In a hold, 0.2 m off the line and moving at 0.017 rad/s (rest cannot hold at the
+    knots 6 ms ahead: the torque rate leaves too little braking), the relaxed plan with
+    the task at its own weight speeds the arm up towards the line; once the motion is
+    over (``held``) the task weighs :data:`~torquemin.methods.mpc.HELD_TASK_SLACK_SCALE`
+    of it and the plan brakes (panda_reach's motion 189 crept through its hold at 0.35
+    rad/s)."""
+    scenario = load_scenario("short")
+    problem = scenario.problem()
+    end = problem.trajectory.duration
+    snap = scenario.robot.snapshot(scenario.robot.q0, np.array([1e-2, -1e-2, 1e-2]))
+    times = knot_times(end + 0.1, problem.dt, end, 0.025, 1, 3, first_spacing=0.005)
+    nominal = np.zeros((times.size - 1, 3))
+    hqp = horizon_qp(problem, snap, times, nominal, 2e-3, 8, 0.05, 0.025, True, 40.0,
+                     snap.n)
+    Bv = condensed_maps(times)[0]
+    speeds = {}
+    for held in (False, True):
+        sol = solve_horizon(hqp, 3, 2e-3, 0.025, rest_first=True, held=held)
+        assert sol.status == Status.INFEASIBLE_RELAXED
+        assert np.abs(sol.task_slack).max() > 0.19  # the task is lost either way
+        speeds[held] = np.linalg.norm(snap.qd + Bv @ sol.z.reshape(-1, 3), axis=1)
+    now = np.linalg.norm(snap.qd)
+    assert speeds[False][-1] > now  # pulled towards the line
+    assert speeds[True][-1] < 0.7 * now  # braking
+    assert np.all(np.diff(speeds[True]) <= 1e-12)
 
 
 def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(

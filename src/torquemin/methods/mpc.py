@@ -132,7 +132,15 @@ can (only the task relaxed), and relaxes both only where the arm cannot stop by 
 inside the box. With both relaxed at once, on motions whose line lies far outside what
 the box allows (50-100 mm off) the task's penalty outweighed rest's and the arm ended at
 0.11-0.16 rad/s; with rest hard on every relaxed step, on feasible motions whose QP was
-relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9).
+relaxed only for a while the tracking paid for it (10-16 mm instead of 1.9). Once the
+motion is over, with the task lost, rest hard is rarely possible (every knot from the
+one after next is at rest, 6 ms ahead, and the torque rate leaves too little braking),
+and the task's slack weighs :data:`HELD_TASK_SLACK_SCALE` of its weight: at its own
+weight the task pulled against rest through the hold, and on panda_reach (1 mm tube,
+0.5 s hold) motions 150 and 189 crept along at 0.59 and 0.36 rad/s, mostly in the
+self-motion (189 went from 29 to 24 mm off in the hold; at a thousandth of the weight it
+crept as far at 0.035 rad/s), the xArm7's motion 149 at 1.13 rad/s. With the scale all
+three end below 0.001 rad/s, as far off the line as before (to 0.4 mm).
 
 Each slack pays a linear price beside its quadratic weight (:data:`SLACK_PRICE`: an
 exact penalty, :func:`slack_pieces`), and a rest row may first keep up to
@@ -208,6 +216,12 @@ SLACK_PRICE = 0.1
 #: in the units of :data:`TASK_SLACK_WEIGHT` and below it: that much rest is given up
 #: before any of the task.
 REST_TOLERANCE_WEIGHT = 1e3
+#: Once the motion is over and the task lost (a hold after a motion the box could not
+#: follow), the task slack's weight and price times this: rest is then the relaxed QP's
+#: objective and the task only decides among the ways to stop. At its own weight the
+#: task pulled against rest through the hold: panda_reach's motion 189 crept along at
+#: 0.35 rad/s, mostly in the self-motion, from 29 to 24 mm off (module docstring).
+HELD_TASK_SLACK_SCALE = 1e-5
 #: A relaxed step's torque outside the box by at most this fraction of a joint's half
 #: range is DAQP's round-off, and is clipped (:func:`into_the_box`).
 BOX_ROUNDOFF = 1e-6
@@ -808,7 +822,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   guess: np.ndarray | None = None, soft_limits: bool = True,
                   rest_tolerance: float = 0.0,
                   relaxed_warm: RelaxedWarm | None = None,
-                  relaxed_acceleration_weight: float = 0.0) -> HorizonSolution | None:
+                  relaxed_acceleration_weight: float = 0.0,
+                  held: bool = False) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (module docstring). ``warm``: the multipliers of the last step's
@@ -822,7 +837,10 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     earlier relaxed QPs by key, each the warm start of the relaxed QP of its key (the
     same minimiser: its Hessian is positive definite). ``relaxed_acceleration_weight``
     (dimensionless): an acceleration term (:func:`regularised`) added to the relaxed
-    QP's Hessian alone (a cold start's: up to :data:`COLD_RELAXED_WEIGHT`)."""
+    QP's Hessian alone (a cold start's: up to :data:`COLD_RELAXED_WEIGHT`). ``held``:
+    the step is at or past the end of the motion; with ``rest_first`` too, the task's
+    slack then weighs :data:`HELD_TASK_SLACK_SCALE` of its weight, so that rest is the
+    relaxed QP's objective (module docstring)."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -901,6 +919,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     C2[ahead, total:] = LIMIT_UNIT * np.eye(nl)
     weights = np.concatenate([np.full(ns, TASK_SLACK_WEIGHT), np.full(nr, REST_SLACK_WEIGHT),
                               np.full(nl, LIMIT_SLACK_WEIGHT)]) * curvature
+    if held and rest_first:  # the motion over and the task lost: rest, then the task
+        weights[:ns] *= HELD_TASK_SLACK_SCALE
     if not soft_limits:
         rows = [row for row in rows if not row[4]]
     sol2 = sol
@@ -1276,6 +1296,7 @@ class MPC(Method):
         times, starts, previous, iterations = self._linearisation(horizon, problem, snap, t)
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
+        held = t >= problem.trajectory.duration - TIME_EPS  # the motion is over
         jumps = horizon.jumps(mem.breakpoints)
         # the last step's active set starts this one's QP: its knots slide with t, so a
         # row is the same one as before (where the rows' count is unchanged). On short
@@ -1295,7 +1316,7 @@ class MPC(Method):
                 plan = self._iterate(horizon, snap, times, start, previous, jumps,
                                      iterations, rest_first, warm, len(starts) > 1,
                                      soft_limits=best is None or best.relaxed,
-                                     relaxed_warm=relaxed_warm)
+                                     relaxed_warm=relaxed_warm, held=held)
             except NumericalBreakdown as exc:  # its first QP failed: the other starts
                 failure = failure or exc
                 continue
@@ -1326,13 +1347,14 @@ class MPC(Method):
                  jumps: np.ndarray, iterations: int, rest_first: bool,
                  warm: np.ndarray | None, ranked: bool = True,
                  soft_limits: bool = True,
-                 relaxed_warm: RelaxedWarm | None = None) -> Plan | None:
+                 relaxed_warm: RelaxedWarm | None = None, held: bool = False) -> Plan | None:
         """Up to ``iterations`` QP solves from the linearisation point ``nominal`` (K, n)
         [rad/s^2], each about the last one's plan, until the plan moves less than
         :data:`COLD_TOLERANCE` [rad]: the :class:`Plan` (its integral ranked with
         ``ranked``, else 0). Each relaxed QP starts from the last of its key in
         ``relaxed_warm`` (:data:`RelaxedWarm`). ``soft_limits=False``: ``None`` as soon
         as a QP can only be solved with the joint limits ahead soft
+        (:func:`solve_horizon`); ``held``: the step is at or past the end of the motion
         (:func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         sol: HorizonSolution | None = None
@@ -1351,7 +1373,8 @@ class MPC(Method):
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
                                        soft_limits, rest_tolerance=p.rest_tolerance,
                                        relaxed_warm=relaxed_warm,
-                                       relaxed_acceleration_weight=relaxed_acceleration)
+                                       relaxed_acceleration_weight=relaxed_acceleration,
+                                       held=held)
             except NumericalBreakdown:
                 # a later iteration of a cold start, linearised about a plan far from
                 # the arm's (a relaxed one), that no row set can solve: the last plan
