@@ -436,11 +436,11 @@ def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
 
 
 def test_once_the_motion_is_over_a_lost_task_no_longer_pulls_against_rest():
-    """In a hold, 0.2 m off the line and moving at 0.017 rad/s (rest cannot hold at the
+    """In a hold, 0.28 m off the line and moving at 0.017 rad/s (rest cannot hold at the
     knots 6 ms ahead: the torque rate leaves too little braking), the relaxed plan with
     the task at its own weight speeds the arm up towards the line; once the motion is
     over (``held``) the task weighs :data:`~torquemin.methods.mpc.HELD_TASK_SLACK_SCALE`
-    of it and the plan brakes (panda_reach's motion 189 crept through its hold at 0.35
+    of it and the plan brakes (panda_reach's motion 189 crept through its hold at 0.36
     rad/s)."""
     scenario = load_scenario("short")
     problem = scenario.problem()
@@ -461,6 +461,29 @@ def test_once_the_motion_is_over_a_lost_task_no_longer_pulls_against_rest():
     assert speeds[False][-1] > now  # pulled towards the line
     assert speeds[True][-1] < 0.7 * now  # braking
     assert np.all(np.diff(speeds[True]) <= 1e-12)
+
+
+def test_held_is_the_step_at_or_past_the_end_of_the_motion(monkeypatch):
+    """Every horizon QP of a run with a hold is told ``held`` exactly when its step is at
+    or past the end of the motion (its first knot), on a motion the box makes
+    infeasible, so that the relaxed QPs of the hold see it."""
+    from torquemin.methods import mpc as mpc_module
+
+    solve = mpc_module.solve_horizon
+    seen = []
+
+    def solve_recorded(hqp, *args, **kwargs):
+        seen.append((float(hqp.times[0]), kwargs.get("held", False)))
+        return solve(hqp, *args, **kwargs)
+
+    monkeypatch.setattr(mpc_module, "solve_horizon", solve_recorded)
+    problem = short_with_a_tight_box()
+    result = simulate(problem, make_method("mpc"), hold=0.05)
+    assert result.error is None
+    end = problem.trajectory.duration
+    times, held = np.array(seen).T
+    assert np.any(held) and not np.all(held)
+    np.testing.assert_array_equal(held.astype(bool), times >= end - 1e-9)
 
 
 def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(

@@ -139,7 +139,8 @@ and the task's slack weighs :data:`HELD_TASK_SLACK_SCALE` of its weight: at its 
 weight the task pulled against rest through the hold, and on panda_reach (1 mm tube,
 0.5 s hold) motions 150 and 189 crept along at 0.59 and 0.36 rad/s, mostly in the
 self-motion (189 went from 29 to 24 mm off in the hold; at a thousandth of the weight it
-crept as far at 0.035 rad/s), the xArm7's motion 149 at 1.13 rad/s. With the scale all
+crept nearly as far, 4.1 mm against 5.2, at 0.035 rad/s), the xArm7's motion 149 at
+1.13 rad/s. With the scale all
 three end below 0.001 rad/s, as far off the line as before (to 0.4 mm).
 
 Each slack pays a linear price beside its quadratic weight (:data:`SLACK_PRICE`: an
@@ -220,7 +221,7 @@ REST_TOLERANCE_WEIGHT = 1e3
 #: follow), the task slack's weight and price times this: rest is then the relaxed QP's
 #: objective and the task only decides among the ways to stop. At its own weight the
 #: task pulled against rest through the hold: panda_reach's motion 189 crept along at
-#: 0.35 rad/s, mostly in the self-motion, from 29 to 24 mm off (module docstring).
+#: 0.36 rad/s, mostly in the self-motion, from 29 to 24 mm off (module docstring).
 HELD_TASK_SLACK_SCALE = 1e-5
 #: A relaxed step's torque outside the box by at most this fraction of a joint's half
 #: range is DAQP's round-off, and is clipped (:func:`into_the_box`).
@@ -1353,9 +1354,8 @@ class MPC(Method):
         :data:`COLD_TOLERANCE` [rad]: the :class:`Plan` (its integral ranked with
         ``ranked``, else 0). Each relaxed QP starts from the last of its key in
         ``relaxed_warm`` (:data:`RelaxedWarm`). ``soft_limits=False``: ``None`` as soon
-        as a QP can only be solved with the joint limits ahead soft
-        (:func:`solve_horizon`); ``held``: the step is at or past the end of the motion
-        (:func:`solve_horizon`)."""
+        as a QP can only be solved with the joint limits ahead soft; ``held``: the step
+        is at or past the end of the motion (both: :func:`solve_horizon`)."""
         p, n = self.params, snap.q.size
         sol: HorizonSolution | None = None
         hqp: HorizonQP | None = None
