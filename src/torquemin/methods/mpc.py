@@ -140,8 +140,8 @@ weight the task pulled against rest through the hold, and on panda_reach (1 mm t
 0.5 s hold) motions 150 and 189 crept along at 0.59 and 0.36 rad/s, mostly in the
 self-motion (189 went from 29 to 24 mm off in the hold; at a thousandth of the weight it
 crept nearly as far, 4.1 mm against 5.2, at 0.035 rad/s), the xArm7's motion 149 at
-1.13 rad/s. With the scale all
-three end below 0.001 rad/s, as far off the line as before (to 0.4 mm).
+1.13 rad/s. With the scale all three end below 0.001 rad/s, as far off the line as
+before (to 0.4 mm).
 
 Each slack pays a linear price beside its quadratic weight (:data:`SLACK_PRICE`: an
 exact penalty, :func:`slack_pieces`), and a rest row may first keep up to
