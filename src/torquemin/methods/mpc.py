@@ -416,6 +416,13 @@ def condensed_maps(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Bv, Bp
 
 
+def motion_over(problem: Problem, t: float) -> bool:
+    """Whether the step at ``t`` [s] is at or past the end of the motion (a hold): the
+    posture term is dropped (:func:`horizon_qp`) and a lost task gives way to rest
+    (:func:`solve_horizon`'s ``held``)."""
+    return t >= problem.trajectory.duration - TIME_EPS
+
+
 def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.ndarray,
                tube: float, tube_sides: int, tube_margin: float,
                spacing: float, block_first: bool = False, torque_rate: float = 0.0,
@@ -444,7 +451,7 @@ def horizon_qp(problem: Problem, snap: Snapshot, times: np.ndarray, nominal: np.
     # tau_i = tau_bar_i + M_i (a_i - abar_i) + dtau/dqd_i (qd_i - qdbar_i)
     # + dtau/dq_i (q_i - qbar_i), the knot states linear in z (module docstring)
     tau_bar, Dq, Dv = derivatives_along(robot, q_bar, qd_bar, nominal)
-    if times[0] >= problem.trajectory.duration - TIME_EPS:
+    if motion_over(problem, times[0]):
         Dq[:] = 0.0  # the motion is over: the posture is kept (module docstring)
     G4 = (Dv[:, :, None, :] * Bv[:K, None, :, None]
           + Dq[:, :, None, :] * Bp[:K, None, :, None])
@@ -1297,7 +1304,7 @@ class MPC(Method):
         times, starts, previous, iterations = self._linearisation(horizon, problem, snap, t)
         # the task lost by more than the tube at the last step's next knot: rest first
         rest_first = previous is not None and mem.slack > p.tube
-        held = t >= problem.trajectory.duration - TIME_EPS  # the motion is over
+        held = motion_over(problem, t)
         jumps = horizon.jumps(mem.breakpoints)
         # the last step's active set starts this one's QP: its knots slide with t, so a
         # row is the same one as before (where the rows' count is unchanged). On short
