@@ -37,7 +37,7 @@ import numpy as np  # noqa: E402
 
 import torquemin as tm  # noqa: E402
 from torquemin import kernels  # noqa: E402
-from torquemin.methods import mpc  # noqa: E402
+from torquemin.methods.mpc import solve as mpc_solve  # noqa: E402
 from _timing import load_line  # noqa: E402
 
 TARGET_STEP_US = 150.0
@@ -45,15 +45,16 @@ TARGET_CONTROL_US = 100.0
 
 
 class DaqpClock:
-    """Wraps ``mpc.solve_qp`` and ``mpc.solve_qp_screened`` (the DAQP calls of every
-    horizon QP; a screened one may solve its QP more than once) and keeps the wall time
-    [ns] of every call (the wrapper only times; the arguments pass unchanged)."""
+    """Wraps ``solve_qp`` and ``solve_qp_screened`` of ``torquemin.methods.mpc.solve``
+    (the DAQP calls of every horizon QP; a screened one may solve its QP more than once)
+    and keeps the wall time [ns] of every call (the wrapper only times; the arguments
+    pass unchanged)."""
 
     NAMES = ("solve_qp", "solve_qp_screened")
 
     def __init__(self) -> None:
         self.calls: list[int] = []
-        self.originals = {name: getattr(mpc, name) for name in self.NAMES}
+        self.originals = {name: getattr(mpc_solve, name) for name in self.NAMES}
 
     def __enter__(self) -> "DaqpClock":
         def timed(original):
@@ -66,12 +67,12 @@ class DaqpClock:
             return call
 
         for name, original in self.originals.items():
-            setattr(mpc, name, timed(original))
+            setattr(mpc_solve, name, timed(original))
         return self
 
     def __exit__(self, *exc) -> None:
         for name, original in self.originals.items():
-            setattr(mpc, name, original)
+            setattr(mpc_solve, name, original)
 
 
 def parse_variant(text: str) -> dict[str, float]:

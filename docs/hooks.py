@@ -9,7 +9,8 @@ Markdown is rendered, so the site always shows what the installed code says:
 - ``<!-- torquemin:methods -->``: the table of registered methods with their parameters
   and defaults, from ``torquemin.METHODS``.
 - ``<!-- torquemin:api PACKAGE -->``: one mkdocstrings block per public module of
-  ``torquemin.PACKAGE`` (a new module appears by itself).
+  ``torquemin.PACKAGE``, and for a subpackage its docstring and then one block per
+  module of it (a new module appears by itself).
 - ``<!-- torquemin:cli -->``: every command of ``torquemin.cli.app`` with its usage, help
   and every argument and option, from the command objects typer builds (the same help
   records ``torquemin COMMAND --help`` prints). typer >= 0.20 vendors its own click, so
@@ -72,8 +73,16 @@ def api_modules(package: str) -> str:
     folder = SRC / "torquemin" / package.replace(".", "/")
     # the package itself: its docstring only (its names are the modules' below)
     blocks = [f"::: torquemin.{package}", "    options:", "      members: false", ""]
-    for path in sorted(folder.glob("*.py")):
-        if not path.stem.startswith("_"):
+    for path in sorted([*folder.glob("*.py"), *folder.glob("*/__init__.py")],
+                       key=lambda p: p.parent.name if p.parent != folder else p.stem):
+        if path.parent != folder:  # a subpackage: its docstring, then its modules
+            name = f"{package}.{path.parent.name}"
+            blocks += [f"::: torquemin.{name}", "    options:", "      members: false",
+                       "      heading_level: 2", ""]
+            blocks += [line for module in sorted(path.parent.glob("[!_]*.py")) for line in
+                       (f"::: torquemin.{name}.{module.stem}", "    options:",
+                        "      show_submodules: false", "      heading_level: 3", "")]
+        elif not path.stem.startswith("_"):
             blocks += [f"::: torquemin.{package}.{path.stem}", "    options:",
                        "      show_submodules: false", "      heading_level: 2", ""]
     return "\n".join(blocks)

@@ -16,6 +16,7 @@ from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # no
                                    horizon_qp, knot_times, reference_breakpoints,
                                    shifted_nominal, slack_pieces, solve_horizon,
                                    tube_directions, with_trust)
+from torquemin.methods.mpc import method as mpc_method, solve as mpc_solve  # noqa: E402
 from torquemin.methods.registry import make_method  # noqa: E402
 from torquemin.core.metrics import metrics, over_limit  # noqa: E402
 from torquemin.scenarios import load_scenario  # noqa: E402
@@ -296,7 +297,7 @@ def test_a_later_cold_start_that_needs_soft_limits_is_dropped(monkeypatch):
         calls.append((args, kwargs, out))
         return out
 
-    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
+    monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
     method = MPC(tube=0.001)
     step = method.step(problem, snap, 0.0)
     dropped = [(args, kwargs) for args, kwargs, out in calls if out is None]
@@ -476,7 +477,7 @@ def test_held_is_the_step_at_or_past_the_end_of_the_motion(monkeypatch):
         seen.append((float(hqp.times[0]), kwargs.get("held", False)))
         return solve(hqp, *args, **kwargs)
 
-    monkeypatch.setattr(mpc_module, "solve_horizon", solve_recorded)
+    monkeypatch.setattr(mpc_method, "solve_horizon", solve_recorded)
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"), hold=0.05)
     assert result.error is None
@@ -494,7 +495,7 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
     iterations (:data:`~torquemin.methods.mpc.RelaxedWarm`)."""
     from torquemin.methods import mpc as mpc_module
 
-    solve = mpc_module.solve_qp
+    solve = mpc_solve.solve_qp
     seen = []
 
     def compared(H, f, C, lower, upper, sense, warm=None, **kwargs):
@@ -507,7 +508,7 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
                          sol.iterations, cold.iterations))
         return sol
 
-    monkeypatch.setattr(mpc_module, "solve_qp", compared)
+    monkeypatch.setattr(mpc_solve, "solve_qp", compared)
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"))
     assert result.error is None
@@ -538,8 +539,8 @@ def test_the_rest_tolerance_is_offered_only_while_the_task_is_held(monkeypatch):
             offered[bool(state["rest_first"])].append(rest_cheap)
         return pieces(kinds, task, rest, rest_cheap)
 
-    monkeypatch.setattr(mpc_module, "solve_horizon", solve_recorded)
-    monkeypatch.setattr(mpc_module, "slack_pieces", pieces_recorded)
+    monkeypatch.setattr(mpc_method, "solve_horizon", solve_recorded)
+    monkeypatch.setattr(mpc_solve, "slack_pieces", pieces_recorded)
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"))
     assert result.error is None
@@ -564,8 +565,8 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(
     and every QP of the later steps, the method's alone."""
     from torquemin.methods import mpc as mpc_module
 
-    solve, solve_qp = mpc_module.solve_horizon, mpc_module.solve_qp
-    screened = mpc_module.solve_qp_screened
+    solve, solve_qp = mpc_module.solve_horizon, mpc_solve.solve_qp
+    screened = mpc_solve.solve_qp_screened
     calls, hessians, plain = [], [], []
 
     def recorded(hqp, n, tube, spacing, *args, **kwargs):
@@ -585,9 +586,9 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(
         plain.append(H)
         return screened(H, *args, **kwargs)
 
-    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
-    monkeypatch.setattr(mpc_module, "solve_qp", qp_recorded)
-    monkeypatch.setattr(mpc_module, "solve_qp_screened", screened_recorded)
+    monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
+    monkeypatch.setattr(mpc_solve, "solve_qp", qp_recorded)
+    monkeypatch.setattr(mpc_solve, "solve_qp_screened", screened_recorded)
     method = make_method("mpc")
     if reference:
         with kernels.reference_path():
@@ -638,11 +639,11 @@ def test_the_cold_start_floor_changes_only_the_relaxed_qps(monkeypatch):
                           for step in first_steps(problem, make_method("mpc"))])
         return steps, any(relaxed)
 
-    monkeypatch.setattr(mpc_module, "solve_horizon", recorded)
+    monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
     short = short_with_a_tight_box(3.0)
     floored, relaxed_any = taus(short)
     assert not relaxed_any and relaxed  # (solve_horizon was called)
-    monkeypatch.setattr(mpc_module, "COLD_RELAXED_WEIGHT", 0.0)
+    monkeypatch.setattr(mpc_method, "COLD_RELAXED_WEIGHT", 0.0)
     np.testing.assert_array_equal(floored, taus(short)[0])
 
 
@@ -863,7 +864,7 @@ def test_build_is_the_qp_the_step_solves(monkeypatch):
     built = method.build(problem, snap, problem.dt)
     solved = []
     original = mpc_module.solve_horizon
-    monkeypatch.setattr(mpc_module, "solve_horizon",
+    monkeypatch.setattr(mpc_method, "solve_horizon",
                         lambda hqp, *a, **k: solved.append(hqp) or original(hqp, *a, **k))
     method.reference_step(problem, snap, problem.dt)
     first = solved[0]
@@ -965,16 +966,16 @@ def test_a_cold_start_qp_that_no_row_set_solves_leaves_the_last_plan(monkeypatch
 
     # one start: its QPs 2..10 fail, the plan of QP 1 is the step's
     patched, count = failing(set(range(2, 11)))
-    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    monkeypatch.setattr(mpc_method, "solve_horizon", patched)
     step = make_method("mpc", cold_start="pinv").reference_step(problem, snap, 0.0)
     assert count[0] == 2 and np.all(np.isfinite(step.tau))
     # three starts: the first one's first QP fails, the other two give the plan
     patched, count = failing({1})
-    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    monkeypatch.setattr(mpc_method, "solve_horizon", patched)
     step = make_method("mpc", cold_start="best").reference_step(problem, snap, 0.0)
     assert count[0] > 2 and np.all(np.isfinite(step.tau))
     # every QP fails: the step raises
     patched, _ = failing(None)
-    monkeypatch.setattr(mpc_module, "solve_horizon", patched)
+    monkeypatch.setattr(mpc_method, "solve_horizon", patched)
     with pytest.raises(NumericalBreakdown):
         make_method("mpc").reference_step(problem, snap, 0.0)
