@@ -425,6 +425,58 @@ def short_with_a_tight_box(scale: float = 0.3):
     return dataclasses.replace(scenario, robot=robot).problem()
 
 
+def test_finer_knots_follow_a_relaxed_step_that_kept_the_task(monkeypatch):
+    """With ``relaxed_spacing``, exactly the warm steps within ``relaxed_hold`` after a
+    step whose QP was relaxed with the task held (not rest first) plan on knots at that
+    spacing (``short`` with 0.77 of its box: a few such steps); every other step on
+    ``knot_spacing``; the box is kept, and the compiled path's run is the numpy
+    reference's (the same statuses, the torques to 1e-9 of the limits)."""
+    problem = short_with_a_tight_box(0.77)
+    params = {"relaxed_spacing": 0.01, "relaxed_hold": 0.02}
+
+    def run():
+        calls = []
+        solve = mpc_method.solve_horizon
+
+        def recorded(hqp, n, tube, spacing, rest_first=False, *args, **kwargs):
+            sol = solve(hqp, n, tube, spacing, rest_first, *args, **kwargs)
+            calls.append((float(hqp.times[0]), spacing, rest_first, sol.status, hqp.times))
+            return sol
+
+        monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
+        result = simulate(problem, make_method("mpc", **params))
+        monkeypatch.setattr(mpc_method, "solve_horizon", solve)
+        return result, calls
+
+    fast, calls = run()
+    assert fast.error is None and not over_limit(fast).any()
+    dt, hold = problem.dt, params["relaxed_hold"]
+    # the last solve of each step is the one it kept; the steps the fused kernel made
+    # solve nothing here (a warm step on knot_spacing, its QP as it stands)
+    kept = {round(t / dt): (spacing, rest_first, status)
+            for t, spacing, rest_first, status, _ in calls}
+    triggers = [k for k, (_, rest_first, status) in kept.items()
+                if status == Status.INFEASIBLE_RELAXED and not rest_first]
+    expected = {k for r in triggers for k in range(r + 1, r + 1 + round(hold / dt))
+                if k < fast.t.size}
+    fine = {k for k, (spacing, _, _) in kept.items() if spacing == params["relaxed_spacing"]}
+    assert triggers and fine == expected, (triggers, sorted(fine - expected),
+                                           sorted(expected - fine))
+    for t, spacing, _, _, times in calls:
+        # before near_span's doubling; a sliding knot within dt / 2 of a fixed one
+        # gives way to it
+        near = np.diff(times[1:][times[1:] <= t + 0.25])
+        assert near.max() <= spacing + 0.5 * dt + 1e-9
+    with kernels.reference_path():
+        ref, ref_calls = run()
+    assert ref.error is None and np.array_equal(fast.status, ref.status)
+    # (the reference path solves every step's QP through solve_horizon)
+    assert {round(t / dt) for t, spacing, *_ in ref_calls
+            if spacing == params["relaxed_spacing"]} == fine
+    limit = float(np.max(problem.robot.torque_upper))
+    assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-9 * limit)
+
+
 def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"), hold=1.0)
@@ -726,7 +778,8 @@ def test_params_validated():
                 {"knot_spacing": -1.0}, {"far_spacing": 0.0}, {"near_span": -1.0},
                 {"min_intervals": 1}, {"trust": -0.1}, {"cold_start": "mtn"},
                 {"acceleration_weight": -1.0}, {"proximal_weight": -0.1}, {"braking": 0.0},
-                {"rest_tolerance": -0.01}):
+                {"rest_tolerance": -0.01}, {"relaxed_spacing": -0.01},
+                {"relaxed_hold": -1.0}):
         with pytest.raises(MethodError):
             make_method("mpc", **bad)
 

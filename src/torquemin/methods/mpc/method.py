@@ -5,7 +5,7 @@ compiled step."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,7 @@ from torquemin.errors import NumericalBreakdown
 from torquemin.methods.base import Method, StepFunction, require
 from torquemin.methods.mbpb import MBPBR
 from torquemin.methods.mpc.horizon import HorizonQP
-from torquemin.methods.mpc.knots import motion_over, reference_breakpoints
+from torquemin.methods.mpc.knots import TIME_EPS, motion_over, reference_breakpoints
 from torquemin.methods.mpc.nominal import following_nominal
 from torquemin.methods.mpc.paths import CompiledHorizon, NumpyHorizon
 from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, SCREEN_BAND, HorizonSolution,
@@ -85,6 +85,8 @@ class _Memory:
     # the relaxed QPs' multipliers by key (:data:`RelaxedWarm`; from any earlier step)
     relaxed_warm: RelaxedWarm = field(default_factory=dict)
     limited: bool = False  # whether the robot has a finite joint limit
+    # the steps up to this time [s] use the knots at ``relaxed_spacing`` (MPC.Params)
+    fine_until: float = -math.inf
 
 
 class MPC(Method):
@@ -109,6 +111,13 @@ class MPC(Method):
         far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
+        # [s]: 0, none; else, for relaxed_hold [s] after a step whose QP was relaxed
+        # with the task still held (not rest first), the knots at this spacing in place
+        # of knot_spacing: the grid, not the box, is what a relaxed stretch on a motion
+        # the optimum solves runs into (docs/studies.md, "Finer knots on a relaxed
+        # stretch"); each such step costs several coarse ones
+        relaxed_spacing: float = 0.0
+        relaxed_hold: float = 0.05
         # [rad/s]: of a relaxed QP while the task is held, the speed each rest row may
         # keep at a lower price than the task's slack (REST_TOLERANCE_WEIGHT); beyond
         # it, and once the task is lost, rest comes first
@@ -164,6 +173,8 @@ class MPC(Method):
         require(p.near_span >= 0, self.name, "near_span must be >= 0 [s]")
         require(p.rest_knots >= 1, self.name, "rest_knots must be >= 1")
         require(p.rest_tolerance >= 0, self.name, "rest_tolerance must be >= 0 [rad/s]")
+        require(p.relaxed_spacing >= 0 and p.relaxed_hold >= 0, self.name,
+                "relaxed_spacing and relaxed_hold must be >= 0 [s] (relaxed_spacing 0: none)")
         require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
         require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
                 "tube_sides must be an even number >= 4")
@@ -249,7 +260,19 @@ class MPC(Method):
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (package docstring), numpy and DAQP."""
-        return self._step(NumpyHorizon(problem, self.params), problem, snap, t)
+        params = self._fine_params() if self._fine(problem, t) else self.params
+        return self._step(NumpyHorizon(problem, params), problem, snap, t)
+
+    def _fine_params(self) -> Any:
+        """The parameters with the knots at ``relaxed_spacing``."""
+        return replace(self.params, knot_spacing=self.params.relaxed_spacing)
+
+    def _fine(self, problem: Problem, t: float) -> bool:
+        """Whether the step at ``t`` [s] takes the knots at ``relaxed_spacing``: a warm
+        step within ``relaxed_hold`` of a relaxed one that kept the task."""
+        self._breakpoints(problem)
+        return (self.params.relaxed_spacing > 0 and self._continues(problem, t)
+                and t <= self._memory.fine_until + TIME_EPS)
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         """With the compiled kernels: the knots, the shifted nominal and the horizon QP
@@ -260,8 +283,12 @@ class MPC(Method):
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None
+        fine = (CompiledHorizon.of(problem, self._fine_params())
+                if self.params.relaxed_spacing > 0 else None)
 
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            if fine is not None and self._fine(problem, t):
+                return self._step(fine, problem, snap, t)
             fused = self._fused_step(horizon, problem, snap, t)
             return fused if fused is not None else self._step(horizon, problem, snap, t)
 
@@ -353,6 +380,10 @@ class MPC(Method):
         mem.torque, mem.multipliers = tau, best.multipliers
         mem.relaxed_warm = best.relaxed_warm
         mem.slack = float(np.linalg.norm(sol.task_slack[0])) if sol.task_slack.size else 0.0
+        if previous is None:
+            mem.fine_until = -math.inf  # a new run
+        if sol.status == Status.INFEASIBLE_RELAXED and not rest_first:
+            mem.fine_until = t + p.relaxed_hold
         torques = hqp.torques(sol.z)
         if sol.status == Status.INFEASIBLE_RELAXED:
             slack = sol.task_slack[np.argmax(np.linalg.norm(sol.task_slack, axis=1))]
@@ -387,7 +418,8 @@ class MPC(Method):
             built = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
                                      snap, self._limited(), nominal)
             try:
-                solved = solve_horizon(built, n, p.tube, p.knot_spacing, rest_first, warm,
+                solved = solve_horizon(built, n, p.tube, horizon.params.knot_spacing,
+                                       rest_first, warm,
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
                                        soft_limits, rest_tolerance=p.rest_tolerance,
                                        relaxed_warm=relaxed_warm,
