@@ -75,14 +75,15 @@ def api_modules(package: str) -> str:
     blocks = [f"::: torquemin.{package}", "    options:", "      members: false", ""]
     for path in sorted([*folder.glob("*.py"), *folder.glob("*/__init__.py")],
                        key=lambda p: p.parent.name if p.parent != folder else p.stem):
-        if path.parent != folder:  # a subpackage: its docstring, then its modules
+        if path.parent != folder and not path.parent.name.startswith("_"):
+            # a subpackage: its docstring, then its modules
             name = f"{package}.{path.parent.name}"
             blocks += [f"::: torquemin.{name}", "    options:", "      members: false",
                        "      heading_level: 2", ""]
             blocks += [line for module in sorted(path.parent.glob("[!_]*.py")) for line in
                        (f"::: torquemin.{name}.{module.stem}", "    options:",
                         "      show_submodules: false", "      heading_level: 3", "")]
-        elif not path.stem.startswith("_"):
+        elif path.parent == folder and not path.stem.startswith("_"):
             blocks += [f"::: torquemin.{package}.{path.stem}", "    options:",
                        "      show_submodules: false", "      heading_level: 2", ""]
     return "\n".join(blocks)

@@ -143,6 +143,20 @@ def test_no_import_cycle():
     assert not cycles, "\n".join(cycles)
 
 
+#: The parts of ``methods/mpc/`` in their order: each imports only those before it.
+MPC_PARTS = ("knots", "horizon", "joint_limits", "solve", "nominal", "paths", "method")
+
+
+def test_the_parts_of_mpc_import_only_those_before_them():
+    package = "torquemin.methods.mpc"
+    parts = {f"{package}.{part}": index for index, part in enumerate(MPC_PARTS)}
+    assert set(parts) == {m for m in MODULES if m.startswith(package + ".")}
+    later = [f"{name}:{line} imports {target}" for name, index in parts.items()
+             for target, _, line in GRAPH[name]
+             if (target == package or parts.get(target, -1) >= index)]
+    assert not later, "\n".join(later)
+
+
 def test_no_private_name_crosses_a_module():
     crossing = [f"{name}:{line} imports {n} from {target}"
                 for name, edges in GRAPH.items() for target, names, line in edges

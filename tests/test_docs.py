@@ -67,9 +67,13 @@ def test_every_public_name_is_in_the_api_reference(site):
 def test_every_module_of_the_documented_packages_has_a_section(site):
     for package in ("methods", "robots", "plants", "optimal", "sweeps", "scenarios"):
         anchors = ids(site / "api" / f"{package}.html")
-        for path in (ROOT / "src" / "torquemin" / package).glob("*.py"):
-            if not path.stem.startswith("_"):
-                assert f"torquemin.{package}.{path.stem}" in anchors, path
+        folder = ROOT / "src" / "torquemin" / package
+        for path in [*folder.glob("*.py"), *folder.glob("[!_]*/*.py")]:
+            parts = path.relative_to(folder).with_suffix("").parts
+            if parts[-1] == "__init__":  # a subpackage (methods/mpc/): its own section
+                parts = parts[:-1]
+            if parts and not parts[-1].startswith("_"):
+                assert f"torquemin.{package}.{'.'.join(parts)}" in anchors, path
 
 
 @needs_mkdocs

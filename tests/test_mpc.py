@@ -425,56 +425,102 @@ def short_with_a_tight_box(scale: float = 0.3):
     return dataclasses.replace(scenario, robot=robot).problem()
 
 
+def finer_schedule(monkeypatch, problem, method, hold=0.0):
+    """A run of ``method`` with ``relaxed_spacing``, and per step (its index) the QP it
+    kept (the last solve_horizon call of the step): ``(grid, rest_first, status)``,
+    ``grid`` "fine" where its knots are those at ``relaxed_spacing``, "coarse" where
+    they are those at ``knot_spacing``, "either" where the two are the same (a short
+    horizon at the end); the steps the fused kernel made have none (a warm step on
+    ``knot_spacing``'s grid, its QP as it stands)."""
+    from torquemin.methods.mpc import NumpyHorizon
+
+    p, dt = method.params, problem.dt
+    grids = {name: NumpyHorizon(problem, p, spacing)
+             for name, spacing in (("fine", p.relaxed_spacing), ("coarse", p.knot_spacing))}
+    breakpoints = reference_breakpoints(problem)
+    kept = {}
+    solve = mpc_method.solve_horizon
+
+    def recorded(hqp, n, tube, spacing, rest_first=False, *args, **kwargs):
+        sol = solve(hqp, n, tube, spacing, rest_first, *args, **kwargs)
+        t = float(hqp.times[0])
+        same = [name for name, grid in grids.items()
+                if np.array_equal(grid.knots(t, breakpoints), hqp.times)]
+        assert same, "the knots are neither grid's"
+        kept[round(t / dt)] = ("either" if len(same) == 2 else same[0], rest_first,
+                               sol.status)
+        return sol
+
+    monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
+    result = simulate(problem, method, hold=hold)
+    monkeypatch.setattr(mpc_method, "solve_horizon", solve)
+    return result, kept
+
+
+def check_finer_schedule(kept, problem, hold, steps):
+    """The steps within ``hold`` [s] after a step of the motion whose QP was relaxed with
+    the task held (the triggers), and before the end of the motion, plan on the fine
+    grid, every other step on the coarse one (either, where the two are the same).
+    Returns the triggers."""
+    dt, duration = problem.dt, problem.trajectory.duration
+    triggers = [k for k, (_, rest_first, status) in kept.items()
+                if status == Status.INFEASIBLE_RELAXED and not rest_first
+                and k * dt < duration - 1e-9]
+    expected = {k for r in triggers for k in range(r + 1, r + 1 + round(hold / dt))
+                if k < steps and k * dt < duration - 1e-9}
+    wrong = sorted(k for k, (grid, _, _) in kept.items()
+                   if grid != "either" and (grid == "fine") != (k in expected))
+    assert not wrong, wrong
+    assert all(k in kept for k in expected)  # (the fused step makes no fine step)
+    return triggers
+
+
 def test_finer_knots_follow_a_relaxed_step_that_kept_the_task(monkeypatch):
     """With ``relaxed_spacing``, exactly the warm steps within ``relaxed_hold`` after a
     step whose QP was relaxed with the task held (not rest first) plan on knots at that
     spacing (``short`` with 0.77 of its box: a few such steps); every other step on
-    ``knot_spacing``; the box is kept, and the compiled path's run is the numpy
-    reference's (the same statuses, the torques to 1e-9 of the limits)."""
+    ``knot_spacing``'s; a later run of the same instance starts afresh; the box is
+    kept, and the compiled path's run is the numpy reference's (the same statuses,
+    the torques to 1e-9 of the limits)."""
     problem = short_with_a_tight_box(0.77)
     params = {"relaxed_spacing": 0.01, "relaxed_hold": 0.02}
-
-    def run():
-        calls = []
-        solve = mpc_method.solve_horizon
-
-        def recorded(hqp, n, tube, spacing, rest_first=False, *args, **kwargs):
-            sol = solve(hqp, n, tube, spacing, rest_first, *args, **kwargs)
-            calls.append((float(hqp.times[0]), spacing, rest_first, sol.status, hqp.times))
-            return sol
-
-        monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
-        result = simulate(problem, make_method("mpc", **params))
-        monkeypatch.setattr(mpc_method, "solve_horizon", solve)
-        return result, calls
-
-    fast, calls = run()
+    method = make_method("mpc", **params)
+    fast, kept = finer_schedule(monkeypatch, problem, method)
     assert fast.error is None and not over_limit(fast).any()
-    dt, hold = problem.dt, params["relaxed_hold"]
-    # the last solve of each step is the one it kept; the steps the fused kernel made
-    # solve nothing here (a warm step on knot_spacing, its QP as it stands)
-    kept = {round(t / dt): (spacing, rest_first, status)
-            for t, spacing, rest_first, status, _ in calls}
-    triggers = [k for k, (_, rest_first, status) in kept.items()
-                if status == Status.INFEASIBLE_RELAXED and not rest_first]
-    expected = {k for r in triggers for k in range(r + 1, r + 1 + round(hold / dt))
-                if k < fast.t.size}
-    fine = {k for k, (spacing, _, _) in kept.items() if spacing == params["relaxed_spacing"]}
-    assert triggers and fine == expected, (triggers, sorted(fine - expected),
-                                           sorted(expected - fine))
-    for t, spacing, _, _, times in calls:
-        # before near_span's doubling; a sliding knot within dt / 2 of a fixed one
-        # gives way to it
-        near = np.diff(times[1:][times[1:] <= t + 0.25])
-        assert near.max() <= spacing + 0.5 * dt + 1e-9
+    assert check_finer_schedule(kept, problem, params["relaxed_hold"], fast.t.size)
+    again, kept_again = finer_schedule(monkeypatch, problem, method)  # the same instance
+    assert kept_again == kept and np.array_equal(again.tau, fast.tau)
+    # and on another motion (its own schedule, nothing left from the last run's end)
+    plain = load_scenario("short").problem()
+    other, kept_other = finer_schedule(monkeypatch, plain, method)
+    assert other.error is None
+    check_finer_schedule(kept_other, plain, params["relaxed_hold"], other.t.size)
     with kernels.reference_path():
-        ref, ref_calls = run()
+        ref, ref_kept = finer_schedule(monkeypatch, problem, make_method("mpc", **params))
     assert ref.error is None and np.array_equal(fast.status, ref.status)
     # (the reference path solves every step's QP through solve_horizon)
-    assert {round(t / dt) for t, spacing, *_ in ref_calls
-            if spacing == params["relaxed_spacing"]} == fine
+    assert {k: v[0] for k, v in ref_kept.items() if k in kept} == {k: v[0] for k, v in
+                                                                   kept.items()}
     limit = float(np.max(problem.robot.torque_upper))
     assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-9 * limit)
+
+
+def test_finer_knots_follow_neither_a_lost_task_nor_the_hold(monkeypatch):
+    """``short`` with 0.6 of its box and a hold: the steps relaxed with the task lost
+    (rest first) and those of the hold trigger no finer knots, and the hold plans on
+    ``knot_spacing``'s."""
+    problem = short_with_a_tight_box(0.6)
+    params = {"relaxed_spacing": 0.01, "relaxed_hold": 0.02}
+    result, kept = finer_schedule(monkeypatch, problem, make_method("mpc", **params),
+                                  hold=0.05)
+    duration = problem.trajectory.duration
+    assert result.error is None and not over_limit(result).any()
+    lost = [k for k, (_, rest_first, status) in kept.items()
+            if rest_first and status == Status.INFEASIBLE_RELAXED]
+    held = [k for k, (_, _, status) in kept.items()
+            if k * problem.dt >= duration and status == Status.INFEASIBLE_RELAXED]
+    assert lost and held  # (both kinds of relaxed step occur)
+    check_finer_schedule(kept, problem, params["relaxed_hold"], result.t.size)
 
 
 def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():

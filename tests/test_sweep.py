@@ -16,6 +16,7 @@ from torquemin.methods.mtn import MTND
 from torquemin.core.result import Result
 from torquemin.sweeps.study import (QUINTIC_PEAK_ACCELERATION, StudyError, build_robot,
                                     study_from_dict)
+from torquemin.sweeps import sweep as sweep_module
 from torquemin.sweeps.sweep import SchedulerError, SweepFolderError, load_table, run_sweep
 from study_tables import CONTROL, MOTIONS, ROBOT  # noqa: E402
 
@@ -174,8 +175,11 @@ def test_folder_of_another_study_is_refused(tmp_path):
 
 
 # ---------------------------------------------------------------- execution
-def test_local_workers_and_dask_cluster_give_the_same_table(tmp_path):
+def test_local_workers_and_dask_cluster_give_the_same_table(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
+    # (the 5 s to reach the scheduler and see a worker is for a user's typo; a machine
+    # loaded with other jobs took longer once, and this test is about the table)
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 60.0)
     study = small()
     local = run_sweep(study, tmp_path / "local", workers=2, progress=False)
     assert (local.computed, local.failed, local.remaining) == (15, 0, 0)

@@ -184,7 +184,8 @@ The method lives in one module per part (each imports only those above it):
 :mod:`~torquemin.methods.mpc.solve` (the plain and the relaxed solve),
 :mod:`~torquemin.methods.mpc.nominal` (the linearisation points),
 :mod:`~torquemin.methods.mpc.paths` (the numpy and the compiled pieces) and
-:mod:`~torquemin.methods.mpc.method` (the ``Method``). The names below are theirs.
+:mod:`~torquemin.methods.mpc.method` (the ``Method``); every public name of theirs
+is imported here too (``from torquemin.methods.mpc import MPC, horizon_qp``).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ compiled step."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -111,11 +111,12 @@ class MPC(Method):
         far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
-        # [s]: 0, none; else, for relaxed_hold [s] after a step whose QP was relaxed
-        # with the task still held (not rest first), the knots at this spacing in place
-        # of knot_spacing: the grid, not the box, is what a relaxed stretch on a motion
-        # the optimum solves runs into (docs/studies.md, "Finer knots on a relaxed
-        # stretch"); each such step costs several coarse ones
+        # [s]: 0, none; else (below knot_spacing), for relaxed_hold [s] after a step
+        # of the motion (not of a hold) whose QP was relaxed with the task still held
+        # (not rest first), the knots at this spacing in place of knot_spacing (the
+        # grid only: the tube's margin and the rest slack's scale keep knot_spacing).
+        # Off by default: on 40 fresh motions it changed no outcome, at 1.65 times the
+        # time (docs/studies.md, "Finer knots on a relaxed stretch")
         relaxed_spacing: float = 0.0
         relaxed_hold: float = 0.05
         # [rad/s]: of a relaxed QP while the task is held, the speed each rest row may
@@ -135,7 +136,7 @@ class MPC(Method):
         acceleration_weight: float = 1e-4
         # rho: sum_i D_i rho ||a_i - abar_i||^2, rho this times the same curvature: the
         # real-time iteration's step damped towards the linearisation point (without
-        # it the xArm7's joints flipped their acceleration every other step; module
+        # it the xArm7's joints flipped their acceleration every other step; package
         # docstring)
         proximal_weight: float = 0.1
         cold_iterations: int = 10  # QP solves at a run's first step, at most
@@ -175,6 +176,8 @@ class MPC(Method):
         require(p.rest_tolerance >= 0, self.name, "rest_tolerance must be >= 0 [rad/s]")
         require(p.relaxed_spacing >= 0 and p.relaxed_hold >= 0, self.name,
                 "relaxed_spacing and relaxed_hold must be >= 0 [s] (relaxed_spacing 0: none)")
+        require(p.relaxed_spacing < p.knot_spacing, self.name,
+                "relaxed_spacing must be below knot_spacing [s] (0: none)")
         require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
         require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
                 "tube_sides must be an even number >= 4")
@@ -199,7 +202,8 @@ class MPC(Method):
 
     def knots(self, problem: Problem, t: float) -> np.ndarray:
         """The knot times [s] of the step at ``t`` [s]."""
-        return NumpyHorizon(problem, self.params).knots(t, self._breakpoints(problem))
+        return NumpyHorizon(problem, self.params, self._spacing(problem, t)).knots(
+            t, self._breakpoints(problem))
 
     def _breakpoints(self, problem: Problem) -> tuple[float, ...]:
         """:func:`reference_breakpoints` of ``problem`` [s]; a new problem starts a new
@@ -218,7 +222,7 @@ class MPC(Method):
         linearised about ``nominal`` (K, n) [rad/s^2] (default: the shifted previous
         solution, or the cold start's :func:`following_nominal`), with the trust region
         (for inspection: nothing is kept)."""
-        horizon = NumpyHorizon(problem, self.params)
+        horizon = NumpyHorizon(problem, self.params, self._spacing(problem, t))
         times, starts, previous, _ = self._linearisation(horizon, problem, snap, t)
         nominal = starts[0] if nominal is None else nominal
         return horizon.complete(horizon.build(snap, times, nominal, previous,
@@ -260,19 +264,18 @@ class MPC(Method):
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (package docstring), numpy and DAQP."""
-        params = self._fine_params() if self._fine(problem, t) else self.params
-        return self._step(NumpyHorizon(problem, params), problem, snap, t)
+        return self._step(NumpyHorizon(problem, self.params, self._spacing(problem, t)),
+                          problem, snap, t)
 
-    def _fine_params(self) -> Any:
-        """The parameters with the knots at ``relaxed_spacing``."""
-        return replace(self.params, knot_spacing=self.params.relaxed_spacing)
-
-    def _fine(self, problem: Problem, t: float) -> bool:
-        """Whether the step at ``t`` [s] takes the knots at ``relaxed_spacing``: a warm
-        step within ``relaxed_hold`` of a relaxed one that kept the task."""
+    def _spacing(self, problem: Problem, t: float) -> float:
+        """The knots' spacing [s] of the step at ``t`` [s]: ``relaxed_spacing`` on a
+        warm step of the motion within ``relaxed_hold`` of a relaxed one that kept the
+        task, else ``knot_spacing``."""
+        p = self.params
         self._breakpoints(problem)
-        return (self.params.relaxed_spacing > 0 and self._continues(problem, t)
-                and t <= self._memory.fine_until + TIME_EPS)
+        fine = (p.relaxed_spacing > 0 and self._continues(problem, t)
+                and t <= self._memory.fine_until + TIME_EPS and not motion_over(problem, t))
+        return p.relaxed_spacing if fine else p.knot_spacing
 
     def compiled_step(self, problem: Problem) -> StepFunction | None:
         """With the compiled kernels: the knots, the shifted nominal and the horizon QP
@@ -283,11 +286,11 @@ class MPC(Method):
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None
-        fine = (CompiledHorizon.of(problem, self._fine_params())
+        fine = (CompiledHorizon.of(problem, self.params, self.params.relaxed_spacing)
                 if self.params.relaxed_spacing > 0 else None)
 
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-            if fine is not None and self._fine(problem, t):
+            if fine is not None and self._spacing(problem, t) != self.params.knot_spacing:
                 return self._step(fine, problem, snap, t)
             fused = self._fused_step(horizon, problem, snap, t)
             return fused if fused is not None else self._step(horizon, problem, snap, t)
@@ -418,8 +421,7 @@ class MPC(Method):
             built = horizon.complete(horizon.build(snap, times, nominal, previous, jumps),
                                      snap, self._limited(), nominal)
             try:
-                solved = solve_horizon(built, n, p.tube, horizon.params.knot_spacing,
-                                       rest_first, warm,
+                solved = solve_horizon(built, n, p.tube, p.knot_spacing, rest_first, warm,
                                        nominal.ravel() if SCREEN_BAND < 1 else None,
                                        soft_limits, rest_tolerance=p.rest_tolerance,
                                        relaxed_warm=relaxed_warm,

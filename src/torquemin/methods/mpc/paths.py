@@ -28,10 +28,13 @@ class NumpyHorizon:
     :meth:`knots` :func:`knot_times`, :meth:`shifted` :func:`shifted_nominal`,
     :meth:`build` :func:`horizon_qp` (without the trust region and the joint limits)
     and :meth:`moved` the largest joint move [rad] of a plan at the knots;
-    :class:`CompiledHorizon` has the same methods."""
+    :class:`CompiledHorizon` has the same methods. ``spacing`` [s]: the knots' (default
+    ``params.knot_spacing``; ``relaxed_spacing`` on a finer step), which changes the
+    grid only: the tube's margin and the rest slack's scale keep ``knot_spacing``."""
 
-    def __init__(self, problem: Problem, params: Any) -> None:
+    def __init__(self, problem: Problem, params: Any, spacing: float | None = None) -> None:
         self.problem, self.params = problem, params
+        self.spacing = float(params.knot_spacing if spacing is None else spacing)
 
     def jumps(self, breakpoints: Sequence[float]) -> np.ndarray:
         """The times [s] where the reference acceleration jumps: ``breakpoints`` and the
@@ -41,7 +44,7 @@ class NumpyHorizon:
     def knots(self, t: float, breakpoints: Sequence[float]) -> np.ndarray:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
         p, problem = self.params, self.problem
-        return knot_times(t, problem.dt, problem.trajectory.duration, p.knot_spacing,
+        return knot_times(t, problem.dt, problem.trajectory.duration, self.spacing,
                           p.rest_knots, p.min_intervals, breakpoints, p.first_spacing,
                           p.far_spacing, p.near_span)
 
@@ -107,11 +110,14 @@ class CompiledHorizon:
     the line's code) the model along the linearisation point is compiled too; on any
     other robot or reference (``kind`` ``None``) the robot's own ``snapshot`` gives it at
     the knots and a compiled kernel assembles the QP from it (on ``panda_line`` the
-    numpy assembly took 2.6 of a step's 6.8 ms)."""
+    numpy assembly took 2.6 of a step's 6.8 ms). ``spacing``: :class:`NumpyHorizon`'s
+    (the fused step, :meth:`MPC._fused_step`, is for ``knot_spacing``'s grid only)."""
 
-    def __init__(self, problem: Problem, params: Any, kind: int | None) -> None:
+    def __init__(self, problem: Problem, params: Any, kind: int | None,
+                 spacing: float | None = None) -> None:
         self.kernels = kernels.compiled()
         self.problem, self.params, self.kind = problem, params, kind
+        self.spacing = float(params.knot_spacing if spacing is None else spacing)
         robot = problem.robot
         self.lower = np.ascontiguousarray(robot.torque_lower, dtype=np.float64)
         self.upper = np.ascontiguousarray(robot.torque_upper, dtype=np.float64)
@@ -136,17 +142,19 @@ class CompiledHorizon:
         self.any_limit = any(bool(np.isfinite(a).any()) for a in self.limits)
 
     @classmethod
-    def of(cls, problem: Problem, params: Any) -> "CompiledHorizon | None":
-        """The compiled pieces for ``problem``, or ``None`` without the compiled kernels
-        (no numba, or the reference path asked for)."""
+    def of(cls, problem: Problem, params: Any,
+           spacing: float | None = None) -> "CompiledHorizon | None":
+        """The compiled pieces for ``problem`` (knots at ``spacing``, default
+        ``knot_spacing``), or ``None`` without the compiled kernels (no numba, or the
+        reference path asked for)."""
         if not kernels.enabled():
             return None
         if fast.planar_line_context(problem) is not None:
             trajectory = type(problem.trajectory)
             for line, kind in LINE_KINDS:
                 if issubclass(trajectory, line) and trajectory.timing is line.timing:
-                    return cls(problem, params, kind)
-        return cls(problem, params, None)
+                    return cls(problem, params, kind, spacing)
+        return cls(problem, params, None, spacing)
 
     def tube(self, m: int) -> tuple[np.ndarray, float]:
         """The tube polygon's directions and apothem for a task of dimension ``m``."""
@@ -172,7 +180,7 @@ class CompiledHorizon:
         """:func:`knot_times` [s] at ``t`` [s] with the method's parameters."""
         p = self.params
         return self.kernels.mpc_knot_times(
-            float(t), self.dt, self.duration, p.knot_spacing, float(p.rest_knots),
+            float(t), self.dt, self.duration, self.spacing, float(p.rest_knots),
             p.min_intervals, self.breakpoint_array(breakpoints), p.first_spacing,
             p.far_spacing, p.near_span, KNOT_GROWTH, TIME_EPS)
 

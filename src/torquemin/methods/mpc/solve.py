@@ -27,7 +27,7 @@ TASK_SLACK_WEIGHT = 1e4
 REST_SLACK_WEIGHT = 1e6
 #: The linear price of the task's and rest's slacks, as a multiple of their quadratic
 #: weights: an exact penalty, a slack only where the rows cannot hold (with the
-#: quadratic alone every tube row a relaxed plan rode took a little slack; module
+#: quadratic alone every tube row a relaxed plan rode took a little slack; package
 #: docstring).
 SLACK_PRICE = 0.1
 #: The weight of the cheap part of a rest slack (within ``MPC.Params.rest_tolerance``),
