@@ -115,7 +115,7 @@ class MPC(Method):
         # of the motion (not of a hold) whose QP was relaxed with the task still held
         # (not rest first), the knots at this spacing in place of knot_spacing (the
         # grid only: the tube's margin and the rest slack's scale keep knot_spacing).
-        # Off by default: on 40 fresh motions it changed no outcome, at 1.65 times the
+        # Off by default: on 40 fresh motions it changed no outcome, at 1.54 times the
         # time (docs/studies.md, "Finer knots on a relaxed stretch")
         relaxed_spacing: float = 0.0
         relaxed_hold: float = 0.05
