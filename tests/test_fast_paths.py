@@ -1,6 +1,8 @@
 """Every compiled fast path against the numpy reference: the planar snapshot, each
 method's step at random states, and whole closed loops on both report scenarios."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -139,6 +141,32 @@ def test_fast_and_reference_closed_loops_agree(scenario, report_runs):
         assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-9 * limit), name
         if fast.tau_future is not None:
             assert np.allclose(fast.tau_future, ref.tau_future, rtol=0, atol=1e-9 * limit)
+
+
+@pytest.mark.parametrize("name", ["mtn", "mtnb", "mbp", "ptr"])
+def test_whole_control_steps_on_a_line_the_kernels_do_not_time(name):
+    """The kernels compute a bang-bang line's timing scalars from the time; on a
+    quintic line Python passes them: both closed loops equal the reference path's, and
+    a quintic line's run differs from the bang-bang one's (the scalars are used)."""
+    from torquemin.core.trajectories import QuinticLine
+    from torquemin.methods.fast import FastContext
+
+    problem = tm.load_scenario("short").problem()
+    line = problem.trajectory
+    smooth = dataclasses.replace(problem, trajectory=QuinticLine(
+        line.start, line.displacement, line.duration))
+    assert FastContext(problem).timed_in_kernel and not FastContext(smooth).timed_in_kernel
+    method = tm.make_method(name)
+    assert method.control_function(smooth) is not None
+    fast = tm.simulate(smooth, method)
+    with kernels.reference_path():
+        ref = tm.simulate(smooth, tm.make_method(name))
+    assert fast.meta["model_in_step"] and not ref.meta["model_in_step"]
+    assert np.array_equal(fast.status, ref.status)
+    assert np.allclose(fast.q, ref.q, rtol=0, atol=1e-9)
+    assert np.allclose(fast.tau, ref.tau, rtol=0, atol=1e-9 * 54.0)
+    bang = tm.simulate(problem, method)
+    assert not np.allclose(bang.tau, fast.tau, atol=1e-3)
 
 
 def test_compiled_scalar_solvers_match_reference(rng):

@@ -41,11 +41,11 @@ def cholesky(A):
 
 
 @njit(cache=True)
-def chol_solve_vec(L, b):
+def chol_solve_into(L, y):
+    """``y <- (L L^T)^-1 y`` in place (forward then back substitution)."""
     n = L.shape[0]
-    y = np.empty(n)
     for i in range(n):
-        v = b[i]
+        v = y[i]
         for k in range(i):
             v -= L[i, k] * y[k]
         y[i] = v / L[i, i]
@@ -54,14 +54,32 @@ def chol_solve_vec(L, b):
         for k in range(i + 1, n):
             v -= L[k, i] * y[k]
         y[i] = v / L[i, i]
+
+
+@njit(cache=True)
+def chol_solve_vec(L, b):
+    y = b.copy()
+    chol_solve_into(L, y)
     return y
 
 
 @njit(cache=True)
 def chol_solve_mat(L, B):
+    """``(L L^T)^-1 B`` for ``B`` of any memory layout (e.g. ``J.T``), column by
+    column in one new array."""
+    n = L.shape[0]
     out = np.empty(B.shape)
     for j in range(B.shape[1]):
-        out[:, j] = chol_solve_vec(L, B[:, j].copy())
+        for i in range(n):
+            v = B[i, j]
+            for k in range(i):
+                v -= L[i, k] * out[k, j]
+            out[i, j] = v / L[i, i]
+        for i in range(n - 1, -1, -1):
+            v = out[i, j]
+            for k in range(i + 1, n):
+                v -= L[k, i] * out[k, j]
+            out[i, j] = v / L[i, i]
     return out
 
 
@@ -219,20 +237,21 @@ def planar_configuration(q, K, inertia, lengths, mu, gx, gy):
 
 @njit(cache=True)
 def planar_model(q, qd, K, inertia, lengths, mu, gx, gy):
-    """:meth:`PlanarArm.snapshot`: ``M, S, g, J, h, x`` at ``(q, qd)``."""
+    """:meth:`PlanarArm.snapshot`: ``M, S, g, J, h, x`` at ``(q, qd)`` (new arrays,
+    :func:`_planar_model_into`'s arithmetic)."""
     n = q.size
-    M, g, J, x, Ksin, lc, ls = planar_configuration(q, K, inertia, lengths, mu, gx, gy)
-    thetad = _cumsum(qd)
-    Sabs = np.empty((n, n))
-    for j in range(n):
-        for k in range(n):
-            Sabs[j, k] = Ksin[j, k] * thetad[k]
-    S = _suffix2(Sabs)
+    work = np.empty((3, max(n, 4), n))
+    M, S = np.empty((n, n)), np.empty((n, n))
+    g, J, x = np.empty(n), np.empty((2, n)), np.empty(2)
+    _planar_model_into(q, qd, K, inertia, lengths, mu, gx, gy, work, M, S, g, J, x)
+    c = work[2, 1]  # cos, sin of the absolute angles and their rates, left there
+    s = work[2, 2]
+    thetad = work[2, 3]
     h = np.zeros(2)
     for i in range(n):
         w = thetad[i] * thetad[i]
-        h[0] -= lc[i] * w
-        h[1] -= ls[i] * w
+        h[0] -= (lengths[i] * c[i]) * w
+        h[1] -= (lengths[i] * s[i]) * w
     return M, S, g, J, h, x
 
 
@@ -243,15 +262,23 @@ def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
     start + disp s`` (:meth:`torquemin.core.problem.Problem.task_acceleration` minus
     ``h``)."""
     m = J.shape[0]
-    vel = matvec(J, qd)
+    n = J.shape[1]
     ev = np.empty(m)
     ep = np.empty(m)
     for i in range(m):
-        ev[i] = disp[i] * v - vel[i]
+        vel = 0.0
+        for j in range(n):
+            vel += J[i, j] * qd[j]
+        ev[i] = disp[i] * v - vel
         ep[i] = (start[i] + disp[i] * s) - x[i]
-    b = matvec(kd, ev) + matvec(kp, ep)
+    b = np.empty(m)
     for i in range(m):
-        b[i] = disp[i] * a + b[i] - h[i]
+        fd = 0.0
+        fp = 0.0
+        for j in range(m):
+            fd += kd[i, j] * ev[j]
+            fp += kp[i, j] * ep[j]
+        b[i] = disp[i] * a + (fd + fp) - h[i]
     return b
 
 
@@ -263,25 +290,36 @@ def torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt):
     is not positive definite."""
     n = M.shape[0]
     m = J.shape[0]
-    e = nvec - tau_ref
     L, ok = cholesky(M)
     if not ok:
         return np.full(n, np.nan), np.full(n, np.nan), -1
-    Y = chol_solve_mat(L, J.T.copy())  # M^-1 J^T
-    GG = np.zeros((m, m))
+    Y = chol_solve_mat(L, J.T)  # M^-1 J^T
+    GG = np.empty((m, m))
+    rhs = np.empty(m)
     for i in range(m):
         for j in range(m):
             acc = 0.0
             for k in range(n):
                 acc += Y[k, i] * Y[k, j] / (weight_sqrt[k] * weight_sqrt[k])
             GG[i, j] = acc
-    rhs = b + tmatvec(Y, e)
+        acc = 0.0
+        for k in range(n):
+            acc += Y[k, i] * (nvec[k] - tau_ref[k])
+        rhs[i] = b[i] + acc
     lam, status = spd_solve_checked(GG, rhs)
-    u = matvec(Y, lam)
+    qdd = np.empty(n)
     for k in range(n):
-        u[k] = u[k] / (weight_sqrt[k] * weight_sqrt[k]) - e[k]
-    qdd = chol_solve_vec(L, u)
-    tau = matvec(M, qdd) + nvec
+        acc = 0.0
+        for i in range(m):
+            acc += Y[k, i] * lam[i]
+        qdd[k] = acc / (weight_sqrt[k] * weight_sqrt[k]) - (nvec[k] - tau_ref[k])
+    chol_solve_into(L, qdd)
+    tau = np.empty(n)
+    for r in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += M[r, k] * qdd[k]
+        tau[r] = acc + nvec[r]
     return qdd, tau, status
 
 
@@ -290,9 +328,19 @@ def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_s
                damping):
     """MTN, MTND and MTNB: :func:`torque_deviation` for the task acceleration with
     feedback and ``tau_ref = mid - damping M qd``. Returns ``(qdd, tau, status)``."""
+    n = M.shape[0]
     b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    tau_ref = mid - damping * matvec(M, qd)
-    return torque_deviation(M, matvec(S, qd) + g, J, b, tau_ref, weight_sqrt)
+    tau_ref = np.empty(n)
+    nvec = np.empty(n)
+    for r in range(n):
+        mq = 0.0
+        sq = 0.0
+        for k in range(n):
+            mq += M[r, k] * qd[k]
+            sq += S[r, k] * qd[k]
+        tau_ref[r] = mid[r] - damping * mq
+        nvec[r] = sq + g[r]
+    return torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt)
 
 
 @njit(cache=True)
@@ -305,39 +353,94 @@ def preview_solve(M, S, g, J, qd, Mp, Sp, gp, Jp, b, horizon, wk, wp, damping):
     n = M.shape[0]
     m = J.shape[0]
     T = horizon
-    Sd = Sp + damping * Mp
-    nvec = matvec(S, qd) + g
-    nk = nvec + damping * matvec(M, qd)
+    Sd = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Sd[i, j] = Sp[i, j] + damping * Mp[i, j]
+    nvec = np.empty(n)
     e = np.empty(2 * n)
-    e[:n] = wk * nk
-    e[n:] = wp * (matvec(Sd, qd) + gp)
+    for r in range(n):
+        sq = 0.0
+        mq = 0.0
+        dq = 0.0
+        for k in range(n):
+            sq += S[r, k] * qd[k]
+            mq += M[r, k] * qd[k]
+            dq += Sd[r, k] * qd[k]
+        nvec[r] = sq + g[r]
+        e[r] = wk * (nvec[r] + damping * mq)
+        e[n + r] = wp * (dq + gp[r])
     L, ok = cholesky(M)
     Lp, okp = cholesky(Mp)
     if not (ok and okp):
         return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan), -1
-    # X = G^T = F^-T A^T, column r of A^T is row r of A
+    # X = G^T = F^-T A^T, column r of A^T is row r of A: (J, 0) for r < m, then (Jp - J,
+    # Jp); the second block first, since the first's right-hand side needs it
     X = np.empty((2 * n, 2 * m))
-    a1 = np.empty(n)
-    a2 = np.empty(n)
+    x1 = np.empty(n)
+    x2 = np.empty(n)
     for r in range(2 * m):
-        if r < m:
-            a1[:] = J[r]
-            a2[:] = 0.0
-        else:
-            a1[:] = Jp[r - m] - J[r - m]
-            a2[:] = Jp[r - m]
-        x2 = chol_solve_vec(Lp, a2) / wp
-        x1 = chol_solve_vec(L, a1 - (wp * T) * tmatvec(Sd, x2)) / wk
-        X[:n, r] = x1
-        X[n:, r] = x2
-    GG = mm(X.T, X)
-    rhs = b + tmatvec(X, e)
+        for k in range(n):
+            x2[k] = 0.0 if r < m else Jp[r - m, k]
+        chol_solve_into(Lp, x2)
+        for k in range(n):
+            x2[k] = x2[k] / wp
+        for k in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += Sd[j, k] * x2[j]
+            a1 = J[r, k] if r < m else Jp[r - m, k] - J[r - m, k]
+            x1[k] = a1 - (wp * T) * acc
+        chol_solve_into(L, x1)
+        for k in range(n):
+            X[k, r] = x1[k] / wk
+            X[n + k, r] = x2[k]
+    GG = np.empty((2 * m, 2 * m))
+    rhs = np.empty(2 * m)
+    for i in range(2 * m):
+        for j in range(2 * m):
+            acc = 0.0
+            for k in range(2 * n):
+                acc += X[k, i] * X[k, j]
+            GG[i, j] = acc
+        acc = 0.0
+        for k in range(2 * n):
+            acc += X[k, i] * e[k]
+        rhs[i] = b[i] + acc
     lam, status = spd_solve_checked(GG, rhs)
-    u = matvec(X, lam) - e
-    z1 = chol_solve_vec(L, u[:n]) / wk
-    z2 = chol_solve_vec(Lp, u[n:] - (wp * T) * matvec(Sd, z1)) / wp
-    tau = matvec(M, z1) + nvec
-    tau_future = matvec(Mp, z2) + matvec(Sp, qd + T * z1) + gp
+    z1 = np.empty(n)
+    z2 = np.empty(n)
+    for k in range(2 * n):
+        acc = 0.0
+        for i in range(2 * m):
+            acc += X[k, i] * lam[i]
+        if k < n:
+            z1[k] = acc - e[k]
+        else:
+            z2[k - n] = acc - e[k]
+    chol_solve_into(L, z1)
+    for k in range(n):
+        z1[k] = z1[k] / wk
+    for r in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += Sd[r, k] * z1[k]
+        z2[r] = z2[r] - (wp * T) * acc
+    chol_solve_into(Lp, z2)
+    tau = np.empty(n)
+    tau_future = np.empty(n)
+    for r in range(n):
+        z2[r] = z2[r] / wp
+    for r in range(n):
+        mz = 0.0
+        pz = 0.0
+        sv = 0.0
+        for k in range(n):
+            mz += M[r, k] * z1[k]
+            pz += Mp[r, k] * z2[k]
+            sv += Sp[r, k] * (qd[k] + T * z1[k])
+        tau[r] = mz + nvec[r]
+        tau_future[r] = (pz + sv) + gp[r]
     return z1, tau, tau_future, status
 
 
@@ -502,9 +605,42 @@ def _suffix1_rows(A):
 # results are those of the two separate calls, bit for bit). The constants come packed
 # in two float64 arrays (see torquemin.methods.fast.FastContext.packed): ``arm`` =
 # (K (n*n), inertia, lengths, mu (n each), gx, gy) and ``line`` = (start (2), disp (2),
-# kp (4), kd (4), mid, weight_sqrt, lower, upper (n each)); the step is written into
-# ``out`` = (qdd, tau, tau_future (n each), x (2), status): one array in, no tuple of
-# arrays out, so the call from Python costs little.
+# kp (4), kd (4), mid, weight_sqrt, lower, upper (n each), the duration [s], the timing
+# LINE_GIVEN or LINE_BANG_BANG); the step is written into ``out`` = (qdd, tau,
+# tau_future (n each), x (2), status): one array in, no tuple of arrays out, so the call
+# from Python costs little. A bang-bang line's timing scalars are computed here from
+# the time ``t`` (:func:`bang_bang_scalars`); for any other line Python passes them.
+#: The line's timing scalars come from Python (LINE_GIVEN), or are computed in the
+#: kernel from the time for a :class:`torquemin.core.trajectories.BangBangLine`
+#: (LINE_BANG_BANG): in ``line`` here, in ``consts[BC_LINE_TIMING]`` below.
+LINE_GIVEN, LINE_BANG_BANG = 0.0, 1.0
+
+
+@njit(cache=True)
+def bang_bang_scalars(T, t):
+    """:func:`torquemin.methods.fast.line_scalars` of a
+    :class:`~torquemin.core.trajectories.BangBangLine` of duration ``T`` [s] at ``t``
+    [s]: ``(s, ds/dt, d2s/dt2)``, the same branches and arithmetic."""
+    if t < 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= T:
+        return 1.0, 0.0, 0.0
+    tau = t / T
+    if tau <= 0.5:
+        s, ds, dds = 2 * tau**2, 4 * tau, 4.0
+    else:
+        r = 1.0 - tau
+        s, ds, dds = 1 - 2 * r**2, 4 * r, -4.0
+    return s, ds / T, dds / T**2
+
+
+@njit(cache=True)
+def _line_timing(line, n, t, s, v, a):
+    """``(s, ds/dt, d2s/dt2)`` at ``t`` [s]: :func:`bang_bang_scalars` where the packed
+    ``line`` says its timing is bang-bang, else the given ``s, v, a``."""
+    if line[12 + 4 * n + 1] == LINE_BANG_BANG:
+        return bang_bang_scalars(line[12 + 4 * n], t)
+    return s, v, a
 @njit(cache=True)
 def _unpack_arm(arm, n):
     """``(K, inertia, lengths, mu, gx, gy)`` of the packed ``arm``."""
@@ -537,9 +673,10 @@ def _write(out, n, qdd, tau, tau_future, x, status):
 
 
 @njit(cache=True)
-def control_one_sample(q, qd, arm, line, out, s, v, a, bounded, damping):
-    """:func:`planar_model` then :func:`one_sample` (MTN, MTND, MTNB)."""
+def control_one_sample(q, qd, arm, line, out, t, s, v, a, bounded, damping):
+    """:func:`planar_model` then :func:`one_sample` (MTN, MTND, MTNB) at ``t`` [s]."""
     n = q.size
+    s, v, a = _line_timing(line, n, t, s, v, a)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -552,9 +689,14 @@ def control_one_sample(q, qd, arm, line, out, s, v, a, bounded, damping):
 
 
 @njit(cache=True)
-def control_preview(q, qd, arm, line, out, s, v, a, a_preview, horizon, wk, wp, damping):
-    """:func:`planar_model` then :func:`planar_preview` (MBP, MBPD)."""
+def control_preview(q, qd, arm, line, out, t, s, v, a, a_preview, horizon, wk, wp,
+                    damping):
+    """:func:`planar_model` then :func:`planar_preview` (MBP, MBPD) at ``t`` [s];
+    ``a_preview`` is ``d2s/dt2`` at ``t + horizon``."""
     n = q.size
+    if line[12 + 4 * n + 1] == LINE_BANG_BANG:
+        s, v, a = bang_bang_scalars(line[12 + 4 * n], t)
+        a_preview = bang_bang_scalars(line[12 + 4 * n], t + horizon)[2]
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -565,9 +707,11 @@ def control_preview(q, qd, arm, line, out, s, v, a, a_preview, horizon, wk, wp, 
 
 
 @njit(cache=True)
-def control_ptr(q, qd, arm, line, out, dt, s1, v1, a1, velocity_feedback):
-    """:func:`planar_model` then :func:`planar_ptr` (exact PTR, 3 joints)."""
+def control_ptr(q, qd, arm, line, out, dt, t, s1, v1, a1, velocity_feedback):
+    """:func:`planar_model` then :func:`planar_ptr` (exact PTR, 3 joints) at ``t`` [s];
+    ``s1, v1, a1`` the timing scalars at ``t + dt``."""
     n = q.size
+    s1, v1, a1 = _line_timing(line, n, t + dt, s1, v1, a1)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -599,10 +743,9 @@ BC_TERMINAL, BC_REST, BC_REST_DAMPING, BC_REST_STIFFNESS, BC_DURATION = 26, 27, 
 BC_DT, BC_DECELERATION, BC_VELOCITY_FRACTION, BC_POSITION_MARGIN, BC_JOINTS = 31, 32, 33, 34, 35
 BC_SAMPLES, BC_LINE_TIMING = 36, 37
 BC_SCALARS = 38
-#: ``consts[BC_LINE_TIMING]``: the line's timing scalars come from Python in
-#: ``line_now`` (LINE_GIVEN), or are computed here from ``t = line_now[0]`` for a
-#: :class:`torquemin.core.trajectories.BangBangLine` of duration ``BC_DURATION``.
-LINE_GIVEN, LINE_BANG_BANG = 0.0, 1.0
+#: ``consts[BC_LINE_TIMING]`` (LINE_GIVEN or LINE_BANG_BANG, above): the line's timing
+#: scalars come from Python in ``line_now``, or are computed here from ``t =
+#: line_now[0]`` and the duration ``BC_DURATION``.
 #: ``out``'s status when stage 1 does not apply (the caller relaxes in numpy).
 BOUNDED_FALLBACK = -2
 #: DAQP's equality sense (torquemin.methods.qp.EQUALITY) and
@@ -903,24 +1046,6 @@ def bounded_preview_core(q, qd, M, S, g, J, b0, Ms, Ss, gs, Js, xdd, t, consts, 
     out[n:2 * n] = matvec(M, qdd) + nk
     out[2 * n:3 * n] = matvec(Ms[0], z[n:2 * n]) + matvec(Ss[0], qd + T * qdd) + gs[0]
     out[3 * n + 2] = status
-
-
-@njit(cache=True)
-def bang_bang_scalars(T, t):
-    """:func:`torquemin.methods.fast.line_scalars` of a
-    :class:`~torquemin.core.trajectories.BangBangLine` of duration ``T`` [s] at ``t``
-    [s]: ``(s, ds/dt, d2s/dt2)``, the same branches and arithmetic."""
-    if t < 0.0:
-        return 0.0, 0.0, 0.0
-    if t >= T:
-        return 1.0, 0.0, 0.0
-    tau = t / T
-    if tau <= 0.5:
-        s, ds, dds = 2 * tau**2, 4 * tau, 4.0
-    else:
-        r = 1.0 - tau
-        s, ds, dds = 1 - 2 * r**2, 4 * r, -4.0
-    return s, ds / T, dds / T**2
 
 
 @njit(cache=True)

@@ -61,7 +61,7 @@ class FastContext:
 
     __slots__ = ("problem", "arm", "start", "displacement", "kp", "kd", "lower", "upper",
                  "mid", "weight_sqrt", "zeros", "ones", "n_joints", "packed_arm",
-                 "packed_line")
+                 "packed_line", "timed_in_kernel")
 
     def __init__(self, problem: Problem) -> None:
         robot = problem.robot
@@ -79,15 +79,32 @@ class FastContext:
         # the same constants packed for the whole-control-step kernels (kernels._numba)
         K, inertia, lengths, mu, gx, gy = self.arm
         self.packed_arm = np.concatenate([K.ravel(), inertia, lengths, mu, [gx, gy]])
+        # a bang-bang line's timing scalars are computed inside those kernels
+        self.timed_in_kernel = _bang_bang(problem.trajectory)
+        nb = kernels.compiled()
+        timing = nb.LINE_BANG_BANG if self.timed_in_kernel else nb.LINE_GIVEN
         self.packed_line = np.concatenate([self.start, self.displacement, self.kp.ravel(),
                                            self.kd.ravel(), self.mid, self.weight_sqrt,
-                                           self.lower, self.upper])
+                                           self.lower, self.upper,
+                                           [problem.trajectory.duration, timing]])
 
     def scalars(self, t: float, horizon: float) -> tuple[float, float, float, float]:
         """``(s, ds/dt, d2s/dt2)`` at ``t`` and ``d2s/dt2`` at ``t + horizon`` [s]."""
         trajectory = self.problem.trajectory
         s, v, a = line_scalars(trajectory, t)
         return s, v, a, line_scalars(trajectory, t + horizon)[2]
+
+    def given_scalars(self, horizon: float = 0.0) -> Callable[[float], tuple[float, ...]]:
+        """``t ->`` the timing scalars a whole-control-step kernel is passed: zeros when it
+        computes them itself (``timed_in_kernel``), else :func:`line_scalars` at ``t`` (and
+        ``d2s/dt2`` at ``t + horizon`` [s] when ``horizon`` is given)."""
+        if self.timed_in_kernel:
+            zeros = (0.0,) * (4 if horizon else 3)
+            return lambda t: zeros
+        if horizon:
+            return lambda t: self.scalars(t, horizon)
+        trajectory = self.problem.trajectory
+        return lambda t: line_scalars(trajectory, t)
 
 
 def planar_line_context(problem: Problem) -> FastContext | None:
@@ -219,11 +236,11 @@ def _control(ctx: FastContext, future: bool,
 def one_sample_control(ctx: FastContext, bounded: bool, damping: float) -> ControlFunction:
     """MTN, MTND, MTNB with the planar model in the same kernel call."""
     kernel = kernels.compiled().control_one_sample
-    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
+    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars()
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
-        s, v, a = line_scalars(trajectory, t)
-        kernel(q, qd, arm, line, out, s, v, a, bounded, damping)
+        s, v, a = given(t)
+        kernel(q, qd, arm, line, out, t, s, v, a, bounded, damping)
 
     return _control(ctx, False, call)
 
@@ -234,11 +251,11 @@ def preview_control(ctx: FastContext, preview_steps: int, weight_current: float,
     kernel = kernels.compiled().control_preview
     horizon = preview_steps * ctx.problem.dt
     wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
-    arm, line = ctx.packed_arm, ctx.packed_line
+    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars(horizon)
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
-        s, v, a, a_preview = ctx.scalars(t, horizon)
-        kernel(q, qd, arm, line, out, s, v, a, a_preview, horizon, wk, wp, damping)
+        s, v, a, a_preview = given(t)
+        kernel(q, qd, arm, line, out, t, s, v, a, a_preview, horizon, wk, wp, damping)
 
     return _control(ctx, True, call)
 
@@ -247,11 +264,11 @@ def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
     """Exact PTR (3 joints) with the planar model in the same kernel call."""
     kernel = kernels.compiled().control_ptr
     dt = ctx.problem.dt
-    trajectory, arm, line = ctx.problem.trajectory, ctx.packed_arm, ctx.packed_line
+    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars()
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
-        s, v, a = line_scalars(trajectory, t + dt)
-        kernel(q, qd, arm, line, out, dt, s, v, a, velocity_feedback)
+        s, v, a = given(t + dt)
+        kernel(q, qd, arm, line, out, dt, t, s, v, a, velocity_feedback)
 
     return _control(ctx, True, call)
 
