@@ -58,6 +58,33 @@ def test_control_step_equals_reference(scenario, rng):
                 assert np.abs(a - b).max() <= tol * max(1.0, np.abs(b).max()), (name, field)
 
 
+@pytest.mark.parametrize("name", ["mtnb", "mbpd"])
+def test_control_step_on_a_line_the_kernels_do_not_time(name, rng):
+    """On a bang-bang line the kernels compute the timing scalars from the time; on a
+    quintic line Python passes them: the step equals the reference step there too."""
+    import dataclasses
+
+    problem = tm.load_scenario("panda_line").problem()
+    line = problem.trajectory
+    smooth = dataclasses.replace(problem, trajectory=tm.QuinticLine(
+        line.start, line.displacement, line.duration))
+    assert not fast_urdf.line_context(smooth).timed_in_kernel
+    assert fast_urdf.line_context(problem).timed_in_kernel
+    control = tm.make_method(name).control_function(smooth)
+    robot = problem.robot
+    for i in range(5):
+        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+        qd = rng.standard_normal(robot.n_joints)
+        t = 0.2 * line.duration * i + 0.01
+        step, _ = control(q, qd, t)
+        with kernels.reference_path():
+            want = tm.make_method(name).step(smooth, robot.snapshot(q, qd), t)
+            bang = tm.make_method(name).step(problem, robot.snapshot(q, qd), t)
+        assert np.abs(step.tau - want.tau).max() <= 1e-9 * max(1.0, np.abs(want.tau).max())
+        if 0 < t < line.duration:
+            assert np.abs(step.tau - bang.tau).max() > 1e-6  # the scalars are used
+
+
 def test_pose_task_has_no_control_kernel():
     problem = tm.load_scenario("panda_pose").problem()
     assert fast_urdf.line_context(problem) is None

@@ -635,11 +635,12 @@ def bang_bang_scalars(T, t):
 
 
 @njit(cache=True)
-def _line_timing(line, n, t, s, v, a):
+def line_timing(line, at, t, s, v, a):
     """``(s, ds/dt, d2s/dt2)`` at ``t`` [s]: :func:`bang_bang_scalars` where the packed
-    ``line`` says its timing is bang-bang, else the given ``s, v, a``."""
-    if line[12 + 4 * n + 1] == LINE_BANG_BANG:
-        return bang_bang_scalars(line[12 + 4 * n], t)
+    ``line`` says its timing is bang-bang (``line[at]`` the duration [s], ``line[at +
+    1]`` LINE_GIVEN or LINE_BANG_BANG), else the given ``s, v, a``."""
+    if line[at + 1] == LINE_BANG_BANG:
+        return bang_bang_scalars(line[at], t)
     return s, v, a
 @njit(cache=True)
 def _unpack_arm(arm, n):
@@ -676,7 +677,7 @@ def _write(out, n, qdd, tau, tau_future, x, status):
 def control_one_sample(q, qd, arm, line, out, t, s, v, a, bounded, damping):
     """:func:`planar_model` then :func:`one_sample` (MTN, MTND, MTNB) at ``t`` [s]."""
     n = q.size
-    s, v, a = _line_timing(line, n, t, s, v, a)
+    s, v, a = line_timing(line, 12 + 4 * n, t, s, v, a)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -694,9 +695,8 @@ def control_preview(q, qd, arm, line, out, t, s, v, a, a_preview, horizon, wk, w
     """:func:`planar_model` then :func:`planar_preview` (MBP, MBPD) at ``t`` [s];
     ``a_preview`` is ``d2s/dt2`` at ``t + horizon``."""
     n = q.size
-    if line[12 + 4 * n + 1] == LINE_BANG_BANG:
-        s, v, a = bang_bang_scalars(line[12 + 4 * n], t)
-        a_preview = bang_bang_scalars(line[12 + 4 * n], t + horizon)[2]
+    s, v, a = line_timing(line, 12 + 4 * n, t, s, v, a)
+    a_preview = line_timing(line, 12 + 4 * n, t + horizon, 0.0, 0.0, a_preview)[2]
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -711,7 +711,7 @@ def control_ptr(q, qd, arm, line, out, dt, t, s1, v1, a1, velocity_feedback):
     """:func:`planar_model` then :func:`planar_ptr` (exact PTR, 3 joints) at ``t`` [s];
     ``s1, v1, a1`` the timing scalars at ``t + dt``."""
     n = q.size
-    s1, v1, a1 = _line_timing(line, n, t + dt, s1, v1, a1)
+    s1, v1, a1 = line_timing(line, 12 + 4 * n, t + dt, s1, v1, a1)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)

@@ -23,9 +23,9 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
-                                      cholesky, dot, line_bounded_preview, matvec, mm,
-                                      preview_solve, spd_inverse_checked, task_rhs,
-                                      tmatvec, torque_deviation)
+                                      cholesky, dot, line_bounded_preview, line_timing,
+                                      matvec, mm, preview_solve, spd_inverse_checked,
+                                      task_rhs, tmatvec, torque_deviation)
 from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
@@ -411,7 +411,8 @@ def _unit(n, a):
 # The model and the method in one call from the views of Pinocchio's Data
 # (PinocchioRobot.model_views): no Snapshot, no array returned (``out`` is filled).
 # ``line`` packs the constants: start (m), disp (m), kp (m m), kd (m m), mid (n),
-# weight_sqrt (n).
+# weight_sqrt (n), the duration [s] and the timing (LINE_GIVEN or LINE_BANG_BANG, as the
+# planar arm's: a bang-bang line's timing scalars are computed here from the time).
 @njit(cache=True)
 def _unpack_line(line, n, m):
     start = line[0:m]
@@ -423,22 +424,35 @@ def _unpack_line(line, n, m):
 
 
 @njit(cache=True)
-def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping,
-                           out):
+def _timing_at(n, m):
+    """Where the packed ``line`` keeps its duration and timing (:func:`line_timing`)."""
+    return 2 * m + 2 * m * m + 2 * n
+
+
+@njit(cache=True)
+def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, t, s, v, a, bounded,
+                           damping, out):
     """MTN, MTND and MTNB (:func:`torquemin.kernels._numba.one_sample`) from
     ``computeAllTerms``'s arrays (the frame terms by :func:`snapshot_terms`) for a line
     reference: the nonlinear torque ``nle`` [N m] stands for ``S qd + g`` (the same
     torque to round-off), so no Coriolis matrix is needed. ``out`` = (qdd, tau (n
-    each), x (m), status)."""
+    each), x (m), status); the line's timing scalars at ``t`` [s] as
+    :func:`line_timing` gives them."""
     n = qd.size
+    s, v, a = line_timing(line, _timing_at(n, m), t, s, v, a)
     M, J, h, x = state_terms(Mu, J6, dJ6, p, R, qd, m)
     start, disp, kp, kd, mid, weight_sqrt = _unpack_line(line, n, m)
     if not bounded:
         mid = np.zeros(n)
         weight_sqrt = np.ones(n)
     b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    tau_ref = mid - damping * matvec(M, qd)
-    qdd, tau, status = torque_deviation(M, nle.copy(), J, b, tau_ref, weight_sqrt)
+    tau_ref = np.empty(n)
+    for r in range(n):
+        mq = 0.0
+        for k in range(n):
+            mq += M[r, k] * qd[k]
+        tau_ref[r] = mid[r] - damping * mq
+    qdd, tau, status = torque_deviation(M, nle, J, b, tau_ref, weight_sqrt)
     out[:n] = qdd
     out[n:2 * n] = tau
     out[2 * n:2 * n + m] = x[:m]
@@ -446,15 +460,19 @@ def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded
 
 
 @njit(cache=True)
-def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, s, v, a,
-                    a_preview, horizon, wk, wp, damping, out):
+def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, t, s, v,
+                    a, a_preview, horizon, wk, wp, damping, out):
     """MBP and MBPD: the model at the state from ``computeAllTerms``'s arrays (``Mu, nle,
     J6, dJ6, p, R``: the preview solve reads the state's velocity terms only as ``S qd
     + g``, which is ``nle``), the previewed one at ``(q + qd T, qd)`` from the views of
     a second ``Data`` (``Mu_p, C_p, g_p, J6_p, p_p``), the task rows for the line
     reference, and :func:`torquemin.kernels._numba.preview_solve`; ``out`` = (qdd,
-    tau, tau_future (n each), x (m), status)."""
+    tau, tau_future (n each), x (m), status); the line's timing scalars at ``t`` and
+    ``t + horizon`` [s] as :func:`line_timing` gives them."""
     n = qd.size
+    at = _timing_at(n, m)
+    s, v, a = line_timing(line, at, t, s, v, a)
+    a_preview = line_timing(line, at, t + horizon, 0.0, 0.0, a_preview)[2]
     M, J, h, x = state_terms(Mu, J6, dJ6, p, R, qd, m)
     Mp = _symmetric(Mu_p)
     Jp = frame_jacobian(J6_p, p_p, m)

@@ -80,7 +80,7 @@ class FastContext:
         K, inertia, lengths, mu, gx, gy = self.arm
         self.packed_arm = np.concatenate([K.ravel(), inertia, lengths, mu, [gx, gy]])
         # a bang-bang line's timing scalars are computed inside those kernels
-        self.timed_in_kernel = _bang_bang(problem.trajectory)
+        self.timed_in_kernel = timed_in_kernels(problem.trajectory)
         nb = kernels.compiled()
         timing = nb.LINE_BANG_BANG if self.timed_in_kernel else nb.LINE_GIVEN
         self.packed_line = np.concatenate([self.start, self.displacement, self.kp.ravel(),
@@ -94,17 +94,21 @@ class FastContext:
         s, v, a = line_scalars(trajectory, t)
         return s, v, a, line_scalars(trajectory, t + horizon)[2]
 
-    def given_scalars(self, horizon: float = 0.0) -> Callable[[float], tuple[float, ...]]:
-        """``t ->`` the timing scalars a whole-control-step kernel is passed: zeros when it
-        computes them itself (``timed_in_kernel``), else :func:`line_scalars` at ``t`` (and
-        ``d2s/dt2`` at ``t + horizon`` [s] when ``horizon`` is given)."""
-        if self.timed_in_kernel:
-            zeros = (0.0,) * (4 if horizon else 3)
-            return lambda t: zeros
-        if horizon:
-            return lambda t: self.scalars(t, horizon)
-        trajectory = self.problem.trajectory
-        return lambda t: line_scalars(trajectory, t)
+
+def given_scalars(ctx: Any, horizon: float = 0.0) -> Callable[[float], tuple[float, ...]]:
+    """``t ->`` the timing scalars a whole-control-step kernel is passed for the line of
+    ``ctx`` (a :class:`FastContext` or :class:`torquemin.methods.fast_urdf.LineContext`):
+    zeros when the kernel computes them itself (``ctx.timed_in_kernel``), else
+    :func:`line_scalars` at ``t`` (and ``d2s/dt2`` at ``t + horizon`` [s] when
+    ``horizon`` is given)."""
+    if ctx.timed_in_kernel:
+        zeros = (0.0,) * (4 if horizon else 3)
+        return lambda t: zeros
+    trajectory = ctx.problem.trajectory
+    if horizon:
+        return lambda t: (*line_scalars(trajectory, t),
+                          line_scalars(trajectory, t + horizon)[2])
+    return lambda t: line_scalars(trajectory, t)
 
 
 def planar_line_context(problem: Problem) -> FastContext | None:
@@ -236,7 +240,7 @@ def _control(ctx: FastContext, future: bool,
 def one_sample_control(ctx: FastContext, bounded: bool, damping: float) -> ControlFunction:
     """MTN, MTND, MTNB with the planar model in the same kernel call."""
     kernel = kernels.compiled().control_one_sample
-    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars()
+    arm, line, given = ctx.packed_arm, ctx.packed_line, given_scalars(ctx)
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
         s, v, a = given(t)
@@ -251,7 +255,7 @@ def preview_control(ctx: FastContext, preview_steps: int, weight_current: float,
     kernel = kernels.compiled().control_preview
     horizon = preview_steps * ctx.problem.dt
     wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
-    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars(horizon)
+    arm, line, given = ctx.packed_arm, ctx.packed_line, given_scalars(ctx, horizon)
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
         s, v, a, a_preview = given(t)
@@ -264,7 +268,7 @@ def ptr_control(ctx: FastContext, velocity_feedback: bool) -> ControlFunction:
     """Exact PTR (3 joints) with the planar model in the same kernel call."""
     kernel = kernels.compiled().control_ptr
     dt = ctx.problem.dt
-    arm, line, given = ctx.packed_arm, ctx.packed_line, ctx.given_scalars()
+    arm, line, given = ctx.packed_arm, ctx.packed_line, given_scalars(ctx)
 
     def call(q: np.ndarray, qd: np.ndarray, out: np.ndarray, t: float) -> None:
         s, v, a = given(t + dt)
@@ -308,7 +312,7 @@ def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np
                          (nb.BC_POSITION_MARGIN, p.position_margin),
                          (nb.BC_JOINTS, float(joints.size)), (nb.BC_SAMPLES, float(N)),
                          (nb.BC_LINE_TIMING, nb.LINE_BANG_BANG
-                          if _bang_bang(problem.trajectory) else nb.LINE_GIVEN)):
+                          if timed_in_kernels(problem.trajectory) else nb.LINE_GIVEN)):
         head[index] = value
     return np.concatenate([head, _contiguous(robot.torque_lower),
                            _contiguous(robot.torque_upper), _contiguous(robot.q0),
@@ -332,7 +336,7 @@ def no_slack(m: int) -> np.ndarray:
     return zeros
 
 
-def _bang_bang(trajectory: Any) -> bool:
+def timed_in_kernels(trajectory: Any) -> bool:
     """Whether the kernels compute ``trajectory``'s timing scalars themselves
     (:func:`torquemin.kernels._numba.bang_bang_scalars`): a plain
     :class:`~torquemin.core.trajectories.BangBangLine` (its own ``timing``)."""
@@ -344,7 +348,7 @@ def line_now_function(trajectory: Line, horizon: float,
     """``t -> (t, s, ds/dt, d2s/dt2 at t, d2s/dt2 at t + j T for j = 1 .. N)`` for the
     bounded kernels (one array, filled anew at every call); for a bang-bang line only
     ``(t,)`` (the kernel computes the rest), in an array reused at every call."""
-    if _bang_bang(trajectory):
+    if timed_in_kernels(trajectory):
         buffer = np.empty(1)
 
         def time_only(t: float) -> np.ndarray:

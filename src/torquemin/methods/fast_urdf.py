@@ -35,8 +35,9 @@ from torquemin.core.model import Snapshot
 from torquemin.core.step import Step
 from torquemin.core.trajectories import is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
-from torquemin.methods.fast import (bounded_constants, bounded_step, kernel_status,
-                                    line_now_function, line_scalars, no_slack)
+from torquemin.methods.fast import (bounded_constants, bounded_step, given_scalars,
+                                    kernel_status, line_now_function, line_scalars, no_slack,
+                                    timed_in_kernels)
 from torquemin.methods.qp import PRIMAL_TOL
 
 
@@ -123,7 +124,7 @@ class LineContext:
     weighting, the robot's :meth:`model_views`."""
 
     __slots__ = ("problem", "robot", "n", "m", "line", "trajectory", "model_views", "start",
-                 "displacement", "kp", "kd", "mid", "weight_sqrt")
+                 "displacement", "kp", "kd", "mid", "weight_sqrt", "timed_in_kernel")
 
     def __init__(self, problem: Problem) -> None:
         robot: Any = problem.robot
@@ -133,16 +134,21 @@ class LineContext:
         mid = 0.5 * (robot.torque_upper + robot.torque_lower)
         weight_sqrt = 1.0 / (robot.torque_upper - robot.torque_lower)
         f = lambda a: np.ascontiguousarray(a, dtype=float).ravel()  # noqa: E731
+        # a bang-bang line's timing scalars are computed inside the kernels
+        nb = kernels.compiled()
+        self.timed_in_kernel = timed_in_kernels(problem.trajectory)
+        timing = nb.LINE_BANG_BANG if self.timed_in_kernel else nb.LINE_GIVEN
         self.line = np.concatenate([f(problem.trajectory.start),
                                     f(problem.trajectory.displacement), f(problem.kp),
-                                    f(problem.kd), f(mid), f(weight_sqrt)])
+                                    f(problem.kd), f(mid), f(weight_sqrt),
+                                    [problem.trajectory.duration, timing]])
         self.model_views = robot.model_views
         m, n = self.m, self.n
         self.start, self.displacement = self.line[:m], self.line[m:2 * m]
         self.kp = self.line[2 * m:2 * m + m * m].reshape(m, m)
         self.kd = self.line[2 * m + m * m:2 * m + 2 * m * m].reshape(m, m)
         self.mid = self.line[2 * m + 2 * m * m:2 * m + 2 * m * m + n]
-        self.weight_sqrt = self.line[2 * m + 2 * m * m + n:]
+        self.weight_sqrt = self.line[2 * m + 2 * m * m + n:2 * m + 2 * m * m + 2 * n]
 
 
 def line_context(problem: Problem) -> LineContext | None:
@@ -187,15 +193,15 @@ def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> Contr
     and one kernel (:func:`torquemin.kernels._numba_urdf.control_one_sample_nle`) per
     step."""
     kernel = kernels.compiled_urdf().control_one_sample_nle
-    n, m, line, trajectory = ctx.n, ctx.m, ctx.line, ctx.trajectory
+    n, m, line, given = ctx.n, ctx.m, ctx.line, given_scalars(ctx)
     views = ctx.robot.nonlinear_views
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q, qd = _as_vector(q), _as_vector(qd)
         Mu, nle, J6, dJ6, p, R = views(q, qd)
-        s, v, a = line_scalars(trajectory, t)
+        s, v, a = given(t)
         out = np.empty(2 * n + m + 1)
-        kernel(Mu, nle, J6, dJ6, p, R, qd, m, line, s, v, a, bounded, damping, out)
+        kernel(Mu, nle, J6, dJ6, p, R, qd, m, line, t, s, v, a, bounded, damping, out)
         return Step(out[:n], out[n:2 * n], kernel_status(int(out[-1]))), out[2 * n:2 * n + m]
 
     return control
@@ -209,19 +215,19 @@ def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
     the Coriolis matrix too), one kernel that reads both
     (:func:`torquemin.kernels._numba_urdf.control_preview`)."""
     kernel = kernels.compiled_urdf().control_preview
-    n, m, line, trajectory, views = ctx.n, ctx.m, ctx.line, ctx.trajectory, ctx.model_views
+    n, m, line, views = ctx.n, ctx.m, ctx.line, ctx.model_views
     state_views = ctx.robot.nonlinear_views
     horizon = preview_steps * ctx.problem.dt
     wk, wp = math.sqrt(weight_current), math.sqrt(weight_future)
+    given = given_scalars(ctx, horizon)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
         q, qd = _as_vector(q), _as_vector(qd)
         Mu_p, C_p, g_p, J6_p, _, p_p, _ = views(q + qd * horizon, qd, True)
         Mu, nle, J6, dJ6, p, R = state_views(q, qd)
-        s, v, a = line_scalars(trajectory, t)
-        a_preview = line_scalars(trajectory, t + horizon)[2]
+        s, v, a, a_preview = given(t)
         out = np.empty(3 * n + m + 1)
-        kernel(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, s, v, a,
+        kernel(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, line, t, s, v, a,
                a_preview, horizon, wk, wp, damping, out)
         return (Step(out[:n], out[n:2 * n], kernel_status(int(out[-1])), out[2 * n:3 * n]),
                 out[3 * n:3 * n + m])
