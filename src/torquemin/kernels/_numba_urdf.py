@@ -37,9 +37,16 @@ def frame_jacobian(J6, p, m):
     """(m, n) task Jacobian in ``LOCAL_WORLD_ALIGNED`` axes from the world Jacobian
     ``J6`` (6, n) and the frame origin ``p`` (3,) [m]: ``m = 2`` (world x, y), 3
     (position) or 6 (position and orientation)."""
-    n = J6.shape[1]
-    J = np.empty((m, n))
-    for j in range(n):
+    J = np.empty((m, J6.shape[1]))
+    frame_jacobian_into(J6, p, J)
+    return J
+
+
+@njit(cache=True)
+def frame_jacobian_into(J6, p, J):
+    """:func:`frame_jacobian` written into ``J`` (m, n), ``m`` its row count."""
+    m = J.shape[0]
+    for j in range(J6.shape[1]):
         wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
         lin0 = J6[0, j] + (wy * p[2] - wz * p[1])
         lin1 = J6[1, j] + (wz * p[0] - wx * p[2])
@@ -51,7 +58,6 @@ def frame_jacobian(J6, p, m):
             J[3, j] = wx
             J[4, j] = wy
             J[5, j] = wz
-    return J
 
 
 @njit(cache=True)
@@ -100,31 +106,37 @@ def snapshot_terms(Mu, J6, dJ6, p, R, qd, M, J, h, x):
     n = qd.size
     m = J.shape[0]
     _symmetric_into(Mu, M)
-    J[:, :] = frame_jacobian(J6, p, m)
+    frame_jacobian_into(J6, p, J)
     _task_value_into(p, R, m, x)
     # the spatial acceleration at the world origin at qdd = 0, the angular velocity and
     # the frame origin's velocity
-    a = np.zeros(6)
-    w = np.zeros(3)
-    vp = np.zeros(3)
+    # (as scalars: three small arrays cost more than these sums)
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+    w0 = w1 = w2 = 0.0
+    v0 = v1 = v2 = 0.0
     for j in range(n):
         wx, wy, wz = J6[3, j], J6[4, j], J6[5, j]
-        for i in range(6):
-            a[i] += dJ6[i, j] * qd[j]
-        w[0] += wx * qd[j]
-        w[1] += wy * qd[j]
-        w[2] += wz * qd[j]
-        vp[0] += (J6[0, j] + (wy * p[2] - wz * p[1])) * qd[j]
-        vp[1] += (J6[1, j] + (wz * p[0] - wx * p[2])) * qd[j]
-        vp[2] += (J6[2, j] + (wx * p[1] - wy * p[0])) * qd[j]
-    h[0] = a[0] + (a[4] * p[2] - a[5] * p[1]) + (w[1] * vp[2] - w[2] * vp[1])
-    h[1] = a[1] + (a[5] * p[0] - a[3] * p[2]) + (w[2] * vp[0] - w[0] * vp[2])
+        qj = qd[j]
+        a0 += dJ6[0, j] * qj
+        a1 += dJ6[1, j] * qj
+        a2 += dJ6[2, j] * qj
+        a3 += dJ6[3, j] * qj
+        a4 += dJ6[4, j] * qj
+        a5 += dJ6[5, j] * qj
+        w0 += wx * qj
+        w1 += wy * qj
+        w2 += wz * qj
+        v0 += (J6[0, j] + (wy * p[2] - wz * p[1])) * qj
+        v1 += (J6[1, j] + (wz * p[0] - wx * p[2])) * qj
+        v2 += (J6[2, j] + (wx * p[1] - wy * p[0])) * qj
+    h[0] = a0 + (a4 * p[2] - a5 * p[1]) + (w1 * v2 - w2 * v1)
+    h[1] = a1 + (a5 * p[0] - a3 * p[2]) + (w2 * v0 - w0 * v2)
     if m >= 3:
-        h[2] = a[2] + (a[3] * p[1] - a[4] * p[0]) + (w[0] * vp[1] - w[1] * vp[0])
+        h[2] = a2 + (a3 * p[1] - a4 * p[0]) + (w0 * v1 - w1 * v0)
     if m == 6:
-        h[3] = a[3]
-        h[4] = a[4]
-        h[5] = a[5]
+        h[3] = a3
+        h[4] = a4
+        h[5] = a5
 
 
 @njit(cache=True)
@@ -179,7 +191,7 @@ def knot_terms(Mu, dtau_dq, dtau_dv, tau_in, J6, p, R, dynamics, M, dq, dqd, tau
         dq[:, :] = dtau_dq
         dqd[:, :] = dtau_dv
         tau[:] = tau_in
-    J[:, :] = frame_jacobian(J6, p, m)
+    frame_jacobian_into(J6, p, J)
     _task_value_into(p, R, m, x)
 
 
@@ -502,7 +514,7 @@ def store_preview(Mu, C, g, J6, p, j, Ms, Ss, gs, Js):
     _symmetric_into(Mu, Ms[j])
     Ss[j] = C
     gs[j] = g
-    Js[j] = frame_jacobian(J6, p, Js.shape[1])
+    frame_jacobian_into(J6, p, Js[j])
 
 
 @njit(cache=True)

@@ -163,10 +163,6 @@ def line_context(problem: Problem) -> LineContext | None:
     return LineContext(problem)
 
 
-def _as_vector(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
 def one_sample_step(ctx: LineContext, bounded: bool, damping: float) -> StepFunction:
     """MTN, MTND, MTNB from a snapshot: the planar arm's kernel
     (:func:`torquemin.kernels._numba.one_sample`, any ``n`` and ``m``) for the line
@@ -197,7 +193,8 @@ def one_sample_control(ctx: LineContext, bounded: bool, damping: float) -> Contr
     views = ctx.robot.nonlinear_views
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
-        q, qd = _as_vector(q), _as_vector(qd)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
         Mu, nle, J6, dJ6, p, R = views(q, qd)
         s, v, a = given(t)
         out = np.empty(2 * n + m + 1)
@@ -222,7 +219,8 @@ def preview_control(ctx: LineContext, preview_steps: int, weight_current: float,
     given = given_scalars(ctx, horizon)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
-        q, qd = _as_vector(q), _as_vector(qd)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
         Mu_p, C_p, g_p, J6_p, _, p_p, _ = views(q + qd * horizon, qd, True)
         Mu, nle, J6, dJ6, p, R = state_views(q, qd)
         s, v, a, a_preview = given(t)
@@ -262,7 +260,8 @@ def bounded_preview_control(ctx: LineContext, params: Any,
     zero_slack = no_slack(m)
 
     def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
-        q, qd = _as_vector(q), _as_vector(qd)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
         for j in range(1, N):
             Mu, C, g, J6, _, p, _ = views(q + qd * (j * horizon), qd, True)
             store(Mu, C, g, J6, p, j - 1, Ms, Ss, gs, Js)
