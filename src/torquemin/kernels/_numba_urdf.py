@@ -491,12 +491,13 @@ def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, li
     start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
     b = np.empty(2 * m)
     b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    dJqd = matvec(Jp - J, qd)
     for i in range(m):
-        b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
-    qdd, tau, tau_future, status = preview_solve(M, np.zeros((n, n)), nle.copy(), J, qd, Mp,
-                                                 C_p.copy(), g_p.copy(), Jp, b, horizon, wk,
-                                                 wp, damping)
+        dJqd = 0.0
+        for k in range(n):
+            dJqd += (Jp[i, k] - J[i, k]) * qd[k]
+        b[m + i] = disp[i] * a_preview - dJqd / horizon
+    qdd, tau, tau_future, status = preview_solve(M, np.zeros((n, n)), nle, J, qd, Mp, C_p,
+                                                 g_p, Jp, b, horizon, wk, wp, damping)
     out[:n] = qdd
     out[n:2 * n] = tau
     out[2 * n:3 * n] = tau_future
