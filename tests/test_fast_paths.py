@@ -54,6 +54,21 @@ def test_line_scalars_reproduce_sample(rng):
             assert np.array_equal(traj.displacement * a, xdd)
 
 
+def test_kernel_timing_of_a_bang_bang_line_is_line_scalars_to_the_bit(rng):
+    """The whole-step kernels time a bang-bang line themselves: the same bits as
+    ``line_scalars`` (Python's float ``**`` calls pow(), which differs from a product
+    in the last bit about once in a thousand; both now multiply)."""
+    from torquemin.methods.fast import line_scalars
+    from torquemin.core.trajectories import BangBangLine
+
+    nb = kernels.compiled()
+    durations = rng.uniform(0.05, 5.0, size=200)
+    for T in durations:
+        line = BangBangLine([1.0, -0.5], [0.3, -0.2], float(T))
+        for t in rng.uniform(-0.01, 1.01 * T, size=250):
+            assert nb.bang_bang_scalars(float(T), float(t)) == line_scalars(line, float(t))
+
+
 def test_snapshot_kernel_matches_numpy(rng):
     for arm in arms():
         for _ in range(5):

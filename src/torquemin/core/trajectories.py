@@ -64,7 +64,7 @@ class Line:
             return self.end.copy(), np.zeros_like(self.start), np.zeros_like(self.start)
         s, ds, dds = self.timing(t / T)
         d = self.displacement
-        return self.start + d * s, d * (ds / T), d * (dds / T**2)
+        return self.start + d * s, d * (ds / T), d * (dds / (T * T))
 
     def positions(self, times: np.ndarray) -> np.ndarray:
         """(k, m) the positions ``x_d`` [m] of :meth:`sample` at each of ``times`` [s]
@@ -92,10 +92,13 @@ class BangBangLine(Line):
     """
 
     def timing(self, tau: float) -> tuple[float, float, float]:
+        # squares as products: Python's float ** calls pow(), numpy's and numba's
+        # multiply, and pow() differs from the product in the last bit now and then
+        # (the kernels time this line themselves and must give the same bits)
         if tau <= 0.5:
-            return 2 * tau**2, 4 * tau, 4.0
+            return 2 * (tau * tau), 4 * tau, 4.0
         r = 1.0 - tau
-        return 1 - 2 * r**2, 4 * r, -4.0
+        return 1 - 2 * (r * r), 4 * r, -4.0
 
     @classmethod
     def from_acceleration(cls, start: ArrayLike, displacement: ArrayLike,

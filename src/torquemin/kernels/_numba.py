@@ -627,11 +627,11 @@ def bang_bang_scalars(T, t):
         return 1.0, 0.0, 0.0
     tau = t / T
     if tau <= 0.5:
-        s, ds, dds = 2 * tau**2, 4 * tau, 4.0
+        s, ds, dds = 2 * (tau * tau), 4 * tau, 4.0
     else:
         r = 1.0 - tau
-        s, ds, dds = 1 - 2 * r**2, 4 * r, -4.0
-    return s, ds / T, dds / T**2
+        s, ds, dds = 1 - 2 * (r * r), 4 * r, -4.0
+    return s, ds / T, dds / (T * T)
 
 
 @njit(cache=True)
@@ -642,6 +642,8 @@ def line_timing(line, at, t, s, v, a):
     if line[at + 1] == LINE_BANG_BANG:
         return bang_bang_scalars(line[at], t)
     return s, v, a
+
+
 @njit(cache=True)
 def _unpack_arm(arm, n):
     """``(K, inertia, lengths, mu, gx, gy)`` of the packed ``arm``."""
@@ -1197,10 +1199,10 @@ def line_position(start, disp, duration, kind, t):
     tau = t / duration
     if kind == 0:
         if tau <= 0.5:
-            s = 2 * tau**2
+            s = 2 * (tau * tau)
         else:
             r = 1.0 - tau
-            s = 1 - 2 * r**2
+            s = 1 - 2 * (r * r)
     else:
         s = tau**3 * (10 - 15 * tau + 6 * tau**2)
     return start + disp * s

@@ -47,7 +47,7 @@ def line_scalars(trajectory: Line, t: float) -> tuple[float, float, float]:
     if t >= T:
         return 1.0, 0.0, 0.0
     s, ds, dds = trajectory.timing(t / T)
-    return s, ds / T, dds / T**2
+    return s, ds / T, dds / (T * T)
 
 
 def _contiguous(a: Any) -> np.ndarray:
@@ -95,17 +95,18 @@ class FastContext:
         return s, v, a, line_scalars(trajectory, t + horizon)[2]
 
 
-def given_scalars(ctx: Any, horizon: float = 0.0) -> Callable[[float], tuple[float, ...]]:
+def given_scalars(ctx: Any, horizon: float | None = None
+                  ) -> Callable[[float], tuple[float, ...]]:
     """``t ->`` the timing scalars a whole-control-step kernel is passed for the line of
     ``ctx`` (a :class:`FastContext` or :class:`torquemin.methods.fast_urdf.LineContext`):
     zeros when the kernel computes them itself (``ctx.timed_in_kernel``), else
     :func:`line_scalars` at ``t`` (and ``d2s/dt2`` at ``t + horizon`` [s] when
     ``horizon`` is given)."""
     if ctx.timed_in_kernel:
-        zeros = (0.0,) * (4 if horizon else 3)
+        zeros = (0.0,) * (3 if horizon is None else 4)
         return lambda t: zeros
     trajectory = ctx.problem.trajectory
-    if horizon:
+    if horizon is not None:
         return lambda t: (*line_scalars(trajectory, t),
                           line_scalars(trajectory, t + horizon)[2])
     return lambda t: line_scalars(trajectory, t)
