@@ -67,19 +67,10 @@ def chol_solve_vec(L, b):
 def chol_solve_mat(L, B):
     """``(L L^T)^-1 B`` for ``B`` of any memory layout (e.g. ``J.T``), column by
     column in one new array."""
-    n = L.shape[0]
     out = np.empty(B.shape)
+    out[:, :] = B
     for j in range(B.shape[1]):
-        for i in range(n):
-            v = B[i, j]
-            for k in range(i):
-                v -= L[i, k] * out[k, j]
-            out[i, j] = v / L[i, i]
-        for i in range(n - 1, -1, -1):
-            v = out[i, j]
-            for k in range(i + 1, n):
-                v -= L[k, i] * out[k, j]
-            out[i, j] = v / L[i, i]
+        chol_solve_into(L, out[:, j])
     return out
 
 
@@ -326,20 +317,33 @@ def torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt):
 @njit(cache=True)
 def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_sqrt,
                damping):
-    """MTN, MTND and MTNB: :func:`torque_deviation` for the task acceleration with
+    """MTN, MTND and MTNB: :func:`one_sample_nonlinear` with the nonlinear torque ``S qd
+    + g`` [N m]. Returns ``(qdd, tau, status)``."""
+    n = M.shape[0]
+    nvec = np.empty(n)
+    for r in range(n):
+        sq = 0.0
+        for k in range(n):
+            sq += S[r, k] * qd[k]
+        nvec[r] = sq + g[r]
+    return one_sample_nonlinear(M, nvec, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
+                                weight_sqrt, damping)
+
+
+@njit(cache=True)
+def one_sample_nonlinear(M, nvec, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
+                         weight_sqrt, damping):
+    """MTN, MTND and MTNB from the nonlinear torque ``nvec`` [N m] (``S qd + g``, or
+    Pinocchio's ``nle``): :func:`torque_deviation` for the task acceleration with
     feedback and ``tau_ref = mid - damping M qd``. Returns ``(qdd, tau, status)``."""
     n = M.shape[0]
     b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
     tau_ref = np.empty(n)
-    nvec = np.empty(n)
     for r in range(n):
         mq = 0.0
-        sq = 0.0
         for k in range(n):
             mq += M[r, k] * qd[k]
-            sq += S[r, k] * qd[k]
         tau_ref[r] = mid[r] - damping * mq
-        nvec[r] = sq + g[r]
     return torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt)
 
 
@@ -645,6 +649,13 @@ def line_timing(line, at, t, s, v, a):
 
 
 @njit(cache=True)
+def _timing_at(n):
+    """Where the planar packed ``line`` keeps its duration and timing
+    (:func:`line_timing`): after its 12 + 4 n constants."""
+    return 12 + 4 * n
+
+
+@njit(cache=True)
 def _unpack_arm(arm, n):
     """``(K, inertia, lengths, mu, gx, gy)`` of the packed ``arm``."""
     nn = n * n
@@ -679,7 +690,7 @@ def _write(out, n, qdd, tau, tau_future, x, status):
 def control_one_sample(q, qd, arm, line, out, t, s, v, a, bounded, damping):
     """:func:`planar_model` then :func:`one_sample` (MTN, MTND, MTNB) at ``t`` [s]."""
     n = q.size
-    s, v, a = line_timing(line, 12 + 4 * n, t, s, v, a)
+    s, v, a = line_timing(line, _timing_at(n), t, s, v, a)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -697,8 +708,8 @@ def control_preview(q, qd, arm, line, out, t, s, v, a, a_preview, horizon, wk, w
     """:func:`planar_model` then :func:`planar_preview` (MBP, MBPD) at ``t`` [s];
     ``a_preview`` is ``d2s/dt2`` at ``t + horizon``."""
     n = q.size
-    s, v, a = line_timing(line, 12 + 4 * n, t, s, v, a)
-    a_preview = line_timing(line, 12 + 4 * n, t + horizon, 0.0, 0.0, a_preview)[2]
+    s, v, a = line_timing(line, _timing_at(n), t, s, v, a)
+    a_preview = line_timing(line, _timing_at(n), t + horizon, 0.0, 0.0, a_preview)[2]
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
@@ -713,7 +724,7 @@ def control_ptr(q, qd, arm, line, out, dt, t, s1, v1, a1, velocity_feedback):
     """:func:`planar_model` then :func:`planar_ptr` (exact PTR, 3 joints) at ``t`` [s];
     ``s1, v1, a1`` the timing scalars at ``t + dt``."""
     n = q.size
-    s1, v1, a1 = line_timing(line, 12 + 4 * n, t + dt, s1, v1, a1)
+    s1, v1, a1 = line_timing(line, _timing_at(n), t + dt, s1, v1, a1)
     (K, inertia, lengths, mu, gx, gy, start, disp, kp, kd, mid, weight_sqrt, lower,
      upper) = _unpack(arm, line, n)
     M, S, g, J, h, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)

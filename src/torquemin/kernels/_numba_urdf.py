@@ -24,8 +24,8 @@ from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
-                                      matvec, mm, preview_solve, spd_inverse_checked,
-                                      task_rhs, tmatvec, torque_deviation)
+                                      matvec, mm, one_sample_nonlinear, preview_solve,
+                                      spd_inverse_checked, task_rhs, tmatvec)
 from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
@@ -444,7 +444,7 @@ def _timing_at(n, m):
 @njit(cache=True)
 def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, t, s, v, a, bounded,
                            damping, out):
-    """MTN, MTND and MTNB (:func:`torquemin.kernels._numba.one_sample`) from
+    """MTN, MTND and MTNB (:func:`torquemin.kernels._numba.one_sample_nonlinear`) from
     ``computeAllTerms``'s arrays (the frame terms by :func:`snapshot_terms`) for a line
     reference: the nonlinear torque ``nle`` [N m] stands for ``S qd + g`` (the same
     torque to round-off), so no Coriolis matrix is needed. ``out`` = (qdd, tau (n
@@ -457,14 +457,8 @@ def control_one_sample_nle(Mu, nle, J6, dJ6, p, R, qd, m, line, t, s, v, a, boun
     if not bounded:
         mid = np.zeros(n)
         weight_sqrt = np.ones(n)
-    b = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    tau_ref = np.empty(n)
-    for r in range(n):
-        mq = 0.0
-        for k in range(n):
-            mq += M[r, k] * qd[k]
-        tau_ref[r] = mid[r] - damping * mq
-    qdd, tau, status = torque_deviation(M, nle, J, b, tau_ref, weight_sqrt)
+    qdd, tau, status = one_sample_nonlinear(M, nle, qd, J, h, x, start, disp, s, v, a, kp,
+                                            kd, mid, weight_sqrt, damping)
     out[:n] = qdd
     out[n:2 * n] = tau
     out[2 * n:2 * n + m] = x[:m]

@@ -89,10 +89,16 @@ class FastContext:
                                            [problem.trajectory.duration, timing]])
 
     def scalars(self, t: float, horizon: float) -> tuple[float, float, float, float]:
-        """``(s, ds/dt, d2s/dt2)`` at ``t`` and ``d2s/dt2`` at ``t + horizon`` [s]."""
-        trajectory = self.problem.trajectory
-        s, v, a = line_scalars(trajectory, t)
-        return s, v, a, line_scalars(trajectory, t + horizon)[2]
+        """:func:`preview_scalars` of the problem's line."""
+        return preview_scalars(self.problem.trajectory, t, horizon)
+
+
+def preview_scalars(trajectory: Line, t: float,
+                    horizon: float) -> tuple[float, float, float, float]:
+    """``(s, ds/dt, d2s/dt2)`` at ``t`` and ``d2s/dt2`` at ``t + horizon`` [s]
+    (:func:`line_scalars`)."""
+    s, v, a = line_scalars(trajectory, t)
+    return s, v, a, line_scalars(trajectory, t + horizon)[2]
 
 
 def given_scalars(ctx: Any, horizon: float | None = None
@@ -107,8 +113,7 @@ def given_scalars(ctx: Any, horizon: float | None = None
         return lambda t: zeros
     trajectory = ctx.problem.trajectory
     if horizon is not None:
-        return lambda t: (*line_scalars(trajectory, t),
-                          line_scalars(trajectory, t + horizon)[2])
+        return lambda t: preview_scalars(trajectory, t, horizon)
     return lambda t: line_scalars(trajectory, t)
 
 
