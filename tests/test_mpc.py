@@ -593,7 +593,7 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
     iterations (:data:`~torquemin.methods.mpc.RelaxedWarm`)."""
     from torquemin.methods import mpc as mpc_module
 
-    solve = mpc_solve.solve_qp
+    solve = mpc_solve.solve_qp_checked  # (the relaxed QPs' solve)
     seen = []
 
     def compared(H, f, C, lower, upper, sense, warm=None, **kwargs):
@@ -606,7 +606,7 @@ def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_mini
                          sol.iterations, cold.iterations))
         return sol
 
-    monkeypatch.setattr(mpc_solve, "solve_qp", compared)
+    monkeypatch.setattr(mpc_solve, "solve_qp_checked", compared)
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"))
     assert result.error is None
@@ -663,7 +663,7 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(
     and every QP of the later steps, the method's alone."""
     from torquemin.methods import mpc as mpc_module
 
-    solve, solve_qp = mpc_module.solve_horizon, mpc_solve.solve_qp
+    solve, solve_qp = mpc_module.solve_horizon, mpc_solve.solve_qp_checked  # (relaxed)
     screened = mpc_solve.solve_qp_screened
     calls, hessians, plain = [], [], []
 
@@ -685,7 +685,7 @@ def test_a_cold_start_gives_its_relaxed_qps_the_acceleration_term_of_the_floor(
         return screened(H, *args, **kwargs)
 
     monkeypatch.setattr(mpc_method, "solve_horizon", recorded)
-    monkeypatch.setattr(mpc_solve, "solve_qp", qp_recorded)
+    monkeypatch.setattr(mpc_solve, "solve_qp_checked", qp_recorded)
     monkeypatch.setattr(mpc_solve, "solve_qp_screened", screened_recorded)
     method = make_method("mpc")
     if reference:

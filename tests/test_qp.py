@@ -5,6 +5,7 @@ Python wrapper alike."""
 from __future__ import annotations
 
 import contextlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -165,3 +166,97 @@ def test_later_screening_rounds_start_from_the_round_before(compiled, rng):
                 rounds_seen += 1
                 ours, replica = ours + sol.iterations, replica + total
     assert rounds_seen >= 10 and ours < replica, (rounds_seen, ours, replica)
+
+
+def kkt_residuals(H, f, C, lower, upper, sense, sol):
+    """``(breach, stationarity, complementarity)`` of a solution and its multipliers
+    (sign convention of :mod:`torquemin.methods.qp`): the largest breach of a row [its
+    units]; ``H z + f + C^T lam`` over the size of its terms; and each multiplier times
+    the distance of its row to the bound its sign names, over ``1 + |objective|``."""
+    value = C @ sol.z
+    breach = max(float(np.max(np.maximum(value - upper, lower - value))), 0.0)
+    lam = sol.multipliers
+    grad = H @ sol.z + f
+    scale = np.abs(H) @ np.abs(sol.z) + np.abs(f) + np.abs(C.T) @ np.abs(lam) + 1.0
+    stationarity = float(np.max(np.abs(grad + C.T @ lam) / scale))
+    distance = np.where(lam > 0, upper - value, value - lower)
+    distance[sense == EQUALITY] = 0.0
+    objective = 0.5 * sol.z @ H @ sol.z + f @ sol.z
+    complementarity = float(np.max(np.abs(lam) * np.abs(distance))) / (1.0 + abs(objective))
+    return breach, stationarity, complementarity
+
+
+def test_the_interior_point_solve_finds_daqps_minimiser(rng):
+    pytest.importorskip("clarabel")
+    from torquemin.methods.qp import solve_qp_interior
+
+    solved = infeasible = 0
+    for trial in range(40):
+        H, f, C, lower, upper, sense = random_qp(rng, feasible=trial % 4 != 3)
+        daqp_sol = solve_qp(H, f, C, lower, upper, sense)
+        interior = solve_qp_interior(H, f, C, lower, upper, sense)
+        assert interior.solver == "clarabel"
+        assert interior.optimal == daqp_sol.optimal
+        assert interior.infeasible == daqp_sol.infeasible
+        if daqp_sol.optimal:
+            solved += 1
+            # (an interior point's accuracy: Clarabel's default tolerances, 1e-8 on the
+            # duality gap)
+            np.testing.assert_allclose(interior.z, daqp_sol.z, rtol=1e-4, atol=1e-4)
+            # the same active set: the warm start it gives DAQP is the cold answer's
+            assert np.array_equal(interior.multipliers != 0, daqp_sol.multipliers != 0)
+            np.testing.assert_allclose(interior.multipliers, daqp_sol.multipliers,
+                                       rtol=1e-3, atol=1e-3)
+        else:
+            infeasible += 1
+    assert solved >= 20 and infeasible >= 8
+
+
+def test_a_relaxed_qp_daqp_misjudges_is_solved_by_the_checked_solve():
+    """A relaxed ``mpc`` QP (363 rows, 150 variables) captured on motion 106 of
+    ``feasible_reach.toml`` with seed 20261230, at a step where the applied torque left
+    the box: warm-started from the step before's multipliers, DAQP calls optimal a
+    solution that breaks a row by 0.03. The checked solve returns Clarabel's minimiser,
+    which keeps the rows and the optimality conditions. (Cold, DAQP calls the QP
+    infeasible, which a linear program, HiGHS, shows it is not; Clarabel, asked, solves
+    it; the checked solve takes DAQP's word on infeasibility, as documented.)"""
+    pytest.importorskip("clarabel")
+    from scipy.optimize import linprog
+
+    from torquemin.methods.qp import CHECK_TOL, largest_breach, solve_qp_checked, \
+        solve_qp_interior
+
+    data = np.load(Path(__file__).parent / "data" / "relaxed_qp_daqp_misjudges.npz")
+    H, f, C, lower, upper, sense, warm = (data[k] for k in
+                                          ("H", "f", "C", "lower", "upper", "sense", "warm"))
+    rows = np.vstack([C, -C])
+    bounds = np.concatenate([upper, -lower])
+    finite = np.abs(bounds) < 1e29
+    lp = linprog(np.zeros(C.shape[1]), A_ub=rows[finite], b_ub=bounds[finite],
+                 bounds=(None, None), method="highs")
+    assert lp.status == 0  # the rows can all hold
+    warmed = solve_qp(H, f, C, lower, upper, sense, warm)
+    assert warmed.optimal and largest_breach(C, lower, upper, warmed.z) > 1e-2
+    checked = solve_qp_checked(H, f, C, lower, upper, sense, warm)
+    assert checked.optimal and checked.solver == "clarabel"
+    assert checked.iterations > warmed.iterations  # both solvers' counted
+    breach, stationarity, complementarity = kkt_residuals(H, f, C, lower, upper, sense,
+                                                          checked)
+    assert breach <= CHECK_TOL
+    assert stationarity < 1e-6 and complementarity < 1e-8
+    # DAQP's cold answer is "infeasible", and taken as said; Clarabel's is the same minimiser
+    assert solve_qp(H, f, C, lower, upper, sense).infeasible
+    assert solve_qp_checked(H, f, C, lower, upper, sense).infeasible
+    interior = solve_qp_interior(H, f, C, lower, upper, sense)
+    np.testing.assert_allclose(interior.z, checked.z, rtol=1e-9, atol=1e-9)
+
+
+def test_the_checked_solve_keeps_daqps_good_answers(rng):
+    from torquemin.methods.qp import solve_qp_checked
+
+    for _ in range(20):
+        H, f, C, lower, upper, sense = random_qp(rng)
+        plain = solve_qp(H, f, C, lower, upper, sense)
+        checked = solve_qp_checked(H, f, C, lower, upper, sense)
+        assert checked.solver == "daqp"
+        assert np.array_equal(checked.z, plain.z) and checked.exitflag == plain.exitflag

@@ -1,6 +1,9 @@
 """A small dense QP solver behind a shim: DAQP (Arnstrom, Bemporad and Axehill), a dual
 active-set method made for exactly these problems (a dozen variables, a few dozen
-constraints, solved thousands of times).
+constraints, solved thousands of times); and where DAQP's answer to a QP does not check
+(:func:`solve_qp_checked`), a second opinion from Clarabel (Goulart and Chen), an
+interior-point method, slower but indifferent to the conditioning that trips an active
+set.
 
 The problem is ``min 0.5 z^T H z + f^T z`` s.t. ``lower <= C z <= upper``, rows flagged
 as equalities hold with ``lower == upper``. DAQP's multipliers ``lam`` satisfy the
@@ -39,6 +42,14 @@ PRIMAL_TOL = 1e-10
 INFEASIBLE_FLAG = -1
 #: A multiplier above this (relative to the largest) marks a box row as active.
 ACTIVE_MULTIPLIER = 1e-9
+#: A row of a QP broken by more than this, in its own units (N m on a torque row), in a
+#: solution DAQP calls optimal is not DAQP's round-off: the QP is solved again
+#: (:func:`solve_qp_checked`). On ``mpc``'s relaxed QPs (up to 400 rows in 170
+#: variables, slack weights 1e4-1e6 times the torque cost's) DAQP has called a solution
+#: optimal that broke a torque row by 0.73 N m, and a feasible QP infeasible.
+CHECK_TOL = 1e-6
+#: Clarabel's bound on a row is finite below this (DAQP's "no bound" is 1e30).
+NO_BOUND = 1e29
 
 
 def require_daqp() -> ModuleType:
@@ -57,6 +68,7 @@ class QPSolution:
     multipliers: np.ndarray
     exitflag: int
     iterations: int
+    solver: str = "daqp"  # or "clarabel" (:func:`solve_qp_checked`)
 
     @property
     def optimal(self) -> bool:
@@ -222,6 +234,84 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     multipliers = np.zeros(rows)
     multipliers[index] = sol.multipliers
     return replace(sol, multipliers=multipliers, iterations=total)
+
+
+def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, sense: np.ndarray,
+                     warm: np.ndarray | None = None) -> QPSolution:
+    """:func:`solve_qp`, its answer checked: where DAQP's optimum breaks one of its own
+    rows by more than :data:`CHECK_TOL`, or DAQP ends neither optimal nor infeasible,
+    the QP is solved again by Clarabel (:func:`solve_qp_interior`), whose answer is
+    returned where it is optimal or infeasible; else DAQP's. DAQP's "infeasible" is
+    taken as said: it has called feasible QPs infeasible too, but so has Clarabel
+    (tests/test_qp.py), and asking Clarabel each time cost ``mpc`` 60 % more on a
+    7-joint robot's first step, where its relaxed QPs are infeasible by the dozen.
+    ``iterations`` counts both solvers'."""
+    sol = solve_qp(H, f, C, lower, upper, sense, warm)
+    if sol.infeasible or (sol.optimal and largest_breach(C, lower, upper, sol.z) <= CHECK_TOL):
+        return sol
+    second = solve_qp_interior(H, f, C, lower, upper, sense)
+    if not (second.optimal or second.infeasible):
+        return sol
+    return replace(second, iterations=second.iterations + sol.iterations)
+
+
+def largest_breach(C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                   z: np.ndarray) -> float:
+    """The most ``z`` breaks a row ``lower <= C z <= upper`` by, in the row's units (0
+    where it keeps them all)."""
+    if C.shape[0] == 0:
+        return 0.0
+    value = C @ z
+    return max(float(np.max(np.maximum(value - upper, lower - value))), 0.0)
+
+
+def solve_qp_interior(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
+                      upper: np.ndarray, sense: np.ndarray) -> QPSolution:
+    """The QP of :func:`solve_qp` solved by Clarabel's interior-point method (its default
+    tolerances, relative 1e-8): ``exitflag`` 1 where Clarabel reports it solved,
+    :data:`INFEASIBLE_FLAG` where it proves the rows infeasible, else 0. The multipliers
+    keep the convention above and are zero on every row whose multiplier is below its
+    distance to the bound or :data:`ACTIVE_MULTIPLIER` of the largest, so that they mark
+    an active set, as DAQP's do, for a later warm start. A
+    bound of magnitude :data:`NO_BOUND` or more is none. Milliseconds where DAQP takes
+    tenths of one (47 ms on a relaxed ``mpc`` QP of 363 rows in 150 variables):
+    :func:`solve_qp_checked`'s second opinion, not a first choice."""
+    clarabel = require("clarabel", "mpc's check of DAQP's answers", "qp", "method")
+    from scipy import sparse
+
+    H, f, C, lower, upper, sense, _ = _arrays(H, f, C, lower, upper, sense, None)
+    equal = sense == EQUALITY
+    above = ~equal & (upper < NO_BOUND)
+    below = ~equal & (lower > -NO_BOUND)
+    A = sparse.csc_matrix(np.vstack([C[equal], C[above], -C[below]]))
+    b = np.concatenate([lower[equal], upper[above], -lower[below]])
+    cones = [clarabel.ZeroConeT(int(equal.sum())),
+             clarabel.NonnegativeConeT(int(above.sum() + below.sum()))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    result = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(H)), f, A, b, cones,
+                                    settings).solve()
+    z, dual = np.asarray(result.x, dtype=float), np.asarray(result.z, dtype=float)
+    gap = np.asarray(result.s, dtype=float)
+    # Clarabel's stationarity is H z + f + A^T y = 0, y >= 0 on the inequality cone, and
+    # y s -> 0 with the slack s = b - A z: a row is taken as active where y > s and y is
+    # above ACTIVE_MULTIPLIER of the largest (on the fixture of tests/test_qp.py, 2.2
+    # against 8.7e10 on tube rows 1 mm inside; by their distance to the bound, 1e-7
+    # relative, rows that matter were lost)
+    ne, na = int(equal.sum()), int(above.sum())
+    top = float(np.max(np.abs(dual), initial=0.0))
+    dual[ne:][(dual[ne:] <= gap[ne:]) | (dual[ne:] <= ACTIVE_MULTIPLIER * top)] = 0.0
+    lam = np.zeros(C.shape[0])
+    lam[equal] = dual[:ne]
+    lam[above] += dual[ne:ne + na]
+    lam[below] -= dual[ne + na:]
+    status = result.status
+    exitflag = (1 if status == clarabel.SolverStatus.Solved
+                else INFEASIBLE_FLAG if status == clarabel.SolverStatus.PrimalInfeasible
+                else 0)
+    return QPSolution(z=z, multipliers=lam, exitflag=exitflag,
+                      iterations=int(result.iterations), solver="clarabel")
 
 
 def _compiled_binding() -> Binding | None:

@@ -1,7 +1,8 @@
 """Solving an ``mpc`` step's QP (:mod:`torquemin.methods.mpc`): the plain solve from the
 rows near binding, and where the box, the tube and rest cannot all hold, the relaxed QP
-(the task and rest as exactly priced slacks, the box hard, the row sets tried in turn);
-a relaxed step's torque clipped where DAQP left the box by round-off."""
+(the task and rest as exactly priced slacks, the box hard, the row sets tried in turn,
+DAQP's answer checked by Clarabel where it breaks its rows); a relaxed step's torque
+clipped where the solver left the box by round-off."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from torquemin.core.problem import Problem
 from torquemin.core.step import Status
 from torquemin.errors import NumericalBreakdown
 from torquemin.methods.mpc.horizon import HorizonQP, regularised
-from torquemin.methods.qp import QPSolution, solve_qp, solve_qp_screened
+from torquemin.methods.qp import QPSolution, solve_qp, solve_qp_checked, solve_qp_screened
 
 #: Stage-2 penalty on the task slack ``tube sigma`` [m] (``sigma`` dimensionless), as
 #: ``0.5 w sigma^2`` with ``w`` this times the mean diagonal of the torque Hessian
@@ -41,7 +42,7 @@ REST_TOLERANCE_WEIGHT = 1e3
 #: 0.36 rad/s, mostly in the self-motion, from 29 to 24 mm off (package docstring).
 HELD_TASK_SLACK_SCALE = 1e-5
 #: A relaxed step's torque outside the box by at most this fraction of a joint's half
-#: range is DAQP's round-off, and is clipped (:func:`into_the_box`).
+#: range is the solver's round-off, and is clipped (:func:`into_the_box`).
 BOX_ROUNDOFF = 1e-6
 #: The upper bound on a slack's nonnegative part (none, to DAQP).
 SLACK_BOUND = 1e30
@@ -301,8 +302,12 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                     H, hqp.f, A, lower, upper, hqp.sense[keep],
                     scale * weights[cols[size:] - size])
                 key = (kept, rest_soft, C3.shape)
-                sol2 = solve_qp(H2, f3, C3, lower3, upper3, sense3,
-                                (relaxed_warm or {}).get(key))
+                # DAQP's optimum checked against its rows: on seed 20261230's motion
+                # 106, of 2,179 relaxed QPs DAQP called 17 optimal that broke a row (a
+                # torque by up to 0.73 N m, the applied one by 5.4e-5 N m); Clarabel
+                # solved all 17
+                sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3,
+                                        (relaxed_warm or {}).get(key))
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
             if sol2.optimal:
@@ -326,11 +331,11 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
 def into_the_box(problem: Problem, snap: Snapshot, qdd: np.ndarray, tau: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
     """``(qdd, tau)`` of a relaxed step with the torque [N m] clipped into the box and
-    the acceleration [rad/s^2] that gives it, where DAQP's relaxed solution leaves the
-    box by round-off only (at most :data:`BOX_ROUNDOFF` of a joint's half range: on
-    motion 8 of seed 20261222 one relaxed QP, with the slacks' prices, was reported
-    optimal 8.7e-6 of a row outside, and the applied torque 2.2e-6 N m over 54 N m);
-    else unchanged, so that a real breach stays visible."""
+    the acceleration [rad/s^2] that gives it, where the relaxed solution leaves the box
+    by round-off only (at most :data:`BOX_ROUNDOFF` of a joint's half range: DAQP's
+    answers are checked to :data:`~torquemin.methods.qp.CHECK_TOL` [N m], Clarabel's
+    tolerance is relative, 1e-8); else unchanged, so that a real breach stays
+    visible."""
     lower = np.asarray(problem.robot.torque_lower, float)
     upper = np.asarray(problem.robot.torque_upper, float)
     clipped = np.clip(tau, lower, upper)
