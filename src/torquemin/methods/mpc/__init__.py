@@ -171,6 +171,13 @@ reached it in hundreds of iterations: on ``short`` with a box of 0.3 times the r
 (every step relaxed) the 615 warm-started relaxed QPs took 5,573 iterations in all
 (median 1), their cold solves 202,572 (median 314), to the same minimiser.
 
+DAQP's answer to a relaxed QP is checked against its own rows, and where it breaks one
+by more than :data:`~torquemin.methods.qp.CHECK_TOL` the QP is solved again by Clarabel,
+an interior-point method (:func:`~torquemin.methods.qp.solve_qp_checked`): these QPs
+have slack weights 1e4-1e6 times the torque cost's, and on seed 20261230's motion 106
+DAQP called 17 of 2,179 optimal that broke a row (a torque by up to 0.73 N m; twice the
+applied torque was over its limit, by 5.4e-5 N m at most). Clarabel solved all 17.
+
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
 largest knot slack [m] (a position, not an acceleration, for this method). The joint
