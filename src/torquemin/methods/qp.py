@@ -58,6 +58,14 @@ def require_daqp() -> ModuleType:
     return require("daqp", "each bounded preview method (mbpb, mbpbd, mbpbr)", "qp", "method")
 
 
+def require_clarabel() -> ModuleType:
+    """The ``clarabel`` module, or a :class:`~torquemin.errors.MissingDependency` naming
+    the extra (``qp``): ``mpc`` asks for it before its first step, so that a run does not
+    stop at the first relaxed QP whose DAQP answer needs checking."""
+    return require("clarabel", "mpc (its check of DAQP's answers to relaxed QPs)", "qp",
+                   "method")
+
+
 @dataclass(frozen=True, slots=True)
 class QPSolution:
     """``z`` the minimiser, ``multipliers`` one per row of ``C`` (sign convention above),
@@ -277,7 +285,7 @@ def solve_qp_interior(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     bound of magnitude :data:`NO_BOUND` or more is none. Milliseconds where DAQP takes
     tenths of one (47 ms on a relaxed ``mpc`` QP of 363 rows in 150 variables):
     :func:`solve_qp_checked`'s second opinion, not a first choice."""
-    clarabel = require("clarabel", "mpc's check of DAQP's answers", "qp", "method")
+    clarabel = require_clarabel()
     from scipy import sparse
 
     H, f, C, lower, upper, sense, _ = _arrays(H, f, C, lower, upper, sense, None)

@@ -24,7 +24,8 @@ from torquemin.methods.mpc.paths import CompiledHorizon, NumpyHorizon
 from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, SCREEN_BAND, HorizonSolution,
                                          RelaxedWarm, into_the_box, solve_horizon)
 from torquemin.methods.mtn import MTND
-from torquemin.methods.qp import ACTIVE, EQUALITY, LOWER, OPTIMAL_FLAGS, PRIMAL_TOL
+from torquemin.methods.qp import (ACTIVE, EQUALITY, LOWER, OPTIMAL_FLAGS, PRIMAL_TOL,
+                                  require_clarabel, require_daqp)
 
 #: The least acceleration term of a cold start's relaxed QPs (dimensionless, as
 #: ``MPC.Params.acceleration_weight``: a share of the torque cost's mean curvature; the
@@ -264,6 +265,8 @@ class MPC(Method):
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (package docstring), numpy and DAQP."""
+        require_daqp()
+        require_clarabel()
         return self._step(NumpyHorizon(problem, self.params, self._spacing(problem, t)),
                           problem, snap, t)
 
@@ -283,6 +286,8 @@ class MPC(Method):
         robot's own ``snapshot`` but on a planar arm following a plain line), the same
         QP as :func:`horizon_qp`, solved by the same :func:`solve_horizon`; without
         them ``None``."""
+        require_daqp()
+        require_clarabel()
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None
