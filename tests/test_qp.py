@@ -239,7 +239,8 @@ def test_a_relaxed_qp_daqp_misjudges_is_solved_by_the_checked_solve():
     assert warmed.optimal and largest_breach(C, lower, upper, warmed.z) > 1e-2
     checked = solve_qp_checked(H, f, C, lower, upper, sense, warm)
     assert checked.optimal and checked.solver == "clarabel"
-    assert checked.iterations > warmed.iterations  # both solvers' counted
+    interior = solve_qp_interior(H, f, C, lower, upper, sense)
+    assert checked.iterations == warmed.iterations + interior.iterations  # both counted
     breach, stationarity, complementarity = kkt_residuals(H, f, C, lower, upper, sense,
                                                           checked)
     assert breach <= CHECK_TOL
@@ -247,7 +248,6 @@ def test_a_relaxed_qp_daqp_misjudges_is_solved_by_the_checked_solve():
     # DAQP's cold answer is "infeasible", and taken as said; Clarabel's is the same minimiser
     assert solve_qp(H, f, C, lower, upper, sense).infeasible
     assert solve_qp_checked(H, f, C, lower, upper, sense).infeasible
-    interior = solve_qp_interior(H, f, C, lower, upper, sense)
     np.testing.assert_allclose(interior.z, checked.z, rtol=1e-9, atol=1e-9)
 
 
@@ -260,3 +260,62 @@ def test_the_checked_solve_keeps_daqps_good_answers(rng):
         checked = solve_qp_checked(H, f, C, lower, upper, sense)
         assert checked.solver == "daqp"
         assert np.array_equal(checked.z, plain.z) and checked.exitflag == plain.exitflag
+
+
+def test_the_interior_point_solve_on_badly_scaled_costs(rng):
+    """Feasible QPs whose cost has entries up to 1e6-1e10 (``mpc``'s relaxed QPs' slack
+    weights reach such sizes): Clarabel on the unscaled cost stopped at its first
+    iteration calling most of them infeasible; on the scaled cost it solves each (the
+    optimality conditions hold), to DAQP's objective where DAQP solves it."""
+    pytest.importorskip("clarabel")
+    from torquemin.methods.qp import solve_qp_interior
+
+    for cond in (1e6, 1e8, 1e10):  # (the fixture's relaxed QP: 4e6)
+        for _ in range(8):
+            _, f, C, lower, upper, sense = random_qp(rng, n=30, rows=80)
+            Q, _ = np.linalg.qr(rng.normal(size=(30, 30)))
+            H = Q @ np.diag(np.logspace(0, np.log10(cond), 30)) @ Q.T
+            H = 0.5 * (H + H.T)
+            lower, upper = 100.0 * lower, 100.0 * upper
+            interior = solve_qp_interior(H, f, C, lower, upper, sense)
+            assert interior.optimal, cond
+            breach, stationarity, complementarity = kkt_residuals(H, f, C, lower, upper,
+                                                                  sense, interior)
+            # (breach in the rows' units: their bounds reach 100 here, and Clarabel's
+            # tolerance is relative, 1e-8)
+            assert breach < 1e-8 * (1.0 + np.abs(np.r_[lower, upper]).max())
+            assert stationarity < 1e-6 and complementarity < 1e-8
+            # where DAQP solves it too, the objectives agree (the minimiser itself is
+            # ill-determined along H's weak directions at these conditions)
+            daqp_sol = solve_qp(H, f, C, lower, upper, sense)
+            if daqp_sol.optimal:
+                def cost(z):
+                    return 0.5 * z @ H @ z + f @ z
+                assert (abs(cost(interior.z) - cost(daqp_sol.z))
+                        <= 1e-6 * abs(cost(daqp_sol.z)))
+
+
+def test_the_checked_solve_returns_no_optimum_where_neither_answer_holds(monkeypatch, rng):
+    """Where DAQP's optimum breaks a row and Clarabel's does too (or Clarabel ends
+    neither solved nor infeasible), the checked solve says "not optimal" (exit flag 0,
+    both solvers' iterations), so that its caller tries its next formulation."""
+    from dataclasses import replace
+
+    import torquemin.methods.qp as qp
+
+    H, f, C, lower, upper, sense = random_qp(rng)
+    good = qp.solve_qp(H, f, C, lower, upper, sense)
+    assert good.optimal
+    broken = replace(good, z=good.z + 1.0)  # breaks rows by far more than CHECK_TOL
+    assert qp.largest_breach(C, lower, upper, broken.z) > 1e-3
+    monkeypatch.setattr(qp, "solve_qp", lambda *args, **kwargs: broken)
+    for second in (replace(broken, solver="clarabel", iterations=7),
+                   replace(good, exitflag=0, solver="clarabel", iterations=7)):
+        monkeypatch.setattr(qp, "solve_qp_interior", lambda *args, s=second: s)
+        sol = qp.solve_qp_checked(H, f, C, lower, upper, sense)
+        assert not sol.optimal and not sol.infeasible
+        assert sol.iterations == broken.iterations + 7
+    # and where Clarabel's answer holds, it is taken
+    monkeypatch.setattr(qp, "solve_qp_interior",
+                        lambda *args: replace(good, solver="clarabel", iterations=7))
+    assert qp.solve_qp_checked(H, f, C, lower, upper, sense).solver == "clarabel"

@@ -42,8 +42,9 @@ PRIMAL_TOL = 1e-10
 INFEASIBLE_FLAG = -1
 #: A multiplier above this (relative to the largest) marks a box row as active.
 ACTIVE_MULTIPLIER = 1e-9
-#: A row of a QP broken by more than this, in its own units (N m on a torque row), in a
-#: solution DAQP calls optimal is not DAQP's round-off: the QP is solved again
+#: A row of a QP broken by more than this (:func:`largest_breach`: in the row's units, N
+#: m on a torque row, or relative to its bound where that exceeds 1) in a solution DAQP
+#: calls optimal is not DAQP's round-off: the QP is solved again
 #: (:func:`solve_qp_checked`). On ``mpc``'s relaxed QPs (up to 400 rows in 170
 #: variables, slack weights 1e4-1e6 times the torque cost's) DAQP has called a solution
 #: optimal that broke a torque row by 0.73 N m, and a feasible QP infeasible.
@@ -69,8 +70,10 @@ def require_clarabel() -> ModuleType:
 @dataclass(frozen=True, slots=True)
 class QPSolution:
     """``z`` the minimiser, ``multipliers`` one per row of ``C`` (sign convention above),
-    ``exitflag`` DAQP's, ``iterations`` its active-set iterations (over every DAQP call
-    the solve made: a warm start that failed, the screening rounds)."""
+    ``exitflag`` DAQP's (or, with ``solver`` "clarabel", :func:`solve_qp_interior`'s),
+    ``iterations`` the solver's iterations (over every call the solve made: a warm start
+    that failed, the screening rounds; DAQP's active-set iterations plus Clarabel's
+    interior-point ones where :func:`solve_qp_checked` asked both)."""
 
     z: np.ndarray
     multipliers: np.ndarray
@@ -248,42 +251,57 @@ def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndar
                      upper: np.ndarray, sense: np.ndarray,
                      warm: np.ndarray | None = None) -> QPSolution:
     """:func:`solve_qp`, its answer checked: where DAQP's optimum breaks one of its own
-    rows by more than :data:`CHECK_TOL`, or DAQP ends neither optimal nor infeasible,
+    rows by more than :data:`CHECK_TOL` (:func:`largest_breach`), or DAQP ends neither
+    optimal nor infeasible,
     the QP is solved again by Clarabel (:func:`solve_qp_interior`), whose answer is
-    returned where it is optimal or infeasible; else DAQP's. DAQP's "infeasible" is
+    returned where it is infeasible or optimal within :data:`CHECK_TOL` of every row;
+    else DAQP's with exit flag 0 (not optimal: the caller's next formulation is tried,
+    as ``mpc``'s scaled slack weights are). DAQP's "infeasible" is
     taken as said: it has called feasible QPs infeasible too, but so has Clarabel
     (tests/test_qp.py), and asking Clarabel each time cost ``mpc`` 60 % more on a
     7-joint robot's first step, where its relaxed QPs are infeasible by the dozen.
-    ``iterations`` counts both solvers'."""
+    ``iterations`` counts both solvers' (DAQP's active-set iterations and Clarabel's
+    interior-point ones)."""
     sol = solve_qp(H, f, C, lower, upper, sense, warm)
     if sol.infeasible or (sol.optimal and largest_breach(C, lower, upper, sol.z) <= CHECK_TOL):
         return sol
     second = solve_qp_interior(H, f, C, lower, upper, sense)
-    if not (second.optimal or second.infeasible):
-        return sol
-    return replace(second, iterations=second.iterations + sol.iterations)
+    iterations = second.iterations + sol.iterations
+    if second.infeasible or (second.optimal
+                             and largest_breach(C, lower, upper, second.z) <= CHECK_TOL):
+        return replace(second, iterations=iterations)
+    # neither answer holds: not optimal (a caller tries its next formulation)
+    return replace(sol, exitflag=0, iterations=iterations)
 
 
 def largest_breach(C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                    z: np.ndarray) -> float:
-    """The most ``z`` breaks a row ``lower <= C z <= upper`` by, in the row's units (0
-    where it keeps them all)."""
+    """The most ``z`` breaks a row ``lower <= C z <= upper`` by, each breach over the
+    magnitude of the bound it breaks where that exceeds 1 (so in the row's units on a
+    row with bounds within +-1, relative beyond: an interior point's accuracy is
+    relative); 0 where it keeps them all."""
     if C.shape[0] == 0:
         return 0.0
     value = C @ z
-    return max(float(np.max(np.maximum(value - upper, lower - value))), 0.0)
+    over = (value - upper) / np.maximum(np.abs(upper), 1.0)
+    under = (lower - value) / np.maximum(np.abs(lower), 1.0)
+    return max(float(np.max(np.maximum(over, under))), 0.0)
 
 
 def solve_qp_interior(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
                       upper: np.ndarray, sense: np.ndarray) -> QPSolution:
     """The QP of :func:`solve_qp` solved by Clarabel's interior-point method (its default
-    tolerances, relative 1e-8): ``exitflag`` 1 where Clarabel reports it solved,
-    :data:`INFEASIBLE_FLAG` where it proves the rows infeasible, else 0. The multipliers
-    keep the convention above and are zero on every row whose multiplier is below its
-    distance to the bound or :data:`ACTIVE_MULTIPLIER` of the largest, so that they mark
-    an active set, as DAQP's do, for a later warm start. A
+    tolerances, relative 1e-8, on the cost scaled to a largest entry of 1):
+    ``exitflag`` 1 where Clarabel reports it solved, :data:`INFEASIBLE_FLAG` where it
+    reports the rows infeasible (its word, within its tolerances), else 0. The
+    multipliers keep the convention above and are zero on every row whose multiplier is
+    below its distance to the bound or :data:`ACTIVE_MULTIPLIER` of the largest. They
+    are no warm start for DAQP: on a degenerate QP they mark more rows than can be
+    independent (149 for 150 variables and 9 equality rows on the fixture of
+    tests/test_qp.py), and DAQP warm-started from them has called optimal a point that
+    broke a row by 0.03 (``mpc`` keeps no warm start from them). A
     bound of magnitude :data:`NO_BOUND` or more is none. Milliseconds where DAQP takes
-    tenths of one (47 ms on a relaxed ``mpc`` QP of 363 rows in 150 variables):
+    tenths of one (47-66 ms on a relaxed ``mpc`` QP of 363 rows in 150 variables):
     :func:`solve_qp_checked`'s second opinion, not a first choice."""
     clarabel = require_clarabel()
     from scipy import sparse
@@ -298,9 +316,15 @@ def solve_qp_interior(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
              clarabel.NonnegativeConeT(int(above.sum() + below.sum()))]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    result = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(H)), f, A, b, cones,
+    # the cost divided by its largest entry (the minimiser is the same, the multipliers
+    # scale with it): unscaled, Clarabel 0.11 stopped at its first iteration calling
+    # feasible QPs infeasible where H's entries or f's reach 1e8-1e9 (39 of 40 random
+    # QPs of 30 variables with H's eigenvalues 1 to 1e8), as mpc's relaxed QPs' do
+    k = max(float(np.max(np.abs(H), initial=0.0)), float(np.max(np.abs(f), initial=0.0)),
+            1.0)
+    result = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(H / k)), f / k, A, b, cones,
                                     settings).solve()
-    z, dual = np.asarray(result.x, dtype=float), np.asarray(result.z, dtype=float)
+    z, dual = np.asarray(result.x, dtype=float), k * np.asarray(result.z, dtype=float)
     gap = np.asarray(result.s, dtype=float)
     # Clarabel's stationarity is H z + f + A^T y = 0, y >= 0 on the inequality cone, and
     # y s -> 0 with the slack s = b - A z: a row is taken as active where y > s and y is

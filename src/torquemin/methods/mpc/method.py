@@ -443,7 +443,9 @@ class MPC(Method):
                 return None
             sol, hqp = solved, built
             warm = sol.qp.multipliers if sol.status != Status.INFEASIBLE_RELAXED else None
-            if sol.status == Status.INFEASIBLE_RELAXED:
+            if sol.status == Status.INFEASIBLE_RELAXED and sol.qp.solver == "daqp":
+                # (an interior point's multipliers are no active set to start DAQP
+                # from: torquemin.methods.qp.solve_qp_interior)
                 relaxed_warm[sol.relaxed_key] = sol.qp.multipliers
             moved = horizon.moved(times, sol.z, nominal)
             nominal = sol.z.reshape(-1, n)
