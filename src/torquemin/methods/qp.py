@@ -256,10 +256,10 @@ def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndar
     the QP is solved again by Clarabel (:func:`solve_qp_interior`), whose answer is
     returned where it is infeasible or optimal within :data:`CHECK_TOL` of every row;
     else DAQP's with exit flag 0 (not optimal: the caller's next formulation is tried,
-    as ``mpc``'s scaled slack weights are). DAQP's "infeasible" is
-    taken as said: it has called feasible QPs infeasible too, but so has Clarabel
-    (tests/test_qp.py), and asking Clarabel each time cost ``mpc`` 60 % more on a
-    7-joint robot's first step, where its relaxed QPs are infeasible by the dozen.
+    as ``mpc``'s scaled slack weights are). DAQP's "infeasible" is taken as said: it has
+    called feasible QPs infeasible too (tests/test_qp.py), but asking Clarabel each time
+    cost ``mpc`` 60 % more on a 7-joint robot's first step, where its relaxed QPs are
+    infeasible by the dozen.
     ``iterations`` counts both solvers' (DAQP's active-set iterations and Clarabel's
     interior-point ones)."""
     sol = solve_qp(H, f, C, lower, upper, sense, warm)
