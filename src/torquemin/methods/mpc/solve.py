@@ -318,7 +318,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
         return None
     if not sol2.optimal:
         raise NumericalBreakdown(f"the mpc horizon QP failed (DAQP exit flag "
-                                 f"{sol.exitflag}, relaxed {sol2.exitflag})")
+                                 f"{sol.exitflag}; relaxed, {sol2.solver} exit flag "
+                                 f"{sol2.exitflag})")
     z = np.zeros(total + nl)
     z[cols] = columns.slacks(sol2.z, size)
     return HorizonSolution(z=z[:size],
