@@ -86,6 +86,18 @@ def matvec(A, x):
 
 
 @njit(cache=True)
+def affine(A, x, c):
+    """``A x + c`` in one new array (each row's sum in column order, then ``+ c``)."""
+    out = np.empty(A.shape[0])
+    for i in range(A.shape[0]):
+        v = 0.0
+        for j in range(A.shape[1]):
+            v += A[i, j] * x[j]
+        out[i] = v + c[i]
+    return out
+
+
+@njit(cache=True)
 def tmatvec(A, x):
     """``A^T x``."""
     return matvec(A.T, x)
@@ -274,6 +286,23 @@ def task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd):
 
 
 @njit(cache=True)
+def preview_rows(J, h, x, qd, Jp, start, disp, s, v, a, a_preview, kp, kd, horizon):
+    """The 2m task rows of MBP's preview QP for the line reference: :func:`task_rhs`,
+    then ``disp d2s/dt2(t + T) - (J_+ - J) qd / T`` (``a_preview`` that ``d2s/dt2``,
+    ``horizon`` = T [s])."""
+    m = J.shape[0]
+    n = J.shape[1]
+    b = np.empty(2 * m)
+    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
+    for i in range(m):
+        dJqd = 0.0
+        for k in range(n):
+            dJqd += (Jp[i, k] - J[i, k]) * qd[k]
+        b[m + i] = disp[i] * a_preview - dJqd / horizon
+    return b
+
+
+@njit(cache=True)
 def torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt):
     """:func:`torquemin.methods.linalg.min_torque_deviation`: ``min 0.5 (tau -
     tau_ref)^T W (tau - tau_ref)``, ``tau = M qdd + n``, ``J qdd = b``, through a
@@ -305,13 +334,7 @@ def torque_deviation(M, nvec, J, b, tau_ref, weight_sqrt):
             acc += Y[k, i] * lam[i]
         qdd[k] = acc / (weight_sqrt[k] * weight_sqrt[k]) - (nvec[k] - tau_ref[k])
     chol_solve_into(L, qdd)
-    tau = np.empty(n)
-    for r in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc += M[r, k] * qdd[k]
-        tau[r] = acc + nvec[r]
-    return qdd, tau, status
+    return qdd, affine(M, qdd, nvec), status
 
 
 @njit(cache=True)
@@ -319,15 +342,8 @@ def one_sample(M, S, g, qd, J, h, x, start, disp, s, v, a, kp, kd, mid, weight_s
                damping):
     """MTN, MTND and MTNB: :func:`one_sample_nonlinear` with the nonlinear torque ``S qd
     + g`` [N m]. Returns ``(qdd, tau, status)``."""
-    n = M.shape[0]
-    nvec = np.empty(n)
-    for r in range(n):
-        sq = 0.0
-        for k in range(n):
-            sq += S[r, k] * qd[k]
-        nvec[r] = sq + g[r]
-    return one_sample_nonlinear(M, nvec, qd, J, h, x, start, disp, s, v, a, kp, kd, mid,
-                                weight_sqrt, damping)
+    return one_sample_nonlinear(M, affine(S, qd, g), qd, J, h, x, start, disp, s, v, a, kp,
+                                kd, mid, weight_sqrt, damping)
 
 
 @njit(cache=True)
@@ -455,12 +471,7 @@ def planar_preview(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, sta
     (:func:`planar_model`) and the task rows for the line reference computed here."""
     Mp, Sp, gp, Jp, hp, xp = planar_model(q + qd * horizon, qd, K, inertia, lengths, mu,
                                           gx, gy)
-    m = J.shape[0]
-    b = np.empty(2 * m)
-    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    dJqd = matvec(Jp - J, qd)
-    for i in range(m):
-        b[m + i] = disp[i] * a_preview - dJqd[i] / horizon
+    b = preview_rows(J, h, x, qd, Jp, start, disp, s, v, a, a_preview, kp, kd, horizon)
     return preview_solve(M, S, g, J, qd, Mp, Sp, gp, Jp, b, horizon, wk, wp, damping)
 
 
@@ -487,11 +498,7 @@ def planar_preview_qp(q, qd, M, S, g, J, h, x, K, inertia, lengths, mu, gx, gy, 
     A[:m, :n] = J
     A[m:, :n] = Jp - J
     A[m:, n:] = Jp
-    b = np.empty(2 * m)
-    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    dJqd = matvec(Jp - J, qd)
-    for i in range(m):
-        b[m + i] = disp[i] * a_preview - dJqd[i] / T
+    b = preview_rows(J, h, x, qd, Jp, start, disp, s, v, a, a_preview, kp, kd, T)
     return F, e, A, b, q_plus, Mp, Sp, gp, Jp, hp, xp
 
 

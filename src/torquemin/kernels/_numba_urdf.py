@@ -24,8 +24,8 @@ from numba import njit
 
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
-                                      matvec, mm, one_sample_nonlinear, preview_solve,
-                                      spd_inverse_checked, task_rhs, tmatvec)
+                                      matvec, mm, one_sample_nonlinear, preview_rows,
+                                      preview_solve, spd_inverse_checked, tmatvec)
 from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
@@ -483,13 +483,7 @@ def control_preview(Mu, nle, J6, dJ6, p, R, Mu_p, C_p, g_p, J6_p, p_p, qd, m, li
     Mp = _symmetric(Mu_p)
     Jp = frame_jacobian(J6_p, p_p, m)
     start, disp, kp, kd, _, _ = _unpack_line(line, n, m)
-    b = np.empty(2 * m)
-    b[:m] = task_rhs(J, h, x, qd, start, disp, s, v, a, kp, kd)
-    for i in range(m):
-        dJqd = 0.0
-        for k in range(n):
-            dJqd += (Jp[i, k] - J[i, k]) * qd[k]
-        b[m + i] = disp[i] * a_preview - dJqd / horizon
+    b = preview_rows(J, h, x, qd, Jp, start, disp, s, v, a, a_preview, kp, kd, horizon)
     qdd, tau, tau_future, status = preview_solve(M, np.zeros((n, n)), nle, J, qd, Mp, C_p,
                                                  g_p, Jp, b, horizon, wk, wp, damping)
     out[:n] = qdd

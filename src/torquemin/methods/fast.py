@@ -81,12 +81,11 @@ class FastContext:
         self.packed_arm = np.concatenate([K.ravel(), inertia, lengths, mu, [gx, gy]])
         # a bang-bang line's timing scalars are computed inside those kernels
         self.timed_in_kernel = timed_in_kernels(problem.trajectory)
-        nb = kernels.compiled()
-        timing = nb.LINE_BANG_BANG if self.timed_in_kernel else nb.LINE_GIVEN
         self.packed_line = np.concatenate([self.start, self.displacement, self.kp.ravel(),
                                            self.kd.ravel(), self.mid, self.weight_sqrt,
                                            self.lower, self.upper,
-                                           [problem.trajectory.duration, timing]])
+                                           [problem.trajectory.duration,
+                                            timing_code(problem.trajectory)]])
 
     def scalars(self, t: float, horizon: float) -> tuple[float, float, float, float]:
         """:func:`preview_scalars` of the problem's line."""
@@ -317,8 +316,7 @@ def bounded_constants(problem: Problem, params: Any, settings: np.ndarray) -> np
                          (nb.BC_VELOCITY_FRACTION, p.velocity_fraction),
                          (nb.BC_POSITION_MARGIN, p.position_margin),
                          (nb.BC_JOINTS, float(joints.size)), (nb.BC_SAMPLES, float(N)),
-                         (nb.BC_LINE_TIMING, nb.LINE_BANG_BANG
-                          if timed_in_kernels(problem.trajectory) else nb.LINE_GIVEN)):
+                         (nb.BC_LINE_TIMING, timing_code(problem.trajectory))):
         head[index] = value
     return np.concatenate([head, _contiguous(robot.torque_lower),
                            _contiguous(robot.torque_upper), _contiguous(robot.q0),
@@ -347,6 +345,13 @@ def timed_in_kernels(trajectory: Any) -> bool:
     (:func:`torquemin.kernels._numba.bang_bang_scalars`): a plain
     :class:`~torquemin.core.trajectories.BangBangLine` (its own ``timing``)."""
     return type(trajectory) is BangBangLine and is_plain_line(trajectory)
+
+
+def timing_code(trajectory: Any) -> float:
+    """How a packed line tells the kernels its timing: ``LINE_BANG_BANG`` where they
+    compute it (:func:`timed_in_kernels`), else ``LINE_GIVEN`` (the scalars passed)."""
+    nb = kernels.compiled()
+    return nb.LINE_BANG_BANG if timed_in_kernels(trajectory) else nb.LINE_GIVEN
 
 
 def line_now_function(trajectory: Line, horizon: float,

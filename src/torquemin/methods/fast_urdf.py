@@ -37,7 +37,7 @@ from torquemin.core.trajectories import is_plain_line
 from torquemin.methods.base import ControlFunction, StepFunction
 from torquemin.methods.fast import (bounded_constants, bounded_step, given_scalars,
                                     kernel_status, line_now_function, line_scalars, no_slack,
-                                    timed_in_kernels)
+                                    timed_in_kernels, timing_code)
 from torquemin.methods.qp import PRIMAL_TOL
 
 
@@ -135,13 +135,12 @@ class LineContext:
         weight_sqrt = 1.0 / (robot.torque_upper - robot.torque_lower)
         f = lambda a: np.ascontiguousarray(a, dtype=float).ravel()  # noqa: E731
         # a bang-bang line's timing scalars are computed inside the kernels
-        nb = kernels.compiled()
         self.timed_in_kernel = timed_in_kernels(problem.trajectory)
-        timing = nb.LINE_BANG_BANG if self.timed_in_kernel else nb.LINE_GIVEN
         self.line = np.concatenate([f(problem.trajectory.start),
                                     f(problem.trajectory.displacement), f(problem.kp),
                                     f(problem.kd), f(mid), f(weight_sqrt),
-                                    [problem.trajectory.duration, timing]])
+                                    [problem.trajectory.duration,
+                                     timing_code(problem.trajectory)]])
         self.model_views = robot.model_views
         m, n = self.m, self.n
         self.start, self.displacement = self.line[:m], self.line[m:2 * m]
