@@ -252,14 +252,13 @@ def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndar
                      warm: np.ndarray | None = None) -> QPSolution:
     """:func:`solve_qp`, its answer checked: where DAQP's optimum breaks one of its own
     rows by more than :data:`CHECK_TOL` (:func:`largest_breach`), or DAQP ends neither
-    optimal nor infeasible,
-    the QP is solved again by Clarabel (:func:`solve_qp_interior`), whose answer is
-    returned where it is infeasible or optimal within :data:`CHECK_TOL` of every row;
-    else DAQP's with exit flag 0 (not optimal: the caller's next formulation is tried,
-    as ``mpc``'s scaled slack weights are). DAQP's "infeasible" is taken as said: it has
-    called feasible QPs infeasible too (tests/test_qp.py), but asking Clarabel each time
-    cost ``mpc`` 60 % more on a 7-joint robot's first step, where its relaxed QPs are
-    infeasible by the dozen.
+    optimal nor infeasible, the QP is solved again by Clarabel
+    (:func:`solve_qp_interior`), whose answer is returned where it is infeasible or
+    optimal within :data:`CHECK_TOL` of every row; else DAQP's with exit flag 0 (not
+    optimal: the caller's next formulation is tried, as ``mpc``'s scaled slack weights
+    are). DAQP's "infeasible" is taken as said: it has called feasible QPs infeasible
+    too (tests/test_qp.py), but asking Clarabel each time cost ``mpc`` 60 % more on a
+    7-joint robot's first step, where its relaxed QPs are infeasible by the dozen.
     ``iterations`` counts both solvers' (DAQP's active-set iterations and Clarabel's
     interior-point ones)."""
     sol = solve_qp(H, f, C, lower, upper, sense, warm)
@@ -299,8 +298,8 @@ def solve_qp_interior(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
     are no warm start for DAQP: on a degenerate QP they mark more rows than can be
     independent (149 for 150 variables and 9 equality rows on the fixture of
     tests/test_qp.py), and DAQP warm-started from them has called optimal a point that
-    broke a row by 0.03 (``mpc`` keeps no warm start from them). A
-    bound of magnitude :data:`NO_BOUND` or more is none. Milliseconds where DAQP takes
+    broke a row by 0.03 (``mpc`` keeps no warm start from them). A bound of magnitude
+    :data:`NO_BOUND` or more is none. Milliseconds where DAQP takes
     tenths of one (47-66 ms on a relaxed ``mpc`` QP of 363 rows in 150 variables):
     :func:`solve_qp_checked`'s second opinion, not a first choice."""
     clarabel = require_clarabel()

@@ -25,7 +25,7 @@ from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, SCREEN_BAND, Horizon
                                          RelaxedWarm, into_the_box, solve_horizon)
 from torquemin.methods.mtn import MTND
 from torquemin.methods.qp import (ACTIVE, EQUALITY, LOWER, OPTIMAL_FLAGS, PRIMAL_TOL,
-                                  require_clarabel, require_daqp)
+                                  require_clarabel)
 
 #: The least acceleration term of a cold start's relaxed QPs (dimensionless, as
 #: ``MPC.Params.acceleration_weight``: a share of the torque cost's mean curvature; the
@@ -265,8 +265,7 @@ class MPC(Method):
 
     def reference_step(self, problem: Problem, snap: Snapshot, t: float) -> Step:
         """One step: the horizon QP (package docstring), numpy and DAQP."""
-        require_daqp()
-        require_clarabel()
+        require_clarabel()  # (DAQP's absence is said at the first QP: solve_qp)
         return self._step(NumpyHorizon(problem, self.params, self._spacing(problem, t)),
                           problem, snap, t)
 
@@ -286,8 +285,7 @@ class MPC(Method):
         robot's own ``snapshot`` but on a planar arm following a plain line), the same
         QP as :func:`horizon_qp`, solved by the same :func:`solve_horizon`; without
         them ``None``."""
-        require_daqp()
-        require_clarabel()
+        require_clarabel()  # (DAQP's absence is said at the first QP: solve_qp)
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None

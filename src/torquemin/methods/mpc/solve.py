@@ -302,10 +302,7 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                     H, hqp.f, A, lower, upper, hqp.sense[keep],
                     scale * weights[cols[size:] - size])
                 key = (kept, rest_soft, C3.shape)
-                # DAQP's optimum checked against its rows: on seed 20261230's motion
-                # 106, of 2,179 relaxed QPs DAQP called 17 optimal that broke a row (a
-                # torque by up to 0.73 N m, the applied one by 5.4e-5 N m); Clarabel
-                # solved all 17
+                # DAQP's optimum checked against its rows (package docstring)
                 sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3,
                                         (relaxed_warm or {}).get(key))
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
