@@ -17,6 +17,12 @@ pytest.importorskip("pinocchio")
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="needs numba")
 
 
+def assert_same_step(got, want):
+    for field in ("qdd", "tau", "tau_future"):
+        a, b = getattr(got, field), getattr(want, field)
+        assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
+
+
 @pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
 def test_compiled_step_equals_reference(scenario, rng):
     problem = tm.load_scenario(scenario).problem()
@@ -37,9 +43,38 @@ def test_compiled_step_equals_reference(scenario, rng):
             want = ref.step(problem, robot.snapshot(q, qd), t)
         assert got.status == want.status
         statuses.add(got.status)
-        for field in ("qdd", "tau", "tau_future"):
-            a, b = getattr(got, field), getattr(want, field)
-            assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
+        assert_same_step(got, want)
+        np.testing.assert_allclose(fast._warm[1], got.tau)
+    assert Status.BOUND_ACTIVE in statuses or Status.INFEASIBLE_RELAXED in statuses
+
+
+@pytest.mark.parametrize("scenario", ["panda_line", "ur5_line", "xarm7_line"])
+def test_compiled_control_equals_reference(scenario, rng):
+    """The whole control step (:func:`fast_urdf.ptr_control`: no snapshot, the model at
+    the state from ``computeAllTerms``, the line in the kernel) against the reference
+    step from the snapshot, on random states with and without warm starts; it returns
+    the task position at the state."""
+    problem = tm.load_scenario(scenario).problem()
+    robot = problem.robot
+    statuses = set()
+    for i in range(30):
+        q = robot.q0 + 0.3 * rng.standard_normal(robot.n_joints)
+        qd = rng.standard_normal(robot.n_joints)
+        t = [0.0, 0.2 + 0.01 * i, problem.trajectory.duration + 0.1][i % 3]
+        fast, ref = PTR(), PTR()
+        if i % 2:
+            tau = rng.uniform(robot.torque_lower, robot.torque_upper) * (0.3 if i % 4 else 1.5)
+            fast._warm = ref._warm = (t - problem.dt, tau)
+        control = fast.control_function(problem)
+        assert control.__qualname__.startswith("ptr_control")
+        got, x = control(q, qd, t)
+        with kernels.reference_path():
+            snap = robot.snapshot(q, qd)
+            want = ref.step(problem, snap, t)
+        np.testing.assert_allclose(x, snap.x, atol=1e-12)
+        assert got.status == want.status
+        statuses.add(got.status)
+        assert_same_step(got, want)
         np.testing.assert_allclose(fast._warm[1], got.tau)
     assert Status.BOUND_ACTIVE in statuses or Status.INFEASIBLE_RELAXED in statuses
 
@@ -52,28 +87,33 @@ def test_pose_task_keeps_the_reference():
     assert PTR().compiled_step(problem) is None
 
 
-def test_panda_line_closed_loop_compiled_equals_reference():
-    """0.15 s of ``panda_line`` in closed loop: the compiled PTR (with the compiled
-    snapshot) against the plain reference, positions to 1e-9 rad and velocities to
-    1e-9 of their largest."""
+@pytest.mark.parametrize("path", ["step", "control"])
+def test_panda_line_closed_loop_compiled_equals_reference(path):
+    """0.15 s of ``panda_line`` in closed loop: the compiled PTR (its step with the
+    compiled snapshot, or its whole control step) against the plain reference,
+    positions to 1e-9 rad and velocities to 1e-9 of their largest."""
     problem = tm.load_scenario("panda_line").problem()
     steps = 150
 
-    def loop():
+    def loop(fused):
         method, robot = PTR(), problem.robot
+        control = method.control_function(problem) if fused else None
+        assert fused == (control is not None)
         q, qd = robot.q0.copy(), np.zeros(robot.n_joints)
         out = []
         for k in range(steps):
-            snap = robot.snapshot(q, qd)
-            step = method.step(problem, snap, k * problem.dt)
+            if control is not None:
+                step = control(q, qd, k * problem.dt)[0]
+            else:
+                step = method.step(problem, robot.snapshot(q, qd), k * problem.dt)
             qd = qd + problem.dt * step.qdd
             q = q + problem.dt * qd
             out.append(np.concatenate([q, qd, step.tau]))
         return np.array(out)
 
-    got = loop()
+    got = loop(path == "control")
     with kernels.reference_path():
-        want = loop()
+        want = loop(False)
     n = problem.robot.n_joints
     assert np.abs(got[:, :n] - want[:, :n]).max() <= 1e-9
     speed = max(1.0, np.abs(want[:, n:2 * n]).max())

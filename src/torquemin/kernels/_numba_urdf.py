@@ -1,6 +1,7 @@
 """Compiled (numba) kernels for URDF robots (Pinocchio): the frame terms of a snapshot
 from the arrays Pinocchio leaves in its ``Data`` (:func:`snapshot_terms`), the exact PTR
-step for ``n - m > 1`` (:func:`ptr_step`) and the whole control steps of MTN, MTND, MTNB
+step for ``n - m > 1`` (:func:`ptr_step`, and :func:`control_ptr` around it for a line)
+and the whole control steps of MTN, MTND, MTNB
 (:func:`control_one_sample_nle`), MBP, MBPD (:func:`control_preview`) and MBPB, MBPBD,
 MBPBR (:func:`control_bounded_preview`). Imported through :func:`torquemin.kernels.compiled_urdf`
 only. Each computes what the numpy reference code computes (the tests compare them).
@@ -22,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from torquemin.kernels._active_set import active_set_newton as active_set_newton_loops
+from torquemin.kernels._active_set import householder_qr
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
                                       matvec, mm, one_sample_nonlinear, preview_rows,
@@ -91,6 +94,33 @@ def frame_jacobian_derivative(J6, dJ6, p, v, m):
 def frame_jacobian_derivative_into(J6, dJ6, p, v, out):
     """:func:`frame_jacobian_derivative` written into ``out`` (m, n)."""
     out[:, :] = frame_jacobian_derivative(J6, dJ6, p, v, out.shape[0])
+
+
+@njit(cache=True)
+def joint_jacobian_derivatives_into(J6, support, dJb):
+    """``dJb[a]`` (6, n): the world joint Jacobian's time derivative along the unit
+    velocity ``e_a``, from the Jacobian ``J6`` alone, for a robot whose joints all have
+    one degree of freedom: column ``j`` is the spatial cross product ``J_a x J_j``
+    where joint ``a`` supports joint ``j`` (``support[a, j]`` nonzero), else zero; what
+    Pinocchio's ``data.dJ`` is after ``computeCoriolisMatrix(q, e_a)`` (``ov_j x J_j``,
+    tests/test_ptr_urdf_kernel.py compares them)."""
+    n = J6.shape[1]
+    for a in range(n):
+        vx, vy, vz, wx, wy, wz = J6[0, a], J6[1, a], J6[2, a], J6[3, a], J6[4, a], J6[5, a]
+        for j in range(n):
+            if support[a, j] == 0.0:
+                for r in range(6):
+                    dJb[a, r, j] = 0.0
+                continue
+            ux, uy, uz, ox, oy, oz = (J6[0, j], J6[1, j], J6[2, j], J6[3, j], J6[4, j],
+                                      J6[5, j])
+            # [v; w] x [u; o] = [w x u + v x o; w x o]
+            dJb[a, 0, j] = (wy * uz - wz * uy) + (vy * oz - vz * oy)
+            dJb[a, 1, j] = (wz * ux - wx * uz) + (vz * ox - vx * oz)
+            dJb[a, 2, j] = (wx * uy - wy * ux) + (vx * oy - vy * ox)
+            dJb[a, 3, j] = wy * oz - wz * oy
+            dJb[a, 4, j] = wz * ox - wx * oz
+            dJb[a, 5, j] = wx * oy - wy * ox
 
 
 @njit(cache=True)
@@ -203,7 +233,11 @@ def knot_terms(Mu, dtau_dq, dtau_dv, tau_in, J6, p, R, dynamics, M, dq, dqd, tau
 # and the velocity-linear factors for the unit velocities e_a: S(q_+, e_a) and
 # dJ6(q_+, e_a)). S(q_+, v) and Jdot(q_+, v) are linear in v, so these n evaluations
 # give the quadratic form of any velocity (the reference evaluates them at the k + 1
-# velocities it needs instead).
+# velocities it needs instead). The linear algebra is loops with no LAPACK call where
+# the matrices have their usual rank: the minimum-norm solution and null space from a
+# Householder QR (min_norm_and_null_space) and the active-set Newton method of
+# torquemin.kernels._active_set, each handing a rank-deficient case to the
+# reference's SVD-based code.
 #
 # ``mode``: -1: no warm start: return with ``out[3 n + 1] = 1`` after the set-up; 0:
 # start from the warm torque if its projection onto the task set lies in
@@ -257,12 +291,64 @@ def least_violation(address, settings, tau_p, N, lower, upper):
 
 
 @njit(cache=True)
-def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
+def min_norm_and_null_space(E, r):
+    """The minimum-norm solution ``tau_p`` of ``E tau = r`` and an orthonormal basis
+    ``N`` (n, k) of ``E``'s null space, for the (m, n) ``E`` of the PTR set-up
+    (:func:`torquemin.methods.ptr.ptr_problem`, which takes both from one SVD). Here
+    from a Householder QR of ``E^T``: the same ``tau_p`` to round-off and a basis of
+    the same space (the step does not depend on which orthonormal basis). Where
+    ``R``'s diagonal comes within a factor 1e3 of the SVD's rank tolerance, the SVD
+    decides the rank as in the reference."""
+    m, n = E.shape
+    ET = np.ascontiguousarray(E.T)
+    Q = np.empty((n, n))
+    R = np.empty((n, m))
+    householder_qr(ET, n, m, Q, R)
+    frob = np.sqrt((E * E).sum())
+    tol = max(m, n) * 2.220446049250313e-16 * frob
+    full_rank = True
+    for i in range(m):
+        if not abs(R[i, i]) > 1e3 * tol:
+            full_rank = False
+    if full_rank:
+        # E = R^T Q1^T: tau_p = Q1 R^-T r
+        y = np.empty(m)
+        for i in range(m):
+            v = r[i]
+            for j in range(i):
+                v -= R[j, i] * y[j]
+            y[i] = v / R[i, i]
+        tau_p = np.zeros(n)
+        for j in range(n):
+            for i in range(m):
+                tau_p[j] += Q[j, i] * y[i]
+        return tau_p, Q[:, m:].copy()
+    U, sv, Vt = np.linalg.svd(np.ascontiguousarray(E), full_matrices=True)
+    tol = max(m, n) * 2.220446049250313e-16 * sv.max()
+    rank = 0
+    for i in range(sv.size):
+        if sv[i] > tol:
+            rank += 1
+    tau_p = np.zeros(n)
+    for i in range(rank):
+        c = 0.0
+        for a in range(m):
+            c += U[a, i] * r[a]
+        c /= sv[i]
+        for j in range(n):
+            tau_p[j] += Vt[i, j] * c
+    return tau_p, Vt[rank:].T.copy()
+
+
+@njit(cache=True)
+def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, support, dt, x_d, xd_d, xdd_next, kp,
              velocity_feedback, lower, upper, tau_warm, mode, z_in, address, lp_settings,
              out):
     """The exact PTR step for ``n - m > 1`` (see the block comment above). ``M1u``:
     ``data.M`` at ``q_+`` (upper triangle); ``Sb`` (n, n, n), ``dJb`` (n, 6, n): the
-    Coriolis matrix and ``data.dJ`` at ``(q_+, e_a)``; ``x_d``, ``xd_d`` [m, m/s] at
+    Coriolis matrix and ``data.dJ`` at ``(q_+, e_a)``, or with a (n, n) ``support``
+    (one degree of freedom per joint) ``dJb`` is filled here from ``J6``
+    (:func:`joint_jacobian_derivatives_into`); ``x_d``, ``xd_d`` [m, m/s] at
     ``t + dt``, ``xdd_next`` [m/s^2]; ``kp`` (m, m) [1/s]. With ``address`` (DAQP's C
     function, else 0) the least-violation LP is solved here (:func:`least_violation`,
     ``lp_settings``) and the step goes on from its point; ``need_lp`` is then set only
@@ -270,6 +356,8 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
     n = qd.size
     m = x_d.size
     out[3 * n + 1] = 0.0
+    if support.shape[0] > 0:  # dJb from J6 here, not copied from Pinocchio
+        joint_jacobian_derivatives_into(J6, support, dJb)
     L, ok = cholesky(M)
     M1 = _symmetric(M1u)
     L1, ok1 = cholesky(M1)
@@ -288,22 +376,8 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
     Y = chol_solve_mat(L, J1.T.copy())  # M^-1 J1^T
     E = dt * Y.T  # (m, n)
     r = target - matvec(J1, qd) + matvec(E, nvec)
-    U, sv, Vt = np.linalg.svd(np.ascontiguousarray(E), full_matrices=True)
-    tol = max(m, n) * 2.220446049250313e-16 * sv.max()
-    rank = 0
-    for i in range(sv.size):
-        if sv[i] > tol:
-            rank += 1
-    k = n - rank
-    tau_p = np.zeros(n)
-    for i in range(rank):
-        c = 0.0
-        for a in range(m):
-            c += U[a, i] * r[a]
-        c /= sv[i]
-        for j in range(n):
-            tau_p[j] += Vt[i, j] * c
-    N = Vt[rank:].T.copy()  # (n, k)
+    tau_p, N = min_norm_and_null_space(E, r)
+    k = N.shape[1]
     out[3 * n + 2] = k
     out[3 * n + 3:4 * n + 3] = tau_p
     for i in range(n):
@@ -386,7 +460,9 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
         e_scale = (np.sqrt(dot(e0, e0)) + np.sqrt((E1 * E1).sum())
                    + np.sqrt((E2 * E2).sum()))
         f_floor = 0.5 * (64 * 2.220446049250313e-16 * e_scale) ** 2 + 1e-300
-        u, converged = active_set_newton(e0, E1, E2, C, d, u, f_floor, 100)
+        u, converged, fallback = active_set_newton_loops(e0, E1, E2, C, d, u, f_floor, 100)
+        if fallback:  # a working set dependent to round-off: the reference decides
+            u, converged = active_set_newton(e0, E1, E2, C, d, u, f_floor, 100)
         tau = tau_p + matvec(N, z0 + scale * u)
         active = False
         for i in range(n):
@@ -410,6 +486,27 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, dt, x_d, xd_d, xdd_next, kp,
     out[n:2 * n] = tau
     out[2 * n:3 * n] = mid + e * span
     out[3 * n] = status
+
+
+@njit(cache=True)
+def control_ptr(Mu, nle, qd, M1u, g1, J6, p, Sb, dJb, support, dt, m, line, t, s, v, a,
+                velocity_feedback, lower, upper, tau_warm, mode, z_in, address, lp_settings,
+                out):
+    """The exact PTR's whole control step for a line reference: :func:`ptr_step` with
+    the model at the state from ``computeAllTerms``'s arrays (``Mu`` the inertia's upper
+    triangle [kg m^2], ``nle`` = ``S qd + g`` [N m], all the step reads there), the
+    reference at ``t + dt`` [s] from the packed ``line`` (its timing scalars there as
+    :func:`line_timing` gives them) and its gain ``K_P``; the other arguments and
+    ``out`` as :func:`ptr_step`'s."""
+    n = qd.size
+    s, v, a = line_timing(line, _timing_at(n, m), t + dt, s, v, a)
+    start, disp, kp, _, _, _ = _unpack_line(line, n, m)
+    x_d = start + s * disp
+    xd_d = v * disp
+    xdd_next = a * disp
+    ptr_step(qd, _symmetric(Mu), nle, M1u, g1, J6, p, Sb, dJb, support, dt, x_d, xd_d,
+             xdd_next, np.ascontiguousarray(kp), velocity_feedback, lower, upper, tau_warm,
+             mode, z_in, address, lp_settings, out)
 
 
 @njit(cache=True)

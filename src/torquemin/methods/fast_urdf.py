@@ -18,8 +18,11 @@ active-set Newton method. When the warm start leaves the box, the kernel solves 
 least-violation LP with DAQP's C function (the LP of
 :func:`torquemin.methods.ptr.least_violation_daqp`, the same bits); without DAQP's
 binding it runs in Python (:func:`torquemin.methods.ptr.least_violation`) and the kernel
-runs again from its point. The step equals :meth:`torquemin.methods.ptr.PTR.reference_step`
-to round-off (tests/test_ptr_urdf_kernel.py: 1e-9 on random states and in closed loop).
+runs again from its point. On a plain line the whole control step is one such kernel
+(:func:`ptr_control`): the model at the state from ``computeAllTerms`` instead of a
+snapshot, the unit-velocity terms in the robot's second ``Data``. Either equals
+:meth:`torquemin.methods.ptr.PTR.reference_step` to round-off
+(tests/test_ptr_urdf_kernel.py: 1e-9 on random states and in closed loop).
 """
 
 from __future__ import annotations
@@ -63,6 +66,58 @@ def covers_ptr(problem: Problem) -> bool:
 LeastViolation = Callable[[Any, np.ndarray, np.ndarray], tuple[np.ndarray, float]]
 
 
+class _PTRKernel:
+    """What :func:`ptr_step` and :func:`ptr_control` share: the arrays the robot's
+    ``unit_velocity_terms`` fills, the box, the LP's settings, and :meth:`solve`, which
+    runs a kernel (a closure over every argument before ``tau_warm``), solves the
+    least-violation LP in Python where the kernel asks for it, and keeps the method's
+    warm start as the reference does."""
+
+    def __init__(self, method: Any, problem: Problem, least_violation: LeastViolation,
+                 lp_settings: np.ndarray | None) -> None:
+        robot: Any = problem.robot
+        n = self.n = robot.n_joints
+        self.method, self.least_violation = method, least_violation
+        self.dt = float(problem.dt)
+        self.S_unit = np.empty((n, n, n))
+        self.dJ_unit = np.empty((n, 6, n))
+        # with one degree of freedom per joint the kernel forms dJ_unit from J6, and
+        # the robot does not copy Pinocchio's (dJ_copy None)
+        self.support = np.ascontiguousarray(robot.joint_support, dtype=float)
+        self.dJ_copy = None if self.support.size else self.dJ_unit
+        self.lower = np.ascontiguousarray(robot.torque_lower, dtype=float)
+        self.upper = np.ascontiguousarray(robot.torque_upper, dtype=float)
+        self.feedback = bool(method.params.velocity_feedback)
+        self.zeros = np.zeros(n)
+        self.out = np.empty(4 * n + 3 + n * n)
+        binding = kernels.daqp_binding(PRIMAL_TOL) if lp_settings is not None else None
+        self.address = 0 if binding is None else binding.address
+        if lp_settings is None:
+            lp_settings = np.zeros(0)
+            lp_settings.setflags(write=False)  # the type the checked settings have
+        self.lp_settings = lp_settings
+
+    def solve(self, run: Callable[..., None], t: float) -> Step:
+        """The step at ``t`` [s] from ``run(tau_warm, mode, z_in, address,
+        lp_settings, out)``."""
+        n, out, zeros, method = self.n, self.out, self.zeros, self.method
+        warm = method._warm
+        mode = 0 if warm is not None and warm[0] < t else -1
+        run(warm[1] if mode == 0 else zeros, mode, zeros, self.address, self.lp_settings,
+            out)
+        if out[3 * n + 1]:  # the LP's point is needed from Python
+            k = int(out[3 * n + 2])
+            affine = AffineSet(out[3 * n + 3:4 * n + 3].copy(),
+                               out[4 * n + 3:4 * n + 3 + n * k].reshape(n, k).copy())
+            z, scaling = self.least_violation(affine, self.lower, self.upper)
+            run(zeros, 2 if scaling > 1.0 else 1, np.ascontiguousarray(z, dtype=float), 0,
+                self.lp_settings, out)
+        tau = out[n:2 * n].copy()
+        method._warm = (t, tau)
+        return Step(qdd=out[:n].copy(), tau=tau, status=kernel_status(int(out[3 * n])),
+                    tau_future=out[2 * n:3 * n].copy())
+
+
 def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation,
              lp_settings: np.ndarray | None = None) -> StepFunction:
     """The exact PTR step of ``method`` (a :class:`torquemin.methods.ptr.PTR`) on
@@ -73,48 +128,50 @@ def ptr_step(method: Any, problem: Problem, least_violation: LeastViolation,
     gives the start point and the kernel runs again. Keeps ``method._warm`` as the
     reference does."""
     robot: Any = problem.robot
-    n = robot.n_joints
-    dt = float(problem.dt)
-    S_unit = np.empty((n, n, n))
-    dJ_unit = np.empty((n, 6, n))
-    lower = np.ascontiguousarray(robot.torque_lower, dtype=float)
-    upper = np.ascontiguousarray(robot.torque_upper, dtype=float)
+    ptr = _PTRKernel(method, problem, least_violation, lp_settings)
     kp = np.ascontiguousarray(problem.kp, dtype=float)
-    feedback = bool(method.params.velocity_feedback)
-    zeros = np.zeros(n)
-    out = np.empty(4 * n + 3 + n * n)
     kernel = kernels.compiled_urdf().ptr_step
-    unit_terms = robot.unit_velocity_terms
-    binding = kernels.daqp_binding(PRIMAL_TOL) if lp_settings is not None else None
-    address = 0 if binding is None else binding.address
-    if lp_settings is None:
-        lp_settings = np.zeros(0)
-        lp_settings.setflags(write=False)  # the type the checked settings have
+    unit_terms, dt = robot.unit_velocity_terms, ptr.dt
+    S_unit, dJ_unit, lower, upper = ptr.S_unit, ptr.dJ_unit, ptr.lower, ptr.upper
 
     def step(problem: Problem, snap: Snapshot, t: float) -> Step:
         qd = snap.qd
-        M1u, g1, J6, p = unit_terms(snap.q + qd * dt, S_unit, dJ_unit)
+        M1u, g1, J6, p = unit_terms(snap.q + qd * dt, S_unit, ptr.dJ_copy)
         x_d, xd_d, xdd_next = problem.reference(t + dt)
-        nvec = snap.S @ qd + snap.g
-        warm = method._warm
-        mode = 0 if warm is not None and warm[0] < t else -1
-        args = (qd, snap.M, nvec, M1u, g1, J6, p, S_unit, dJ_unit, dt, x_d, xd_d,
-                xdd_next, kp, feedback, lower, upper)
-        kernel(*args, warm[1] if mode == 0 else zeros, mode, zeros, address, lp_settings, out)
-        if out[3 * n + 1]:  # the LP's point is needed from Python
-            k = int(out[3 * n + 2])
-            affine = AffineSet(out[3 * n + 3:4 * n + 3].copy(),
-                               out[4 * n + 3:4 * n + 3 + n * k].reshape(n, k).copy())
-            z, scaling = least_violation(affine, lower, upper)
-            kernel(*args, zeros, 2 if scaling > 1.0 else 1,
-                   np.ascontiguousarray(z, dtype=float), 0, lp_settings, out)
-        status = kernel_status(int(out[3 * n]))
-        tau = out[n:2 * n].copy()
-        method._warm = (t, tau)
-        return Step(qdd=out[:n].copy(), tau=tau, status=status,
-                    tau_future=out[2 * n:3 * n].copy())
+        args = (qd, snap.M, snap.S @ qd + snap.g, M1u, g1, J6, p, S_unit, dJ_unit,
+                ptr.support, dt, x_d, xd_d, xdd_next, kp, ptr.feedback, lower, upper)
+        return ptr.solve(lambda *rest: kernel(*args, *rest), t)
 
     return step
+
+
+def ptr_control(method: Any, ctx: LineContext, least_violation: LeastViolation,
+                lp_settings: np.ndarray | None = None) -> ControlFunction:
+    """:func:`ptr_step` as a whole control step on a plain line: the model at the state
+    from ``computeAllTerms`` (:meth:`nonlinear_views`; the step reads only the inertia
+    and ``S qd + g`` there, so no Coriolis matrix and no snapshot), at ``q_+`` from
+    ``unit_velocity_terms`` on the robot's second ``Data``, and one kernel
+    (:func:`torquemin.kernels._numba_urdf.control_ptr`) that also evaluates the line."""
+    robot: Any = ctx.robot
+    ptr = _PTRKernel(method, ctx.problem, least_violation, lp_settings)
+    kernel = kernels.compiled_urdf().control_ptr
+    state_views, unit_terms = robot.nonlinear_views, robot.unit_velocity_terms
+    n, m, line, dt = ctx.n, ctx.m, ctx.line, ptr.dt
+    S_unit, dJ_unit, lower, upper = ptr.S_unit, ptr.dJ_unit, ptr.lower, ptr.upper
+    given = given_scalars(ctx)
+
+    def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
+        Mu, nle, _, _, p_state, _ = state_views(q, qd)
+        M1u, g1, J6, p = unit_terms(q + qd * dt, S_unit, ptr.dJ_copy, True)
+        s, v, a = given(t + dt)
+        args = (Mu, nle, qd, M1u, g1, J6, p, S_unit, dJ_unit, ptr.support, dt, m, line, t,
+                s, v, a, ptr.feedback, lower, upper)
+        step = ptr.solve(lambda *rest: kernel(*args, *rest), t)
+        return step, p_state[:m].copy()
+
+    return control
 
 
 # ------------------------------------------------------------------ whole control steps

@@ -226,6 +226,12 @@ def solve_generic(ptr: PTRProblem, lower: np.ndarray, upper: np.ndarray,
     return z_start + scale * res.x, bool(res.success)
 
 
+def _lp_settings() -> np.ndarray | None:
+    """DAQP's settings for the least-violation LP inside the URDF kernels
+    (:data:`LP_PROXIMAL_WEIGHT`, :data:`LP_PROXIMAL_ETA`), ``None`` without DAQP."""
+    return kernels.daqp_proximal_settings(PRIMAL_TOL, LP_PROXIMAL_WEIGHT, LP_PROXIMAL_ETA)
+
+
 class PTR(Method):
     """Peak torque reduction: the current torque, inside its box, drives the velocity
     to the value that minimises the limit-weighted torque at the next step.
@@ -260,9 +266,7 @@ class PTR(Method):
         if self.params.solver != "exact":
             return None
         if fast_urdf.covers_ptr(problem):
-            return fast_urdf.ptr_step(self, problem, least_violation,
-                                      kernels.daqp_proximal_settings(
-                                          PRIMAL_TOL, LP_PROXIMAL_WEIGHT, LP_PROXIMAL_ETA))
+            return fast_urdf.ptr_step(self, problem, least_violation, _lp_settings())
         if robot.n_joints - robot.task_dim != 1:
             return None
         ctx = fast.planar_line_context(problem)
@@ -275,8 +279,13 @@ class PTR(Method):
         its kernel."""
         if self.compiled_step(problem) is None:
             return None
+        if fast_urdf.covers_ptr(problem):
+            urdf_ctx = fast_urdf.line_context(problem)
+            if urdf_ctx is None:  # not a plain line: the snapshot and the compiled step
+                return None
+            return fast_urdf.ptr_control(self, urdf_ctx, least_violation, _lp_settings())
         ctx = fast.planar_line_context(problem)
-        if ctx is None:  # a URDF robot: the snapshot and the compiled step
+        if ctx is None:
             return None
         return fast.ptr_control(ctx, self.params.velocity_feedback)
 

@@ -440,6 +440,16 @@ class PinocchioRobot:
             return self.reference_snapshot(q, qd)
         return self.fast_terms(q, qd)
 
+    def _data_and_views(self, second: bool) -> tuple[Any, _DataViews]:
+        """``(data, views)`` of this robot's ``Data``, or with ``second`` of its second
+        one (made at the first use)."""
+        if not second:
+            return self._data, self._views
+        if self._second_views is None:
+            self._second_views = _DataViews(self._model.createData(), self._frame_id,
+                                            self.n_joints, self.task_dim)
+        return self._second_views.data, self._second_views
+
     def model_views(self, q: np.ndarray, qd: np.ndarray,
                     second: bool = False) -> tuple[np.ndarray, ...]:
         """The model at ``(q, qd)`` [rad, rad/s] left in Pinocchio's ``Data`` by four
@@ -453,14 +463,7 @@ class PinocchioRobot:
         first (this method's without it, :meth:`nonlinear_views`') stay valid, so one
         kernel can read the model at two states."""
         pin, model = self._pin, self._model
-        if second:
-            if self._second_views is None:
-                self._second_views = _DataViews(model.createData(), self._frame_id,
-                                                self.n_joints, self.task_dim)
-            views = self._second_views
-            data = views.data
-        else:
-            data, views = self._data, self._views
+        data, views = self._data_and_views(second)
         pin.computeCoriolisMatrix(model, data, q, qd)
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
@@ -603,24 +606,46 @@ class PinocchioRobot:
                                                         pin.LOCAL_WORLD_ALIGNED)[:m]
         return S, Jdot
 
+    @property
+    def joint_support(self) -> np.ndarray:
+        """(n, n) ``support[a, j] = 1`` where joint ``a`` is joint ``j`` or one of its
+        ancestors, for a robot whose joints all have one degree of freedom (then
+        ``data.dJ`` along ``e_a`` is ``J_a x J_j`` on those columns, which a kernel
+        computes from the Jacobian); (0, 0) for other robots."""
+        model = self._model
+        if any(model.joints[i].nv != 1 for i in range(1, model.njoints)):
+            return np.zeros((0, 0))
+        support = np.zeros((model.nv, model.nv))
+        for j in range(1, model.njoints):
+            for a in model.supports[j][1:]:
+                support[model.joints[a].idx_v, model.joints[j].idx_v] = 1.0
+        return support
+
     def unit_velocity_terms(self, q: np.ndarray, S_out: np.ndarray,
-                            dJ_out: np.ndarray) -> tuple[np.ndarray, ...]:
+                            dJ_out: np.ndarray | None, second: bool = False
+                            ) -> tuple[np.ndarray, ...]:
         """The model at ``q`` [rad] for a kernel that needs the velocity quadratics of
         any velocity (the compiled exact PTR): for each unit velocity ``e_a`` the
         Coriolis matrix ``S(q, e_a)`` into ``S_out[a]`` (n, n) [N m s/rad] and the world
         Jacobian's derivative ``dJ6(q, e_a)`` into ``dJ_out[a]`` (6, n) (both linear in
-        the velocity), from one ``computeCoriolisMatrix`` call each; then ``crba``,
+        the velocity; ``dJ_out`` None: not copied, for a kernel that forms it from the
+        Jacobian, :attr:`joint_support`), from one ``computeCoriolisMatrix`` call each;
+        then ``crba``,
         ``computeGeneralizedGravity`` and the frame placement. Returns views into
         Pinocchio's ``Data`` ``(M_upper, g, J6, p)``: the inertia [kg m^2] with its
         upper triangle filled, the gravity torque [N m], the world joint Jacobian (6,
-        n) and the frame origin (3,) [m], valid until the next call on this robot."""
-        pin, model, data, views = self._pin, self._model, self._data, self._views
+        n) and the frame origin (3,) [m], valid until the next call on this robot. With
+        ``second``, in the robot's second ``Data`` (as :meth:`model_views`), so that the
+        views of :meth:`nonlinear_views` stay valid."""
+        pin, model = self._pin, self._model
+        data, views = self._data_and_views(second)
         q = np.asarray(q, dtype=float)
         unit = self._unit_velocities
         for a in range(model.nv):
             pin.computeCoriolisMatrix(model, data, q, unit[a])
             S_out[a] = views.C
-            dJ_out[a] = views.dJ
+            if dJ_out is not None:
+                dJ_out[a] = views.dJ
         pin.updateFramePlacement(model, data, self._frame_id)
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
