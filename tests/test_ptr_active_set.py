@@ -138,3 +138,45 @@ def test_jacobian_derivatives_from_the_jacobian_are_pinocchios(scenario, rng):
         ours = np.empty((n, 6, n))
         form(np.ascontiguousarray(data.J), support, ours)
         assert np.abs(ours - pinocchios).max() <= 1e-12 * max(1.0, np.abs(pinocchios).max())
+
+
+def test_smallest_singular_value_bound(rng):
+    """``1 / ||R^-1||_F`` is below the smallest singular value and within sqrt(r) of
+    it (to round-off, eps times the largest), where the smallest diagonal entry can be
+    far above it."""
+    from torquemin.kernels._active_set import smallest_singular_value_bound
+
+    for r in (1, 2, 3, 5):
+        for _ in range(100):
+            R = np.triu(rng.standard_normal((r, r)) * 10.0 ** rng.uniform(-4, 2, (r, r)))
+            R = np.vstack([R, np.zeros((2, r))])  # (rows, cols) as the QR leaves it
+            bound = smallest_singular_value_bound(R, r)
+            sv = np.linalg.svd(R[:r], compute_uv=False)
+            slack = 1e-13 * sv.max()  # round-off: eps times the condition number
+            assert sv.min() / np.sqrt(r) - slack <= bound <= sv.min() + slack
+    # nearly parallel rows of very different norms: diagonal 1e-8 and 1e-8, but the
+    # smallest singular value 1e-16
+    R = np.linalg.qr(np.array([[1e-8, 0.0], [1.0, 1e-8]]).T)[1]
+    assert np.abs(np.diag(R)).min() > 1e-9
+    assert smallest_singular_value_bound(np.ascontiguousarray(R), 2) < 1e-15
+
+
+def test_rank_decisions_on_rows_of_very_different_norms():
+    """Rows whose smallest singular value is far below every diagonal entry of their
+    QR (a review's examples): the null space is the SVD's (rank 1, k = 3, the same
+    minimum-norm solution), and the working-set test does not call such rows
+    independent."""
+    from torquemin.kernels._active_set import _independent
+
+    solve = kernels.compiled_urdf().min_norm_and_null_space
+    E = np.array([[1e-8, 0.0, 0.0, 0.0], [1.0, 1e-8, 0.0, 0.0]])
+    r = np.array([1e-8, 1.0])
+    tau_p, N = solve(E, r)
+    assert N.shape == (4, 3)
+    np.testing.assert_allclose(tau_p, np.linalg.pinv(E, rcond=4 * np.finfo(float).eps) @ r,
+                               atol=1e-12)
+    C = np.array([[1e-8, 0.0], [1.0, 1e-8]])
+    work = [np.empty((2, 2)) for _ in range(3)]
+    independent, certain = _independent(C, np.array([0, -1]), 1, 1, *work)
+    assert np.linalg.matrix_rank(C) == 1
+    assert not (independent and certain)

@@ -23,9 +23,9 @@ The linear algebra that differs, and why the iterates are the same to round-off:
 - the multipliers solve ``Cw^T lam = -g`` by the same QR, which is the least-squares
   solution the reference's ``lstsq`` gives when the working rows are independent.
 
-Where the QR cannot tell whether the working rows are independent (a diagonal entry of
-``R`` within a factor 1e3 of the reference's SVD rank tolerance), the solve is left to
-the reference (``fallback`` is returned), so degenerate working sets keep the
+Where the QR cannot prove the working rows independent (a lower bound on ``R``'s
+smallest singular value, :func:`smallest_singular_value_bound`, above 1e3 times the
+reference's SVD rank tolerance), the solve is left to the reference (``fallback`` is returned), so degenerate working sets keep the
 reference's rank decisions. tests/test_ptr_active_set.py compares the two on random
 problems; tests/test_ptr_urdf_kernel.py the whole step on random states and in closed
 loop.
@@ -99,6 +99,30 @@ def householder_qr(A, rows, cols, Q, R):
             s *= 2.0 / vnorm
             for j in range(c, rows):
                 Q[i, j] -= s * v[j]
+
+
+@njit(cache=True)
+def smallest_singular_value_bound(R, r):
+    """A lower bound on the smallest singular value of the upper triangular
+    ``R[:r, :r]``: ``1 / ||R^-1||_F`` (0 where a diagonal entry is zero). Unlike the
+    smallest diagonal entry, which only bounds it from above, this can prove a rank:
+    rows of very different norms that are nearly parallel give a large diagonal and
+    a tiny singular value."""
+    inv_frob = 0.0
+    y = np.empty(r)
+    for c in range(r):  # column c of R^-1, from the bottom up
+        for i in range(r - 1, -1, -1):
+            if i > c:
+                y[i] = 0.0
+                continue
+            v = 1.0 if i == c else 0.0
+            for j in range(i + 1, c + 1):
+                v -= R[i, j] * y[j]
+            if R[i, i] == 0.0:
+                return 0.0
+            y[i] = v / R[i, i]
+            inv_frob += y[i] * y[i]
+    return 1.0 / math.sqrt(inv_frob) if inv_frob > 0.0 else math.inf
 
 
 @njit(cache=True)
@@ -183,8 +207,10 @@ def _independent(C, working, nw, i, Q, R, A):
     """Whether row ``i`` of ``C`` is independent of the working rows, as the
     reference's ``matrix_rank`` of the stacked rows decides (its SVD tolerance, with
     the largest singular value bounded by the Frobenius norm). Returns
-    ``(independent, certain)``, ``certain`` False where the QR's diagonal is within a
-    factor 1e3 of that tolerance."""
+    ``(independent, certain)``: independent for certain where the smallest singular
+    value provably exceeds 1e3 times that tolerance
+    (:func:`smallest_singular_value_bound`), dependent for certain where a diagonal
+    entry of ``R`` (an upper bound on it) is below 1e-3 times it."""
     k = C.shape[1]
     rows = nw + 1
     frob = 0.0
@@ -194,11 +220,13 @@ def _independent(C, working, nw, i, Q, R, A):
             A[j, r] = C[row, j]
             frob += C[row, j] * C[row, j]
     householder_qr(A, k, rows, Q, R)
-    smallest = math.inf
-    for r in range(rows):
-        smallest = min(smallest, abs(R[r, r]))
     tol = max(rows, k) * EPS * math.sqrt(frob)
-    return smallest > tol, smallest > 1e3 * tol or smallest < 1e-3 * tol
+    if smallest_singular_value_bound(R, rows) > 1e3 * tol:
+        return True, True
+    for r in range(rows):
+        if abs(R[r, r]) < 1e-3 * tol:
+            return False, True
+    return False, False
 
 
 @njit(cache=True)
@@ -276,9 +304,8 @@ def active_set_newton(e0, E1, E2, C, d, u_start, f_floor, max_iterations):
                     frob += A[j, r] * A[j, r]
             householder_qr(A, k, nw, Q, R)
             tol = max(nw, k) * EPS * math.sqrt(frob)
-            for r in range(nw):
-                if abs(R[r, r]) <= 1e3 * tol:
-                    return u_start.copy(), False, True
+            if not smallest_singular_value_bound(R, nw) > 1e3 * tol:
+                return u_start.copy(), False, True
         else:
             for i in range(k):
                 for j in range(k):

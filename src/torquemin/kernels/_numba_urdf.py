@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._active_set import active_set_newton as active_set_newton_loops
-from torquemin.kernels._active_set import householder_qr
+from torquemin.kernels._active_set import householder_qr, smallest_singular_value_bound
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
                                       matvec, mm, one_sample_nonlinear, preview_rows,
@@ -296,9 +296,10 @@ def min_norm_and_null_space(E, r):
     ``N`` (n, k) of ``E``'s null space, for the (m, n) ``E`` of the PTR set-up
     (:func:`torquemin.methods.ptr.ptr_problem`, which takes both from one SVD). Here
     from a Householder QR of ``E^T``: the same ``tau_p`` to round-off and a basis of
-    the same space (the step does not depend on which orthonormal basis). Where
-    ``R``'s diagonal comes within a factor 1e3 of the SVD's rank tolerance, the SVD
-    decides the rank as in the reference."""
+    the same space (the step does not depend on which orthonormal basis). Unless a
+    lower bound on ``R``'s smallest singular value
+    (:func:`torquemin.kernels._active_set.smallest_singular_value_bound`) exceeds 1e3
+    times the SVD's rank tolerance, the SVD decides the rank as in the reference."""
     m, n = E.shape
     ET = np.ascontiguousarray(E.T)
     Q = np.empty((n, n))
@@ -306,11 +307,7 @@ def min_norm_and_null_space(E, r):
     householder_qr(ET, n, m, Q, R)
     frob = np.sqrt((E * E).sum())
     tol = max(m, n) * 2.220446049250313e-16 * frob
-    full_rank = True
-    for i in range(m):
-        if not abs(R[i, i]) > 1e3 * tol:
-            full_rank = False
-    if full_rank:
+    if smallest_singular_value_bound(R, m) > 1e3 * tol:
         # E = R^T Q1^T: tau_p = Q1 R^-T r
         y = np.empty(m)
         for i in range(m):
