@@ -276,14 +276,14 @@ class PTR(Method):
 
     def compiled_control(self, problem: Problem) -> ControlFunction | None:
         """The model and the exact step in one kernel, where :meth:`compiled_step` has
-        its kernel."""
-        if self.compiled_step(problem) is None:
-            return None
-        if fast_urdf.covers_ptr(problem):
+        its kernel and the reference is a plain line."""
+        if self.params.solver == "exact" and fast_urdf.covers_ptr(problem):
             urdf_ctx = fast_urdf.line_context(problem)
             if urdf_ctx is None:  # not a plain line: the snapshot and the compiled step
                 return None
             return fast_urdf.ptr_control(self, urdf_ctx, least_violation, _lp_settings())
+        if self.compiled_step(problem) is None:
+            return None
         ctx = fast.planar_line_context(problem)
         if ctx is None:
             return None

@@ -630,8 +630,7 @@ class PinocchioRobot:
         Jacobian's derivative ``dJ6(q, e_a)`` into ``dJ_out[a]`` (6, n) (both linear in
         the velocity; ``dJ_out`` None: not copied, for a kernel that forms it from the
         Jacobian, :attr:`joint_support`), from one ``computeCoriolisMatrix`` call each;
-        then ``crba``,
-        ``computeGeneralizedGravity`` and the frame placement. Returns views into
+        then ``crba``, ``computeGeneralizedGravity`` and the frame placement. Returns views into
         Pinocchio's ``Data`` ``(M_upper, g, J6, p)``: the inertia [kg m^2] with its
         upper triangle filled, the gravity torque [N m], the world joint Jacobian (6,
         n) and the frame origin (3,) [m], valid until the next call on this robot. With
