@@ -25,10 +25,10 @@ The linear algebra that differs, and why the iterates are the same to round-off:
 
 Where the QR cannot prove the working rows independent (a lower bound on ``R``'s
 smallest singular value, :func:`smallest_singular_value_bound`, above 1e3 times the
-reference's SVD rank tolerance), the solve is left to the reference (``fallback`` is returned), so degenerate working sets keep the
-reference's rank decisions. tests/test_ptr_active_set.py compares the two on random
-problems; tests/test_ptr_urdf_kernel.py the whole step on random states and in closed
-loop.
+reference's SVD rank tolerance), the solve is left to the reference (``fallback`` is
+returned), so degenerate working sets keep the reference's rank decisions.
+tests/test_ptr_active_set.py compares the two on random problems;
+tests/test_ptr_urdf_kernel.py the whole step on random states and in closed loop.
 """
 
 from __future__ import annotations
@@ -45,8 +45,10 @@ EPS = 2.220446049250313e-16  # float64 machine epsilon
 
 @njit(cache=True)
 def _residual_into(e0, E1, E2, u, Eu, e):
-    """``Eu = E2[u]`` (n, k) and ``e = e0 + E1 u + Eu u`` (n)."""
+    """``Eu = E2[u]`` (n, k) and ``e = e0 + E1 u + Eu u`` (n); returns the objective
+    ``0.5 ||e||^2``."""
     n, k = E1.shape
+    f = 0.0
     for a in range(n):
         acc = e0[a]
         for i in range(k):
@@ -56,6 +58,8 @@ def _residual_into(e0, E1, E2, u, Eu, e):
             Eu[a, i] = s
             acc += (E1[a, i] + s) * u[i]
         e[a] = acc
+        f += acc * acc
+    return 0.5 * f
 
 
 @njit(cache=True)
@@ -175,31 +179,43 @@ def _well_conditioned_solve(A, b, y):
     """``y = A^-1 b`` for the symmetric ``A`` by Cholesky where that provably equals
     the reference's clipped eigen-solve, i.e. where every eigenvalue exceeds the
     clipping floor ``1e-12`` times the largest with room to spare: the smallest is at
-    least ``1 / ||L^-1||_F^2`` and the largest at most the largest absolute row sum.
-    Returns False (``y`` undefined) otherwise."""
+    least ``sigma^2``, ``sigma`` the lower bound on the smallest singular value of
+    ``L^T`` (:func:`smallest_singular_value_bound`, ``A = L L^T``), and the largest at
+    most the largest absolute row sum. Returns False (``y`` undefined) otherwise."""
     k = A.shape[0]
     L, ok = cholesky(A)
     if not ok:
         return False
-    inv_frob = 0.0  # ||L^-1||_F^2, column by column of L^-1
-    for c in range(k):
-        for i in range(c, k):
-            v = 1.0 if i == c else 0.0
-            for j in range(c, i):
-                v -= L[i, j] * y[j]
-            y[i] = v / L[i, i]
-            inv_frob += y[i] * y[i]
+    sigma = smallest_singular_value_bound(L.T, k)
     row_max = 0.0
     for i in range(k):
         s = 0.0
         for j in range(k):
             s += abs(A[i, j])
         row_max = max(row_max, s)
-    if not 1.0 / inv_frob > 1e-10 * row_max:
+    if not sigma * sigma > 1e-10 * row_max:
         return False
     y[:k] = b[:k]
     chol_solve_into(L, y[:k])
     return True
+
+
+@njit(cache=True)
+def _rows_qr(C, working, nw, extra, A, Q, R):
+    """The Householder QR ``Q R`` of the working rows ``C[working[:nw]]`` (then row
+    ``extra`` where it is >= 0) as the columns of ``A``, and the reference's SVD rank
+    tolerance for them (``max(rows, k) eps`` times their Frobenius norm, which bounds
+    the largest singular value). Returns ``(rows, tolerance)``."""
+    k = C.shape[1]
+    rows = nw + 1 if extra >= 0 else nw
+    frob = 0.0
+    for r in range(rows):
+        row = working[r] if r < nw else extra
+        for j in range(k):
+            A[j, r] = C[row, j]
+            frob += C[row, j] * C[row, j]
+    householder_qr(A, k, rows, Q, R)
+    return rows, max(rows, k) * EPS * math.sqrt(frob)
 
 
 @njit(cache=True)
@@ -211,16 +227,7 @@ def _independent(C, working, nw, i, Q, R, A):
     value provably exceeds 1e3 times that tolerance
     (:func:`smallest_singular_value_bound`), dependent for certain where a diagonal
     entry of ``R`` (an upper bound on it) is below 1e-3 times it."""
-    k = C.shape[1]
-    rows = nw + 1
-    frob = 0.0
-    for r in range(rows):
-        row = working[r] if r < nw else i
-        for j in range(k):
-            A[j, r] = C[row, j]
-            frob += C[row, j] * C[row, j]
-    householder_qr(A, k, rows, Q, R)
-    tol = max(rows, k) * EPS * math.sqrt(frob)
+    rows, tol = _rows_qr(C, working, nw, i, A, Q, R)
     if smallest_singular_value_bound(R, rows) > 1e3 * tol:
         return True, True
     for r in range(rows):
@@ -266,11 +273,7 @@ def active_set_newton(e0, E1, E2, C, d, u_start, f_floor, max_iterations):
     Eu_new = np.empty((n, k))
     e_new = np.empty(n)
     u_new = np.empty(k)
-    _residual_into(e0, E1, E2, u, Eu, e)
-    f = 0.0
-    for a in range(n):
-        f += e[a] * e[a]
-    f *= 0.5
+    f = _residual_into(e0, E1, E2, u, Eu, e)
     g = np.empty(k)
     H = np.empty((k, k))
     Hz = np.empty((k, k))
@@ -297,13 +300,7 @@ def active_set_newton(e0, E1, E2, C, d, u_start, f_floor, max_iterations):
                 H[j, i] = s
         # the working set's null space: the last k - nw columns of Q, Cw^T = Q R
         if nw > 0:
-            frob = 0.0
-            for r in range(nw):
-                for j in range(k):
-                    A[j, r] = C[working[r], j]
-                    frob += A[j, r] * A[j, r]
-            householder_qr(A, k, nw, Q, R)
-            tol = max(nw, k) * EPS * math.sqrt(frob)
+            _, tol = _rows_qr(C, working, nw, -1, A, Q, R)
             if not smallest_singular_value_bound(R, nw) > 1e3 * tol:
                 return u_start.copy(), False, True
         else:
@@ -418,11 +415,7 @@ def active_set_newton(e0, E1, E2, C, d, u_start, f_floor, max_iterations):
         for _ in range(60):
             for i in range(k):
                 u_new[i] = u[i] + alpha * p[i]
-            _residual_into(e0, E1, E2, u_new, Eu_new, e_new)
-            f_new = 0.0
-            for a in range(n):
-                f_new += e_new[a] * e_new[a]
-            f_new *= 0.5
+            f_new = _residual_into(e0, E1, E2, u_new, Eu_new, e_new)
             if f_new <= f + 1e-4 * alpha * gp:
                 accepted = True
                 break

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._active_set import active_set_newton as active_set_newton_loops
-from torquemin.kernels._active_set import householder_qr, smallest_singular_value_bound
+from torquemin.kernels._active_set import EPS, householder_qr, smallest_singular_value_bound
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
                                       matvec, mm, one_sample_nonlinear, preview_rows,
@@ -306,7 +306,7 @@ def min_norm_and_null_space(E, r):
     R = np.empty((n, m))
     householder_qr(ET, n, m, Q, R)
     frob = np.sqrt((E * E).sum())
-    tol = max(m, n) * 2.220446049250313e-16 * frob
+    tol = max(m, n) * EPS * frob
     if smallest_singular_value_bound(R, m) > 1e3 * tol:
         # E = R^T Q1^T: tau_p = Q1 R^-T r
         y = np.empty(m)
@@ -321,7 +321,7 @@ def min_norm_and_null_space(E, r):
                 tau_p[j] += Q[j, i] * y[i]
         return tau_p, Q[:, m:].copy()
     U, sv, Vt = np.linalg.svd(np.ascontiguousarray(E), full_matrices=True)
-    tol = max(m, n) * 2.220446049250313e-16 * sv.max()
+    tol = max(m, n) * EPS * sv.max()
     rank = 0
     for i in range(sv.size):
         if sv[i] > tol:
