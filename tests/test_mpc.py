@@ -523,6 +523,21 @@ def test_finer_knots_follow_neither_a_lost_task_nor_the_hold(monkeypatch):
     check_finer_schedule(kept, problem, params["relaxed_hold"], result.t.size)
 
 
+def test_a_relaxed_spacing_not_below_the_knot_spacing_refines_nothing():
+    """``relaxed_spacing`` at or above ``knot_spacing`` is accepted and changes nothing:
+    the run on ``short`` with 0.77 of its box (relaxed steps that keep the task) is the
+    run without the option, to the bit (so a default of 0.01 s cannot refuse a user's
+    ``knot_spacing`` of 0.01 s or less)."""
+    problem = short_with_a_tight_box(0.77)
+    plain = simulate(problem, make_method("mpc", relaxed_spacing=0.0))
+    assert np.any(plain.status == Status.INFEASIBLE_RELAXED)
+    for spacing in (0.025, 0.03):  # knot_spacing's default, and above it
+        same = simulate(problem, make_method("mpc", relaxed_spacing=spacing))
+        assert np.array_equal(same.tau, plain.tau)
+    finer = simulate(problem, make_method("mpc", relaxed_spacing=0.01))
+    assert not np.array_equal(finer.tau, plain.tau)  # (the option does act here)
+
+
 def test_infeasible_motion_relaxes_keeps_the_box_and_comes_to_rest():
     problem = short_with_a_tight_box()
     result = simulate(problem, make_method("mpc"), hold=1.0)

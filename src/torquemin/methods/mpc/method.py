@@ -112,10 +112,10 @@ class MPC(Method):
         far_spacing: float = 0.1
         near_span: float = 0.25
         rest_knots: int = 1  # knot spacings past the end of the motion, at rest
-        # [s]: 0, none; else (below knot_spacing), for relaxed_hold [s] after a step
-        # of the motion (not of a hold) whose QP was relaxed with the task still held
-        # (not rest first), the knots at this spacing in place of knot_spacing (the
-        # grid only: the tube's margin and the rest slack's scale keep knot_spacing).
+        # [s]: for relaxed_hold [s] after a step of the motion (not of a hold) whose
+        # QP was relaxed with the task still held (not rest first), the knots at this
+        # spacing in place of knot_spacing (the grid only: the tube's margin and the
+        # rest slack's scale keep knot_spacing); 0, or not below knot_spacing: none.
         # Off by default: on 40 fresh motions it changed no outcome, at 1.54 times the
         # time (docs/studies.md, "Finer knots on a relaxed stretch")
         relaxed_spacing: float = 0.0
@@ -177,8 +177,6 @@ class MPC(Method):
         require(p.rest_tolerance >= 0, self.name, "rest_tolerance must be >= 0 [rad/s]")
         require(p.relaxed_spacing >= 0 and p.relaxed_hold >= 0, self.name,
                 "relaxed_spacing and relaxed_hold must be >= 0 [s] (relaxed_spacing 0: none)")
-        require(p.relaxed_spacing < p.knot_spacing, self.name,
-                "relaxed_spacing must be below knot_spacing [s] (0: none)")
         require(p.min_intervals >= 2, self.name, "min_intervals must be >= 2")
         require(p.tube_sides >= 4 and p.tube_sides % 2 == 0, self.name,
                 "tube_sides must be an even number >= 4")
@@ -269,13 +267,19 @@ class MPC(Method):
         return self._step(NumpyHorizon(problem, self.params, self._spacing(problem, t)),
                           problem, snap, t)
 
+    def _refines(self) -> bool:
+        """Whether ``relaxed_spacing`` puts finer knots on a relaxed stretch: above 0
+        and below ``knot_spacing`` (a spacing at or above it has nothing to refine)."""
+        p = self.params
+        return 0 < p.relaxed_spacing < p.knot_spacing
+
     def _spacing(self, problem: Problem, t: float) -> float:
         """The knots' spacing [s] of the step at ``t`` [s]: ``relaxed_spacing`` on a
         warm step of the motion within ``relaxed_hold`` of a relaxed one that kept the
         task, else ``knot_spacing``."""
         p = self.params
         self._breakpoints(problem)
-        fine = (p.relaxed_spacing > 0 and self._continues(problem, t)
+        fine = (self._refines() and self._continues(problem, t)
                 and t <= self._memory.fine_until + TIME_EPS and not motion_over(problem, t))
         return p.relaxed_spacing if fine else p.knot_spacing
 
@@ -290,7 +294,7 @@ class MPC(Method):
         if horizon is None:
             return None
         fine = (CompiledHorizon.of(problem, self.params, self.params.relaxed_spacing)
-                if self.params.relaxed_spacing > 0 else None)
+                if self._refines() else None)
 
         def step(problem: Problem, snap: Snapshot, t: float) -> Step:
             if fine is not None and self._spacing(problem, t) != self.params.knot_spacing:
