@@ -274,14 +274,15 @@ def _solve_direct(address, settings, H, f, A, upper, lower, sense, warm, equalit
 
 @njit(cache=True)
 def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, equality,
-                   active, low, tol, linalg):
+                   active, low, tol, linalg, extent):
     """:func:`solve` on the rows ``keep`` (bool; the equality rows always) first, then
     with the rows its solution breaks by more than ``tol`` added, until it breaks none
     (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
     the rows, or empty: the first round's working set; each later round starts from
     the last one's on its rows and from ``warm`` on the rows added; ``linalg`` as for
     :func:`solve` (``H`` factored once for every
-    round). Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
+    round); ``extent`` (int64): row ``i`` of ``A`` is zero from column ``extent[i]`` on
+    (empty: every row full), read where a solution is checked against the rows left out. Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
     on those left out), ``iterations`` over all the rounds."""
     rows, n = A.shape
     ok, R, v = False, H, f
@@ -323,7 +324,7 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
             if keep[i]:
                 continue
             value = 0.0
-            for c in range(n):
+            for c in range(extent[i] if extent.size else n):
                 value += A[i, c] * x[c]
             if value > upper[i] + tol or value < lower[i] - tol:
                 keep[i] = True

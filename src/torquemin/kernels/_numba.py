@@ -1283,35 +1283,37 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
                            breakpoints, knot_args[5], knot_args[6], knot_args[7],
                            knot_args[8], knot_args[9])
     nominal = mpc_shifted_nominal(times, plan_times, plan_accelerations)
-    H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng = mpc_horizon_qp(
-        q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind, tau_lower,
-        tau_upper, Dt, apothem, tube_args[0], tube_args[1], tube_args[2], block_first,
-        tube_args[3], has_previous, previous, jumps, knot_args[9], equality, tube_args[4],
-        tube_args[5])
-    rows, size = C.shape
+    K, n = nominal.shape
+    size = K * n
+    # the trust region's rows written into the QP's spare rows (no copy of C)
+    spare = (K - 1) * n if trust > 0 else 0
+    H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng, extent = (
+        _mpc_horizon_rows(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration,
+                          kind, tau_lower, tau_upper, Dt, apothem, tube_args[0],
+                          tube_args[1], tube_args[2], block_first, tube_args[3],
+                          has_previous, previous, jumps, knot_args[9], equality,
+                          tube_args[4], tube_args[5], spare))
     if trust > 0:
-        P, centre = mpc_trust_rows(times, nominal)
-        extra = P.shape[0]
-        C2 = np.empty((rows + extra, size))
-        C2[:rows] = C
-        C2[rows:] = P
-        lower2, upper2 = np.empty(rows + extra), np.empty(rows + extra)
-        lower2[:rows], upper2[:rows] = lower, upper
-        lower2[rows:], upper2[rows:] = centre - trust, centre + trust
-        sense2 = np.zeros(rows + extra, dtype=sense.dtype)
-        sense2[:rows] = sense
-        C, lower, upper, sense = C2, lower2, upper2, sense2
+        rows = C.shape[0] - spare
+        _fill_trust_rows(C, lower, upper, rows, mpc_condensed_maps(times)[1], nominal, trust)
+        for j in range(2, K + 1):
+            for a in range(n):
+                extent[rows + (j - 2) * n + a] = j * n
+    # the rows near binding at the linearisation point (mpc.screened_rows), each row's
+    # value over its extent (the rest is zero)
     guess = nominal.ravel()
-    value = C @ guess
-    keep = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - band) * (0.5 * (upper - lower))
-    if warm.size == keep.size:
-        for i in range(keep.size):
-            if warm[i] != 0.0:
-                keep[i] = True
+    keep = np.empty(C.shape[0], dtype=np.bool_)
+    for i in range(C.shape[0]):
+        value = 0.0
+        for c in range(extent[i]):
+            value += C[i, c] * guess[c]
+        keep[i] = (abs(value - 0.5 * (upper[i] + lower[i]))
+                   >= (1.0 - band) * (0.5 * (upper[i] - lower[i])))
+        if warm.size == keep.size and warm[i] != 0.0:
+            keep[i] = True
     z, lam, flag, iterations = solve_screened(address, settings, H, f, C, upper, lower,
                                               sense, keep, warm, equality, active, low,
-                                              tol, linalg)
-    n = q.size
+                                              tol, linalg, extent)
     scale = max(np.abs(lam).max(), 1.0)
     first_active = False
     for i in range(nb + nr, nb + nr + n):
@@ -1329,6 +1331,26 @@ def mpc_planar_step(t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_a
             u += G[n + a, c] * z[c]
         tau_future[a] = u
     return times, z, lam, flag, first_active, tau, tau_future
+
+
+@njit(cache=True)
+def mpc_planar_control(t, q, qd, plan_times, plan_accelerations, knot_args, arm, start,
+                       disp, kind, tau_lower, tau_upper, Dt, apothem, tube_args,
+                       block_first, has_previous, previous, jumps, breakpoints, equality,
+                       trust, band, warm, address, settings, active, low, tol,
+                       active_multiplier, linalg):
+    """:func:`mpc_planar_step` with the model at the state in the same call: the planar
+    arm's ``M, S, g`` at ``(q, qd)`` from the packed ``arm`` (:func:`planar_model`, the
+    snapshot's arithmetic), then the step. Returns its tuple and the task value ``x``
+    (2,) [m] at the state."""
+    K, inertia, lengths, mu, gx, gy = _unpack_arm(arm, q.size)
+    M0, S0, g0, _, _, x = planar_model(q, qd, K, inertia, lengths, mu, gx, gy)
+    times, z, lam, flag, first_active, tau, tau_future = mpc_planar_step(
+        t, q, qd, M0, S0, g0, plan_times, plan_accelerations, knot_args, arm, start, disp,
+        kind, tau_lower, tau_upper, Dt, apothem, tube_args, block_first, has_previous,
+        previous, jumps, breakpoints, equality, trust, band, warm, address, settings,
+        active, low, tol, active_multiplier, linalg)
+    return times, z, lam, flag, first_active, tau, tau_future, x
 
 
 @njit(cache=True)
@@ -1633,13 +1655,29 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
                    tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
                    block_first, torque_rate, has_previous, previous, jumps, eps, equality,
                    acceleration_weight, proximal_weight):
+    """:func:`_mpc_horizon_rows` without spare rows, as :func:`mpc_assemble` returns it."""
+    (H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr,
+     ng, _) = _mpc_horizon_rows(q, qd, M0, S0, g0, nominal, times, arm, start, disp,
+                                duration, kind, tau_lower, tau_upper, Dt, apothem, tube,
+                                tube_margin, spacing, block_first, torque_rate,
+                                has_previous, previous, jumps, eps, equality,
+                                acceleration_weight, proximal_weight, 0)
+    return H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng
+
+
+@njit(cache=True)
+def _mpc_horizon_rows(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration, kind,
+                      tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
+                      block_first, torque_rate, has_previous, previous, jumps, eps,
+                      equality, acceleration_weight, proximal_weight, spare):
     """:func:`torquemin.methods.mpc.horizon_qp` (without the trust region) for a planar
     arm and a plain line, the model at the knots by :func:`planar_model`, ``(M0, S0,
     g0)`` the snapshot's, with the acceleration and proximal terms of
     :func:`torquemin.methods.mpc.regularised` (``acceleration_weight``,
     ``proximal_weight``; 0: none): the model along the linearisation point and the
     inverse dynamics' derivatives there (:func:`_planar_derivatives_into`), the QP by
-    :func:`mpc_assemble`."""
+    :func:`_mpc_assemble_rows` (``spare`` zero rows after its own, and each row's
+    extent)."""
     n = q.size
     m = 2
     K = times.size - 1
@@ -1685,10 +1723,11 @@ def mpc_horizon_qp(q, qd, M0, S0, g0, nominal, times, arm, start, disp, duration
         xd = line_position(start, disp, duration, kind, times[j])
         for d in range(m):
             ebar[j - 1, d] = x[d] - xd[d]
-    return mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
-                        tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
-                        block_first, torque_rate, has_previous, previous, jumps, eps,
-                        equality, acceleration_weight, proximal_weight)
+    return _mpc_assemble_rows(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times,
+                              duration, tau_lower, tau_upper, Dt, apothem, tube,
+                              tube_margin, spacing, block_first, torque_rate, has_previous,
+                              previous, jumps, eps, equality, acceleration_weight,
+                              proximal_weight, spare)
 
 
 @njit(cache=True)
@@ -1696,6 +1735,22 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
                  tau_upper, Dt, apothem, tube, tube_margin, spacing, block_first,
                  torque_rate, has_previous, previous, jumps, eps, equality,
                  acceleration_weight, proximal_weight):
+    """:func:`_mpc_assemble_rows` without spare rows: ``(H, f, C, lower, upper, sense, G,
+    w, E, e0, radius, block_rows, rest_rows, box_rows)``."""
+    (H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr,
+     ng, _) = _mpc_assemble_rows(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times,
+                                 duration, tau_lower, tau_upper, Dt, apothem, tube,
+                                 tube_margin, spacing, block_first, torque_rate,
+                                 has_previous, previous, jumps, eps, equality,
+                                 acceleration_weight, proximal_weight, 0)
+    return H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng
+
+
+@njit(cache=True)
+def _mpc_assemble_rows(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
+                       tau_lower, tau_upper, Dt, apothem, tube, tube_margin, spacing,
+                       block_first, torque_rate, has_previous, previous, jumps, eps,
+                       equality, acceleration_weight, proximal_weight, spare):
     """The QP of :func:`torquemin.methods.mpc.horizon_qp` (without the trust region,
     with the acceleration term ``acceleration_weight`` and the proximal term
     ``proximal_weight``) from the model along the linearisation point, for any robot:
@@ -1707,9 +1762,12 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
     1..K. With ``e_i = tau_i - tau_0`` and ``c_l = e_l + D_l / 2`` the torque map is
     ``G_ii = M_i``, ``G_il = D_l (A_i - c_l B_i)`` below the diagonal (``A_i = Dv_i + e_i
     Dq_i``, ``B_i = Dq_i``: ``dtau/dqd Bv + dtau/dq Bp``); ``H`` and ``f`` from that
-    structure with the suffix sums ``P^XY_l = sum_{j>l} D_j X_j^T Y_j``. Returns ``(H,
-    f, C, lower, upper, sense, G, w, E, e0, radius, block_rows, rest_rows,
-    box_rows)``."""
+    structure with the suffix sums ``P^XY_l = sum_{j>l} D_j X_j^T Y_j``. ``C`` has
+    ``spare`` zero rows after the QP's own (``lower``, ``upper`` and ``sense`` 0 there),
+    for a caller's rows. Returns ``(H, f, C, lower, upper, sense, G, w, E, e0, radius,
+    block_rows, rest_rows, box_rows, extent)``: row ``r`` of ``C`` is zero from column
+    ``extent[r]`` on (a knot's rows reach only the intervals before it; ``size`` on the
+    spare rows)."""
     n = qd.size
     m = Js.shape[1]
     K = times.size - 1
@@ -1873,13 +1931,15 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
     ng = n * (box_count + rate_count + (1 if with_previous else 0))
     nt = (K - 1) * sides
     rows = nb + nr + ng + nt
-    C = np.zeros((rows, size))
-    lower = np.zeros(rows)
-    upper = np.zeros(rows)
-    sense = np.zeros(rows, dtype=np.intc)
+    C = np.zeros((rows + spare, size))
+    lower = np.zeros(rows + spare)
+    upper = np.zeros(rows + spare)
+    sense = np.zeros(rows + spare, dtype=np.intc)
+    extent = np.full(rows + spare, size, dtype=np.int64)
     for r in range(nb):
         C[r, r] = 1.0
         C[r, n + r] = -1.0
+        extent[r] = 2 * n
     row = nb
     for j in range(2, K + 1):
         if times[j] >= duration - eps:
@@ -1888,7 +1948,7 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
                     C[row, i * n + a] = Bv[j, i]
                 lower[row] = -qd[a]
                 upper[row] = -qd[a]
-                row += 1
+                row += 1  # (Bv[j, i] is zero for i >= j: extent as it is, size)
     for r in range(nb + nr):
         sense[r] = equality
     for i in range(K):
@@ -1898,6 +1958,7 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
             C[row, :(i + 1) * n] = G[i * n + a, :(i + 1) * n]
             lower[row] = tau_lower[a] - w[i * n + a]
             upper[row] = tau_upper[a] - w[i * n + a]
+            extent[row] = (i + 1) * n
             row += 1
     if torque_rate > 0:
         if with_previous:
@@ -1906,6 +1967,7 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
                 C[row, :n] = G[a, :n]
                 lower[row] = previous[a] - step - w[a]
                 upper[row] = previous[a] + step - w[a]
+                extent[row] = n
                 row += 1
         for i in range(K - 1):
             if rate_free[i]:
@@ -1919,6 +1981,7 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
                     C[row, c] = G[top, c] - G[i * n + a, c]
                 lower[row] = -width - offset
                 upper[row] = width - offset
+                extent[row] = (i + 2) * n
                 row += 1
     for j in range(2, K + 1):
         for s in range(sides):
@@ -1929,5 +1992,6 @@ def mpc_assemble(qd, n0, Ms, Dqs, Dvs, taus, Js, ebar, nominal, times, duration,
                     C[row, c] += Dt[s, d] * E[(j - 1) * m + d, c]
             lower[row] = -radius[j - 2] - te0
             upper[row] = radius[j - 2] - te0
+            extent[row] = j * n
             row += 1
-    return H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng
+    return H, f, C, lower, upper, sense, G, w, E, e0, radius, nb, nr, ng, extent

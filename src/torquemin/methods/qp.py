@@ -220,7 +220,7 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
         z, lam, exitflag, iterations = _daqp.solve_screened(
             binding.address, binding.settings, H, f, C, upper, lower, sense,
             np.asarray(keep, dtype=np.bool_), np.zeros(0) if warm is None else warm,
-            EQUALITY, ACTIVE, LOWER, PRIMAL_TOL, binding.linalg)
+            EQUALITY, ACTIVE, LOWER, PRIMAL_TOL, binding.linalg, np.zeros(0, np.int64))
         return QPSolution(z=z, multipliers=lam, exitflag=int(exitflag),
                           iterations=int(iterations))
     keep = keep | (sense == EQUALITY)

@@ -15,7 +15,7 @@ from torquemin.core.model import Snapshot, has_limits
 from torquemin.core.problem import Problem
 from torquemin.core.step import Status, Step
 from torquemin.errors import NumericalBreakdown
-from torquemin.methods.base import Method, StepFunction, require
+from torquemin.methods.base import ControlFunction, Method, StepFunction, require
 from torquemin.methods.mbpb import MBPBR
 from torquemin.methods.mpc.horizon import HorizonQP
 from torquemin.methods.mpc.knots import TIME_EPS, motion_over, reference_breakpoints
@@ -289,56 +289,100 @@ class MPC(Method):
         robot's own ``snapshot`` but on a planar arm following a plain line), the same
         QP as :func:`horizon_qp`, solved by the same :func:`solve_horizon`; without
         them ``None``."""
+        horizons = self._compiled_horizons(problem)
+        if horizons is None:
+            return None
+        horizon, fine = horizons
+
+        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
+            if fine is not None and self._spacing(problem, t) != self.params.knot_spacing:
+                return self._step(fine, problem, snap, t)
+            fused = self._fused_step(horizon, problem, t, snap.q, snap.qd, snap)
+            return fused[0] if fused is not None else self._step(horizon, problem, snap, t)
+
+        return step
+
+    def compiled_control(self, problem: Problem) -> ControlFunction | None:
+        """On a planar arm following a plain line: :meth:`compiled_step`'s steps, the
+        fused warm step with the model at the state in the same kernel call
+        (``mpc_planar_control``: no snapshot); every other step (a run's first, a
+        relaxed QP, the finer knots) from the robot's snapshot. Elsewhere ``None``."""
+        horizons = self._compiled_horizons(problem)
+        if horizons is None or horizons[0].kind is None:
+            return None
+        horizon, fine = horizons
+        robot = problem.robot
+
+        def control(q: np.ndarray, qd: np.ndarray, t: float) -> tuple[Step, np.ndarray]:
+            if fine is None or self._spacing(problem, t) == self.params.knot_spacing:
+                fused = self._fused_step(horizon, problem, t, q, qd, None)
+                if fused is not None:
+                    return fused
+                snap = robot.snapshot(q, qd)
+                return self._step(horizon, problem, snap, t), snap.x
+            snap = robot.snapshot(q, qd)
+            return self._step(fine, problem, snap, t), snap.x
+
+        return control
+
+    def _compiled_horizons(self, problem: Problem
+                           ) -> tuple[CompiledHorizon, CompiledHorizon | None] | None:
+        """The compiled pieces at ``knot_spacing`` and, where ``relaxed_spacing``
+        refines, at that spacing; ``None`` without the compiled kernels."""
         require_clarabel()  # (DAQP's absence is said at the first QP: solve_qp)
         horizon = CompiledHorizon.of(problem, self.params)
         if horizon is None:
             return None
         fine = (CompiledHorizon.of(problem, self.params, self.params.relaxed_spacing)
                 if self._refines() else None)
+        return horizon, fine
 
-        def step(problem: Problem, snap: Snapshot, t: float) -> Step:
-            if fine is not None and self._spacing(problem, t) != self.params.knot_spacing:
-                return self._step(fine, problem, snap, t)
-            fused = self._fused_step(horizon, problem, snap, t)
-            return fused if fused is not None else self._step(horizon, problem, snap, t)
-
-        return step
-
-    def _fused_step(self, horizon: "CompiledHorizon", problem: Problem, snap: Snapshot,
-                    t: float) -> Step | None:
+    def _fused_step(self, horizon: "CompiledHorizon", problem: Problem, t: float,
+                    q: np.ndarray, qd: np.ndarray, snap: Snapshot | None
+                    ) -> tuple[Step, np.ndarray] | None:
         """The step of :meth:`_step` in one kernel call (``mpc_planar_step``: the same
-        kernels in the same order), where it can be: a planar arm on a plain line without
-        joint limits, one QP per step, a warm step (not a run's first), and the QP solved
-        as it stands. ``None`` elsewhere (then :meth:`_step` makes it; on a relaxed QP,
-        from the start). On short the median step took 282 us through the pieces and 169
-        us in one call, on long 357 and 246 (SCREEN_BAND 0.5)."""
+        kernels in the same order) and the task value [m] at the state, where it can
+        be: a planar arm on a plain line without joint limits, one QP per step, a warm
+        step (not a run's first), and the QP solved as it stands. ``None`` elsewhere
+        (then :meth:`_step` makes it; on a relaxed QP, from the start). ``snap``: the
+        state's model, or ``None`` for the model computed in the same call
+        (``mpc_planar_control``). On short the median step took 282 us through the
+        pieces and 169 us in one call, on long 357 and 246 (SCREEN_BAND 0.5)."""
         p, mem = self.params, self._memory
         breakpoints = self._breakpoints(problem)
         binding = kernels.daqp_binding(PRIMAL_TOL)
         if (horizon.kind is None or mem.limited or p.iterations != 1 or SCREEN_BAND >= 1
                 or binding is None or not self._continues(problem, t)):
             return None
-        n = snap.q.size
+        contiguous = np.ascontiguousarray
+        q, qd = contiguous(q, dtype=np.float64), contiguous(qd, dtype=np.float64)
+        n = q.size
         Dt, apothem = horizon.tube(2)
         warm = mem.multipliers if mem.multipliers is not None else np.zeros(0)
-        contiguous = np.ascontiguousarray
-        times, z, lam, flag, first_active, tau, tau_future = horizon.kernels.mpc_planar_step(
-            float(t), contiguous(snap.q, dtype=np.float64),
-            contiguous(snap.qd, dtype=np.float64), contiguous(snap.M), contiguous(snap.S),
-            contiguous(snap.g), mem.times, contiguous(mem.accelerations), horizon.knot_args,
-            horizon.arm, horizon.start, horizon.displacement, horizon.kind, horizon.lower,
-            horizon.upper, Dt, apothem, horizon.tube_args, p.block_first, True,
-            contiguous(mem.torque, dtype=np.float64), horizon.jumps(breakpoints),
-            horizon.breakpoint_array(breakpoints), EQUALITY, p.trust, SCREEN_BAND, warm,
-            binding.address, binding.settings, ACTIVE, LOWER, PRIMAL_TOL, ACTIVE_MULTIPLIER,
-            binding.linalg)
+        rest = (mem.times, contiguous(mem.accelerations), horizon.knot_args, horizon.arm,
+                horizon.start, horizon.displacement, horizon.kind, horizon.lower,
+                horizon.upper, Dt, apothem, horizon.tube_args, p.block_first, True,
+                contiguous(mem.torque, dtype=np.float64), horizon.jumps(breakpoints),
+                horizon.breakpoint_array(breakpoints), EQUALITY, p.trust, SCREEN_BAND,
+                warm, binding.address, binding.settings, ACTIVE, LOWER, PRIMAL_TOL,
+                ACTIVE_MULTIPLIER, binding.linalg)
+        if snap is None:
+            times, z, lam, flag, first_active, tau, tau_future, x = (
+                horizon.kernels.mpc_planar_control(float(t), q, qd, *rest))
+        else:
+            times, z, lam, flag, first_active, tau, tau_future = (
+                horizon.kernels.mpc_planar_step(float(t), q, qd, contiguous(snap.M),
+                                                contiguous(snap.S), contiguous(snap.g),
+                                                *rest))
+            x = snap.x
         if flag not in OPTIMAL_FLAGS:
             return None
         qdd = z[:n].copy()
         mem.t, mem.times, mem.accelerations = t, times, z.reshape(-1, n)
         mem.torque, mem.multipliers, mem.slack = tau, lam, 0.0
-        return Step(qdd=qdd, tau=tau, status=Status.BOUND_ACTIVE if first_active else Status.OK,
-                    tau_future=tau_future, task_slack=np.zeros(2))
+        return (Step(qdd=qdd, tau=tau,
+                     status=Status.BOUND_ACTIVE if first_active else Status.OK,
+                     tau_future=tau_future, task_slack=np.zeros(2)), x)
 
     def _step(self, horizon: "NumpyHorizon | CompiledHorizon", problem: Problem,
               snap: Snapshot, t: float) -> Step:
