@@ -188,10 +188,11 @@ def test_the_reference_path_and_which_compiled_build():
 
 def test_the_fused_step_makes_the_warm_steps(monkeypatch):
     """On a planar line the warm steps go through the one-call kernel (``_fused_step``);
-    only the first step and the relaxed ones take the long way (the closed loops above
-    hold it to the reference)."""
+    without the finer knots only the first step and the relaxed ones take the long way
+    (the closed loops above hold it to the reference; with them, the steps on the finer
+    knots too: tests/test_mpc.py)."""
     problem = tm.load_scenario("short").problem()
-    method = tm.make_method("mpc")
+    method = tm.make_method("mpc", relaxed_spacing=0.0)
     long_way = []
     original = MPC._step
     monkeypatch.setattr(MPC, "_step", lambda self, *a: long_way.append(a[-1]) or

@@ -19,6 +19,11 @@ knots instead of 78 and a step takes 0.6 ms instead of 4.8; on the vertical arm'
 (200 motions, 197 feasible ones) the goal was met on 196 at either spacing, at a median
 1.163 instead of 1.146 times the optimum's integral, and ``mpc``'s share of the
 study's time fell from 405 s to 144 s (``far_spacing = knot_spacing``: no far knots).
+For ``relaxed_hold`` (0.05 s) after a step of the motion whose QP had to be relaxed with
+the task still held, the knots are ``relaxed_spacing`` (0.01 s) apart instead: there
+the plan rides the edge of the tube or the box, and accelerations held for 25 ms cannot
+follow it (on the untouched seed 20261231's 139 feasible motions the goal was met on 135
+instead of 133, on none fewer; docs/studies.md).
 
 The variables are the joint accelerations ``a_i`` [rad/s^2], constant over interval
 ``i`` (length ``D_i``). With them the knot states are linear (condensed, exact for

@@ -116,9 +116,12 @@ class MPC(Method):
         # QP was relaxed with the task still held (not rest first), the knots at this
         # spacing in place of knot_spacing (the grid only: the tube's margin and the
         # rest slack's scale keep knot_spacing); 0, or not below knot_spacing: none.
-        # Off by default: on 40 fresh motions it changed no outcome, at 1.54 times the
-        # time (docs/studies.md, "Finer knots on a relaxed stretch")
-        relaxed_spacing: float = 0.0
+        # 0.01 since 2026-12-25 (0 before): on every study where it changed an outcome
+        # it met the goal on more feasible motions and on none fewer (the untouched
+        # seed 20261231: 135 of 139 against 133), for 1.5-1.9 times a study's time,
+        # all of it on relaxed stretches (docs/studies.md, "Finer knots after a
+        # relaxed step, the default")
+        relaxed_spacing: float = 0.01
         relaxed_hold: float = 0.05
         # [rad/s]: of a relaxed QP while the task is held, the speed each rest row may
         # keep at a lower price than the task's slack (REST_TOLERANCE_WEIGHT); beyond
