@@ -202,28 +202,30 @@ def test_the_fused_step_makes_the_warm_steps(monkeypatch):
     assert long_way[0] == 0.0 and len(long_way) == 1 + relaxed, (len(long_way), relaxed)
 
 
-@pytest.mark.parametrize("scenario, tight", [("short", False), ("long", True)])
-def test_the_whole_control_step_is_the_snapshot_and_the_step(monkeypatch, scenario, tight):
+@pytest.mark.parametrize("box", [1.0, 0.77])
+def test_the_whole_control_step_is_the_snapshot_and_the_step(monkeypatch, box):
     """On a planar line ``mpc``'s control function (the model at the state inside the
     fused kernel, ``mpc_planar_control``) runs the closed loop of the snapshot and
-    :meth:`MPC.step` to the bit: the torques, the task values, the statuses (on
-    ``long`` with 0.8 of its box, relaxed steps and the finer knots among them)."""
-    problem = tm.load_scenario(scenario).problem()
-    if tight:
-        robot = dataclasses.replace(problem.robot,
-                                    torque_limits=0.8 * problem.robot.torque_limits)
-        problem = dataclasses.replace(problem, robot=robot)
-    params = {"relaxed_spacing": 0.01} if tight else {}
-    method = tm.make_method("mpc", **params)
+    :meth:`MPC.step` to the bit: the torques, the task values, the statuses (``short``,
+    and ``short`` with 0.77 of its box: relaxed steps and the finer knots after them)."""
+    problem = tm.load_scenario("short").problem()
+    robot = dataclasses.replace(problem.robot, torque_limits=box * problem.robot.torque_limits)
+    problem = dataclasses.replace(problem, robot=robot)
+    method = tm.make_method("mpc")
     assert method.control_function(problem) is not None
+    spacings = []
+    original = MPC._step
+    monkeypatch.setattr(MPC, "_step", lambda self, horizon, *a: spacings.append(
+        horizon.spacing) or original(self, horizon, *a))
     whole = tm.simulate(problem, method)
+    fine = spacings.count(method.params.relaxed_spacing)
     monkeypatch.setattr(MPC, "compiled_control", lambda self, problem: None)
-    apart = tm.simulate(problem, tm.make_method("mpc", **params))
+    apart = tm.simulate(problem, tm.make_method("mpc"))
     assert apart.meta["model_in_step"] is False and whole.meta["model_in_step"] is True
     assert np.array_equal(whole.tau, apart.tau) and np.array_equal(whole.x, apart.x)
     assert np.array_equal(whole.status, apart.status)
-    if tight:
-        assert np.any(whole.status == tm.Status.INFEASIBLE_RELAXED)
+    if box < 1:  # (both kinds of step that leave the fused kernel occur)
+        assert np.sum(whole.status == tm.Status.INFEASIBLE_RELAXED) >= 2 and fine >= 50
 
 
 @pytest.mark.parametrize("scenario", ["panda_line", "short"])

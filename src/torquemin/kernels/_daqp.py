@@ -280,10 +280,11 @@ def solve_screened(address, settings, H, f, A, upper, lower, sense, keep, warm, 
     (:func:`torquemin.methods.qp.solve_qp_screened`). ``warm``: multipliers of all
     the rows, or empty: the first round's working set; each later round starts from
     the last one's on its rows and from ``warm`` on the rows added; ``linalg`` as for
-    :func:`solve` (``H`` factored once for every
-    round); ``extent`` (int64): row ``i`` of ``A`` is zero from column ``extent[i]`` on
-    (empty: every row full), read where a solution is checked against the rows left out. Returns ``(x, lam, exitflag, iterations)``, ``lam`` over all the rows (zero
-    on those left out), ``iterations`` over all the rounds."""
+    :func:`solve` (``H`` factored once for every round); ``extent`` (int64): row ``i``
+    of ``A`` is zero from column ``extent[i]`` on (empty: every row full), read where a
+    solution is checked against the rows left out. Returns ``(x, lam, exitflag,
+    iterations)``, ``lam`` over all the rows (zero on those left out; on an exit that
+    is not optimal, whatever DAQP left), ``iterations`` over all the rounds."""
     rows, n = A.shape
     ok, R, v = False, H, f
     if linalg.size:
