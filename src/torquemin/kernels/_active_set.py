@@ -39,8 +39,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._numba import chol_solve_into, cholesky
-
-EPS = 2.220446049250313e-16  # float64 machine epsilon
+from torquemin.kernels.scalar import EPS
 
 
 @njit(cache=True)

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from torquemin.kernels._active_set import active_set_newton as active_set_newton_loops
-from torquemin.kernels._active_set import EPS, householder_qr, smallest_singular_value_bound
+from torquemin.kernels._active_set import householder_qr, smallest_singular_value_bound
 from torquemin.kernels._numba import (active_set_newton, chol_solve_mat, chol_solve_vec,
                                       cholesky, dot, line_bounded_preview, line_timing,
                                       matvec, mm, one_sample_nonlinear, preview_rows,
@@ -33,6 +33,7 @@ from torquemin.kernels._daqp import PROBLEM_WORDS, RESULT_WORDS, quadprog
 from torquemin.kernels.constants import (ACTIVE_TOL, STATUS_BOUND_ACTIVE,
                                          STATUS_INFEASIBLE_RELAXED, STATUS_OK,
                                          STATUS_SOLVER_INEXACT)
+from torquemin.kernels.scalar import EPS
 
 
 @njit(cache=True)
@@ -456,7 +457,7 @@ def ptr_step(qd, M, nvec, M1u, g1, J6, p, Sb, dJb, support, dt, x_d, xd_d, xdd_n
             d[n + i] = tau0[i] - lower[i]
         e_scale = (np.sqrt(dot(e0, e0)) + np.sqrt((E1 * E1).sum())
                    + np.sqrt((E2 * E2).sum()))
-        f_floor = 0.5 * (64 * 2.220446049250313e-16 * e_scale) ** 2 + 1e-300
+        f_floor = 0.5 * (64 * EPS * e_scale) ** 2 + 1e-300
         u, converged, fallback = active_set_newton_loops(e0, E1, E2, C, d, u, f_floor, 100)
         if fallback:  # a working set dependent to round-off: the reference decides
             u, converged = active_set_newton(e0, E1, E2, C, d, u, f_floor, 100)
