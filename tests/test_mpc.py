@@ -600,6 +600,51 @@ def test_held_is_the_step_at_or_past_the_end_of_the_motion(monkeypatch):
     np.testing.assert_array_equal(held.astype(bool), times >= end - 1e-9)
 
 
+def test_hard_rows_that_cannot_hold_are_found_without_the_slacks():
+    """:func:`~torquemin.methods.mpc.solve.hard_rows_infeasible` reads only the rows no
+    slack column touches: two of them that contradict each other make the QP
+    infeasible; the same contradiction on a row with a slack does not."""
+    A = np.array([[1.0, 0.0, 0.0],   # z0 <= -1 (hard)
+                  [1.0, 0.0, 0.0],   # z0 >= 1 (hard)
+                  [0.0, 1.0, 1.0]])  # z1 + s = 0 (a slack: column 2)
+    lower = np.array([-np.inf, 1.0, 0.0])
+    upper = np.array([-1.0, np.inf, 0.0])
+    sense = np.zeros(3, dtype=np.intc)
+    assert mpc_solve.hard_rows_infeasible(A, lower, upper, sense, 2)
+    A[1, 2] = 1.0  # the second row now has a slack
+    assert not mpc_solve.hard_rows_infeasible(A, lower, upper, sense, 2)
+
+
+def test_skipping_the_scalings_of_row_sets_whose_hard_rows_cannot_hold_changes_no_step(
+        monkeypatch):
+    """Motion 4 of studies/panda_reach.toml: at its first step a relaxed QP is called
+    infeasible, and the other slack scalings are not tried since its hard rows cannot
+    hold; every torque of the run is the one the whole cascade gives, which tries them."""
+    pytest.importorskip("pinocchio")
+    from pathlib import Path
+
+    from torquemin.sweeps.study import load_study
+    from torquemin.sweeps.sweep import simulate_motion
+
+    study = Path(__file__).resolve().parents[1] / "studies" / "panda_reach.toml"
+    motion = load_study(study).motions[4]
+    check = mpc_solve.hard_rows_infeasible
+    found = []
+
+    def recorded(*args):
+        found.append(check(*args))
+        return found[-1]
+
+    monkeypatch.setattr(mpc_solve, "hard_rows_infeasible", recorded)
+    fast = simulate_motion(motion, "mpc", {})
+    monkeypatch.setattr(mpc_solve, "hard_rows_infeasible", lambda *args: False)
+    full = simulate_motion(motion, "mpc", {})
+    assert any(found)
+    assert fast.error is None and full.error is None
+    np.testing.assert_array_equal(fast.tau, full.tau)
+    np.testing.assert_array_equal(fast.status, full.status)
+
+
 def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(
         monkeypatch):
     """On a motion the box makes infeasible (every step relaxed from early on), each

@@ -92,6 +92,26 @@ class HorizonSolution:
 RelaxedWarm = Mapping[tuple, np.ndarray]
 
 
+def hard_rows_infeasible(A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                         sense: np.ndarray, size: int) -> bool:
+    """Whether the hard rows of a relaxed QP's rows ``lower <= A (z, s) <= upper``,
+    those that no slack column touches (``A``'s columns from ``size`` on: the torque
+    box, the trust region, the torque rate, rest where it is kept hard, the joint
+    limits kept hard), leave no acceleration ``z`` (K n,) [rad/s^2]: DAQP's answer on
+    the least-distance problem ``min ||z||^2`` over those rows alone, ``size``
+    variables and none of the slacks' weights. The slacks are unbounded
+    (:data:`SLACK_BOUND`), so the other rows can always hold, and the relaxed QP is
+    feasible at some slack weight exactly when it is at all of them. On panda_reach
+    motions 2 and 4 this took 1-10 ms where each relaxed QP took 50-470 ms to be called
+    infeasible, at each of the three slack scalings (:data:`SLACK_WEIGHT_FALLBACK`), and
+    the two verdicts agreed on all 16 (docs/speed.md)."""
+    hard = ~np.any(A[:, size:] != 0.0, axis=1)
+    if not hard.any():
+        return False
+    return solve_qp(np.eye(size), np.zeros(size), np.ascontiguousarray(A[hard, :size]),
+                    lower[hard], upper[hard], sense[hard]).infeasible
+
+
 def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
     """The rows of ``hqp`` the first QP solve starts with (a bool mask,
     :func:`~torquemin.methods.qp.solve_qp_screened`): those whose value at ``guess``
@@ -307,6 +327,11 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                                         (relaxed_warm or {}).get(key))
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
+                # infeasible with rest soft: the next scaling only helps where DAQP
+                # was wrong, which the row set's hard rows alone tell, far faster
+                if sol2.infeasible and hard_rows_infeasible(A, lower, upper,
+                                                            hqp.sense[keep], size):
+                    break
             if sol2.optimal:
                 break
         if sol2.optimal:
