@@ -645,41 +645,6 @@ def test_skipping_the_scalings_of_row_sets_whose_hard_rows_cannot_hold_changes_n
     np.testing.assert_array_equal(fast.status, full.status)
 
 
-def test_relaxed_qps_from_the_rows_near_binding_give_the_minimiser_of_all_rows(monkeypatch):
-    """On a motion the box makes infeasible, each relaxed QP of a warm step is solved
-    from the rows near binding (:func:`~torquemin.methods.mpc.solve.relaxed_screened_rows`,
-    fewer than all) and gives the minimiser that DAQP finds on all its rows, to 1e-9; a
-    cold start's are solved on all their rows."""
-    solve = mpc_solve.solve_qp_checked
-    seen, cold = [], []
-
-    def recorded(H, f, C, lower, upper, sense, warm=None, keep=None):
-        sol = solve(H, f, C, lower, upper, sense, warm, keep=keep)
-        if len(seen) < 60 and keep is not None:
-            seen.append(((H, f, C, lower, upper, sense, warm), keep, sol))
-        return sol
-
-    def first_step(hqp, *args, **kwargs):
-        cold.append(kwargs["screen_relaxed"])
-        return horizon(hqp, *args, **kwargs)
-
-    horizon = mpc_method.solve_horizon
-    monkeypatch.setattr(mpc_method, "solve_horizon", first_step)
-    monkeypatch.setattr(mpc_solve, "solve_qp_checked", recorded)
-    result = simulate(short_with_a_tight_box(), make_method("mpc"))
-    assert result.error is None and len(seen) == 60
-    assert not cold[0] and all(cold[-100:])  # the cold start's, then warm steps'
-    screened = 0
-    for args, keep, sol in seen:
-        whole = solve(*args)
-        assert whole.exitflag == sol.exitflag
-        if sol.optimal:
-            scale = max(1.0, float(np.abs(whole.z).max()))
-            assert np.abs(sol.z - whole.z).max() <= 1e-9 * scale
-        screened += int(keep.sum() < keep.size)
-    assert screened > 30
-
-
 def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(
         monkeypatch):
     """On a motion the box makes infeasible (every step relaxed from early on), each

@@ -182,15 +182,6 @@ an interior-point method (:func:`~torquemin.methods.qp.solve_qp_checked`): these
 have slack weights 1e4-1e6 times the torque cost's, and on seed 20261230's motion 106
 DAQP called 17 of 2,179 optimal that broke a row (a torque by up to 0.73 N m; twice the
 applied torque was over its limit, by 5.4e-5 N m at most). Clarabel solved all 17.
-On a warm step, as for the plain QP, DAQP starts a relaxed one from the rows near
-binding (:func:`~torquemin.methods.mpc.solve.relaxed_screened_rows`: every row with a
-slack, the hard rows near their bounds at the last plan, the warm start's active ones)
-and adds the rows its answer breaks: panda_reach's 8 slowest runs, motions the box
-cannot follow in a 1 mm tube whose relaxed QPs have up to 1,600 rows, took 927 s instead
-of 1,243, each still at rest and inside every limit (docs/speed.md; a cold start's
-rollout is too far from the relaxed plan to screen from). Where the relaxed
-QP's hard rows alone cannot hold, it is infeasible at every slack scaling, and the
-others are not tried (:func:`~torquemin.methods.mpc.solve.hard_rows_infeasible`).
 
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
@@ -225,8 +216,7 @@ from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, BOX_ROUNDOFF,
                                          REST_TOLERANCE_WEIGHT, SCREEN_BAND, SLACK_BOUND,
                                          SLACK_PRICE, SLACK_WEIGHT_FALLBACK,
                                          TASK_SLACK_WEIGHT, HorizonSolution, RelaxedWarm,
-                                         SlackPieces, hard_rows_infeasible, into_the_box,
-                                         relaxed_screened_rows, screened_rows,
+                                         SlackPieces, into_the_box, screened_rows,
                                          slack_pieces, solve_horizon)
 from torquemin.methods.mpc.nominal import following_nominal, shifted_nominal
 from torquemin.methods.mpc.paths import LINE_KINDS, CompiledHorizon, NumpyHorizon
@@ -241,10 +231,9 @@ __all__ = [
     "SLACK_WEIGHT_FALLBACK", "TASK_SLACK_WEIGHT", "TIME_EPS", "AheadRows",
     "CompiledHorizon", "HorizonQP", "HorizonSolution", "NumpyHorizon", "Plan",
     "RelaxedWarm", "SlackPieces", "ahead_limit_rows", "appended", "braking_capacity",
-    "condensed_maps", "derivatives_along", "following_nominal", "hard_rows_infeasible",
-    "horizon_qp", "into_the_box", "knot_times", "motion_over", "per_joint",
-    "proximal_weight", "reference_breakpoints", "regularised", "relaxed_screened_rows",
-    "screened_rows", "shifted_nominal",
+    "condensed_maps", "derivatives_along", "following_nominal", "horizon_qp",
+    "into_the_box", "knot_times", "motion_over", "per_joint", "proximal_weight",
+    "reference_breakpoints", "regularised", "screened_rows", "shifted_nominal",
     "slack_pieces", "sliding_offsets", "solve_horizon", "trust_rows", "tube_directions",
     "with_joint_limits", "with_trust",
 ]

@@ -126,26 +126,6 @@ def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) ->
     return keep
 
 
-def relaxed_screened_rows(C: np.ndarray, lower: np.ndarray, upper: np.ndarray, size: int,
-                          guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
-    """The rows of a relaxed QP (:func:`solve_horizon`: ``lower <= C (z, s) <= upper``,
-    the accelerations ``z`` its first ``size`` columns) its first solve starts with
-    (:func:`~torquemin.methods.qp.solve_qp_screened`): every row a slack column
-    touches, the hard rows (the box, the trust region, the torque rate, the limits
-    kept hard) whose value at the linearisation point ``guess`` (K n,) [rad/s^2] lies in
-    the outer :data:`SCREEN_BAND` of their range, as :func:`screened_rows`, and those
-    active in ``warm`` (the last relaxed QP of its kind's multipliers)."""
-    soft = np.any(C[:, size:] != 0.0, axis=1)
-    value = C[:, :size] @ guess
-    half = 0.5 * (upper - lower)
-    with np.errstate(invalid="ignore"):  # (a one-sided row: inf - inf)
-        near = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - SCREEN_BAND) * half
-    keep = soft | near
-    if warm is not None and warm.shape == keep.shape:
-        keep |= warm != 0
-    return keep
-
-
 @dataclass(frozen=True)
 class SlackPieces:
     """The relaxed QP's slacks (:func:`solve_horizon`), each the sum of pieces: piece
@@ -222,8 +202,7 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_tolerance: float = 0.0,
                   relaxed_warm: RelaxedWarm | None = None,
                   relaxed_acceleration_weight: float = 0.0,
-                  held: bool = False, screen_relaxed: bool = False
-                  ) -> HorizonSolution | None:
+                  held: bool = False) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (package docstring). ``warm``: the multipliers of the last step's
@@ -240,11 +219,7 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     QP's Hessian alone (a cold start's: up to :data:`COLD_RELAXED_WEIGHT`). ``held``:
     the step is at or past the end of the motion; with ``rest_first`` too, the task's
     slack then weighs :data:`HELD_TASK_SLACK_SCALE` of its weight, so that rest is the
-    relaxed QP's objective (package docstring). ``screen_relaxed`` (with ``guess``): the
-    relaxed QPs too start from their rows near binding (:func:`relaxed_screened_rows`),
-    as ``mpc`` does on a warm step, where ``guess`` is the last plan; at a cold start
-    it is a local method's rollout, far from the relaxed plan, and screened from it
-    panda_reach motions 25-40 took 75.7 s instead of 54.3, to the same torques."""
+    relaxed QP's objective (package docstring)."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -339,24 +314,17 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
             A = C2[np.ix_(keep, cols)]
             columns = slack_pieces(cols[size:] - size, ns, nr, rest_cheap)
             for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
-                # (all rows in DAQP's own set-up: on 101 relaxed QPs of 157 variables,
-                # captured from a study motion, the factored form was slower at the
-                # median, 7.0 against 5.8 ms; their Hessians, with the slacks' weights,
-                # have condition numbers up to 1e10. From the rows near binding, the
-                # factored form on those: 0.78 of the time on 14 relaxed QPs of the
-                # 1,000-motion study's motion 529, 0.31 on 31 of panda_reach's motion 5,
-                # whose relaxed QPs have 1,000-1,600 rows; docs/speed.md)
+                # (DAQP's own set-up: on 101 relaxed QPs of 157 variables, captured
+                # from a study motion, the factored form was slower at the median,
+                # 7.0 against 5.8 ms, and their Hessians, with the slacks' weights,
+                # have condition numbers up to 1e10)
                 H2, f3, C3, lower3, upper3, sense3 = columns.qp(
                     H, hqp.f, A, lower, upper, hqp.sense[keep],
                     scale * weights[cols[size:] - size])
                 key = (kept, rest_soft, C3.shape)
-                warm2 = (relaxed_warm or {}).get(key)
-                # DAQP's optimum checked against its rows (package docstring), from
-                # the rows near binding on a warm step (screen_relaxed)
-                screen = (relaxed_screened_rows(C3, lower3, upper3, size, guess, warm2)
-                          if screen_relaxed and guess is not None else None)
-                sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3, warm2,
-                                        keep=screen)
+                # DAQP's optimum checked against its rows (package docstring)
+                sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3,
+                                        (relaxed_warm or {}).get(key))
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
                 # infeasible with rest soft: the next scaling only helps where DAQP
