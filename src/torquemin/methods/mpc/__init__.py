@@ -182,6 +182,9 @@ an interior-point method (:func:`~torquemin.methods.qp.solve_qp_checked`): these
 have slack weights 1e4-1e6 times the torque cost's, and on seed 20261230's motion 106
 DAQP called 17 of 2,179 optimal that broke a row (a torque by up to 0.73 N m; twice the
 applied torque was over its limit, by 5.4e-5 N m at most). Clarabel solved all 17.
+A relaxed QP called infeasible is not tried at the other slack scalings where its hard
+rows alone cannot hold (:func:`~torquemin.methods.mpc.solve.hard_rows_infeasible`): the
+slacks are unbounded, so no scaling can help there.
 
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
@@ -216,8 +219,8 @@ from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, BOX_ROUNDOFF,
                                          REST_TOLERANCE_WEIGHT, SCREEN_BAND, SLACK_BOUND,
                                          SLACK_PRICE, SLACK_WEIGHT_FALLBACK,
                                          TASK_SLACK_WEIGHT, HorizonSolution, RelaxedWarm,
-                                         SlackPieces, into_the_box, screened_rows,
-                                         slack_pieces, solve_horizon)
+                                         SlackPieces, hard_rows_infeasible, into_the_box,
+                                         screened_rows, slack_pieces, solve_horizon)
 from torquemin.methods.mpc.nominal import following_nominal, shifted_nominal
 from torquemin.methods.mpc.paths import LINE_KINDS, CompiledHorizon, NumpyHorizon
 from torquemin.methods.mpc.method import (BEST_OF, COLD_RELAXED_WEIGHT, COLD_STARTS,
@@ -231,7 +234,8 @@ __all__ = [
     "SLACK_WEIGHT_FALLBACK", "TASK_SLACK_WEIGHT", "TIME_EPS", "AheadRows",
     "CompiledHorizon", "HorizonQP", "HorizonSolution", "NumpyHorizon", "Plan",
     "RelaxedWarm", "SlackPieces", "ahead_limit_rows", "appended", "braking_capacity",
-    "condensed_maps", "derivatives_along", "following_nominal", "horizon_qp",
+    "condensed_maps", "derivatives_along", "following_nominal", "hard_rows_infeasible",
+    "horizon_qp",
     "into_the_box", "knot_times", "motion_over", "per_joint", "proximal_weight",
     "reference_breakpoints", "regularised", "screened_rows", "shifted_nominal",
     "slack_pieces", "sliding_offsets", "solve_horizon", "trust_rows", "tube_directions",
