@@ -17,6 +17,7 @@ from torquemin.methods.mpc import (MPC, condensed_maps, following_nominal,  # no
                                    shifted_nominal, slack_pieces, solve_horizon,
                                    tube_directions, with_trust)
 from torquemin.methods.mpc import method as mpc_method, solve as mpc_solve  # noqa: E402
+from torquemin.methods.qp import solve_qp_checked  # noqa: E402
 from torquemin.methods.registry import make_method  # noqa: E402
 from torquemin.core.metrics import metrics, over_limit  # noqa: E402
 from torquemin.scenarios import load_scenario  # noqa: E402
@@ -643,6 +644,70 @@ def test_skipping_the_scalings_of_row_sets_whose_hard_rows_cannot_hold_changes_n
     assert fast.error is None and full.error is None
     np.testing.assert_array_equal(fast.tau, full.tau)
     np.testing.assert_array_equal(fast.status, full.status)
+
+
+def recorded_relaxed_solves(monkeypatch, limit: int = 60) -> tuple[list, list, list]:
+    """Record, on the next runs, the first ``limit`` relaxed QPs of warm steps (their
+    arguments, the rows their solve started from (``None``: all), DAQP's solution), the
+    rows :func:`~torquemin.methods.mpc.solve.relaxed_screened_rows` proposed for each,
+    and each solve_horizon call's ``screen_relaxed``."""
+    solve, propose = mpc_solve.solve_qp_checked, mpc_solve.relaxed_screened_rows
+    seen, proposed, screen_relaxed = [], [], []
+
+    def recorded(H, f, C, lower, upper, sense, warm=None, keep=None):
+        sol = solve(H, f, C, lower, upper, sense, warm, keep=keep)
+        if len(seen) < limit and screen_relaxed[-1]:
+            seen.append(((H, f, C, lower, upper, sense, warm), keep, sol))
+        return sol
+
+    def proposing(*args):
+        keep = propose(*args)
+        proposed.append(keep)
+        return keep
+
+    def step(hqp, *args, **kwargs):
+        screen_relaxed.append(kwargs["screen_relaxed"])
+        return horizon(hqp, *args, **kwargs)
+
+    horizon = mpc_method.solve_horizon
+    monkeypatch.setattr(mpc_method, "solve_horizon", step)
+    monkeypatch.setattr(mpc_solve, "solve_qp_checked", recorded)
+    monkeypatch.setattr(mpc_solve, "relaxed_screened_rows", proposing)
+    return seen, proposed, screen_relaxed
+
+
+def test_relaxed_qps_from_the_rows_near_binding_give_the_minimiser_of_all_rows(monkeypatch):
+    """On a motion the box makes infeasible, each relaxed QP of a warm step, solved
+    from the rows near binding (:func:`~torquemin.methods.mpc.solve.relaxed_screened_rows`,
+    fewer than all; here whatever their share, ``RELAXED_SCREEN_SHARE = 1``), gives the
+    exit flag and the minimiser that DAQP finds on all its rows, to 1e-9; a cold
+    start's are solved on all their rows."""
+    monkeypatch.setattr(mpc_solve, "RELAXED_SCREEN_SHARE", 1.0)
+    seen, _, screen_relaxed = recorded_relaxed_solves(monkeypatch)
+    result = simulate(short_with_a_tight_box(), make_method("mpc"))
+    assert result.error is None and len(seen) == 60
+    assert not screen_relaxed[0] and all(screen_relaxed[-100:])  # cold, then warm
+    screened = 0
+    for args, keep, sol in seen:
+        whole = solve_qp_checked(*args)  # (the unrecorded function)
+        assert whole.exitflag == sol.exitflag
+        if sol.optimal:
+            scale = max(1.0, float(np.abs(whole.z).max()))
+            assert np.abs(sol.z - whole.z).max() <= 1e-9 * scale
+        screened += int(keep is not None and keep.sum() < keep.size)
+    assert screened > 30
+
+
+def test_relaxed_qps_that_keep_most_of_their_rows_near_binding_are_solved_on_all(
+        monkeypatch):
+    """The report arm's relaxed QPs keep more than :data:`RELAXED_SCREEN_SHARE` of their
+    rows near binding, where the screen's extra rounds cost more than the rows it leaves
+    out: each warm one is solved on all its rows, as without the screen."""
+    seen, proposed, _ = recorded_relaxed_solves(monkeypatch, limit=10**6)
+    result = simulate(short_with_a_tight_box(), make_method("mpc"))
+    assert result.error is None and len(seen) > 100 and len(proposed) == len(seen)
+    assert all(k.sum() > mpc_solve.RELAXED_SCREEN_SHARE * k.size for k in proposed)
+    assert all(keep is None for _, keep, _ in seen)
 
 
 def test_relaxed_qps_warm_started_from_the_last_of_their_kind_give_the_cold_minimiser(

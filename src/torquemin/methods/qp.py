@@ -249,8 +249,10 @@ def solve_qp_screened(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.nda
 
 def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray, sense: np.ndarray,
-                     warm: np.ndarray | None = None) -> QPSolution:
-    """:func:`solve_qp`, its answer checked: where DAQP's optimum breaks one of its own
+                     warm: np.ndarray | None = None,
+                     keep: np.ndarray | None = None) -> QPSolution:
+    """:func:`solve_qp` (with ``keep``, a bool mask of rows: :func:`solve_qp_screened`
+    from those rows), its answer checked: where DAQP's optimum breaks one of its own
     rows by more than :data:`CHECK_TOL` (:func:`largest_breach`), or DAQP ends neither
     optimal nor infeasible, the QP is solved again by Clarabel
     (:func:`solve_qp_interior`), whose answer is returned where it is infeasible or
@@ -261,7 +263,8 @@ def solve_qp_checked(H: np.ndarray, f: np.ndarray, C: np.ndarray, lower: np.ndar
     7-joint robot's first step, where its relaxed QPs are infeasible by the dozen.
     ``iterations`` counts both solvers' (DAQP's active-set iterations and Clarabel's
     interior-point ones)."""
-    sol = solve_qp(H, f, C, lower, upper, sense, warm)
+    sol = (solve_qp(H, f, C, lower, upper, sense, warm) if keep is None
+           else solve_qp_screened(H, f, C, lower, upper, sense, keep, warm))
     if sol.infeasible or (sol.optimal and largest_breach(C, lower, upper, sol.z) <= CHECK_TOL):
         return sol
     second = solve_qp_interior(H, f, C, lower, upper, sense)

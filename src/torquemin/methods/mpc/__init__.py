@@ -184,7 +184,16 @@ DAQP called 17 of 2,179 optimal that broke a row (a torque by up to 0.73 N m; tw
 applied torque was over its limit, by 5.4e-5 N m at most). Clarabel solved all 17.
 A relaxed QP called infeasible is not tried at the other slack scalings where its hard
 rows alone cannot hold (:func:`~torquemin.methods.mpc.solve.hard_rows_infeasible`): the
-slacks are unbounded, so no scaling can help there.
+slacks are unbounded, so no scaling can help there. On a warm step, as for the plain
+QP, DAQP starts a relaxed one from the rows near binding
+(:func:`~torquemin.methods.mpc.solve.relaxed_screened_rows`: every row with a slack, the
+hard rows near their bounds at the last plan, the warm start's active ones) and adds
+the rows its answer breaks, where those are at most half its rows
+(:data:`~torquemin.methods.mpc.solve.RELAXED_SCREEN_SHARE`). On a 7-joint robot with
+joint limits they are about a third, and panda_reach's slowest relaxed QPs took 0.63
+of their time; the report arm's relaxed QPs keep two thirds of their rows, and
+screened they took up to 1.8 times as long (docs/speed.md; a cold start's rollout is
+too far from the relaxed plan to screen from).
 
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
@@ -216,11 +225,13 @@ from torquemin.methods.mpc.joint_limits import (AheadRows, ahead_limit_rows,
 from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, BOX_ROUNDOFF,
                                          HELD_TASK_SLACK_SCALE, LIMIT_SLACK_WEIGHT,
                                          LIMIT_UNIT, RELAXED_ROWS, REST_SLACK_WEIGHT,
-                                         REST_TOLERANCE_WEIGHT, SCREEN_BAND, SLACK_BOUND,
+                                         REST_TOLERANCE_WEIGHT, RELAXED_SCREEN_SHARE,
+                                         SCREEN_BAND, SLACK_BOUND,
                                          SLACK_PRICE, SLACK_WEIGHT_FALLBACK,
                                          TASK_SLACK_WEIGHT, HorizonSolution, RelaxedWarm,
                                          SlackPieces, hard_rows_infeasible, into_the_box,
-                                         screened_rows, slack_pieces, solve_horizon)
+                                         relaxed_screened_rows, screened_rows,
+                                         slack_pieces, solve_horizon)
 from torquemin.methods.mpc.nominal import following_nominal, shifted_nominal
 from torquemin.methods.mpc.paths import LINE_KINDS, CompiledHorizon, NumpyHorizon
 from torquemin.methods.mpc.method import (BEST_OF, COLD_RELAXED_WEIGHT, COLD_STARTS,
@@ -229,15 +240,16 @@ from torquemin.methods.mpc.method import (BEST_OF, COLD_RELAXED_WEIGHT, COLD_STA
 __all__ = [
     "ACTIVE_MULTIPLIER", "BEST_OF", "BOX_ROUNDOFF", "COLD_RELAXED_WEIGHT", "COLD_STARTS",
     "COLD_TOLERANCE", "HELD_TASK_SLACK_SCALE", "KNOT_GROWTH", "LIMIT_SLACK_WEIGHT",
-    "LIMIT_UNIT", "LINE_KINDS", "MPC", "RELAXED_ROWS", "REST_SLACK_WEIGHT",
+    "LIMIT_UNIT", "LINE_KINDS", "MPC", "RELAXED_ROWS", "RELAXED_SCREEN_SHARE",
+    "REST_SLACK_WEIGHT",
     "REST_TOLERANCE_WEIGHT", "SCREEN_BAND", "SLACK_BOUND", "SLACK_PRICE",
     "SLACK_WEIGHT_FALLBACK", "TASK_SLACK_WEIGHT", "TIME_EPS", "AheadRows",
     "CompiledHorizon", "HorizonQP", "HorizonSolution", "NumpyHorizon", "Plan",
     "RelaxedWarm", "SlackPieces", "ahead_limit_rows", "appended", "braking_capacity",
     "condensed_maps", "derivatives_along", "following_nominal", "hard_rows_infeasible",
-    "horizon_qp",
-    "into_the_box", "knot_times", "motion_over", "per_joint", "proximal_weight",
-    "reference_breakpoints", "regularised", "screened_rows", "shifted_nominal",
+    "horizon_qp", "into_the_box", "knot_times", "motion_over", "per_joint",
+    "proximal_weight", "reference_breakpoints", "regularised", "relaxed_screened_rows",
+    "screened_rows", "shifted_nominal",
     "slack_pieces", "sliding_offsets", "solve_horizon", "trust_rows", "tube_directions",
     "with_joint_limits", "with_trust",
 ]

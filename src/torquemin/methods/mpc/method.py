@@ -480,7 +480,7 @@ class MPC(Method):
                                        soft_limits, rest_tolerance=p.rest_tolerance,
                                        relaxed_warm=relaxed_warm,
                                        relaxed_acceleration_weight=relaxed_acceleration,
-                                       held=held)
+                                       held=held, screen_relaxed=previous is not None)
             except NumericalBreakdown:
                 # a later iteration of a cold start, linearised about a plan far from
                 # the arm's (a relaxed one), that no row set can solve: the last plan

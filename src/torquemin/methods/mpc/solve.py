@@ -65,6 +65,15 @@ LIMIT_UNIT = 1e-3
 #: xArm7, whose run is sensitive to the order of summation, moved from 539.331 to 538.948
 #: (0.07 %, tracking 0.972 -> 0.980 mm) between 0.5 and 0.25.
 SCREEN_BAND = 0.25
+#: A warm step's relaxed QP starts from its rows near binding
+#: (:func:`relaxed_screened_rows`) only where they are at most this share of its rows;
+#: otherwise from all of them. The screen pays where it leaves out most rows: captured
+#: in closed loop and solved both ways, the Panda's relaxed QPs kept 0.27-0.47 of their
+#: rows and took 0.63 of the time (3,641 QPs of panda_reach motions 189, 11 and 31, 1 mm
+#: tube), the report arm's kept 0.57-0.83 and took 1.19 to 1.82 times as long on the
+#: motions the box cannot follow (seed 20261231's 144, 160, 183; 0.70-0.94 on 11 and on
+#: the 1,000-motion study's 529) (docs/speed.md).
+RELAXED_SCREEN_SHARE = 0.5
 #: A box multiplier above this (relative to the largest multiplier) marks it active.
 ACTIVE_MULTIPLIER = 1e-9
 
@@ -121,6 +130,26 @@ def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) ->
     value = hqp.C @ guess
     half = 0.5 * (hqp.upper - hqp.lower)
     keep = np.abs(value - 0.5 * (hqp.upper + hqp.lower)) >= (1.0 - SCREEN_BAND) * half
+    if warm is not None and warm.shape == keep.shape:
+        keep |= warm != 0
+    return keep
+
+
+def relaxed_screened_rows(C: np.ndarray, lower: np.ndarray, upper: np.ndarray, size: int,
+                          guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
+    """The rows of a relaxed QP (:func:`solve_horizon`: ``lower <= C (z, s) <= upper``,
+    the accelerations ``z`` its first ``size`` columns) its first solve starts with
+    (:func:`~torquemin.methods.qp.solve_qp_screened`): every row a slack column
+    touches, the hard rows (the box, the trust region, the torque rate, the limits
+    kept hard) whose value at the linearisation point ``guess`` (K n,) [rad/s^2] lies in
+    the outer :data:`SCREEN_BAND` of their range, as :func:`screened_rows`, and those
+    active in ``warm`` (the last relaxed QP of its kind's multipliers)."""
+    soft = np.any(C[:, size:] != 0.0, axis=1)
+    value = C[:, :size] @ guess
+    half = 0.5 * (upper - lower)
+    with np.errstate(invalid="ignore"):  # (a one-sided row: inf - inf)
+        near = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - SCREEN_BAND) * half
+    keep = soft | near
     if warm is not None and warm.shape == keep.shape:
         keep |= warm != 0
     return keep
@@ -202,7 +231,8 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
                   rest_tolerance: float = 0.0,
                   relaxed_warm: RelaxedWarm | None = None,
                   relaxed_acceleration_weight: float = 0.0,
-                  held: bool = False) -> HorizonSolution | None:
+                  held: bool = False, screen_relaxed: bool = False
+                  ) -> HorizonSolution | None:
     """Solve the horizon QP; relax the task (and, if need be, rest) when the box, the
     tube and rest cannot all hold; with ``rest_first``, rest stays hard in the relaxed
     QP while it can (package docstring). ``warm``: the multipliers of the last step's
@@ -219,7 +249,12 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
     QP's Hessian alone (a cold start's: up to :data:`COLD_RELAXED_WEIGHT`). ``held``:
     the step is at or past the end of the motion; with ``rest_first`` too, the task's
     slack then weighs :data:`HELD_TASK_SLACK_SCALE` of its weight, so that rest is the
-    relaxed QP's objective (package docstring)."""
+    relaxed QP's objective (package docstring). ``screen_relaxed`` (with ``guess``): a
+    relaxed QP too starts from its rows near binding (:func:`relaxed_screened_rows`)
+    where they are at most :data:`RELAXED_SCREEN_SHARE` of its rows, as ``mpc`` does on
+    a warm step, where ``guess`` is the last plan; at a cold start it is a local
+    method's rollout, far from the relaxed plan, and screened from it panda_reach
+    motions 25-40 took 75.7 s instead of 54.3, to the same torques."""
     size = hqp.H.shape[0]
     K = size // n
     m = hqp.tube_E.shape[0] // K
@@ -314,17 +349,23 @@ def solve_horizon(hqp: HorizonQP, n: int, tube: float, spacing: float,
             A = C2[np.ix_(keep, cols)]
             columns = slack_pieces(cols[size:] - size, ns, nr, rest_cheap)
             for scale in SLACK_WEIGHT_FALLBACK:  # DAQP may fail on the stiffest weights
-                # (DAQP's own set-up: on 101 relaxed QPs of 157 variables, captured
-                # from a study motion, the factored form was slower at the median,
-                # 7.0 against 5.8 ms, and their Hessians, with the slacks' weights,
+                # (all rows in DAQP's own set-up: on 101 relaxed QPs of 157 variables,
+                # captured from a study motion, the factored form was slower at the
+                # median, 7.0 against 5.8 ms; their Hessians, with the slacks' weights,
                 # have condition numbers up to 1e10)
                 H2, f3, C3, lower3, upper3, sense3 = columns.qp(
                     H, hqp.f, A, lower, upper, hqp.sense[keep],
                     scale * weights[cols[size:] - size])
                 key = (kept, rest_soft, C3.shape)
-                # DAQP's optimum checked against its rows (package docstring)
-                sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3,
-                                        (relaxed_warm or {}).get(key))
+                warm2 = (relaxed_warm or {}).get(key)
+                # DAQP's optimum checked against its rows (package docstring), on a
+                # warm step from the rows near binding where they are few enough
+                screen = (relaxed_screened_rows(C3, lower3, upper3, size, guess, warm2)
+                          if screen_relaxed and guess is not None else None)
+                if screen is not None and screen.sum() > RELAXED_SCREEN_SHARE * screen.size:
+                    screen = None
+                sol2 = solve_qp_checked(H2, f3, C3, lower3, upper3, sense3, warm2,
+                                        keep=screen)
                 if sol2.optimal or (sol2.infeasible and not rest_soft):
                     break  # (with rest hard, infeasible: rest cannot hold; go on)
                 # infeasible with rest soft: the next scaling only helps where DAQP
