@@ -650,13 +650,16 @@ def recorded_relaxed_solves(monkeypatch, limit: int = 60) -> tuple[list, list, l
     """Record, on the next runs, the first ``limit`` relaxed QPs of warm steps (their
     arguments, the rows their solve started from (``None``: all), DAQP's solution), the
     rows :func:`~torquemin.methods.mpc.solve.relaxed_screened_rows` proposed for each,
-    and each solve_horizon call's ``screen_relaxed``."""
+    each solve_horizon call's ``screen_relaxed``, and the rows each relaxed QP of a
+    cold start started from."""
     solve, propose = mpc_solve.solve_qp_checked, mpc_solve.relaxed_screened_rows
-    seen, proposed, screen_relaxed = [], [], []
+    seen, proposed, screen_relaxed, cold = [], [], [], []
 
     def recorded(H, f, C, lower, upper, sense, warm=None, keep=None):
         sol = solve(H, f, C, lower, upper, sense, warm, keep=keep)
-        if len(seen) < limit and screen_relaxed[-1]:
+        if not screen_relaxed[-1]:
+            cold.append(keep)
+        elif len(seen) < limit:
             seen.append(((H, f, C, lower, upper, sense, warm), keep, sol))
         return sol
 
@@ -673,7 +676,7 @@ def recorded_relaxed_solves(monkeypatch, limit: int = 60) -> tuple[list, list, l
     monkeypatch.setattr(mpc_method, "solve_horizon", step)
     monkeypatch.setattr(mpc_solve, "solve_qp_checked", recorded)
     monkeypatch.setattr(mpc_solve, "relaxed_screened_rows", proposing)
-    return seen, proposed, screen_relaxed
+    return seen, proposed, screen_relaxed, cold
 
 
 def test_relaxed_qps_from_the_rows_near_binding_give_the_minimiser_of_all_rows(monkeypatch):
@@ -683,10 +686,11 @@ def test_relaxed_qps_from_the_rows_near_binding_give_the_minimiser_of_all_rows(m
     exit flag and the minimiser that DAQP finds on all its rows, to 1e-9; a cold
     start's are solved on all their rows."""
     monkeypatch.setattr(mpc_solve, "RELAXED_SCREEN_SHARE", 1.0)
-    seen, _, screen_relaxed = recorded_relaxed_solves(monkeypatch)
+    seen, _, screen_relaxed, cold = recorded_relaxed_solves(monkeypatch)
     result = simulate(short_with_a_tight_box(), make_method("mpc"))
     assert result.error is None and len(seen) == 60
     assert not screen_relaxed[0] and all(screen_relaxed[-100:])  # cold, then warm
+    assert cold and all(keep is None for keep in cold)
     screened = 0
     for args, keep, sol in seen:
         whole = solve_qp_checked(*args)  # (the unrecorded function)
@@ -703,7 +707,7 @@ def test_relaxed_qps_that_keep_most_of_their_rows_near_binding_are_solved_on_all
     """The report arm's relaxed QPs keep more than :data:`RELAXED_SCREEN_SHARE` of their
     rows near binding, where the screen's extra rounds cost more than the rows it leaves
     out: each warm one is solved on all its rows, as without the screen."""
-    seen, proposed, _ = recorded_relaxed_solves(monkeypatch, limit=10**6)
+    seen, proposed, _, _ = recorded_relaxed_solves(monkeypatch, limit=10**6)
     result = simulate(short_with_a_tight_box(), make_method("mpc"))
     assert result.error is None and len(seen) > 100 and len(proposed) == len(seen)
     assert all(k.sum() > mpc_solve.RELAXED_SCREEN_SHARE * k.size for k in proposed)

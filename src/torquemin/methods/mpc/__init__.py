@@ -189,11 +189,11 @@ QP, DAQP starts a relaxed one from the rows near binding
 (:func:`~torquemin.methods.mpc.solve.relaxed_screened_rows`: every row with a slack, the
 hard rows near their bounds at the last plan, the warm start's active ones) and adds
 the rows its answer breaks, where those are at most half its rows
-(:data:`~torquemin.methods.mpc.solve.RELAXED_SCREEN_SHARE`). On a 7-joint robot with
-joint limits they are about a third, and panda_reach's slowest relaxed QPs took 0.63
-of their time; the report arm's relaxed QPs keep two thirds of their rows, and
-screened they took up to 1.8 times as long (docs/speed.md; a cold start's rollout is
-too far from the relaxed plan to screen from).
+(:data:`~torquemin.methods.mpc.solve.RELAXED_SCREEN_SHARE`). On the Panda and the
+xArm7 they are about a third, and the warm relaxed QPs of panda_reach's slow runs took
+0.63 of their time; the report arm's keep two thirds of their rows, and screened they
+took up to 1.8 times as long (docs/speed.md; a cold start's rollout is too far from
+the relaxed plan to screen from).
 
 The relaxed QP keeps the box hard (always feasible: every torque row has its
 own acceleration), reports ``INFEASIBLE_RELAXED`` and records in ``Step.task_slack`` the
@@ -230,8 +230,8 @@ from torquemin.methods.mpc.solve import (ACTIVE_MULTIPLIER, BOX_ROUNDOFF,
                                          SLACK_PRICE, SLACK_WEIGHT_FALLBACK,
                                          TASK_SLACK_WEIGHT, HorizonSolution, RelaxedWarm,
                                          SlackPieces, hard_rows_infeasible, into_the_box,
-                                         relaxed_screened_rows, screened_rows,
-                                         slack_pieces, solve_horizon)
+                                         relaxed_screened_rows, rows_near_binding,
+                                         screened_rows, slack_pieces, solve_horizon)
 from torquemin.methods.mpc.nominal import following_nominal, shifted_nominal
 from torquemin.methods.mpc.paths import LINE_KINDS, CompiledHorizon, NumpyHorizon
 from torquemin.methods.mpc.method import (BEST_OF, COLD_RELAXED_WEIGHT, COLD_STARTS,
@@ -249,7 +249,7 @@ __all__ = [
     "condensed_maps", "derivatives_along", "following_nominal", "hard_rows_infeasible",
     "horizon_qp", "into_the_box", "knot_times", "motion_over", "per_joint",
     "proximal_weight", "reference_breakpoints", "regularised", "relaxed_screened_rows",
-    "screened_rows", "shifted_nominal",
+    "rows_near_binding", "screened_rows", "shifted_nominal",
     "slack_pieces", "sliding_offsets", "solve_horizon", "trust_rows", "tube_directions",
     "with_joint_limits", "with_trust",
 ]

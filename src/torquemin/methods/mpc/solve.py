@@ -121,18 +121,28 @@ def hard_rows_infeasible(A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                     lower[hard], upper[hard], sense[hard]).infeasible
 
 
-def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
-    """The rows of ``hqp`` the first QP solve starts with (a bool mask,
-    :func:`~torquemin.methods.qp.solve_qp_screened`): those whose value at ``guess``
-    (the linearisation point's accelerations, (K n,) [rad/s^2]) lies in the outer
-    :data:`SCREEN_BAND` of their range, and those active in ``warm`` (the last step's
-    multipliers, where it had as many rows)."""
-    value = hqp.C @ guess
-    half = 0.5 * (hqp.upper - hqp.lower)
-    keep = np.abs(value - 0.5 * (hqp.upper + hqp.lower)) >= (1.0 - SCREEN_BAND) * half
+def rows_near_binding(value: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      warm: np.ndarray | None) -> np.ndarray:
+    """A bool mask of the rows ``lower <= C z <= upper`` whose ``value`` (``C z`` at a
+    guess, in each row's units) lies in the outer :data:`SCREEN_BAND` of their range,
+    or that are active in ``warm`` (multipliers of a QP with as many rows). A row
+    bounded on one side only is always near (its range has no middle), one free on
+    both sides never (``inf - inf``)."""
+    half = 0.5 * (upper - lower)
+    with np.errstate(invalid="ignore"):  # (a row free on both sides: inf - inf)
+        keep = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - SCREEN_BAND) * half
     if warm is not None and warm.shape == keep.shape:
         keep |= warm != 0
     return keep
+
+
+def screened_rows(hqp: HorizonQP, guess: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
+    """The rows of ``hqp`` the first QP solve starts with (a bool mask,
+    :func:`~torquemin.methods.qp.solve_qp_screened`): those near binding at ``guess``
+    (the linearisation point's accelerations, (K n,) [rad/s^2]) or active in ``warm``
+    (the last step's multipliers, where it had as many rows;
+    :func:`rows_near_binding`)."""
+    return rows_near_binding(hqp.C @ guess, hqp.lower, hqp.upper, warm)
 
 
 def relaxed_screened_rows(C: np.ndarray, lower: np.ndarray, upper: np.ndarray, size: int,
@@ -140,18 +150,12 @@ def relaxed_screened_rows(C: np.ndarray, lower: np.ndarray, upper: np.ndarray, s
     """The rows of a relaxed QP (:func:`solve_horizon`: ``lower <= C (z, s) <= upper``,
     the accelerations ``z`` its first ``size`` columns) its first solve starts with
     (:func:`~torquemin.methods.qp.solve_qp_screened`): every row a slack column
-    touches, the hard rows (the box, the trust region, the torque rate, the limits
-    kept hard) whose value at the linearisation point ``guess`` (K n,) [rad/s^2] lies in
-    the outer :data:`SCREEN_BAND` of their range, as :func:`screened_rows`, and those
-    active in ``warm`` (the last relaxed QP of its kind's multipliers)."""
-    soft = np.any(C[:, size:] != 0.0, axis=1)
-    value = C[:, :size] @ guess
-    half = 0.5 * (upper - lower)
-    with np.errstate(invalid="ignore"):  # (a one-sided row: inf - inf)
-        near = np.abs(value - 0.5 * (upper + lower)) >= (1.0 - SCREEN_BAND) * half
-    keep = soft | near
-    if warm is not None and warm.shape == keep.shape:
-        keep |= warm != 0
+    touches, and the hard rows (the box, the trust region, the torque rate, the limits
+    kept hard) near binding at the linearisation point ``guess`` (K n,) [rad/s^2] or
+    active in ``warm`` (the last relaxed QP of its kind's multipliers), as
+    :func:`screened_rows`."""
+    keep = rows_near_binding(C[:, :size] @ guess, lower, upper, warm)
+    keep |= np.any(C[:, size:] != 0.0, axis=1)
     return keep
 
 
