@@ -646,7 +646,7 @@ def test_skipping_the_scalings_of_row_sets_whose_hard_rows_cannot_hold_changes_n
     np.testing.assert_array_equal(fast.status, full.status)
 
 
-def recorded_relaxed_solves(monkeypatch, limit: int = 60) -> tuple[list, list, list]:
+def recorded_relaxed_solves(monkeypatch, limit: int = 60) -> tuple[list, list, list, list]:
     """Record, on the next runs, the first ``limit`` relaxed QPs of warm steps (their
     arguments, the rows their solve started from (``None``: all), DAQP's solution), the
     rows :func:`~torquemin.methods.mpc.solve.relaxed_screened_rows` proposed for each,
